@@ -1,0 +1,252 @@
+"""Rigid-body dynamics on Pinocchio: the state space of a model and its discrete dynamics.
+
+The state is ``x = (q, v)`` with Pinocchio's configuration ``q`` (nq,) and velocity ``v`` (nv,);
+the tangent space has size ``2 nv``. ``integrate`` and ``difference`` are Pinocchio's on ``q`` and
+plain arithmetic on ``v``, exactly as Crocoddyl's ``StateMultibody``.
+
+The continuous dynamics are forward dynamics by the articulated-body algorithm (ABA),
+``a = ABA(q, v, tau)`` with ``tau = B u - damping * v`` (:class:`LinearActuation`); their
+derivatives come from ``computeABADerivatives`` and are chained through the chosen integrator
+(:mod:`ioc.dynamics.integrators`).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from ioc.dynamics.actuation import LinearActuation
+from ioc.dynamics.integrators import Integrator, SecondOrderDynamics, SemiImplicitEuler
+from ioc.errors import ShapeError
+from ioc.types import Array
+
+
+class MultibodySpace:
+    """State space ``(q, v)`` of a Pinocchio model.
+
+    Args:
+        model: The Pinocchio model.
+    """
+
+    def __init__(self, model: pin.Model) -> None:
+        self.model = model
+        self.nq, self.nv = model.nq, model.nv
+        self.nx, self.ndx = model.nq + model.nv, 2 * model.nv
+        self.euclidean = all(j.nq == j.nv for j in model.joints)
+        # Unbounded revolute joints store (cos, sin); see difference() for why they are redone here.
+        circles = [j for j in model.joints[1:] if j.nq == 2 and j.nv == 1]
+        self._circle_q = np.array([j.idx_q for j in circles], dtype=int)
+        self._circle_v = np.array([j.idx_v for j in circles], dtype=int)
+        self._random_low, self._random_high = self._random_ranges(model)
+
+    def integrate(self, x: Array, dx: Array) -> Array:
+        """Returns ``x (+) dx``: ``(integrate(q, dq), v + dv)``."""
+        nq, nv = self.nq, self.nv
+        return np.concatenate((pin.integrate(self.model, x[:nq], dx[:nv]), x[nq:] + dx[nv:]))
+
+    def difference(self, x0: Array, x1: Array) -> Array:
+        """Returns ``x1 (-) x0``: ``(difference(q0, q1), v1 - v0)``.
+
+        The angle of an unbounded revolute joint is recomputed as ``atan2`` of the relative
+        rotation: Pinocchio's SO(2) log returns 0 whenever rounding pushes the trace of the
+        relative rotation above 2, which collapses relative angles below about 1e-8 rad and makes
+        finite differences through ``difference`` noisy. Elsewhere the two agree to rounding.
+        """
+        nq = self.nq
+        dq = pin.difference(self.model, x0[:nq], x1[:nq])
+        if self._circle_q.size:
+            i = self._circle_q
+            c0, s0, c1, s1 = x0[i], x0[i + 1], x1[i], x1[i + 1]
+            dq[self._circle_v] = np.arctan2(c0 * s1 - s0 * c1, c0 * c1 + s0 * s1)
+        return np.concatenate((dq, x1[nq:] - x0[nq:]))
+
+    def integrate_jacobians(self, x: Array, dx: Array) -> tuple[Array, Array]:
+        """Jacobians of ``integrate`` with respect to ``x`` and ``dx``, (ndx, ndx) each."""
+        nq, nv = self.nq, self.nv
+        Jx, Jdx = np.eye(self.ndx), np.eye(self.ndx)
+        Jx[:nv, :nv], Jdx[:nv, :nv] = pin.dIntegrate(self.model, x[:nq], dx[:nv])
+        return Jx, Jdx
+
+    def difference_jacobians(self, x0: Array, x1: Array) -> tuple[Array, Array]:
+        """Jacobians of ``difference`` with respect to ``x0`` and ``x1``, (ndx, ndx) each."""
+        nq, nv = self.nq, self.nv
+        J0, J1 = -np.eye(self.ndx), np.eye(self.ndx)
+        J0[:nv, :nv], J1[:nv, :nv] = pin.dDifference(self.model, x0[:nq], x1[:nq])
+        return J0, J1
+
+    def neutral(self) -> Array:
+        """Returns ``(neutral(model), 0)``."""
+        return np.concatenate((pin.neutral(self.model), np.zeros(self.nv)))
+
+    def random(self, rng: np.random.Generator) -> Array:
+        """Returns a random state.
+
+        ``q`` is the neutral configuration moved by a tangent vector drawn uniformly within the
+        joint limits (within [-pi, pi] per tangent coordinate where a joint has no finite limits,
+        such as continuous joints and free-flyers); ``v`` is standard normal.
+        """
+        dq = rng.uniform(self._random_low, self._random_high)
+        q = pin.integrate(self.model, pin.neutral(self.model), dq)
+        return np.concatenate((q, rng.standard_normal(self.nv)))
+
+    @staticmethod
+    def _random_ranges(model: pin.Model) -> tuple[Array, Array]:
+        low, high = np.full(model.nv, -np.pi), np.full(model.nv, np.pi)
+        for joint in model.joints[1:]:
+            if joint.nq != joint.nv:
+                continue
+            iq, iv = (
+                slice(joint.idx_q, joint.idx_q + joint.nq),
+                slice(joint.idx_v, joint.idx_v + joint.nv),
+            )
+            lo, hi = model.lowerPositionLimit[iq], model.upperPositionLimit[iq]
+            finite = (
+                (np.abs(lo) < 1e6) & (np.abs(hi) < 1e6) & (hi > lo)
+            )  # URDFs write "none" as huge
+            low[iv] = np.where(finite, lo, -np.pi)
+            high[iv] = np.where(finite, hi, np.pi)
+        return low, high
+
+    def __repr__(self) -> str:
+        return f"MultibodySpace(nq={self.nq}, nv={self.nv}, euclidean={self.euclidean})"
+
+
+class MultibodyDynamics(SecondOrderDynamics):
+    """Discrete forward dynamics of a Pinocchio model with analytic derivatives.
+
+    Owns a private ``pinocchio.Data``: one instance is not thread-safe; use :meth:`copy` to get an
+    independent one per thread or process.
+
+    Args:
+        model: The Pinocchio model.
+        dt: Time step in seconds.
+        integrator: :class:`SemiImplicitEuler` (default, Crocoddyl's Euler), ``ExplicitEuler`` or
+            ``RK4``.
+        actuation: Map from controls to generalized forces; fully actuated when omitted.
+
+    Raises:
+        ValueError: If ``dt`` is not positive and finite.
+        ShapeError: If the actuation does not match the model's nv.
+    """
+
+    def __init__(
+        self,
+        model: pin.Model,
+        dt: float,
+        *,
+        integrator: Integrator | None = None,
+        actuation: LinearActuation | None = None,
+    ) -> None:
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a positive number of seconds; got {dt!r}")
+        actuation = actuation or LinearActuation.full(model.nv)
+        if actuation.nv != model.nv:
+            raise ShapeError(
+                f"actuation has nv = {actuation.nv}; expected the model's nv = {model.nv}"
+            )
+        self.model = model
+        self.dt = float(dt)
+        self.integrator = integrator or SemiImplicitEuler()
+        self.actuation = actuation
+        self.space = MultibodySpace(model)
+        self.nq, self.nv, self.nu = model.nq, model.nv, actuation.nu
+        self._data = model.createData()
+        self._B = actuation.matrix
+        self._damping = actuation.damping if actuation.damped else None
+        self._fully_actuated = actuation.nu == model.nv and np.array_equal(
+            actuation.matrix, np.eye(model.nv)
+        )
+
+    @classmethod
+    def from_robot(
+        cls, robot: Any, dt: float, *, integrator: Integrator | None = None
+    ) -> MultibodyDynamics:
+        """Builds the dynamics of a ``robots.RobotModel`` with its actuation and damping.
+
+        Args:
+            robot: A ``robots.RobotModel`` (``model``, ``actuation`` (nv, nu), ``damping`` (nv,)).
+            dt: Time step in seconds.
+            integrator: As in the constructor.
+        """
+        actuation = LinearActuation(robot.actuation, robot.damping)
+        return cls(robot.model, dt, integrator=integrator, actuation=actuation)
+
+    def copy(self) -> MultibodyDynamics:
+        """Returns an equivalent instance with its own ``pinocchio.Data``."""
+        return MultibodyDynamics(
+            self.model, self.dt, integrator=self.integrator, actuation=self.actuation
+        )
+
+    @property
+    def euclidean(self) -> bool:
+        """Whether the configuration space is a vector space."""
+        return self.space.euclidean
+
+    def torque(self, x: Array, u: Array) -> Array:
+        """Generalized forces ``tau = B u - damping * v``, shape (nv,)."""
+        tau = u if self._fully_actuated else self._B @ u
+        if self._damping is not None:
+            tau = tau - self._damping * x[self.nq :]
+        return tau
+
+    def acceleration(self, x: Array, u: Array) -> Array:
+        """Returns ``ABA(q, v, tau(x, u))``, shape (nv,), without validation."""
+        nq = self.nq
+        return pin.aba(self.model, self._data, x[:nq], x[nq:], self.torque(x, u)).copy()
+
+    def acceleration_derivatives(
+        self, xs: Array, us: Array, *, with_acceleration: bool = True
+    ) -> tuple[Array | None, Array, Array]:
+        """Accelerations and derivatives at N knots; see ``SecondOrderDynamics``."""
+        model, data, nq, nv = self.model, self._data, self.nq, self.nv
+        N = xs.shape[0]
+        qs, vs = xs[:, :nq], xs[:, nq:]
+        taus = us if self._fully_actuated else us @ self._B.T
+        if self._damping is not None:
+            taus = taus - self._damping * vs
+        da_dx = np.empty((N, nv, 2 * nv))
+        Minv = np.empty((N, nv, nv))
+        a = np.empty((N, nv)) if with_acceleration else None
+        da_dq, da_dv = da_dx[:, :, :nv], da_dx[:, :, nv:]
+        # Only Pinocchio calls and copies in the per-knot loop; the chain rule is batched below.
+        for t in range(N):
+            pin.computeABADerivatives(model, data, qs[t], vs[t], taus[t])
+            da_dq[t] = data.ddq_dq
+            da_dv[t] = data.ddq_dv
+            Minv[t] = data.Minv
+            if a is not None:
+                a[t] = data.ddq
+        if self._damping is not None:
+            da_dv -= Minv * self._damping
+        da_du = Minv if self._fully_actuated else Minv @ self._B
+        return a, da_dx, da_du
+
+    def integrate_many(self, xs: Array, dxs: Array) -> Array:
+        """Returns ``xs[i] (+) dxs[i]`` for N knots, shape (N, nx)."""
+        nq, nv = self.nq, self.nv
+        out = np.empty_like(xs)
+        out[:, nq:] = xs[:, nq:] + dxs[:, nv:]
+        if self.euclidean:
+            out[:, :nq] = xs[:, :nq] + dxs[:, :nv]
+        else:
+            for t in range(xs.shape[0]):
+                out[t, :nq] = pin.integrate(self.model, xs[t, :nq], dxs[t, :nv])
+        return out
+
+    def integrate_jacobians_many(self, xs: Array, dxs: Array) -> tuple[Array, Array] | None:
+        """Pinocchio's ``dIntegrate`` at N knots, or None for Euclidean models."""
+        if self.euclidean:
+            return None
+        N, nq, nv = xs.shape[0], self.nq, self.nv
+        Jq, Jd = np.empty((N, nv, nv)), np.empty((N, nv, nv))
+        for t in range(N):
+            Jq[t], Jd[t] = pin.dIntegrate(self.model, xs[t, :nq], dxs[t, :nv])
+        return Jq, Jd
+
+    def __repr__(self) -> str:
+        return (
+            f"MultibodyDynamics(nq={self.nq}, nv={self.nv}, nu={self.nu}, dt={self.dt}, "
+            f"integrator={self.integrator!r})"
+        )

@@ -1,0 +1,58 @@
+"""Central finite differences on vectors and on state spaces.
+
+Used to check analytic derivatives and to build :class:`ioc.dynamics.FiniteDifferenceDynamics`.
+For a map ``f`` from a space ``A`` to a space ``B`` the Jacobian column ``i`` is
+
+    (f(a (+) h e_i) (-)_B f(a (-) ... )) / (2 h),
+
+computed as ``(B.difference(f(a), f(a (+) h e_i)) - B.difference(f(a), f(a (+) -h e_i))) / 2h``,
+which is exact to O(h^2) in the tangent spaces of both.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from ioc.spaces import EuclideanSpace, StateSpace
+from ioc.types import Array
+
+DEFAULT_STEP = 1e-6
+"""Step of central differences: about the cube root of machine epsilon, which balances the
+O(h^2) truncation error against the O(eps / h) rounding error."""
+
+
+def jacobian(
+    f: Callable[[Array], Array],
+    x: Array,
+    *,
+    space_in: StateSpace | None = None,
+    space_out: StateSpace | None = None,
+    step: float = DEFAULT_STEP,
+) -> Array:
+    """Jacobian of ``f`` at ``x`` by central differences in the tangent spaces.
+
+    Args:
+        f: The map, taking a point of ``space_in`` to a point of ``space_out``.
+        x: Point of differentiation, shape (space_in.nx,).
+        space_in: Space of ``x``; Euclidean of ``x``'s size when omitted.
+        space_out: Space of ``f(x)``; Euclidean of its size when omitted.
+        step: Finite-difference step ``h``.
+
+    Returns:
+        The Jacobian, shape (space_out.ndx, space_in.ndx).
+    """
+    x = np.asarray(x, dtype=float)
+    space_in = space_in or EuclideanSpace(x.size)
+    y0 = np.asarray(f(x), dtype=float)
+    space_out = space_out or EuclideanSpace(max(y0.size, 1))
+    J = np.empty((space_out.ndx, space_in.ndx))
+    e = np.zeros(space_in.ndx)
+    for i in range(space_in.ndx):
+        e[i] = step
+        plus = space_out.difference(y0, np.asarray(f(space_in.integrate(x, e)), dtype=float))
+        minus = space_out.difference(y0, np.asarray(f(space_in.integrate(x, -e)), dtype=float))
+        J[:, i] = (plus - minus) / (2.0 * step)
+        e[i] = 0.0
+    return J
