@@ -210,14 +210,18 @@ class MultibodyDynamics(SecondOrderDynamics):
         Minv = np.empty((N, nv, nv))
         a = np.empty((N, nv)) if with_acceleration else None
         da_dq, da_dv = da_dx[:, :, :nv], da_dx[:, :, nv:]
-        # Only Pinocchio calls and copies in the per-knot loop; the chain rule is batched below.
+        # Only Pinocchio calls and copies in the per-knot loop; the chain rule is batched by the
+        # integrator. The views into data are taken once: each attribute access builds a new
+        # array wrapper, which costs as much as a copy; Pinocchio writes these buffers in place.
+        ddq_dq, ddq_dv, data_Minv, ddq = data.ddq_dq, data.ddq_dv, data.Minv, data.ddq
+        derivatives = pin.computeABADerivatives
         for t in range(N):
-            pin.computeABADerivatives(model, data, qs[t], vs[t], taus[t])
-            da_dq[t] = data.ddq_dq
-            da_dv[t] = data.ddq_dv
-            Minv[t] = data.Minv
+            derivatives(model, data, qs[t], vs[t], taus[t])
+            da_dq[t] = ddq_dq
+            da_dv[t] = ddq_dv
+            Minv[t] = data_Minv
             if a is not None:
-                a[t] = data.ddq
+                a[t] = ddq
         if self._damping is not None:
             da_dv -= Minv * self._damping
         da_du = Minv if self._fully_actuated else Minv @ self._B
