@@ -62,6 +62,9 @@ class EuclideanSpace:
         scale: Standard deviation of the Gaussian used by :meth:`random`.
     """
 
+    euclidean = True
+    """``integrate`` is plain addition (solvers use this to skip calls)."""
+
     def __init__(self, n: int, *, scale: float = 1.0) -> None:
         if int(n) != n or n < 1:
             raise ValueError(f"n must be a positive integer; got {n!r}")

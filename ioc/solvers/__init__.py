@@ -1,0 +1,17 @@
+"""Trajectory optimization: problems, shooting solvers and their results."""
+
+from ioc.solvers.callbacks import PrintIterations
+from ioc.solvers.ddp import FDDP, ILQR, ShootingSolver
+from ioc.solvers.problem import Problem
+from ioc.solvers.results import IterationInfo, SolveResult, Status
+
+__all__ = [
+    "FDDP",
+    "ILQR",
+    "IterationInfo",
+    "PrintIterations",
+    "Problem",
+    "ShootingSolver",
+    "SolveResult",
+    "Status",
+]

@@ -1,0 +1,230 @@
+"""Compiled kernels of the shooting solvers: the Riccati backward pass and a box-QP.
+
+Notation (Mastalli et al., "Crocoddyl", ICRA 2020, eqs. (5)-(9); Tassa, Mansard & Todorov, ICRA
+2014, for the box QP): along the horizon, ``fx, fu`` are the dynamics Jacobians, ``lx .. luu``
+the cost derivatives (Gauss-Newton), ``fs[t]`` the gap ``f(x_{t-1}, u_{t-1}) (-) x_t`` (``fs[0] =
+x0 (-) xs[0]``). The backward pass computes, for t = T-1 .. 0,
+
+    Qx  = lx + fx' Vx',           Qu  = lu + fu' Vx',
+    Qxx = lxx + fx' Vxx' fx,      Qux = lux + fu' Vxx' fx,      Quu = luu + fu' Vxx' fu + reg I,
+    k = Quu^-1 Qu,  K = Quu^-1 Qux            (or the box-QP solution with clamped rows of K zero)
+    Vx  = Qx - K' Qu (+ Vxx fs[t] when infeasible),   Vxx = Qxx - Qux' K + reg I,
+
+with the control update ``u = u* - alpha k - K (x (-) x*)``. Everything runs in place on stacked
+arrays; the kernels are compiled once by numba and cached on disk.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+BOX_QP_MAX_ITER = 100
+"""Projected-Newton iterations per knot; the QP is tiny (nu variables) and converges in a few."""
+BOX_QP_TOL = 1e-9
+"""Stop when the free part of the QP gradient is below this (Crocoddyl's BoxQP th_grad)."""
+BOX_QP_REG = 1e-9
+"""Added to the free Hessian block before factorizing (Crocoddyl's BoxQP reg)."""
+BOX_QP_ARMIJO = 0.1
+"""Sufficient-decrease fraction of the projected line search (Crocoddyl's th_acceptstep)."""
+
+
+@numba.njit(cache=True)
+def _cholesky(A, L):
+    """Lower Cholesky factor of A into L; returns False if A is not positive definite."""
+    n = A.shape[0]
+    for j in range(n):
+        s = A[j, j]
+        for p in range(j):
+            s -= L[j, p] * L[j, p]
+        if not s > 0.0:
+            return False
+        d = np.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, n):
+            s = A[i, j]
+            for p in range(j):
+                s -= L[i, p] * L[j, p]
+            L[i, j] = s / d
+        for i in range(j):
+            L[i, j] = 0.0
+    return True
+
+
+@numba.njit(cache=True)
+def _cho_solve(L, B, X):
+    """Solves (L L') X = B for the columns of B (n, m) into X."""
+    n, m = B.shape
+    for c in range(m):
+        for i in range(n):
+            s = B[i, c]
+            for p in range(i):
+                s -= L[i, p] * X[p, c]
+            X[i, c] = s / L[i, i]
+        for i in range(n - 1, -1, -1):
+            s = X[i, c]
+            for p in range(i + 1, n):
+                s -= L[p, i] * X[p, c]
+            X[i, c] = s / L[i, i]
+
+
+@numba.njit(cache=True)
+def box_qp(H, q, lb, ub, x, free):
+    """Projected Newton for min 0.5 x'Hx + q'x s.t. lb <= x <= ub (Bertsekas 1982).
+
+    Args:
+        H: (n, n) positive definite. q: (n,). lb, ub: (n,) bounds (may be +-inf).
+        x: (n,) warm start, overwritten with the solution.
+        free: (n,) booleans, overwritten: True where the solution is not clamped.
+
+    Returns:
+        The inverse of the free block of H (n, n) with zeros on clamped rows and columns, or an
+        all-NaN matrix if the free block is not positive definite.
+    """
+    n = q.shape[0]
+    for i in range(n):
+        x[i] = min(max(x[i], lb[i]), ub[i])
+    g = np.empty(n)
+    dx = np.zeros(n)
+    xn = np.empty(n)
+    for _ in range(BOX_QP_MAX_ITER):
+        g[:] = q + H @ x
+        nf = 0
+        gnorm = 0.0
+        for i in range(n):
+            clamped = (x[i] <= lb[i] and g[i] > 0.0) or (x[i] >= ub[i] and g[i] < 0.0)
+            free[i] = not clamped
+            if free[i]:
+                nf += 1
+                gnorm += g[i] * g[i]
+        if nf == 0 or np.sqrt(gnorm) <= BOX_QP_TOL:
+            break
+        idx = np.flatnonzero(free)
+        Hff = np.empty((nf, nf))
+        for a in range(nf):
+            for b in range(nf):
+                Hff[a, b] = H[idx[a], idx[b]]
+            Hff[a, a] += BOX_QP_REG
+        L = np.empty((nf, nf))
+        if not _cholesky(Hff, L):
+            return np.full((n, n), np.nan)
+        gf = np.empty((nf, 1))
+        for a in range(nf):
+            gf[a, 0] = g[idx[a]]
+        step = np.empty((nf, 1))
+        _cho_solve(L, gf, step)
+        dx[:] = 0.0
+        for a in range(nf):
+            dx[idx[a]] = -step[a, 0]
+        f0 = 0.5 * x @ (H @ x) + q @ x
+        alpha = 1.0
+        accepted = False
+        for _ls in range(10):
+            for i in range(n):
+                xn[i] = min(max(x[i] + alpha * dx[i], lb[i]), ub[i])
+            fn = 0.5 * xn @ (H @ xn) + q @ xn
+            if f0 - fn >= -BOX_QP_ARMIJO * (g @ (xn - x)) and fn <= f0:
+                accepted = True
+                break
+            alpha *= 0.5
+        if not accepted:
+            break
+        moved = 0.0
+        for i in range(n):
+            moved = max(moved, abs(xn[i] - x[i]))
+            x[i] = xn[i]
+        if moved <= 1e-14:
+            break
+    # Active set and free-block inverse at the solution.
+    g[:] = q + H @ x
+    for i in range(n):
+        free[i] = not ((x[i] <= lb[i] and g[i] > 0.0) or (x[i] >= ub[i] and g[i] < 0.0))
+    idx = np.flatnonzero(free)
+    nf = idx.shape[0]
+    inv = np.zeros((n, n))
+    if nf > 0:
+        Hff = np.empty((nf, nf))
+        for a in range(nf):
+            for b in range(nf):
+                Hff[a, b] = H[idx[a], idx[b]]
+            Hff[a, a] += BOX_QP_REG
+        L = np.empty((nf, nf))
+        if not _cholesky(Hff, L):
+            return np.full((n, n), np.nan)
+        Xi = np.empty((nf, nf))
+        _cho_solve(L, np.eye(nf), Xi)
+        for a in range(nf):
+            for b in range(nf):
+                inv[idx[a], idx[b]] = Xi[a, b]
+    return inv
+
+
+@numba.njit(cache=True)
+def backward_pass(
+    fx, fu, lx, lu, lxx, lux, luu, fs, reg, feasible, bounded, du_lb, du_ub,
+    K, k, Vx, Vxx, Qu, Quuk,
+):  # fmt: skip
+    """Riccati recursion with gaps, regularisation and optional control boxes, in place.
+
+    Args:
+        fx, fu: (T, ndx, ndx), (T, ndx, nu). lx, lu, lxx, lux, luu: cost derivatives.
+        fs: (T + 1, ndx) gaps. reg: regularisation added to Quu and Vxx.
+        feasible: skip the gap terms. bounded: solve box QPs with ``du_lb <= -k <= du_ub``
+        (both (T, nu), the bounds minus the current controls).
+        K, k, Vx, Vxx, Qu, Quuk: outputs, (T, nu, ndx), (T, nu), (T + 1, ndx), (T + 1, ndx, ndx),
+        (T, nu), (T, nu); Qu is zeroed on clamped controls, Quuk = Quu k.
+
+    Returns:
+        -1 on success, else the knot where Quu was not positive definite.
+    """
+    T, ndx, nu = fu.shape
+    Vxx[T] = lxx[T]
+    for i in range(ndx):
+        Vxx[T, i, i] += reg
+    Vx[T] = lx[T]
+    if not feasible:
+        Vx[T] += Vxx[T] @ fs[T]
+    L = np.empty((nu, nu))
+    Qux_k = np.empty((nu, ndx + 1))
+    sol = np.empty((nu, ndx + 1))
+    free = np.empty(nu, dtype=np.bool_)
+    xqp = np.empty(nu)
+    for t in range(T - 1, -1, -1):
+        A, B = fx[t], fu[t]
+        VA = Vxx[t + 1] @ A
+        VB = Vxx[t + 1] @ B
+        Qxx = lxx[t] + A.T @ VA
+        Qux = lux[t] + B.T @ VA
+        Quu = luu[t] + B.T @ VB
+        for i in range(nu):
+            Quu[i, i] += reg
+        Qx = lx[t] + A.T @ Vx[t + 1]
+        Qu[t] = lu[t] + B.T @ Vx[t + 1]
+        if bounded:
+            for i in range(nu):
+                xqp[i] = -k[t, i]  # warm start from the previous iteration's step
+            inv = box_qp(Quu, Qu[t], du_lb[t], du_ub[t], xqp, free)
+            if np.isnan(inv[0, 0]):
+                return t
+            K[t] = inv @ Qux
+            for i in range(nu):
+                k[t, i] = -xqp[i]
+                if not free[i]:
+                    Qu[t, i] = 0.0
+        else:
+            if not _cholesky(Quu, L):
+                return t
+            Qux_k[:, :ndx] = Qux
+            Qux_k[:, ndx] = Qu[t]
+            _cho_solve(L, Qux_k, sol)
+            K[t] = sol[:, :ndx]
+            k[t] = sol[:, ndx]
+        Quuk[t] = Quu @ k[t]
+        Vx[t] = Qx - K[t].T @ Qu[t]
+        V = Qxx - Qux.T @ K[t]
+        Vxx[t] = 0.5 * (V + V.T)
+        for i in range(ndx):
+            Vxx[t, i, i] += reg
+        if not feasible:
+            Vx[t] += Vxx[t] @ fs[t]
+    return -1

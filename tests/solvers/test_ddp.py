@@ -1,0 +1,98 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ioc.solvers import FDDP, ILQR, Problem, Status
+from tests.solvers.lq import random_lq, riccati_solution
+
+SOLVERS = [ILQR, FDDP]
+
+
+@pytest.mark.parametrize("Solver", SOLVERS)
+def test_solver_reaches_riccati_solution_in_one_iteration_on_lq(Solver, rng):
+    dynamics, cost, x0, T = random_lq(rng)
+    xs_ref, us_ref, K_ref = riccati_solution(dynamics, cost, x0, T)
+    result = Solver(max_iter=5).solve(Problem(dynamics, cost, x0, T))
+    assert result.success, result.message
+    np.testing.assert_allclose(result.xs, xs_ref, atol=1e-9)
+    np.testing.assert_allclose(result.us, us_ref, atol=1e-9)
+    # The first (full) step lands on the optimum; the second iteration only confirms it.
+    assert result.history[0].step == 1.0
+    assert result.history[0].cost == pytest.approx(cost.value(xs_ref, us_ref), rel=1e-12)
+    assert result.iterations <= 2
+    np.testing.assert_allclose(result.K, K_ref, atol=1e-9)
+
+
+def test_fddp_from_infeasible_warm_start_closes_gaps_on_lq(rng):
+    dynamics, cost, x0, T = random_lq(rng)
+    xs_ref, us_ref, _ = riccati_solution(dynamics, cost, x0, T)
+    xs_init = xs_ref + 0.3 * rng.standard_normal(xs_ref.shape)
+    result = FDDP(max_iter=20).solve(Problem(dynamics, cost, x0, T), xs_init=xs_init)
+    assert result.success, result.message
+    np.testing.assert_allclose(result.xs, xs_ref, atol=1e-8)
+    assert np.abs(result.gaps).max() < 1e-12
+    assert result.history[0].step == 1.0  # on a linear problem the full step closes every gap
+
+
+def test_cost_is_non_increasing_over_history_from_feasible_start(rng):
+    dynamics, cost, x0, T = random_lq(rng)
+    result = ILQR(max_iter=10).solve(Problem(dynamics, cost, x0, T), us_init=np.ones((T, 2)))
+    costs = [cost.value(*dynamics_rollout(dynamics, x0, np.ones((T, 2))))] + [
+        h.cost for h in result.history
+    ]
+    assert all(b <= a + 1e-12 for a, b in zip(costs, costs[1:], strict=False))
+
+
+def dynamics_rollout(dynamics, x0, us):
+    return dynamics.rollout(x0, us), us
+
+
+def test_box_constrained_lq_satisfies_kkt(rng):
+    dynamics, cost, x0, T = random_lq(rng)
+    _, us_free, _ = riccati_solution(dynamics, cost, x0, T)
+    bound = 0.5 * np.abs(us_free).max()
+    lower, upper = np.full(2, -bound), np.full(2, bound)
+    problem = Problem(dynamics, cost, x0, T, u_bounds=(lower, upper))
+    for Solver in SOLVERS:
+        result = Solver(max_iter=50).solve(problem)
+        assert result.success, result.message
+        us = result.us
+        assert np.all(us >= lower - 1e-12) and np.all(us <= upper + 1e-12)
+        assert np.any(np.isclose(np.abs(us), bound))  # the bounds are active
+        # KKT: the adjoint gradient of the cost w.r.t. the controls points outwards at active
+        # bounds and vanishes elsewhere.
+        grad = total_gradient(dynamics, cost, result.xs, us)
+        free = (us > lower + 1e-9) & (us < upper - 1e-9)
+        assert np.abs(grad[free]).max() < 1e-6
+        assert np.all(grad[us <= lower + 1e-9] >= -1e-6)
+        assert np.all(grad[us >= upper - 1e-9] <= 1e-6)
+
+
+def total_gradient(dynamics, cost, xs, us):
+    """d cost(rollout(us)) / d us by the adjoint recursion."""
+    d = cost.derivatives(xs, us)
+    lam = d.lx[-1]
+    grad = np.empty_like(us)
+    for t in reversed(range(us.shape[0])):
+        grad[t] = d.lu[t] + dynamics.B.T @ lam
+        lam = d.lx[t] + dynamics.A.T @ lam
+    return grad
+
+
+def test_non_finite_rollout_ends_with_numerical_error_status(rng):
+    dynamics, cost, x0, T = random_lq(rng)
+    dynamics.A = dynamics.A * 1e80  # the rollout overflows
+    result = ILQR().solve(Problem(dynamics, cost, x0, T))
+    assert result.status is Status.NUMERICAL_ERROR
+    assert "not finite" in result.message
+
+
+def test_callback_stop_iteration(rng):
+    dynamics, cost, x0, T = random_lq(rng)
+
+    def stop(info):
+        raise StopIteration
+
+    result = ILQR().solve(Problem(dynamics, cost, x0, T), callback=stop)
+    assert result.status is Status.STOPPED_BY_CALLBACK and result.iterations == 1
