@@ -312,7 +312,7 @@ class _Run:
             dg, dq = self._expected_terms()
             used_reg = reg
             accepted = False
-            d0 = d1 = 0.0
+            d0, d1 = dg, dq
             alpha = STEP_LENGTHS[-1]
             for alpha in STEP_LENGTHS:
                 xs_try, us_try, cost_try = self._forward(alpha)

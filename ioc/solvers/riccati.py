@@ -20,13 +20,11 @@ import numba
 import numpy as np
 
 BOX_QP_MAX_ITER = 100
-"""Projected-Newton iterations per knot; the QP is tiny (nu variables) and converges in a few."""
-BOX_QP_TOL = 1e-9
-"""Stop when the free part of the QP gradient is below this (Crocoddyl's BoxQP th_grad)."""
-BOX_QP_REG = 1e-9
-"""Added to the free Hessian block before factorizing (Crocoddyl's BoxQP reg)."""
-BOX_QP_ARMIJO = 0.1
-"""Sufficient-decrease fraction of the projected line search (Crocoddyl's th_acceptstep)."""
+"""Projected-Newton iterations per knot (Crocoddyl's BoxQP maxiter)."""
+BOX_QP_TOL = 1e-5
+"""Stop when the free gradient's largest entry is at most this (Crocoddyl's BoxQP th_grad)."""
+BOX_QP_ACCEPT = 0.1
+"""Acceptance fraction of the projected line search (Crocoddyl's BoxQP th_acceptstep)."""
 
 
 @numba.njit(cache=True)
@@ -70,92 +68,72 @@ def _cho_solve(L, B, X):
 
 @numba.njit(cache=True)
 def box_qp(H, q, lb, ub, x, free):
-    """Projected Newton for min 0.5 x'Hx + q'x s.t. lb <= x <= ub (Bertsekas 1982).
+    """Projected Newton for ``min 0.5 x'Hx + q'x`` s.t. ``lb <= x <= ub``, as Crocoddyl's BoxQP.
+
+    Each iteration fixes the clamped variables (at a bound with the gradient pushing outwards),
+    takes the Newton step on the free ones and backtracks along the projected path. The free set
+    and the inverse of its Hessian block are those of the last iteration (computed before its
+    step), which is what the gains use; this follows Crocoddyl 3.2.1's ``BoxQP::solve``,
+    including its acceptance test (scripts/reference/CROCODDYL_CONVENTIONS.md, section 6).
 
     Args:
-        H: (n, n) positive definite. q: (n,). lb, ub: (n,) bounds (may be +-inf).
-        x: (n,) warm start, overwritten with the solution.
-        free: (n,) booleans, overwritten: True where the solution is not clamped.
+        H: Hessian (n, n), positive definite on every free block.
+        q: Linear term (n,).
+        lb: Lower bounds (n,), may be -inf.
+        ub: Upper bounds (n,), may be +inf.
+        x: Warm start (n,), overwritten with the solution.
+        free: (n,) booleans, overwritten: True for the free variables.
 
     Returns:
-        The inverse of the free block of H (n, n) with zeros on clamped rows and columns, or an
-        all-NaN matrix if the free block is not positive definite.
+        The inverse of the free block of H, embedded in an (n, n) matrix with zeros on clamped
+        rows and columns, or an all-NaN matrix if a free block is not positive definite.
     """
     n = q.shape[0]
     for i in range(n):
         x[i] = min(max(x[i], lb[i]), ub[i])
-    g = np.empty(n)
+    inv = np.zeros((n, n))
     dx = np.zeros(n)
     xn = np.empty(n)
     for _ in range(BOX_QP_MAX_ITER):
-        g[:] = q + H @ x
-        nf = 0
-        gnorm = 0.0
+        g = q + H @ x
         for i in range(n):
-            clamped = (x[i] <= lb[i] and g[i] > 0.0) or (x[i] >= ub[i] and g[i] < 0.0)
-            free[i] = not clamped
-            if free[i]:
-                nf += 1
-                gnorm += g[i] * g[i]
-        if nf == 0 or np.sqrt(gnorm) <= BOX_QP_TOL:
-            break
+            free[i] = not ((x[i] == lb[i] and g[i] > 0.0) or (x[i] == ub[i] and g[i] < 0.0))
         idx = np.flatnonzero(free)
+        nf = idx.shape[0]
         Hff = np.empty((nf, nf))
+        qf = np.empty((nf, 1))
         for a in range(nf):
+            qf[a, 0] = g[idx[a]]
             for b in range(nf):
                 Hff[a, b] = H[idx[a], idx[b]]
-            Hff[a, a] += BOX_QP_REG
         L = np.empty((nf, nf))
         if not _cholesky(Hff, L):
             return np.full((n, n), np.nan)
-        gf = np.empty((nf, 1))
+        Hff_inv = np.empty((nf, nf))
+        _cho_solve(L, np.eye(nf), Hff_inv)
+        inv[:, :] = 0.0
         for a in range(nf):
-            gf[a, 0] = g[idx[a]]
-        step = np.empty((nf, 1))
-        _cho_solve(L, gf, step)
+            for b in range(nf):
+                inv[idx[a], idx[b]] = Hff_inv[a, b]
+        step = Hff_inv @ qf
         dx[:] = 0.0
+        gnorm = 0.0
         for a in range(nf):
             dx[idx[a]] = -step[a, 0]
-        f0 = 0.5 * x @ (H @ x) + q @ x
+            g[idx[a]] = -qf[a, 0]  # Crocoddyl's sign on the free gradient
+            gnorm = max(gnorm, abs(qf[a, 0]))
+        f_old = 0.5 * x @ (H @ x) + q @ x
         alpha = 1.0
-        accepted = False
         for _ls in range(10):
             for i in range(n):
                 xn[i] = min(max(x[i] + alpha * dx[i], lb[i]), ub[i])
-            fn = 0.5 * xn @ (H @ xn) + q @ xn
-            if f0 - fn >= -BOX_QP_ARMIJO * (g @ (xn - x)) and fn <= f0:
-                accepted = True
+            f_new = 0.5 * xn @ (H @ xn) + q @ xn
+            if f_old - f_new > BOX_QP_ACCEPT * (g @ (x - xn)):
+                x[:] = xn
                 break
             alpha *= 0.5
-        if not accepted:
+        if gnorm <= BOX_QP_TOL:
             break
-        moved = 0.0
-        for i in range(n):
-            moved = max(moved, abs(xn[i] - x[i]))
-            x[i] = xn[i]
-        if moved <= 1e-14:
-            break
-    # Active set and free-block inverse at the solution.
-    g[:] = q + H @ x
-    for i in range(n):
-        free[i] = not ((x[i] <= lb[i] and g[i] > 0.0) or (x[i] >= ub[i] and g[i] < 0.0))
-    idx = np.flatnonzero(free)
-    nf = idx.shape[0]
-    inv = np.zeros((n, n))
-    if nf > 0:
-        Hff = np.empty((nf, nf))
-        for a in range(nf):
-            for b in range(nf):
-                Hff[a, b] = H[idx[a], idx[b]]
-            Hff[a, a] += BOX_QP_REG
-        L = np.empty((nf, nf))
-        if not _cholesky(Hff, L):
-            return np.full((n, n), np.nan)
-        Xi = np.empty((nf, nf))
-        _cho_solve(L, np.eye(nf), Xi)
-        for a in range(nf):
-            for b in range(nf):
-                inv[idx[a], idx[b]] = Xi[a, b]
     return inv
 
 
@@ -169,8 +147,9 @@ def backward_pass(
     Args:
         fx, fu: (T, ndx, ndx), (T, ndx, nu). lx, lu, lxx, lux, luu: cost derivatives.
         fs: (T + 1, ndx) gaps. reg: regularisation added to Quu and Vxx.
-        feasible: skip the gap terms. bounded: solve box QPs with ``du_lb <= -k <= du_ub``
-        (both (T, nu), the bounds minus the current controls).
+        feasible: skip the gap terms. bounded: on a feasible trajectory, solve box QPs with
+        ``du_lb <= -k <= du_ub`` (both (T, nu), the bounds minus the current controls); while
+        gaps remain the gains are unconstrained, as in Crocoddyl's BoxFDDP.
         K, k, Vx, Vxx, Qu, Quuk: outputs, (T, nu, ndx), (T, nu), (T + 1, ndx), (T + 1, ndx, ndx),
         (T, nu), (T, nu); Qu is zeroed on clamped controls, Quuk = Quu k.
 
@@ -200,9 +179,9 @@ def backward_pass(
             Quu[i, i] += reg
         Qx = lx[t] + A.T @ Vx[t + 1]
         Qu[t] = lu[t] + B.T @ Vx[t + 1]
-        if bounded:
+        if bounded and feasible:
             for i in range(nu):
-                xqp[i] = -k[t, i]  # warm start from the previous iteration's step
+                xqp[i] = k[t, i]  # Crocoddyl's warm start: the previous k as is
             inv = box_qp(Quu, Qu[t], du_lb[t], du_ub[t], xqp, free)
             if np.isnan(inv[0, 0]):
                 return t

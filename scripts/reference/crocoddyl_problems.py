@@ -25,18 +25,24 @@ from __future__ import annotations
 import math
 import time
 
-import numpy as np
-
 import crocoddyl
 import example_robot_data
+import numpy as np
 import pinocchio
 
 DT = 0.01
 T_DEFAULT = 100
 MAXITER = 200
-# The initial guess xs=[x0]*(T+1), us=[g(q0)]*T is a rollout of us (up to
-# ~1e-17 rounding), so it is handed to crocoddyl as feasible.
+# ``is_feasible`` argument of solver.solve().  The initial guess is a rollout
+# of us_init (max |rollout - [x0]*(T+1)| ~ 1e-14), so it is declared feasible.
+# (crocoddyl's default is False; with False, DDP accepts its first step without
+# the Armijo test and BoxFDDP uses unconstrained gains until a full step is
+# accepted; with the bounds below that path ends BoxFDDP at non-KKT points,
+# e.g. panda: projected gradient 4e-4.  See CROCODDYL_CONVENTIONS.md.)
 IS_FEASIBLE = True
+# ShootingProblem.nthreads (crocoddyl is built with OpenMP; its default is the
+# number of cores).  1 = deterministic, single-threaded reference timings.
+NTHREADS = 1
 
 # Cost weights (see module docstring).  These are the values asked for in the
 # brief; they give a well-posed problem (the arm moves ~0.2-0.3 m and all
@@ -121,15 +127,24 @@ def round_up_sig(x: float, sig: int = 3) -> float:
     if x <= 0.0:
         return 0.0
     e = math.floor(math.log10(x)) - (sig - 1)
-    return math.ceil(x / 10.0**e - 1e-9) * 10.0**e
+    mantissa = math.ceil(x / 10.0**e - 1e-9)
+    return float(f"{mantissa}e{e}")  # exact decimal, e.g. 8.01 not 8.0100..2
 
 
 class Reaching:
     """The reaching problem for one robot (everything needed to record it)."""
 
-    def __init__(self, robot: str, T: int = T_DEFAULT, dt: float = DT,
-                 weights: dict | None = None, goal_offset=None):
+    def __init__(
+        self,
+        robot: str,
+        T: int = T_DEFAULT,
+        dt: float = DT,
+        weights: dict | None = None,
+        goal_offset=None,
+        nthreads: int = NTHREADS,
+    ):
         self.robot = robot
+        self.nthreads = int(nthreads)
         self.T = int(T)
         self.dt = float(dt)
         self.weights = weights or WEIGHTS
@@ -145,7 +160,8 @@ class Reaching:
         self.goal_offset = np.asarray(off, dtype=float)
         self.goal = self.p0 + self.goal_offset
         self.gravity_torque = pinocchio.rnea(
-            model, data, self.q0, np.zeros(self.nv), np.zeros(self.nv)).copy()
+            model, data, self.q0, np.zeros(self.nv), np.zeros(self.nv)
+        ).copy()
         self._build()
 
     # -- problem -------------------------------------------------------------
@@ -153,16 +169,17 @@ class Reaching:
         w = self.weights["terminal" if terminal else "running"]
         costs = crocoddyl.CostModelSum(state, nu)
         goal = crocoddyl.CostModelResidual(
-            state, crocoddyl.ResidualModelFrameTranslation(
-                state, self.frame_id, self.goal, nu))
+            state, crocoddyl.ResidualModelFrameTranslation(state, self.frame_id, self.goal, nu)
+        )
         xreg = crocoddyl.CostModelResidual(
-            state, crocoddyl.ActivationModelQuad(state.ndx),
-            crocoddyl.ResidualModelState(state, self.x0, nu))
+            state,
+            crocoddyl.ActivationModelQuad(state.ndx),
+            crocoddyl.ResidualModelState(state, self.x0, nu),
+        )
         costs.addCost("goal", goal, w["goal"])
         costs.addCost("x_reg", xreg, w["x_reg"])
         if not terminal:
-            ureg = crocoddyl.CostModelResidual(
-                state, crocoddyl.ResidualModelControl(state, nu))
+            ureg = crocoddyl.CostModelResidual(state, crocoddyl.ResidualModelControl(state, nu))
             costs.addCost("u_reg", ureg, w["u_reg"])
         return costs
 
@@ -172,14 +189,15 @@ class Reaching:
         nu = self.actuation.nu
         self.nu = nu
         dam = crocoddyl.DifferentialActionModelFreeFwdDynamics(
-            self.state, self.actuation, self._costs(self.state, nu, False))
+            self.state, self.actuation, self._costs(self.state, nu, False)
+        )
         dam_T = crocoddyl.DifferentialActionModelFreeFwdDynamics(
-            self.state, self.actuation, self._costs(self.state, nu, True))
-        self.running = [crocoddyl.IntegratedActionModelEuler(dam, self.dt)
-                        for _ in range(self.T)]
+            self.state, self.actuation, self._costs(self.state, nu, True)
+        )
+        self.running = [crocoddyl.IntegratedActionModelEuler(dam, self.dt) for _ in range(self.T)]
         self.terminal = crocoddyl.IntegratedActionModelEuler(dam_T, 0.0)
-        self.problem = crocoddyl.ShootingProblem(
-            self.x0, self.running, self.terminal)
+        self.problem = crocoddyl.ShootingProblem(self.x0, self.running, self.terminal)
+        self.problem.nthreads = self.nthreads
         # the crocoddyl default control limits (from the URDF effortLimit);
         # ignored by DDP/FDDP, overwritten for BoxFDDP by set_box().
         self.default_u_lb = np.array(self.running[0].u_lb)
@@ -199,8 +217,11 @@ class Reaching:
         xs = [self.x0.copy() for _ in range(self.T + 1)]
         return xs, [np.array(u) for u in us]
 
-    def make_solver(self, kind: str):
-        return getattr(crocoddyl, SOLVER_CLASSES[kind])(self.problem)
+    def make_solver(self, kind: str, th_stop: float | None = None):
+        solver = getattr(crocoddyl, SOLVER_CLASSES[kind])(self.problem)
+        if th_stop is not None:
+            solver.th_stop = th_stop
+        return solver
 
     def frame_position(self, x):
         data = self.model.createData()
@@ -210,10 +231,13 @@ class Reaching:
     def box_from_solution(self, us):
         """Symmetric bounds active on the unconstrained solution ``us``."""
         umax = np.max(np.abs(np.asarray(us)), axis=0)
-        b = np.maximum.reduce([
-            BOX_FRACTION * umax,
-            BOX_GRAVITY_MARGIN * np.abs(self.gravity_torque),
-            np.full(self.nu, BOX_FLOOR)])
+        b = np.maximum.reduce(
+            [
+                BOX_FRACTION * umax,
+                BOX_GRAVITY_MARGIN * np.abs(self.gravity_torque),
+                np.full(self.nu, BOX_FLOOR),
+            ]
+        )
         b = np.array([round_up_sig(v) for v in b])
         return -b, b
 
@@ -228,25 +252,33 @@ class IterationLog(crocoddyl.CallbackAbstract):
 
     def __call__(self, solver):
         d = np.array(solver.d).ravel()
-        self.rows.append({
-            "iter": solver.iter,
-            "cost": solver.cost,
-            "stop": solver.stop,
-            "step": solver.stepLength,
-            "preg": solver.preg,
-            "d1": float(d[0]),
-            "d2": float(d[1]),
-            "dV": solver.dV,
-            "dVexp": solver.dVexp,
-            "ffeas": solver.ffeas,
-            "is_feasible": bool(solver.isFeasible),
-        })
+        self.rows.append(
+            {
+                "iter": solver.iter,
+                "cost": solver.cost,
+                "stop": solver.stop,
+                "step": solver.stepLength,
+                "preg": solver.preg,
+                "d1": float(d[0]),
+                "d2": float(d[1]),
+                "dV": solver.dV,
+                "dVexp": solver.dVexp,
+                "ffeas": solver.ffeas,
+                "is_feasible": bool(solver.isFeasible),
+            }
+        )
 
 
-def solve_once(reaching: Reaching, kind: str, maxiter: int = MAXITER,
-               is_feasible: bool = IS_FEASIBLE, log: bool = True):
+def solve_once(
+    reaching: Reaching,
+    kind: str,
+    maxiter: int = MAXITER,
+    is_feasible: bool = IS_FEASIBLE,
+    log: bool = True,
+    th_stop: float | None = None,
+):
     """Solve from the standard initial guess; return (solver, converged, log)."""
-    solver = reaching.make_solver(kind)
+    solver = reaching.make_solver(kind, th_stop)
     cb = IterationLog() if log else None
     if cb is not None:
         solver.setCallbacks([cb])
@@ -255,18 +287,28 @@ def solve_once(reaching: Reaching, kind: str, maxiter: int = MAXITER,
     return solver, converged, cb
 
 
-def time_solves(reaching: Reaching, kind: str, repeats: int,
-                maxiter: int = MAXITER, is_feasible: bool = IS_FEASIBLE):
+def time_solves(
+    reaching: Reaching,
+    kind: str,
+    repeats: int,
+    maxiter: int = MAXITER,
+    is_feasible: bool = IS_FEASIBLE,
+    th_stop: float | None = None,
+    warmup: int = 1,
+):
     """Repeat the same solve (fresh solver each time, no callbacks).
 
-    Only ``solver.solve`` is timed (time.perf_counter).  Returns a dict with
-    the list of wall times, the iteration count (number of iterations, i.e.
-    solver.iter + 1 on convergence), the cost, and the medians.
+    ``warmup`` untimed solves first, then ``repeats`` timed ones.  Only the
+    ``solver.solve`` call is timed (time.perf_counter); building the solver
+    (memory allocation) is not.  Returns a dict with the list of wall times,
+    the iteration count (see n_iterations), the cost, and the medians.
     """
     xs, us = reaching.initial_guess()
+    for _ in range(warmup):
+        reaching.make_solver(kind, th_stop).solve(xs, us, maxiter, is_feasible)
     times, iters, costs, conv = [], [], [], []
     for _ in range(repeats):
-        solver = reaching.make_solver(kind)
+        solver = reaching.make_solver(kind, th_stop)
         t0 = time.perf_counter()
         ok = solver.solve(xs, us, maxiter, is_feasible)
         t1 = time.perf_counter()
@@ -283,9 +325,55 @@ def time_solves(reaching: Reaching, kind: str, repeats: int,
         "cost": costs[0],
         "converged": conv[0],
         "time_to_convergence_median": med,
-        "time_per_iteration_median": float(np.median(
-            [t / max(i, 1) for t, i in zip(times, iters)])),
+        "time_per_iteration_median": float(
+            np.median([t / max(i, 1) for t, i in zip(times, iters)])
+        ),
     }
+
+
+def reduced_gradient(reaching: Reaching, xs, us) -> np.ndarray:
+    """Exact gradient dJ/du_t (T, nu) of the total cost along the rollout,
+    by the adjoint recursion on crocoddyl's derivatives (Lx, Lu, Fx, Fu are
+    exact; only the Hessians are Gauss-Newton).  Assumes xs is the rollout
+    of us (gaps ~ 0)."""
+    P = reaching.problem
+    xs, us = list(xs), list(us)
+    P.calc(xs, us)
+    P.calcDiff(xs, us)
+    lam = np.array(P.terminalData.Lx)
+    g = np.zeros((reaching.T, reaching.nu))
+    for t in reversed(range(reaching.T)):
+        d = P.runningDatas[t]
+        g[t] = np.array(d.Lu) + np.array(d.Fu).T @ lam
+        lam = np.array(d.Lx) + np.array(d.Fx).T @ lam
+    return g
+
+
+def kkt_violation(g, us, u_lb=None, u_ub=None, tol=1e-9) -> float:
+    """max |g| on free controls, max(g, 0) at an upper bound, max(-g, 0) at a
+    lower bound (first-order optimality of the box-constrained problem)."""
+    g = np.asarray(g)
+    us = np.asarray(us)
+    if u_lb is None:
+        return float(np.abs(g).max())
+    at_lb = np.isclose(us, u_lb[None, :], rtol=0, atol=tol)
+    at_ub = np.isclose(us, u_ub[None, :], rtol=0, atol=tol)
+    free = ~(at_lb | at_ub)
+    return float(
+        max(
+            np.abs(g[free]).max(initial=0.0),
+            np.maximum(g[at_ub], 0.0).max(initial=0.0),
+            np.maximum(-g[at_lb], 0.0).max(initial=0.0),
+        )
+    )
+
+
+def reference_box(robot: str, nthreads: int = NTHREADS):
+    """Box bounds used for SolverBoxFDDP: from the unconstrained FDDP optimum
+    of the T=100 reference problem (independent of the horizon used later)."""
+    ref = Reaching(robot, T=T_DEFAULT, nthreads=nthreads)
+    solver, _, _ = solve_once(ref, "fddp", log=False)
+    return ref.box_from_solution(solver.us)
 
 
 def n_iterations(solver, converged: bool, maxiter: int) -> int:
