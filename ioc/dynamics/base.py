@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
+import numba
 import numpy as np
 
 from ioc.errors import ShapeError
@@ -52,6 +53,20 @@ class Dynamics(Protocol):
 
     def rollout(self, x0: Array, us: Array) -> Array:
         """Returns the states (T + 1, nx) reached from ``x0`` under the controls ``us``."""
+        ...
+
+    def rollout_policy(
+        self,
+        x0: Array,
+        xs_ref: Array,
+        us_ref: Array,
+        K: Array,
+        k: Array,
+        alpha: float = 1.0,
+        *,
+        u_bounds: tuple[Array, Array] | None = None,
+    ) -> tuple[Array, Array]:
+        """Simulates ``u_t = us_ref[t] - alpha k[t] - K[t] (x_t (-) xs_ref[t])`` from ``x0``."""
         ...
 
 
@@ -121,6 +136,49 @@ class DynamicsBase:
             xs[t + 1] = self._step(xs[t], u)
         return xs
 
+    def rollout_policy(
+        self,
+        x0: Array,
+        xs_ref: Array,
+        us_ref: Array,
+        K: Array,
+        k: Array,
+        alpha: float = 1.0,
+        *,
+        u_bounds: tuple[Array, Array] | None = None,
+    ) -> tuple[Array, Array]:
+        """Simulates a time-varying affine feedback policy (the solvers' forward pass).
+
+        ``u_t = us_ref[t] - alpha k[t] - K[t] (x_t (-) xs_ref[t])``, clamped to ``u_bounds``.
+        Inputs are trusted (no validation): this is the solvers' inner loop.
+
+        Args:
+            x0: Initial state (nx,).
+            xs_ref: Reference states (T + 1, nx).
+            us_ref: Reference controls (T, nu).
+            K: Feedback gains (T, nu, ndx).
+            k: Feedforward terms (T, nu).
+            alpha: Step length scaling ``k``.
+            u_bounds: Optional ``(lower, upper)`` control bounds, each (nu,).
+
+        Returns:
+            States (T + 1, nx) and controls (T, nu); non-finite values propagate, never raise.
+        """
+        T = us_ref.shape[0]
+        xs = np.empty((T + 1, self.space.nx))
+        us = np.empty((T, self.nu))
+        bounded = u_bounds is not None
+        lb, ub = u_bounds if bounded else (us_ref[0], us_ref[0])
+        x = xs[0] = x0
+        difference, step = self.space.difference, self._step
+        with np.errstate(all="ignore"):
+            for t in range(T):
+                u = us[t] = feedback_control(
+                    us_ref[t], k[t], K[t], difference(xs_ref[t], x), alpha, bounded, lb, ub
+                )
+                x = xs[t + 1] = step(x, u)
+        return xs, us
+
     def _linearize(self, xs: Array, us: Array) -> tuple[Array, Array]:
         T, ndx = us.shape[0], self.space.ndx
         fx, fu = np.empty((T, ndx, ndx)), np.empty((T, ndx, self.nu))
@@ -143,3 +201,18 @@ class DynamicsBase:
             xs, (rows, self.space.nx), "xs", f"(horizon + 1, nx) or (horizon, nx), T={T}"
         )
         return xs, us
+
+
+@numba.njit(cache=True)
+def feedback_control(u_ref, k, K, dx, alpha, bounded, lb, ub):
+    """The control ``u_ref - alpha k - K dx``, clamped to ``[lb, ub]`` when ``bounded``."""
+    nu, ndx = K.shape
+    u = np.empty(nu)
+    for i in range(nu):
+        s = u_ref[i] - alpha * k[i]
+        for j in range(ndx):
+            s -= K[i, j] * dx[j]
+        if bounded:
+            s = min(max(s, lb[i]), ub[i])
+        u[i] = s
+    return u

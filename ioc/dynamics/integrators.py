@@ -25,6 +25,7 @@ from __future__ import annotations
 
 from typing import Protocol
 
+import numba
 import numpy as np
 
 from ioc.dynamics.base import DynamicsBase
@@ -127,9 +128,12 @@ class SemiImplicitEuler:
 
     def step(self, system: SecondOrderDynamics, x: Array, u: Array) -> Array:
         """Returns the next state."""
-        dt, v = system.dt, x[system.nq :]
-        dv = dt * system.acceleration(x, u)
-        return system.space.integrate(x, np.concatenate((dt * (v + dv), dv)))
+        dt, nq = system.dt, system.nq
+        a = system.acceleration(x, u)
+        if system.euclidean:  # the rollout hot path: one compiled update, no integrate call
+            return _symplectic_euclidean(x, a, dt, nq)
+        v_next = x[nq:] + dt * a
+        return system.space.integrate(x, np.concatenate((dt * v_next, dt * a)))
 
     def linearize(self, system: SecondOrderDynamics, xs: Array, us: Array) -> tuple[Array, Array]:
         """Returns ``fx`` (N, ndx, ndx) and ``fu`` (N, ndx, nu)."""
@@ -153,6 +157,17 @@ class SemiImplicitEuler:
 
     def __repr__(self) -> str:
         return "SemiImplicitEuler()"
+
+
+@numba.njit(cache=True)
+def _symplectic_euclidean(x, a, dt, nq):
+    """``(q + dt v', v')`` with ``v' = v + dt a``, for a vector-space configuration."""
+    out = np.empty_like(x)
+    for i in range(x.shape[0] - nq):
+        v_next = x[nq + i] + dt * a[i]
+        out[nq + i] = v_next
+        out[i] = x[i] + dt * v_next
+    return out
 
 
 class ExplicitEuler:

@@ -14,11 +14,17 @@ from __future__ import annotations
 
 from typing import Any
 
+import numba
 import numpy as np
 import pinocchio as pin
 
 from ioc.dynamics.actuation import LinearActuation
-from ioc.dynamics.integrators import Integrator, SecondOrderDynamics, SemiImplicitEuler
+from ioc.dynamics.integrators import (
+    ExplicitEuler,
+    Integrator,
+    SecondOrderDynamics,
+    SemiImplicitEuler,
+)
 from ioc.errors import ShapeError
 from ioc.types import Array
 
@@ -155,8 +161,10 @@ class MultibodyDynamics(SecondOrderDynamics):
         self._data = model.createData()
         self._B = actuation.matrix
         self._damping = actuation.damping if actuation.damped else None
-        self._fully_actuated = actuation.nu == model.nv and np.array_equal(
-            actuation.matrix, np.eye(model.nv)
+        self._fully_actuated = (
+            actuation.nu == model.nv
+            and np.array_equal(actuation.matrix, np.eye(model.nv))
+            and not actuation.damped
         )
 
     @classmethod
@@ -186,7 +194,7 @@ class MultibodyDynamics(SecondOrderDynamics):
 
     def torque(self, x: Array, u: Array) -> Array:
         """Generalized forces ``tau = B u - damping * v``, shape (nv,)."""
-        tau = u if self._fully_actuated else self._B @ u
+        tau = u.copy() if self._fully_actuated else self._B @ u
         if self._damping is not None:
             tau = tau - self._damping * x[self.nq :]
         return tau
@@ -194,7 +202,8 @@ class MultibodyDynamics(SecondOrderDynamics):
     def acceleration(self, x: Array, u: Array) -> Array:
         """Returns ``ABA(q, v, tau(x, u))``, shape (nv,), without validation."""
         nq = self.nq
-        return pin.aba(self.model, self._data, x[:nq], x[nq:], self.torque(x, u)).copy()
+        tau = u if self._fully_actuated else self.torque(x, u)
+        return pin.aba(self.model, self._data, x[:nq], x[nq:], tau).copy()
 
     def acceleration_derivatives(
         self, xs: Array, us: Array, *, with_acceleration: bool = True
@@ -227,6 +236,45 @@ class MultibodyDynamics(SecondOrderDynamics):
         da_du = Minv if self._fully_actuated else Minv @ self._B
         return a, da_dx, da_du
 
+    def rollout_policy(
+        self,
+        x0: Array,
+        xs_ref: Array,
+        us_ref: Array,
+        K: Array,
+        k: Array,
+        alpha: float = 1.0,
+        *,
+        u_bounds: tuple[Array, Array] | None = None,
+    ) -> tuple[Array, Array]:
+        """Closed-loop rollout of an affine feedback policy; see ``DynamicsBase.rollout_policy``.
+
+        For vector-space configurations with an Euler integrator, each knot is one compiled
+        kernel (policy, torque, Euler update) and one ``pinocchio.aba`` call.
+        """
+        euler = type(self.integrator) in (SemiImplicitEuler, ExplicitEuler)
+        if not (self.euclidean and euler):
+            return super().rollout_policy(x0, xs_ref, us_ref, K, k, alpha, u_bounds=u_bounds)
+        model, data, nq = self.model, self._data, self.nq
+        T = us_ref.shape[0]
+        xs = np.empty((T + 1, self.space.nx))
+        us = np.empty((T, self.nu))
+        xs[0] = x0
+        tau = np.zeros(self.nv)
+        a = np.zeros(self.nv)
+        bounded = u_bounds is not None
+        lb, ub = u_bounds if bounded else (us_ref[0], us_ref[0])
+        damping = self.actuation.damping
+        semi_implicit = type(self.integrator) is SemiImplicitEuler
+        args = (xs, us, tau, xs_ref, us_ref, K, k, float(alpha), bounded, lb, ub, self.dt, nq)
+        aba = pin.aba
+        with np.errstate(all="ignore"):
+            for t in range(T):
+                _policy_knot(t, a, *args, self._B, damping, semi_implicit)
+                a = aba(model, data, xs[t, :nq], xs[t, nq:], tau)
+            _policy_knot(T, a, *args, self._B, damping, semi_implicit)
+        return xs, us
+
     def integrate_many(self, xs: Array, dxs: Array) -> Array:
         """Returns ``xs[i] (+) dxs[i]`` for N knots, shape (N, nx)."""
         nq, nv = self.nq, self.nv
@@ -254,3 +302,38 @@ class MultibodyDynamics(SecondOrderDynamics):
             f"MultibodyDynamics(nq={self.nq}, nv={self.nv}, nu={self.nu}, dt={self.dt}, "
             f"integrator={self.integrator!r})"
         )
+
+
+@numba.njit(cache=True)
+def _policy_knot(
+    t, a, xs, us, tau, xs_ref, us_ref, K, k, alpha, bounded, lb, ub, dt, nq, B, damping,
+    semi_implicit,
+):  # fmt: skip
+    """One knot of ``rollout_policy`` for vector-space configurations, in place.
+
+    Completes ``xs[t]`` from ``xs[t-1]`` and the acceleration ``a`` (t > 0), then (t < T) writes
+    ``us[t] = us_ref[t] - alpha k[t] - K[t] (xs[t] - xs_ref[t])`` (clamped) and
+    ``tau = B us[t] - damping * v_t``.
+    """
+    nv = xs.shape[1] - nq
+    if t > 0:
+        for i in range(nv):
+            v = xs[t - 1, nq + i]
+            v_next = v + dt * a[i]
+            xs[t, nq + i] = v_next
+            xs[t, i] = xs[t - 1, i] + dt * (v_next if semi_implicit else v)
+    if t == us.shape[0]:
+        return
+    nu, ndx = K.shape[1], K.shape[2]
+    for i in range(nu):
+        s = us_ref[t, i] - alpha * k[t, i]
+        for j in range(ndx):
+            s -= K[t, i, j] * (xs[t, j] - xs_ref[t, j])
+        if bounded:
+            s = min(max(s, lb[i]), ub[i])
+        us[t, i] = s
+    for i in range(nv):
+        s = -damping[i] * xs[t, nq + i]
+        for j in range(nu):
+            s += B[i, j] * us[t, j]
+        tau[i] = s

@@ -32,6 +32,7 @@ import numpy as np
 from ioc.solvers.callbacks import PrintIterations
 from ioc.solvers.problem import Problem
 from ioc.solvers.results import IterationInfo, SolveResult, Status
+from ioc.dynamics.base import feedback_control
 from ioc.solvers.riccati import backward_pass
 from ioc.types import Array, Trajectory, as_matrix
 
@@ -248,31 +249,37 @@ class _Run:
 
     def _forward(self, alpha: float) -> tuple[Array, Array, float]:
         """Trial trajectory for step length alpha and its cost (NaN if it diverged)."""
-        T, step = self.T, self.dynamics.step
-        xs, us, K, k = self.xs, self.us, self.K, self.k
-        xs_try = np.empty_like(xs)
-        us_try = np.empty_like(us)
-        gap_scale = alpha - 1.0
-        close_gaps = self.solver.multiple_shooting and not self.feasible and alpha != 1.0
-        x_next = self.problem.x0
-        space = self.space
+        bounds = (self.u_lb, self.u_ub) if self.bounded else None
+        if self.solver.multiple_shooting and not self.feasible and alpha != 1.0:
+            xs_try, us_try = self._forward_closing_gaps(alpha, bounds)
+        else:
+            xs_try, us_try = self.dynamics.rollout_policy(
+                self.problem.x0, self.xs, self.us, self.K, self.k, alpha, u_bounds=bounds
+            )
+        if not np.all(np.isfinite(xs_try)):
+            return xs_try, us_try, math.nan
         with np.errstate(all="ignore"):
-            for t in range(T + 1):
-                if close_gaps:
-                    xs_try[t] = space.integrate(x_next, gap_scale * self.fs[t])
-                else:
-                    xs_try[t] = x_next
-                if t == T:
-                    break
-                u = us[t] - alpha * k[t] - K[t] @ self._difference(xs[t], xs_try[t])
-                if self.bounded:
-                    u = np.minimum(np.maximum(u, self.u_lb), self.u_ub)
-                us_try[t] = u
-                x_next = step(xs_try[t], u, check=False)
-            if not np.all(np.isfinite(xs_try)):
-                return xs_try, us_try, math.nan
             cost = float(self.cost_model.value(xs_try, us_try, check=False))
         return xs_try, us_try, cost
+
+    def _forward_closing_gaps(self, alpha: float, bounds) -> tuple[Array, Array]:
+        """FDDP's rollout keeping the fraction 1 - alpha of each gap (Mastalli et al. eq. 14)."""
+        T, step, space = self.T, self.dynamics.step, self.space
+        xs, us, K, k, fs = self.xs, self.us, self.K, self.k, self.fs
+        xs_try, us_try = np.empty_like(xs), np.empty_like(us)
+        lb, ub = bounds if bounds is not None else (us[0], us[0])
+        x_next = self.problem.x0
+        with np.errstate(all="ignore"):
+            for t in range(T + 1):
+                x_next = xs_try[t] = space.integrate(x_next, (alpha - 1.0) * fs[t])
+                if t == T:
+                    break
+                dx = self._difference(xs[t], x_next)
+                u = us_try[t] = feedback_control(
+                    us[t], k[t], K[t], dx, alpha, bounds is not None, lb, ub
+                )
+                x_next = step(x_next, u, check=False)
+        return xs_try, us_try
 
     # -- loop -----------------------------------------------------------------------------------
 
