@@ -163,29 +163,47 @@ def backward_pass(
     Vx[T] = lx[T]
     if not feasible:
         Vx[T] += Vxx[T] @ fs[T]
+    # Work arrays, reused at every knot (allocation dominates at these sizes).
     L = np.empty((nu, nu))
-    Qux_k = np.empty((nu, ndx + 1))
+    rhs = np.empty((nu, ndx + 1))
     sol = np.empty((nu, ndx + 1))
     free = np.empty(nu, dtype=np.bool_)
     xqp = np.empty(nu)
+    VA = np.empty((ndx, ndx))
+    VB = np.empty((ndx, nu))
+    Qxx = np.empty((ndx, ndx))
+    Qux = np.empty((nu, ndx))
+    Quu = np.empty((nu, nu))
+    Qx = np.empty(ndx)
     for t in range(T - 1, -1, -1):
-        A, B = fx[t], fu[t]
-        VA = Vxx[t + 1] @ A
-        VB = Vxx[t + 1] @ B
-        Qxx = lxx[t] + A.T @ VA
-        Qux = lux[t] + B.T @ VA
-        Quu = luu[t] + B.T @ VB
+        A, B, V, v = fx[t], fu[t], Vxx[t + 1], Vx[t + 1]
+        np.dot(V, A, VA)
+        np.dot(V, B, VB)
+        np.dot(A.T, VA, Qxx)
+        Qxx += lxx[t]
+        np.dot(B.T, VA, Qux)
+        Qux += lux[t]
+        np.dot(B.T, VB, Quu)
+        Quu += luu[t]
         for i in range(nu):
             Quu[i, i] += reg
-        Qx = lx[t] + A.T @ Vx[t + 1]
-        Qu[t] = lu[t] + B.T @ Vx[t + 1]
+        for i in range(ndx):
+            s = lx[t, i]
+            for p in range(ndx):
+                s += A[p, i] * v[p]
+            Qx[i] = s
+        for i in range(nu):
+            s = lu[t, i]
+            for p in range(ndx):
+                s += B[p, i] * v[p]
+            Qu[t, i] = s
         if bounded and feasible:
             for i in range(nu):
                 xqp[i] = k[t, i]  # Crocoddyl's warm start: the previous k as is
             inv = box_qp(Quu, Qu[t], du_lb[t], du_ub[t], xqp, free)
             if np.isnan(inv[0, 0]):
                 return t
-            K[t] = inv @ Qux
+            np.dot(inv, Qux, K[t])
             for i in range(nu):
                 k[t, i] = -xqp[i]
                 if not free[i]:
@@ -193,17 +211,34 @@ def backward_pass(
         else:
             if not _cholesky(Quu, L):
                 return t
-            Qux_k[:, :ndx] = Qux
-            Qux_k[:, ndx] = Qu[t]
-            _cho_solve(L, Qux_k, sol)
+            rhs[:, :ndx] = Qux
+            rhs[:, ndx] = Qu[t]
+            _cho_solve(L, rhs, sol)
             K[t] = sol[:, :ndx]
             k[t] = sol[:, ndx]
-        Quuk[t] = Quu @ k[t]
-        Vx[t] = Qx - K[t].T @ Qu[t]
-        V = Qxx - Qux.T @ K[t]
-        Vxx[t] = 0.5 * (V + V.T)
+        for i in range(nu):
+            s = 0.0
+            for j in range(nu):
+                s += Quu[i, j] * k[t, j]
+            Quuk[t, i] = s
+        # Vx = Qx - K'Qu ; Vxx = sym(Qxx - Qux'K) + reg I
         for i in range(ndx):
+            s = Qx[i]
+            for j in range(nu):
+                s -= K[t, j, i] * Qu[t, j]
+            Vx[t, i] = s
+        for i in range(ndx):
+            for j in range(i, ndx):
+                s = 0.5 * (Qxx[i, j] + Qxx[j, i])
+                for p in range(nu):
+                    s -= 0.5 * (Qux[p, i] * K[t, p, j] + Qux[p, j] * K[t, p, i])
+                Vxx[t, i, j] = s
+                Vxx[t, j, i] = s
             Vxx[t, i, i] += reg
         if not feasible:
-            Vx[t] += Vxx[t] @ fs[t]
+            for i in range(ndx):
+                s = 0.0
+                for j in range(ndx):
+                    s += Vxx[t, i, j] * fs[t, j]
+                Vx[t, i] += s
     return -1
