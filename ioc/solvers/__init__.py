@@ -1,11 +1,12 @@
 """Trajectory optimization: problems, shooting solvers and their results."""
 
 from ioc.solvers.callbacks import PrintIterations
-from ioc.solvers.ddp import FDDP, ILQR, ShootingSolver
+from ioc.solvers.ddp import DDP, FDDP, ILQR, ShootingSolver
 from ioc.solvers.problem import Problem
 from ioc.solvers.results import IterationInfo, SolveResult, Status
 
 __all__ = [
+    "DDP",
     "FDDP",
     "ILQR",
     "IterationInfo",

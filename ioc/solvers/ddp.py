@@ -66,6 +66,7 @@ class ShootingSolver:
     """
 
     multiple_shooting = False
+    second_order = False
 
     def __init__(
         self,
@@ -139,6 +140,56 @@ class ILQR(ShootingSolver):
     """
 
 
+class DDP(ShootingSolver):
+    """Differential dynamic programming with the dynamics' second-order terms, single shooting.
+
+    The Q-function Hessians gain ``sum_i Vx'_i d^2 f_i`` (Mayne 1966; Tassa et al. 2012): on a
+    linear model DDP equals :class:`ILQR`; near an optimum of a nonlinear one it converges
+    quadratically where iLQR converges linearly. The second derivatives are central differences
+    of the analytic first derivatives (``2 (ndx + nu)`` extra linearizations of the horizon per
+    iteration). On manifolds the tensor is taken in the tangent coordinates at each knot without
+    transport terms: exact on vector spaces, an approximation elsewhere.
+
+    Args:
+        fd_step: Step of the central differences of ``fx`` and ``fu``; the other options are
+            those of :class:`ShootingSolver`.
+    """
+
+    second_order = True
+
+    def __init__(self, *, fd_step: float = 1e-5, **options) -> None:
+        super().__init__(**options)
+        self.fd_step = float(fd_step)
+
+    def _second_derivatives(self, dynamics, xs: Array, us: Array) -> tuple[Array, Array, Array]:
+        """Returns fxx (T, ndx, ndx, ndx), fux (T, ndx, nu, ndx) and fuu (T, ndx, nu, nu)."""
+        space, h = dynamics.space, self.fd_step
+        T, ndx, nu = us.shape[0], space.ndx, us.shape[1]
+        fxx = np.empty((T, ndx, ndx, ndx))
+        fux = np.empty((T, ndx, nu, ndx))
+        fuu = np.empty((T, ndx, nu, nu))
+        e = np.zeros(ndx)
+        for b in range(ndx):
+            e[b] = h
+            plus = np.array([space.integrate(x, e) for x in xs])
+            minus = np.array([space.integrate(x, -e) for x in xs])
+            e[b] = 0.0
+            dp = dynamics.linearize(plus, us, check=False)
+            dm = dynamics.linearize(minus, us, check=False)
+            fxx[..., b] = (dp.fx - dm.fx) / (2 * h)
+            fux[..., b] = (dp.fu - dm.fu) / (2 * h)
+        for d in range(nu):
+            du = np.zeros(nu)
+            du[d] = h
+            dp = dynamics.linearize(xs, us + du, check=False)
+            dm = dynamics.linearize(xs, us - du, check=False)
+            fuu[..., d] = (dp.fu - dm.fu) / (2 * h)
+        # Symmetrize in the two arguments, which halves the differencing noise.
+        fxx = 0.5 * (fxx + fxx.transpose(0, 1, 3, 2))
+        fuu = 0.5 * (fuu + fuu.transpose(0, 1, 3, 2))
+        return fxx, fux, fuu
+
+
 class FDDP(ShootingSolver):
     """Feasibility-driven DDP (multiple shooting); Crocoddyl's ``SolverFDDP``.
 
@@ -197,6 +248,8 @@ class _Run:
         self.Quuk = np.zeros((T, nu))
         self.fs = np.zeros((T + 1, ndx))
         self.history: list[IterationInfo] = []
+        self.second_order = solver.second_order
+        self.fxx = self.fux = self.fuu = np.zeros((1, 1, 1, 1))
 
     # -- pieces ---------------------------------------------------------------------------------
 
@@ -213,6 +266,10 @@ class _Run:
     def _linearize(self) -> None:
         d = self.dynamics.linearize(self.xs, self.us, check=False)
         self.fx, self.fu = d.fx, d.fu
+        if self.second_order:
+            self.fxx, self.fux, self.fuu = self.solver._second_derivatives(
+                self.dynamics, self.xs[: self.T], self.us
+            )
         self.cd = self.cost_model.derivatives(self.xs, self.us, check=False)
         if not self.feasible:
             self._compute_gaps()
@@ -226,6 +283,7 @@ class _Run:
         failed = backward_pass(
             self.fx, self.fu, cd.lx, cd.lu, cd.lxx, cd.lux, cd.luu, self.fs, reg,
             self.feasible, self.bounded, du_lb, du_ub,
+            self.second_order, self.fxx, self.fux, self.fuu,
             self.K, self.k, self.Vx, self.Vxx, self.Qu, self.Quuk,
         )  # fmt: skip
         return failed < 0

@@ -140,7 +140,7 @@ def box_qp(H, q, lb, ub, x, free):
 @numba.njit(cache=True)
 def backward_pass(
     fx, fu, lx, lu, lxx, lux, luu, fs, reg, feasible, bounded, du_lb, du_ub,
-    K, k, Vx, Vxx, Qu, Quuk,
+    second_order, fxx, fux, fuu, K, k, Vx, Vxx, Qu, Quuk,
 ):  # fmt: skip
     """Riccati recursion with gaps, regularisation and optional control boxes, in place.
 
@@ -150,6 +150,9 @@ def backward_pass(
         feasible: skip the gap terms. bounded: on a feasible trajectory, solve box QPs with
         ``du_lb <= -k <= du_ub`` (both (T, nu), the bounds minus the current controls); while
         gaps remain the gains are unconstrained, as in Crocoddyl's BoxFDDP.
+        second_order: add the dynamics' second-order terms ``sum_i Vx'_i f_i''`` (DDP) from
+        fxx (T, ndx, ndx, ndx), fux (T, ndx, nu, ndx), fuu (T, ndx, nu, nu), indexed
+        [knot, output, first argument, second argument].
         K, k, Vx, Vxx, Qu, Quuk: outputs, (T, nu, ndx), (T, nu), (T + 1, ndx), (T + 1, ndx, ndx),
         (T, nu), (T, nu); Qu is zeroed on clamped controls, Quuk = Quu k.
 
@@ -185,6 +188,12 @@ def backward_pass(
         Qux += lux[t]
         np.dot(B.T, VB, Quu)
         Quu += luu[t]
+        if second_order:
+            for p in range(ndx):
+                c = v[p]
+                Qxx += c * fxx[t, p]
+                Qux += c * fux[t, p]
+                Quu += c * fuu[t, p]
         for i in range(nu):
             Quu[i, i] += reg
         for i in range(ndx):

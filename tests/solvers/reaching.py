@@ -66,7 +66,9 @@ class ReachingCost:
         r = P - self.goal
         dx = xs - self.x0
         return float(
-            0.5 * goal @ np.sum(r * r, 1) + 0.5 * xreg @ np.sum(dx * dx, 1) + 0.5 * ureg * np.sum(us * us)
+            0.5 * goal @ np.sum(r * r, 1)
+            + 0.5 * xreg @ np.sum(dx * dx, 1)
+            + 0.5 * ureg * np.sum(us * us)
         )
 
     def derivatives(self, xs, us, check=True):
@@ -95,6 +97,8 @@ def reaching_problem(name, bounded=False):
     robot = robots.load(name)
     assert list(robot.model.names[1:]) == meta["joint_names"], "the registry model differs"
     dynamics = MultibodyDynamics.from_robot(robot, meta["dt"])
-    cost = ReachingCost(robot.model, meta["frame"], arrays["goal"], arrays["x0"], meta["dt"], meta["weights"])
+    cost = ReachingCost(
+        robot.model, meta["frame"], arrays["goal"], arrays["x0"], meta["dt"], meta["weights"]
+    )
     bounds = (arrays["u_lb"], arrays["u_ub"]) if bounded else None
     return Problem(dynamics, cost, arrays["x0"], meta["T"], u_bounds=bounds), meta, arrays

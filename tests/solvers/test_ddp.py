@@ -3,10 +3,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ioc.solvers import FDDP, ILQR, Problem, Status
+from ioc.solvers import DDP, FDDP, ILQR, Problem, Status
 from tests.solvers.lq import random_lq, riccati_solution
 
-SOLVERS = [ILQR, FDDP]
+SOLVERS = [ILQR, DDP, FDDP]
 
 
 @pytest.mark.parametrize("Solver", SOLVERS)
@@ -96,3 +96,42 @@ def test_callback_stop_iteration(rng):
 
     result = ILQR().solve(Problem(dynamics, cost, x0, T), callback=stop)
     assert result.status is Status.STOPPED_BY_CALLBACK and result.iterations == 1
+
+
+def test_ddp_second_derivatives_are_second_order_accurate(double_pendulum, rng):
+    """f(x + d) - f(x) - fx d - 0.5 d'fxx d shrinks as |d|^3 (halving d divides it by ~8)."""
+    from ioc.dynamics import MultibodyDynamics
+
+    dynamics = MultibodyDynamics(double_pendulum.model, 0.05)
+    x, u = dynamics.space.random(rng), rng.standard_normal(2)
+    fxx, fux, fuu = DDP()._second_derivatives(dynamics, x[None], u[None])
+    d = dynamics.derivatives(x, u)
+    direction_x, direction_u = rng.standard_normal(4), rng.standard_normal(2)
+
+    def remainder(scale):
+        dx, du = scale * direction_x, scale * direction_u
+        taylor = (
+            d.fx @ dx
+            + d.fu @ du
+            + 0.5 * np.einsum("iab,a,b->i", fxx[0], dx, dx)
+            + np.einsum("icb,c,b->i", fux[0], du, dx)
+            + 0.5 * np.einsum("icd,c,d->i", fuu[0], du, du)
+        )
+        actual = dynamics.step(x + dx, u + du) - dynamics.step(x, u)
+        return np.linalg.norm(actual - taylor)
+
+    r1, r2 = remainder(0.1), remainder(0.05)
+    assert 6.0 < r1 / r2 < 10.0
+
+
+def test_ddp_reaches_a_stationary_point_on_ur5_reaching():
+    from tests.solvers.adjoint import control_gradient
+    from tests.solvers.reaching import reaching_problem
+
+    problem, meta, arrays = reaching_problem("ur5")
+    result = DDP(max_iter=100).solve(problem, us_init=arrays["us_init"])
+    assert result.success, result.message
+    assert np.abs(control_gradient(problem, result.xs, result.us)).max() < 1e-6
+    # DDP may find another local optimum than Crocoddyl's Gauss-Newton DDP, never a worse one
+    # on this problem (it lands 0.2% lower).
+    assert result.cost <= meta["results"]["ddp"]["cost"] * (1 + 1e-9)
