@@ -29,10 +29,10 @@ from collections.abc import Callable
 
 import numpy as np
 
+from ioc.dynamics.base import feedback_control
 from ioc.solvers.callbacks import PrintIterations
 from ioc.solvers.problem import Problem
 from ioc.solvers.results import IterationInfo, SolveResult, Status
-from ioc.dynamics.base import feedback_control
 from ioc.solvers.riccati import backward_pass
 from ioc.types import Array, Trajectory, as_matrix
 
@@ -289,7 +289,7 @@ class _Run:
         return failed < 0
 
     def _expected_terms(self) -> tuple[float, float]:
-        """dg and dq of Crocoddyl's updateExpectedImprovement."""
+        """Dg and dq of Crocoddyl's updateExpectedImprovement."""
         dg = float(np.einsum("ti,ti->", self.Qu, self.k))
         dq = -float(np.einsum("ti,ti->", self.k, self.Quuk))
         if not self.feasible:
@@ -437,7 +437,8 @@ class _Run:
                 )  # fmt: skip
         return self._result(
             cost, Status.MAX_ITER,
-            f"maximum number of iterations ({solver.max_iter}) reached; expected decrease {stop:.2e}",
+            f"maximum number of iterations ({solver.max_iter}) reached; "
+            f"expected decrease {stop:.2e}",
             solver.max_iter,
         )  # fmt: skip
 

@@ -145,16 +145,30 @@ def backward_pass(
     """Riccati recursion with gaps, regularisation and optional control boxes, in place.
 
     Args:
-        fx, fu: (T, ndx, ndx), (T, ndx, nu). lx, lu, lxx, lux, luu: cost derivatives.
-        fs: (T + 1, ndx) gaps. reg: regularisation added to Quu and Vxx.
-        feasible: skip the gap terms. bounded: on a feasible trajectory, solve box QPs with
-        ``du_lb <= -k <= du_ub`` (both (T, nu), the bounds minus the current controls); while
-        gaps remain the gains are unconstrained, as in Crocoddyl's BoxFDDP.
-        second_order: add the dynamics' second-order terms ``sum_i Vx'_i f_i''`` (DDP) from
-        fxx (T, ndx, ndx, ndx), fux (T, ndx, nu, ndx), fuu (T, ndx, nu, nu), indexed
-        [knot, output, first argument, second argument].
-        K, k, Vx, Vxx, Qu, Quuk: outputs, (T, nu, ndx), (T, nu), (T + 1, ndx), (T + 1, ndx, ndx),
-        (T, nu), (T, nu); Qu is zeroed on clamped controls, Quuk = Quu k.
+        fx: Dynamics Jacobians w.r.t. the state (T, ndx, ndx).
+        fu: Dynamics Jacobians w.r.t. the controls (T, ndx, nu).
+        lx: Cost gradients w.r.t. the states (T + 1, ndx).
+        lu: Cost gradients w.r.t. the controls (T, nu).
+        lxx: Cost Hessians (T + 1, ndx, ndx).
+        lux: Cost cross Hessians (T, nu, ndx).
+        luu: Cost control Hessians (T, nu, nu).
+        fs: Gaps (T + 1, ndx).
+        reg: Regularisation added to Quu and Vxx.
+        feasible: Skip the gap terms.
+        bounded: On a feasible trajectory, solve box QPs with ``du_lb <= -k <= du_ub``; while
+            gaps remain the gains are unconstrained, as in Crocoddyl's BoxFDDP.
+        du_lb: Lower control bounds minus the current controls (T, nu).
+        du_ub: Upper control bounds minus the current controls (T, nu).
+        second_order: Add the dynamics' second-order terms ``sum_i Vx'_i f_i''`` (DDP).
+        fxx: Second derivatives (T, ndx, ndx, ndx), [knot, output, first, second argument].
+        fux: Second derivatives (T, ndx, nu, ndx).
+        fuu: Second derivatives (T, ndx, nu, nu).
+        K: Output feedback gains (T, nu, ndx).
+        k: Output feedforward terms (T, nu); on input, the box QPs' warm start.
+        Vx: Output value gradients (T + 1, ndx).
+        Vxx: Output value Hessians (T + 1, ndx, ndx).
+        Qu: Output Q gradients (T, nu), zeroed on clamped controls.
+        Quuk: Output ``Quu k`` (T, nu).
 
     Returns:
         -1 on success, else the knot where Quu was not positive definite.
