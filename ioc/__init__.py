@@ -4,6 +4,22 @@ The public names are re-exported here; see DESIGN.md for how the parts fit.
 """
 
 from ioc import numdiff
+from ioc.costs import (
+    ControlEffort,
+    CostDerivatives,
+    FeatureSet,
+    FrameOrientation,
+    FramePlacement,
+    FramePosition,
+    FrameVelocity,
+    JointAcceleration,
+    JointLimits,
+    JointVelocity,
+    LinearCost,
+    Posture,
+    SphereObstacle,
+    StateRegularization,
+)
 from ioc.dynamics import (
     RK4,
     Dynamics,
@@ -17,13 +33,47 @@ from ioc.dynamics import (
     SymbolicDynamics,
 )
 from ioc.errors import IOCError, NonFiniteError, NotConvergedError, ShapeError
+from ioc.solvers import (
+    DDP,
+    FDDP,
+    ILQR,
+    IterationInfo,
+    PrintIterations,
+    Problem,
+    SolutionSensitivity,
+    SolveResult,
+    Status,
+)
 from ioc.spaces import EuclideanSpace, StateSpace
 from ioc.types import Array, Trajectory
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "DDP",
+    "FDDP",
+    "ILQR",
     "RK4",
+    "ControlEffort",
+    "CostDerivatives",
+    "FeatureSet",
+    "FrameOrientation",
+    "FramePlacement",
+    "FramePosition",
+    "FrameVelocity",
+    "IterationInfo",
+    "JointAcceleration",
+    "JointLimits",
+    "JointVelocity",
+    "LinearCost",
+    "Posture",
+    "PrintIterations",
+    "Problem",
+    "SolutionSensitivity",
+    "SolveResult",
+    "SphereObstacle",
+    "StateRegularization",
+    "Status",
     "Array",
     "Dynamics",
     "DynamicsDerivatives",

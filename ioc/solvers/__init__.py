@@ -4,6 +4,7 @@ from ioc.solvers.callbacks import PrintIterations
 from ioc.solvers.ddp import DDP, FDDP, ILQR, ShootingSolver
 from ioc.solvers.problem import Problem
 from ioc.solvers.results import IterationInfo, SolveResult, Status
+from ioc.solvers.sensitivity import SolutionSensitivity
 
 __all__ = [
     "DDP",
@@ -13,6 +14,7 @@ __all__ = [
     "PrintIterations",
     "Problem",
     "ShootingSolver",
+    "SolutionSensitivity",
     "SolveResult",
     "Status",
 ]

@@ -162,32 +162,7 @@ class DDP(ShootingSolver):
         self.fd_step = float(fd_step)
 
     def _second_derivatives(self, dynamics, xs: Array, us: Array) -> tuple[Array, Array, Array]:
-        """Returns fxx (T, ndx, ndx, ndx), fux (T, ndx, nu, ndx) and fuu (T, ndx, nu, nu)."""
-        space, h = dynamics.space, self.fd_step
-        T, ndx, nu = us.shape[0], space.ndx, us.shape[1]
-        fxx = np.empty((T, ndx, ndx, ndx))
-        fux = np.empty((T, ndx, nu, ndx))
-        fuu = np.empty((T, ndx, nu, nu))
-        e = np.zeros(ndx)
-        for b in range(ndx):
-            e[b] = h
-            plus = np.array([space.integrate(x, e) for x in xs])
-            minus = np.array([space.integrate(x, -e) for x in xs])
-            e[b] = 0.0
-            dp = dynamics.linearize(plus, us, check=False)
-            dm = dynamics.linearize(minus, us, check=False)
-            fxx[..., b] = (dp.fx - dm.fx) / (2 * h)
-            fux[..., b] = (dp.fu - dm.fu) / (2 * h)
-        for d in range(nu):
-            du = np.zeros(nu)
-            du[d] = h
-            dp = dynamics.linearize(xs, us + du, check=False)
-            dm = dynamics.linearize(xs, us - du, check=False)
-            fuu[..., d] = (dp.fu - dm.fu) / (2 * h)
-        # Symmetrize in the two arguments, which halves the differencing noise.
-        fxx = 0.5 * (fxx + fxx.transpose(0, 1, 3, 2))
-        fuu = 0.5 * (fuu + fuu.transpose(0, 1, 3, 2))
-        return fxx, fux, fuu
+        return dynamics_second_derivatives(dynamics, xs, us, step=self.fd_step)
 
 
 class FDDP(ShootingSolver):
@@ -468,3 +443,50 @@ class _Run:
             history=tuple(self.history),
             gaps=self.fs.copy(),
         )
+
+
+def dynamics_second_derivatives(
+    dynamics, xs: Array, us: Array, *, step: float = 1e-5
+) -> tuple[Array, Array, Array]:
+    """Second derivatives of the dynamics by central differences of ``linearize``.
+
+    Perturbs every knot at once along each tangent direction (the derivatives at a knot depend
+    on that knot only), so the cost is ``2 (ndx + nu)`` linearizations of the horizon.
+
+    Args:
+        dynamics: The dynamics.
+        xs: States (T, nx) (or more rows; the first T are used).
+        us: Controls (T, nu).
+        step: Difference step; 1e-5 balances truncation (h^2) and rounding (eps / h).
+
+    Returns:
+        ``fxx`` (T, ndx, ndx, ndx), ``fux`` (T, ndx, nu, ndx), ``fuu`` (T, ndx, nu, nu), indexed
+        [knot, output, first argument, second argument], symmetrized where symmetric.
+    """
+    space, h = dynamics.space, step
+    T, nu = us.shape
+    ndx = space.ndx
+    xs = xs[:T]
+    fxx = np.empty((T, ndx, ndx, ndx))
+    fux = np.empty((T, ndx, nu, ndx))
+    fuu = np.empty((T, ndx, nu, nu))
+    e = np.zeros(ndx)
+    for b in range(ndx):
+        e[b] = h
+        plus = np.array([space.integrate(x, e) for x in xs])
+        minus = np.array([space.integrate(x, -e) for x in xs])
+        e[b] = 0.0
+        dp = dynamics.linearize(plus, us, check=False)
+        dm = dynamics.linearize(minus, us, check=False)
+        fxx[..., b] = (dp.fx - dm.fx) / (2 * h)
+        fux[..., b] = (dp.fu - dm.fu) / (2 * h)
+    for d in range(nu):
+        du = np.zeros(nu)
+        du[d] = h
+        dp = dynamics.linearize(xs, us + du, check=False)
+        dm = dynamics.linearize(xs, us - du, check=False)
+        fuu[..., d] = (dp.fu - dm.fu) / (2 * h)
+    # Symmetrize in the two arguments, which halves the differencing noise.
+    fxx = 0.5 * (fxx + fxx.transpose(0, 1, 3, 2))
+    fuu = 0.5 * (fuu + fuu.transpose(0, 1, 3, 2))
+    return fxx, fux, fuu

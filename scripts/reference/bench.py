@@ -31,19 +31,28 @@ import crocoddyl_problems as cp
 
 def main(argv=None):
     ap = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--robot", required=True, choices=list(cp.ROBOTS))
     ap.add_argument("--solver", required=True, choices=list(cp.SOLVERS))
-    ap.add_argument("--T", type=int, default=cp.T_DEFAULT,
-                    help="number of running knots (default %(default)s)")
+    ap.add_argument(
+        "--T", type=int, default=cp.T_DEFAULT, help="number of running knots (default %(default)s)"
+    )
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--warmup", type=int, default=1)
     ap.add_argument("--maxiter", type=int, default=cp.MAXITER)
-    ap.add_argument("--th-stop", type=float, default=None,
-                    help="override the solver's default th_stop "
-                         "(DDP/FDDP 1e-9, BoxFDDP 5e-5)")
-    ap.add_argument("--nthreads", type=int, default=cp.NTHREADS,
-                    help="ShootingProblem.nthreads (default %(default)s)")
+    ap.add_argument(
+        "--th-stop",
+        type=float,
+        default=None,
+        help="override the solver's default th_stop (DDP/FDDP 1e-9, BoxFDDP 5e-5)",
+    )
+    ap.add_argument(
+        "--nthreads",
+        type=int,
+        default=cp.NTHREADS,
+        help="ShootingProblem.nthreads (default %(default)s)",
+    )
     args = ap.parse_args(argv)
     if args.T < 1 or args.repeats < 1:
         ap.error("--T and --repeats must be >= 1")
@@ -55,9 +64,15 @@ def main(argv=None):
         if args.solver == "boxfddp":
             u_lb, u_ub = cp.reference_box(args.robot, nthreads=args.nthreads)
             R.set_box(u_lb, u_ub)
-        res = cp.time_solves(R, args.solver, args.repeats, maxiter=args.maxiter,
-                             is_feasible=cp.IS_FEASIBLE, th_stop=args.th_stop,
-                             warmup=args.warmup)
+        res = cp.time_solves(
+            R,
+            args.solver,
+            args.repeats,
+            maxiter=args.maxiter,
+            is_feasible=cp.IS_FEASIBLE,
+            th_stop=args.th_stop,
+            warmup=args.warmup,
+        )
         th_stop = R.make_solver(args.solver, args.th_stop).th_stop
     out = {
         "robot": args.robot,
@@ -76,8 +91,7 @@ def main(argv=None):
         "nthreads": args.nthreads,
         "u_lb": None if u_lb is None else [float(v) for v in u_lb],
         "u_ub": None if u_ub is None else [float(v) for v in u_ub],
-        **{k: v for k, v in cp.versions().items()
-           if k in ("crocoddyl", "pinocchio")},
+        **{k: v for k, v in cp.versions().items() if k in ("crocoddyl", "pinocchio")},
     }
     sys.stdout.write(json.dumps(out) + "\n")
     sys.stdout.flush()

@@ -326,7 +326,7 @@ def time_solves(
         "converged": conv[0],
         "time_to_convergence_median": med,
         "time_per_iteration_median": float(
-            np.median([t / max(i, 1) for t, i in zip(times, iters)])
+            np.median([t / max(i, 1) for t, i in zip(times, iters, strict=True)])
         ),
     }
 

@@ -82,7 +82,7 @@ def run_robot(robot: str, args, cmdline: str) -> dict:
     xs_init, us_init = R.initial_guess()
     init_cost = R.problem.calc(xs_init, us_init)
     rollout = R.problem.rollout(us_init)
-    init_gap = max(float(np.abs(a - b).max()) for a, b in zip(rollout, xs_init))
+    init_gap = max(float(np.abs(a - b).max()) for a, b in zip(rollout, xs_init, strict=True))
 
     arrays: dict[str, np.ndarray] = {
         "x0": R.x0,

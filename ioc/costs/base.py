@@ -1,0 +1,618 @@
+"""Cost features over a whole horizon, feature sets and the linear cost ``w @ phi``.
+
+Notation: a horizon of ``T`` control steps has states ``xs`` (T + 1, nx) and controls ``us``
+(T, nu); derivatives are taken in the tangent space of the states (size ``ndx``, see
+:mod:`ioc.spaces`). A feature ``phi_k`` assigns a value to every knot ``t = 0..T``:
+
+- a *running* feature is ``phi_k(x_t, u_t)`` at ``t = 0..T-1`` and 0 at the final knot ``T``;
+- a *terminal* feature is ``phi_k(x_T)`` at ``t = T`` and 0 at the running knots.
+
+The linear cost of weights ``w`` (K,) is ``J(xs, us) = sum_t sum_k w_k phi_k(x_t, u_t) =
+w @ counts(xs, us)``, where ``counts`` sums every feature over the horizon, so
+``dJ / dw = counts``. Features carry no time-step factor: the weights absorb it. Crocoddyl's running
+cost is ``dt * w * 0.5 ||r||^2``, so a Crocoddyl running weight ``w`` is our weight ``w * dt`` on a
+running feature (terminal weights are the same in both).
+
+The features of :mod:`ioc.costs.basic` and :mod:`ioc.costs.multibody` are in residual form,
+``phi = 0.5 ||r||^2_W = 0.5 sum_i W_i r_i^2`` with a diagonal weight vector ``W``; their gradient
+is exact, ``(lx, lu) = J^T W r`` with ``J = dr/d(x, u)``, and their Hessian is the Gauss-Newton
+``J^T W J`` (exact when ``r`` is linear in ``(x, u)``).
+
+Evaluation is shared: one :class:`FeatureSet` call builds one :class:`EvaluationCache` for the
+trajectory, and features that need the same per-knot work (a Pinocchio kinematics pass, the forward
+dynamics) declare a :class:`Requirement`; requirements with equal keys are merged when the set is
+built, and the merged work runs once per call, lazily, at the knots some feature needs. A
+values-only call (``values``, ``counts``, ``LinearCost.value``) asks for no derivatives, so no
+Jacobian is computed.
+
+A :class:`FeatureSet` owns the evaluators of its requirements (each with its own
+``pinocchio.Data``): one instance is not thread-safe; use :meth:`FeatureSet.copy` per thread.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Hashable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+import numpy.typing as npt
+
+from ioc.costs import _kernels
+from ioc.errors import NonFiniteError, ShapeError
+from ioc.types import Array, Trajectory, as_matrix, as_vector
+
+
+@dataclass(frozen=True)
+class CostDerivatives:
+    """Derivatives of a cost (or of one feature) at every knot, in the tangent space.
+
+    Running terms fill knots ``0..T-1`` of ``lx`` and ``lxx``; terminal terms fill knot ``T``.
+    """
+
+    lx: Array
+    """Gradient with respect to the states, (T + 1, ndx)."""
+    lu: Array
+    """Gradient with respect to the controls, (T, nu)."""
+    lxx: Array
+    """Hessian w.r.t. the states (Gauss-Newton for residual features), (T + 1, ndx, ndx)."""
+    lux: Array
+    """Mixed Hessian, d^2 l / du dx, (T, nu, ndx)."""
+    luu: Array
+    """Hessian with respect to the controls, (T, nu, nu)."""
+
+    @classmethod
+    def zeros(cls, horizon: int, ndx: int, nu: int) -> CostDerivatives:
+        """Returns zero derivatives for a horizon of ``horizon`` steps."""
+        T = horizon
+        return cls(
+            lx=np.zeros((T + 1, ndx)),
+            lu=np.zeros((T, nu)),
+            lxx=np.zeros((T + 1, ndx, ndx)),
+            lux=np.zeros((T, nu, ndx)),
+            luu=np.zeros((T, nu, nu)),
+        )
+
+    def add_scaled(self, other: CostDerivatives, weight: float) -> None:
+        """Adds ``weight * other`` to these arrays in place (used while accumulating a cost)."""
+        for mine, theirs in zip(self._arrays(), other._arrays(), strict=True):
+            mine += weight * theirs
+
+    def _arrays(self) -> tuple[Array, ...]:
+        return (self.lx, self.lu, self.lxx, self.lux, self.luu)
+
+
+class Evaluator(Protocol):
+    """Per-knot work shared by several features, for one trajectory at a time."""
+
+    def evaluate(self, xs: Array, us: Array, *, derivatives: bool) -> Any:
+        """Computes the shared quantities; with ``derivatives`` also their Jacobians."""
+        ...
+
+
+class Requirement(Protocol):
+    """What a feature needs precomputed over the horizon; merged with equal-key requirements."""
+
+    key: Hashable
+    """Requirements with equal keys are merged into one evaluator."""
+
+    def merge(self, other: Requirement) -> Requirement:
+        """Returns a requirement covering both ``self`` and ``other`` (same key)."""
+        ...
+
+    def build(self) -> Evaluator:
+        """Returns an evaluator (with its own buffers and Pinocchio data, if any)."""
+        ...
+
+
+class EvaluationCache:
+    """The shared quantities of one trajectory, computed on first use and kept for the call.
+
+    Args:
+        xs: States, shape (T + 1, nx).
+        us: Controls, shape (T, nu).
+        evaluators: Evaluators by requirement key.
+        derivatives: Whether the evaluators also compute Jacobians.
+    """
+
+    __slots__ = ("derivatives", "us", "xs", "_evaluators", "_results")
+
+    def __init__(
+        self,
+        xs: Array,
+        us: Array,
+        evaluators: Mapping[Hashable, Evaluator],
+        *,
+        derivatives: bool,
+    ) -> None:
+        self.xs, self.us, self.derivatives = xs, us, derivatives
+        self._evaluators = evaluators
+        self._results: dict[Hashable, Any] = {}
+
+    @classmethod
+    def for_features(
+        cls, features: Iterable[Feature], xs: Array, us: Array, *, derivatives: bool
+    ) -> EvaluationCache:
+        """Builds a cache with fresh evaluators for ``features`` (for calls outside a set)."""
+        return cls(xs, us, _build_evaluators(features), derivatives=derivatives)
+
+    def get(self, key: Hashable) -> Any:
+        """Returns the result of the evaluator ``key``, computing it on first use."""
+        try:
+            return self._results[key]
+        except KeyError:
+            result = self._evaluators[key].evaluate(self.xs, self.us, derivatives=self.derivatives)
+            self._results[key] = result
+            return result
+
+
+@runtime_checkable
+class Feature(Protocol):
+    """A feature ``phi(x, u)`` evaluated over a whole horizon.
+
+    Implementations may also define ``requirements`` (a tuple of :class:`Requirement`), the sizes
+    ``nx``, ``ndx``, ``nu`` they assume (or None), and ``add_derivatives(xs, us, cache, weight,
+    out)`` adding ``weight`` times their derivatives to ``out`` in place; :class:`FeatureSet` uses
+    them when present.
+    """
+
+    name: str
+
+    def values(self, xs: Array, us: Array, cache: EvaluationCache | None = None) -> Array:
+        """Returns the per-knot values, shape (T + 1,)."""
+        ...
+
+    def derivatives(
+        self, xs: Array, us: Array, cache: EvaluationCache | None = None
+    ) -> CostDerivatives:
+        """Returns the derivatives at every knot."""
+        ...
+
+
+@dataclass(frozen=True)
+class Residual:
+    """A residual and its Jacobians at every knot (zero at the knots a feature does not use)."""
+
+    r: Array
+    """Residual, (T + 1, m)."""
+    rx: Array
+    """Jacobian with respect to the state in the tangent space, (T + 1, m, ndx)."""
+    ru: Array
+    """Jacobian with respect to the control, (T, m, nu)."""
+
+
+class ResidualFeature:
+    """Base of the features ``phi = 0.5 ||r||^2_W`` with a diagonal weight vector ``W``.
+
+    Subclasses set ``name``, ``terminal``, ``weights`` (m,), ``nx``, ``ndx``, ``nu`` (None when the
+    feature does not fix them), ``requirements`` and ``_x_columns`` (the tangent columns the
+    residual depends on: ``slice(0, nv)`` for configuration-only residuals) and implement
+    ``_residual``. They may override ``add_derivatives`` with a cheaper structured version.
+
+    Features trust their inputs; :class:`FeatureSet` and :class:`LinearCost` validate them.
+    """
+
+    name: str
+    terminal: bool = False
+    weights: Array
+    nx: int | None = None
+    ndx: int | None = None
+    nu: int | None = None
+    requirements: tuple[Requirement, ...] = ()
+    _x_columns: slice | None = None
+
+    def _residual(
+        self, xs: Array, us: Array, rows: slice, cache: EvaluationCache, jacobians: bool
+    ) -> tuple[Array, Array | None, Array | None]:
+        """Residual ``r`` (n, m) at the knots ``rows`` and, with ``jacobians``, its Jacobians.
+
+        Returns ``(r, rx, ru)``: ``rx`` (n, m, number of ``_x_columns``) or None when ``r`` does
+        not depend on ``x``; ``ru`` (n, m, nu) or None when it does not depend on ``u``.
+        """
+        raise NotImplementedError
+
+    def rows(self, horizon: int) -> slice:
+        """The knots this feature uses: ``0..T-1`` (running) or ``T`` (terminal)."""
+        return slice(horizon, horizon + 1) if self.terminal else slice(0, horizon)
+
+    def values(self, xs: Array, us: Array, cache: EvaluationCache | None = None) -> Array:
+        """Per-knot values ``0.5 ||r||^2_W``.
+
+        Args:
+            xs: States, shape (T + 1, nx).
+            us: Controls, shape (T, nu).
+            cache: The shared evaluation of a :class:`FeatureSet` call; a private one when None.
+
+        Returns:
+            Values, shape (T + 1,), zero at the knots the feature does not use.
+        """
+        if cache is None:
+            cache = EvaluationCache.for_features((self,), xs, us, derivatives=False)
+        T = us.shape[0]
+        rows = self.rows(T)
+        out = np.zeros(T + 1)
+        r = self._residual(xs, us, rows, cache, False)[0]
+        out[rows] = 0.5 * ((r * r) @ self.weights)
+        return out
+
+    def derivatives(
+        self, xs: Array, us: Array, cache: EvaluationCache | None = None
+    ) -> CostDerivatives:
+        """Exact gradient and Gauss-Newton Hessian at every knot; arguments as :meth:`values`."""
+        if cache is None:
+            cache = EvaluationCache.for_features((self,), xs, us, derivatives=True)
+        T = us.shape[0]
+        out = CostDerivatives.zeros(T, self._ndx(xs), us.shape[1])
+        self.add_derivatives(xs, us, cache, 1.0, out)
+        return out
+
+    def add_derivatives(
+        self, xs: Array, us: Array, cache: EvaluationCache, weight: float, out: CostDerivatives
+    ) -> None:
+        """Adds ``weight`` times the derivatives to ``out`` in place.
+
+        Gradient ``J^T (weight W) r``, Hessian ``J^T (weight W) J`` with ``J = (rx, ru)``.
+        """
+        rows = self.rows(us.shape[0])
+        r, rx, ru = self._residual(xs, us, rows, cache, True)
+        W = weight * self.weights
+        cols = self._x_columns or slice(None)
+        if ru is None:
+            if rx is not None:
+                add_gauss_newton(out.lx[rows, cols], out.lxx[rows, cols, cols], r, rx, W)
+            return
+        if rx is None:
+            add_gauss_newton(out.lu[rows], out.luu[rows], r, ru, W)
+            return
+        Wr, WJu = W * r, W[:, None] * ru
+        WJut = np.swapaxes(WJu, 1, 2)
+        out.lx[rows, cols] += np.einsum("nmi,nm->ni", rx, Wr)
+        out.lxx[rows, cols, cols] += np.swapaxes(W[:, None] * rx, 1, 2) @ rx
+        out.lu[rows] += np.einsum("nmi,nm->ni", ru, Wr)
+        out.luu[rows] += WJut @ ru
+        out.lux[rows, :, cols] += WJut @ rx
+
+    def residual(self, xs: Array, us: Array, cache: EvaluationCache | None = None) -> Residual:
+        """The residual and its dense Jacobians over the horizon (for checks and least squares).
+
+        Args:
+            xs: States, shape (T + 1, nx).
+            us: Controls, shape (T, nu).
+            cache: As in :meth:`values`.
+
+        Returns:
+            ``r`` (T + 1, m), ``rx`` (T + 1, m, ndx), ``ru`` (T, m, nu), zero at unused knots.
+        """
+        if cache is None:
+            cache = EvaluationCache.for_features((self,), xs, us, derivatives=True)
+        T, m = us.shape[0], self.weights.size
+        rows = self.rows(T)
+        r, rx, ru = self._residual(xs, us, rows, cache, True)
+        full = Residual(
+            r=np.zeros((T + 1, m)),
+            rx=np.zeros((T + 1, m, self._ndx(xs))),
+            ru=np.zeros((T, m, us.shape[1])),
+        )
+        full.r[rows] = r
+        if rx is not None:
+            full.rx[rows, :, self._x_columns or slice(None)] = rx
+        if ru is not None:
+            full.ru[rows] = ru
+        return full
+
+    def _ndx(self, xs: Array) -> int:
+        return self.ndx if self.ndx is not None else xs.shape[1]
+
+    def __repr__(self) -> str:
+        kind = "terminal" if self.terminal else "running"
+        return f"{type(self).__name__}(name={self.name!r}, {kind}, m={self.weights.size})"
+
+
+class FeatureSet:
+    """An ordered set of features evaluated together, sharing one evaluation per call.
+
+    Args:
+        features: The features; their names must be distinct.
+
+    Raises:
+        ValueError: If there are no features or two share a name.
+        ShapeError: If features disagree on ``nx``, ``ndx`` or ``nu``.
+    """
+
+    def __init__(self, features: Iterable[Feature]) -> None:
+        features = tuple(features)
+        if not features:
+            raise ValueError("features must hold at least one feature")
+        names = tuple(feature.name for feature in features)
+        duplicates = sorted({name for name in names if names.count(name) > 1})
+        if duplicates:
+            raise ValueError(
+                f"duplicate feature names {duplicates}; give each feature a distinct name="
+            )
+        self.features = features
+        self.names = names
+        self.nx, self.ndx, self.nu = (_common_size(features, size) for size in ("nx", "ndx", "nu"))
+        self._evaluators = _build_evaluators(features)
+
+    def __len__(self) -> int:
+        return len(self.features)
+
+    def copy(self) -> FeatureSet:
+        """Returns a set of the same features with its own evaluators (one per thread)."""
+        return FeatureSet(self.features)
+
+    def values(self, xs: Array, us: Array, *, check: bool = True) -> Array:
+        """Evaluates every feature at every knot.
+
+        Args:
+            xs: States, shape (T + 1, nx).
+            us: Controls, shape (T, nu).
+            check: Validate shapes and finiteness (solvers pass False after validating once).
+
+        Returns:
+            Feature values, shape (T + 1, n_features).
+
+        Raises:
+            ShapeError: If ``xs`` or ``us`` has the wrong shape.
+            NonFiniteError: If they hold NaN or infinite values.
+        """
+        if check:
+            xs, us = self.check(xs, us)
+        cache = EvaluationCache(xs, us, self._evaluators, derivatives=False)
+        phi = np.empty((us.shape[0] + 1, len(self.features)))
+        for k, feature in enumerate(self.features):
+            phi[:, k] = feature.values(xs, us, cache)
+        return phi
+
+    def counts(
+        self, trajectory: Trajectory | Array, us: Array | None = None, *, check: bool = True
+    ) -> Array:
+        """Sums every feature along a trajectory.
+
+        Args:
+            trajectory: A :class:`~ioc.types.Trajectory`, or the states (T + 1, nx) with ``us``.
+            us: Controls (T, nu) when ``trajectory`` is an array of states.
+            check: As in :meth:`values`.
+
+        Returns:
+            Feature counts, shape (n_features,).
+        """
+        xs, us = _unpack(trajectory, us)
+        return self.values(xs, us, check=check).sum(axis=0)
+
+    def derivatives(self, xs: Array, us: Array, *, check: bool = True) -> list[CostDerivatives]:
+        """Derivatives of every feature, sharing one evaluation; arguments as :meth:`values`.
+
+        Returns:
+            One :class:`CostDerivatives` per feature, in order.
+        """
+        if check:
+            xs, us = self.check(xs, us)
+        cache = EvaluationCache(xs, us, self._evaluators, derivatives=True)
+        return [feature.derivatives(xs, us, cache) for feature in self.features]
+
+    def weighted_values(self, xs: Array, us: Array, weights: Array, *, check: bool = True) -> Array:
+        """Per-knot values of ``weights @ phi``, skipping features of zero weight.
+
+        Args:
+            xs: States, shape (T + 1, nx).
+            us: Controls, shape (T, nu).
+            weights: Feature weights, shape (n_features,) (not validated).
+            check: As in :meth:`values`.
+
+        Returns:
+            The weighted sum at every knot, shape (T + 1,).
+        """
+        if check:
+            xs, us = self.check(xs, us)
+        cache = EvaluationCache(xs, us, self._evaluators, derivatives=False)
+        total = np.zeros(us.shape[0] + 1)
+        for feature, weight in zip(self.features, weights, strict=True):
+            if weight != 0.0:
+                total += weight * feature.values(xs, us, cache)
+        return total
+
+    def weighted_derivatives(
+        self, xs: Array, us: Array, weights: Array, *, check: bool = True
+    ) -> CostDerivatives:
+        """Derivatives of ``weights @ phi`` from one shared evaluation; arguments as above.
+
+        Features of zero weight are skipped.
+
+        Returns:
+            The weighted sum of the features' derivatives.
+        """
+        if check:
+            xs, us = self.check(xs, us)
+        T = us.shape[0]
+        ndx = self.ndx if self.ndx is not None else xs.shape[1]
+        out = CostDerivatives.zeros(T, ndx, us.shape[1])
+        cache = EvaluationCache(xs, us, self._evaluators, derivatives=True)
+        for feature, weight in zip(self.features, weights, strict=True):
+            if weight == 0.0:
+                continue
+            add = getattr(feature, "add_derivatives", None)
+            if add is not None:
+                add(xs, us, cache, float(weight), out)
+            else:
+                out.add_scaled(feature.derivatives(xs, us, cache), float(weight))
+        return out
+
+    def check(self, xs: npt.ArrayLike, us: npt.ArrayLike) -> tuple[Array, Array]:
+        """Validates a trajectory against the sizes the features fix.
+
+        Returns:
+            Fresh float64 copies of ``xs`` (T + 1, nx) and ``us`` (T, nu).
+
+        Raises:
+            ShapeError: If a shape is wrong.
+            NonFiniteError: If a value is NaN or infinite.
+        """
+        us = np.asarray(us, dtype=float)
+        nu = self.nu if self.nu is not None else (us.shape[1] if us.ndim == 2 else -1)
+        if us.ndim != 2 or us.shape[1] != nu:
+            expected = f"(T, {self.nu})" if self.nu is not None else "(T, nu)"
+            raise ShapeError(f"us has shape {us.shape}; expected (horizon, nu) = {expected}")
+        T = us.shape[0]
+        us = as_matrix(us, (T, nu), "us")
+        xs = np.asarray(xs, dtype=float)
+        nx = self.nx if self.nx is not None else (xs.shape[1] if xs.ndim == 2 else -1)
+        xs = as_matrix(xs, (T + 1, nx), "xs", "(horizon + 1, nx)")
+        return xs, us
+
+    def __repr__(self) -> str:
+        return f"FeatureSet({list(self.names)})"
+
+
+class LinearCost:
+    """The cost ``J(xs, us) = weights @ counts(xs, us)``, linear in the weights.
+
+    Args:
+        features: A :class:`FeatureSet`, or a sequence of features to build one from.
+        weights: One weight per feature, shape (n_features,); stored as a read-only copy.
+
+    Raises:
+        ShapeError: If ``weights`` does not have one entry per feature.
+        NonFiniteError: If a weight is NaN or infinite.
+    """
+
+    def __init__(self, features: FeatureSet | Sequence[Feature], weights: npt.ArrayLike) -> None:
+        self.features = features if isinstance(features, FeatureSet) else FeatureSet(features)
+        K = len(self.features)
+        w = np.array(weights, dtype=float)
+        if w.shape != (K,):
+            raise ShapeError(f"weights has shape {w.shape}; expected (n_features,) = ({K},)")
+        if not np.all(np.isfinite(w)):
+            raise NonFiniteError(
+                f"weights has non-finite entries at {np.flatnonzero(~np.isfinite(w))}"
+            )
+        w.setflags(write=False)
+        self.weights = w
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Feature names, in the order of the weights."""
+        return self.features.names
+
+    def with_weights(self, weights: npt.ArrayLike) -> LinearCost:
+        """Returns the cost of the same features with other weights (this one is unchanged)."""
+        return LinearCost(self.features, weights)
+
+    def value(self, xs: Array, us: Array, *, check: bool = True) -> float:
+        """Total cost over the horizon.
+
+        Args:
+            xs: States, shape (T + 1, nx).
+            us: Controls, shape (T, nu).
+            check: Validate shapes and finiteness (solvers pass False after validating once).
+
+        Returns:
+            ``weights @ counts(xs, us)``.
+        """
+        return float(self.knot_values(xs, us, check=check).sum())
+
+    def knot_values(self, xs: Array, us: Array, *, check: bool = True) -> Array:
+        """Cost at every knot, shape (T + 1,); arguments as :meth:`value`."""
+        return self.features.weighted_values(xs, us, self.weights, check=check)
+
+    def counts(
+        self, trajectory: Trajectory | Array, us: Array | None = None, *, check: bool = True
+    ) -> Array:
+        """Feature counts, the gradient of the cost with respect to the weights, (n_features,)."""
+        return self.features.counts(trajectory, us, check=check)
+
+    def derivatives(self, xs: Array, us: Array, *, check: bool = True) -> CostDerivatives:
+        """Cost derivatives at every knot from one shared evaluation; arguments as :meth:`value`.
+
+        Returns:
+            ``lx`` (T + 1, ndx), ``lu`` (T, nu), ``lxx`` (T + 1, ndx, ndx), ``lux`` (T, nu, ndx),
+            ``luu`` (T, nu, nu): the weighted sums of the features' derivatives.
+        """
+        return self.features.weighted_derivatives(xs, us, self.weights, check=check)
+
+    def __repr__(self) -> str:
+        terms = ", ".join(
+            f"{name}={w:.3g}" for name, w in zip(self.names, self.weights, strict=True)
+        )
+        return f"LinearCost({terms})"
+
+
+def feature_weights(weights: npt.ArrayLike | None, size: int, name: str = "weights") -> Array:
+    """The diagonal residual weights ``W`` of a feature: ones when None, else non-negative.
+
+    Args:
+        weights: Weights, shape (size,), or None.
+        size: Residual size ``m``.
+        name: Argument name for error messages.
+
+    Returns:
+        A read-only float64 vector (size,).
+
+    Raises:
+        ShapeError: If the size is wrong.
+        ValueError: If a weight is negative or not finite.
+    """
+    W = np.ones(size) if weights is None else as_vector(weights, size, name)
+    if np.any(W < 0):
+        raise ValueError(f"{name} must be non-negative; got {W}")
+    W.setflags(write=False)
+    return W
+
+
+def default_name(base: str, terminal: bool) -> str:
+    """The default feature name: ``base``, or ``base + "_terminal"`` for terminal features."""
+    return f"{base}_terminal" if terminal else base
+
+
+def add_diagonal(g: Array, H: Array, r: Array, W: Array) -> None:
+    """Adds ``W r`` to ``g`` (n, m) and ``diag(W)`` to ``H`` (n, m, m) in place.
+
+    For residuals whose Jacobian is the identity on the columns ``g`` and ``H`` view.
+    """
+    _kernels.add_diagonal(g, H, _writable(r), _writable(W))
+
+
+def add_gauss_newton(g: Array, H: Array, r: Array, J: Array, W: Array) -> None:
+    """Adds ``J^T W r`` to ``g`` (n, k) and ``J^T diag(W) J`` to ``H`` (n, k, k) in place.
+
+    Args:
+        g: Gradient view, (n, k).
+        H: Hessian view, (n, k, k).
+        r: Residuals, (n, m).
+        J: Their Jacobians, (n, m, k).
+        W: Residual weights, (m,).
+    """
+    _kernels.add_gauss_newton(g, H, _writable(r), _writable(J), _writable(W))
+
+
+def _writable(array: Array) -> Array:
+    """The array itself when writable (the kernels' signature), else a copy."""
+    return array if array.flags.writeable else np.array(array)
+
+
+def _unpack(trajectory: Trajectory | Array, us: Array | None) -> tuple[Array, Array]:
+    if isinstance(trajectory, Trajectory):
+        if us is not None:
+            raise TypeError("pass either a Trajectory or xs and us, not both")
+        return trajectory.xs, trajectory.us
+    if us is None:
+        raise TypeError("us is required when the first argument is an array of states")
+    return trajectory, us
+
+
+def _common_size(features: Sequence[Feature], size: str) -> int | None:
+    declared = {f.name: getattr(f, size, None) for f in features}
+    values = {v for v in declared.values() if v is not None}
+    if len(values) > 1:
+        listing = ", ".join(f"{name}: {v}" for name, v in declared.items() if v is not None)
+        raise ShapeError(f"features disagree on {size}; expected one value, got {listing}")
+    return values.pop() if values else None
+
+
+def _build_evaluators(features: Iterable[Feature]) -> dict[Hashable, Evaluator]:
+    merged: dict[Hashable, Requirement] = {}
+    for feature in features:
+        for requirement in getattr(feature, "requirements", ()):
+            key = requirement.key
+            merged[key] = merged[key].merge(requirement) if key in merged else requirement
+    return {key: requirement.build() for key, requirement in merged.items()}

@@ -1,0 +1,209 @@
+"""Our shooting solvers against Crocoddyl 3.2.1 on the reaching problems, interleaved.
+
+For each robot, solver pair and horizon T, alternates rounds of our solves (this process) and
+Crocoddyl's (scripts/reference/bench.py in Crocoddyl's own virtual environment, see
+scripts/reference/README.md), then prints median time per iteration, iterations, median time to
+convergence and the ratios ours / Crocoddyl. Line-search trials per iteration come from the
+iteration logs (ours: history; Crocoddyl: tests/data reference logs, T = 100).
+
+    python scripts/bench_solvers.py [--crocoddyl-python .venv-crocoddyl/bin/python]
+        [--robots ur5 talos_arm panda] [--horizons 50 100 200 400] [--rounds 5] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+import robots
+from ioc.solvers import FDDP, ILQR
+from ioc.tasks import reaching_problem
+
+ROOT = Path(__file__).resolve().parent.parent
+DATA = ROOT / "tests" / "data"
+PAIRS = {
+    "ddp": ("ILQR", ILQR, {}),
+    "fddp": ("FDDP", FDDP, {}),
+    "boxfddp": ("FDDP+box", FDDP, {"tol": 5e-5}),
+}
+
+
+def build(name: str, T: int, bounded: bool):
+    meta = json.loads((DATA / f"crocoddyl_reaching_{name}.json").read_text())
+    robot = robots.load(name)
+    x0 = np.concatenate((robot.q0, np.zeros(robot.nv)))
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, robot.q0)
+    goal = data.oMf[robot.model.getFrameId(robot.frame)].translation + np.array(meta["goal_offset"])
+    bounds = (np.array(meta["box"]["u_lb"]), np.array(meta["box"]["u_ub"])) if bounded else None
+    problem = reaching_problem(robot, goal, dt=meta["dt"], horizon=T, u_bounds=bounds)
+    us_init = np.tile(
+        pin.rnea(robot.model, data, robot.q0, np.zeros(robot.nv), np.zeros(robot.nv)), (T, 1)
+    )
+    return problem, us_init, x0
+
+
+def ours(solver, problem, us_init, repeats):
+    per_iter, total, iters, trials = [], [], [], []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        result = solver.solve(problem, us_init=us_init)
+        elapsed = time.perf_counter() - start
+        total.append(elapsed)
+        per_iter.append(elapsed / max(result.iterations, 1))
+        iters.append(result.iterations)
+        trials.append(np.mean([_trials(h.step) for h in result.history]))
+    return {
+        "per_iter": per_iter,
+        "total": total,
+        "iterations": iters[-1],
+        "cost": result.cost,
+        "trials": float(np.mean(trials)),
+        "success": result.success,
+    }
+
+
+def _trials(step):
+    return 10 if step == 0 else int(round(-np.log2(step))) + 1
+
+
+def crocoddyl(python, name, solver, T, repeats):
+    out = subprocess.run(
+        [
+            python,
+            str(ROOT / "scripts" / "reference" / "bench.py"),
+            "--robot",
+            name,
+            "--solver",
+            solver,
+            "--T",
+            str(T),
+            "--repeats",
+            str(repeats),
+            "--warmup",
+            "1",
+            "--maxiter",
+            "200",
+        ],
+        check=True,
+        capture_output=True,
+        text=True,
+    )
+    r = json.loads(out.stdout)
+    iters = max(r["iterations"], 1)
+    return {
+        "per_iter": [t / iters for t in r["times"]],
+        "total": r["times"],
+        "iterations": r["iterations"],
+        "cost": r["cost"],
+    }
+
+
+def crocoddyl_trials(name, solver):
+    arrays = np.load(DATA / f"crocoddyl_reaching_{name}.npz", allow_pickle=False)
+    return float(np.mean([_trials(s) for s in arrays[f"{solver}/steps"]]))
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    default_python = ROOT / ".venv-crocoddyl" / "bin" / "python"
+    parser.add_argument("--crocoddyl-python", default=str(default_python))
+    parser.add_argument("--robots", nargs="+", default=["ur5", "talos_arm", "panda"])
+    parser.add_argument("--solvers", nargs="+", default=list(PAIRS), choices=list(PAIRS))
+    parser.add_argument(
+        "--horizons",
+        nargs="+",
+        type=int,
+        default=[50, 100, 200, 400],
+        help="horizons for the UR5 scaling rows (the other robots use T = 100)",
+    )
+    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--repeats", type=int, default=3, help="solves per round and side")
+    parser.add_argument("--json")
+    args = parser.parse_args(argv)
+    have_croco = Path(args.crocoddyl_python).exists()
+    if not have_croco:
+        print(
+            f"no Crocoddyl python at {args.crocoddyl_python}: timing ours only "
+            "(create it with scripts/reference/setup_venv.sh)"
+        )
+    cases = [(n, s, 100) for n in args.robots for s in args.solvers]
+    cases += [("ur5", "fddp", T) for T in args.horizons if T != 100]
+    rows = []
+    for name, croco_solver, T in cases:
+        label, Solver, options = PAIRS[croco_solver]
+        problem, us_init, _ = build(name, T, croco_solver == "boxfddp")
+        solver = Solver(max_iter=200, **options)
+        solver.solve(problem, us_init=us_init)  # warm-up (compiled kernels, caches)
+        mine = {"per_iter": [], "total": []}
+        theirs = {"per_iter": [], "total": []}
+        for _ in range(args.rounds):
+            m = ours(solver, problem, us_init, args.repeats)
+            mine = {
+                **m,
+                "per_iter": mine["per_iter"] + m["per_iter"],
+                "total": mine["total"] + m["total"],
+            }
+            if have_croco:
+                c = crocoddyl(args.crocoddyl_python, name, croco_solver, T, args.repeats)
+                theirs = {
+                    **c,
+                    "per_iter": theirs["per_iter"] + c["per_iter"],
+                    "total": theirs["total"] + c["total"],
+                }
+        row = {
+            "robot": name,
+            "solver": label,
+            "crocoddyl": croco_solver,
+            "T": T,
+            "ours_ms_per_iter": 1e3 * float(np.median(mine["per_iter"])),
+            "ours_ms_total": 1e3 * float(np.median(mine["total"])),
+            "ours_iterations": mine["iterations"],
+            "ours_cost": mine["cost"],
+            "ours_trials_per_iter": mine["trials"],
+        }
+        if have_croco:
+            row.update(
+                {
+                    "croco_ms_per_iter": 1e3 * float(np.median(theirs["per_iter"])),
+                    "croco_ms_total": 1e3 * float(np.median(theirs["total"])),
+                    "croco_iterations": theirs["iterations"],
+                    "croco_cost": theirs["cost"],
+                }
+            )
+            row["ratio_per_iter"] = row["ours_ms_per_iter"] / row["croco_ms_per_iter"]
+            row["ratio_total"] = row["ours_ms_total"] / row["croco_ms_total"]
+            if T == 100:
+                row["croco_trials_per_iter"] = crocoddyl_trials(name, croco_solver)
+        rows.append(row)
+        print(_format(row), flush=True)
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=2))
+
+
+def _format(r):
+    s = (
+        f"{r['robot']:<10} {r['solver']:<9} T={r['T']:<4} ours {r['ours_ms_per_iter']:6.2f} ms/it "
+        f"{r['ours_iterations']:3d} it {r['ours_ms_total']:7.1f} ms"
+    )
+    if "croco_ms_per_iter" in r:
+        s += (
+            f" | croco {r['croco_ms_per_iter']:6.2f} ms/it {r['croco_iterations']:3d} it "
+            f"{r['croco_ms_total']:7.1f} ms | ratio/it {r['ratio_per_iter']:.2f} "
+            f"total {r['ratio_total']:.2f}"
+        )
+    if "croco_trials_per_iter" in r:
+        s += f" | trials/it {r['ours_trials_per_iter']:.2f} vs {r['croco_trials_per_iter']:.2f}"
+    return s
+
+
+if __name__ == "__main__":
+    main()
