@@ -44,3 +44,21 @@ def test_box_fddp_matches_crocoddyl_box_fddp(name):
     assert np.all(result.us >= lower) and np.all(result.us <= upper)
     active = np.isclose(result.us, lower) | np.isclose(result.us, upper)
     assert active.any()
+
+
+@pytest.mark.parametrize("name, noise", [("ur5", 0.05), ("panda", 0.05), ("ur5", 1.0)])
+def test_fddp_from_perturbed_infeasible_trajectory_converges_and_closes_gaps(name, noise):
+    problem, meta, arrays = reaching_problem(name)
+    rng = np.random.default_rng(7)
+    xs_opt, us_opt = arrays["fddp/xs"], arrays["fddp/us"]
+    xs_init = xs_opt + noise * rng.standard_normal(xs_opt.shape)  # a noisy "demonstration"
+    us_init = us_opt + 10 * noise * rng.standard_normal(us_opt.shape)
+    result = FDDP(max_iter=200).solve(problem, us_init=us_init, xs_init=xs_init)
+    assert result.success, result.message
+    step = problem.dynamics.step
+    initial_gap = max(np.abs(step(x, u) - y).max() for x, u, y in zip(xs_init, us_init, xs_init[1:]))
+    assert initial_gap > 1e-2  # it really started infeasible
+    assert np.abs(result.gaps).max() < 1e-10
+    assert result.cost == pytest.approx(meta["results"]["fddp"]["cost"], rel=1e-6)
+    if noise >= 1.0:  # large gaps: the first steps are partial and only shrink the gaps
+        assert result.history[0].step < 1.0 and result.history[0].gap > 0.0

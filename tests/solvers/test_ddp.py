@@ -135,3 +135,44 @@ def test_ddp_reaches_a_stationary_point_on_ur5_reaching():
     # DDP may find another local optimum than Crocoddyl's Gauss-Newton DDP, never a worse one
     # on this problem (it lands 0.2% lower).
     assert result.cost <= meta["results"]["ddp"]["cost"] * (1 + 1e-9)
+
+
+def test_non_finite_derivatives_end_with_numerical_error_status(rng):
+    dynamics, cost, x0, T = random_lq(rng)
+    calls = []
+    original = dynamics._linearize
+
+    def poisoned(xs, us):
+        calls.append(1)
+        fx, fu = original(xs, us)
+        if len(calls) > 1:
+            fx = fx.copy()
+            fx[3, 0, 0] = np.nan
+        return fx, fu
+
+    dynamics._linearize = poisoned
+    result = ILQR().solve(Problem(dynamics, cost, x0, T), us_init=np.ones((T, 2)))
+    assert result.status is Status.NUMERICAL_ERROR
+    assert "non-finite derivatives at iteration 2" in result.message
+    assert np.all(np.isfinite(result.us))
+
+
+def test_verbose_two_prints_an_iteration_table(rng, capsys):
+    dynamics, cost, x0, T = random_lq(rng)
+    ILQR(verbose=2).solve(Problem(dynamics, cost, x0, T))
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].split() == ["iter", "cost", "stop", "step", "reg", "gap"]
+    assert lines[1].split()[0] == "1" and "ILQR" in lines[-1]
+
+
+def test_warm_start_shapes_are_validated(rng):
+    from ioc.errors import ShapeError
+
+    dynamics, cost, x0, T = random_lq(rng)
+    problem = Problem(dynamics, cost, x0, T)
+    with pytest.raises(ShapeError, match=r"us_init has shape \(19, 2\); expected \(horizon, nu\)"):
+        ILQR().solve(problem, us_init=np.zeros((19, 2)))
+    with pytest.raises(ShapeError, match="xs_init has shape"):
+        FDDP().solve(problem, xs_init=np.zeros((T, 4)))
+    with pytest.raises(ValueError, match="u_bounds: lower > upper"):
+        Problem(dynamics, cost, x0, T, u_bounds=(np.ones(2), np.zeros(2)))
