@@ -38,3 +38,10 @@ def test_import_ioc_does_not_import_meshcat():
     import subprocess
 
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_ur5_reach_demo_numbers():
+    summary = _load(Path(__file__).parent.parent / "demos" / "ur5_reach_fddp.py").main(["--quick"])
+    assert summary["converged"] and summary["boxed_converged"]
+    assert summary["final_error"] < 5e-3  # metres
+    assert summary["bounds_respected"]

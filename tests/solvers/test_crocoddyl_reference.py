@@ -59,7 +59,9 @@ def test_fddp_from_perturbed_infeasible_trajectory_converges_and_closes_gaps(nam
     result = FDDP(max_iter=200).solve(problem, us_init=us_init, xs_init=xs_init)
     assert result.success, result.message
     step = problem.dynamics.step
-    initial_gap = max(np.abs(step(x, u) - y).max() for x, u, y in zip(xs_init, us_init, xs_init[1:]))
+    initial_gap = max(
+        np.abs(step(x, u) - y).max() for x, u, y in zip(xs_init, us_init, xs_init[1:])
+    )
     assert initial_gap > 1e-2  # it really started infeasible
     assert np.abs(result.gaps).max() < 1e-10
     assert result.cost == pytest.approx(meta["results"]["fddp"]["cost"], rel=1e-6)
