@@ -60,7 +60,8 @@ def test_fddp_from_perturbed_infeasible_trajectory_converges_and_closes_gaps(nam
     assert result.success, result.message
     step = problem.dynamics.step
     initial_gap = max(
-        np.abs(step(x, u) - y).max() for x, u, y in zip(xs_init, us_init, xs_init[1:])
+        np.abs(step(x, u) - y).max()
+        for x, u, y in zip(xs_init[:-1], us_init, xs_init[1:], strict=True)
     )
     assert initial_gap > 1e-2  # it really started infeasible
     assert np.abs(result.gaps).max() < 1e-10
