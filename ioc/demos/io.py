@@ -97,7 +97,11 @@ def check_meta(meta: Mapping, where: str = "meta") -> dict:
             raise DemoFileError(f"{where}: meta {key} is {out[key]!r}; expected a string")
     if "dt" in out:
         dt = out["dt"]
-        if isinstance(dt, bool) or not isinstance(dt, int | float) or not (math.isfinite(dt) and dt > 0):
+        if (
+            isinstance(dt, bool)
+            or not isinstance(dt, int | float)
+            or not (math.isfinite(dt) and dt > 0)
+        ):
             raise DemoFileError(f"{where}: meta dt is {dt!r}; expected a positive number (s)")
     if "units" in out:
         units = out["units"]

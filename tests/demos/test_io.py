@@ -105,9 +105,24 @@ def test_foreign_meta_is_refused(tmp_path, meta, match):
     ("names", "entries", "error", "match"),
     [
         (["a"], {"a__q": np.zeros((5, 2))}, DemoFileError, "demo 'a': missing key 'a/t'"),
-        (["a"], {"a__t": T5, "a__v": np.zeros((5, 2))}, DemoFileError, "demo 'a': missing key 'a/q'"),
-        (["a", "b"], {"a__t": T5, "a__q": np.zeros((5, 2))}, DemoFileError, "demo 'b': missing key 'b/t'"),
-        (["a", "a"], {"a__t": T5, "a__q": np.zeros((5, 2))}, DemoFileError, "duplicate demo name 'a'"),
+        (
+            ["a"],
+            {"a__t": T5, "a__v": np.zeros((5, 2))},
+            DemoFileError,
+            "demo 'a': missing key 'a/q'",
+        ),
+        (
+            ["a", "b"],
+            {"a__t": T5, "a__q": np.zeros((5, 2))},
+            DemoFileError,
+            "demo 'b': missing key 'b/t'",
+        ),
+        (
+            ["a", "a"],
+            {"a__t": T5, "a__q": np.zeros((5, 2))},
+            DemoFileError,
+            "duplicate demo name 'a'",
+        ),
         (
             ["a"],
             {"a__t": T5, "a__q": np.zeros((5, 2)), "a__w": T5},

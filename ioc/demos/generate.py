@@ -1,0 +1,139 @@
+"""Synthetic demonstrations: optimal trajectories of a problem under known weights, plus noise.
+
+For each start ``x0_i`` the problem ``problem.with_x0(x0_i)`` is solved with the cost
+``problem.cost.with_weights(w)`` (``w`` the true weights, or the demo's alternative weights for
+deliberately suboptimal demonstrations), and the solution is recorded as a
+:class:`~ioc.demos.base.Demonstration` sampled at ``t = dt * arange(T + 1)``. Measurement noise,
+when requested, is Gaussian with standard deviation ``noise`` on every sample, the first
+included: on the states it is drawn in the tangent space (``x (+) dx``, so configurations on a
+manifold stay on it and the std is that of ``difference(x_clean, x_noisy)``), on the controls it
+is added. Times are exact.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from ioc.demos.base import Demonstration, DemoSet
+from ioc.errors import NotConvergedError, ShapeError
+from ioc.solvers.problem import Problem
+from ioc.types import Array, as_matrix
+
+UNITS = "SI"
+"""``units`` of generated sets: seconds, radians, metres, N and N m, as everywhere in ``ioc``."""
+
+
+def generate(
+    problem: Problem,
+    starts: npt.ArrayLike,
+    weights: npt.ArrayLike,
+    *,
+    solver: Any,
+    robot: str,
+    noise: float = 0.0,
+    rng: np.random.Generator | None = None,
+    suboptimal: Mapping[int, npt.ArrayLike] | None = None,
+    names: Sequence[str] | None = None,
+) -> DemoSet:
+    """Solves a problem from several starts and records the solutions as demonstrations.
+
+    The state ``x = (q, v)`` is split with ``problem.dynamics.space.nq`` and ``.nv`` (a
+    ``MultibodySpace``), else in halves (``nq = nv = nx // 2``, e.g. an ``EuclideanSpace``).
+    Noise draws, in order for each demo: states (T + 1, ndx), then controls (T, nu), all from
+    ``rng`` and none when ``noise`` is 0.
+
+    Args:
+        problem: Template problem; its ``x0`` is replaced by each start and its cost (anything
+            with ``with_weights``, e.g. a ``LinearCost``) gets ``weights``.
+        starts: Initial states (M, nx), one demonstration each.
+        weights: True cost weights (n_features,).
+        solver: A solver with ``solve(problem)`` returning a ``SolveResult``, e.g.
+            ``ILQR(max_iter=200)``.
+        robot: Registry name of the robot, stored as the set's ``robot``.
+        noise: Standard deviation of the Gaussian noise on states and controls (>= 0).
+        rng: Source of the noise; required when ``noise > 0``.
+        suboptimal: Optional map from demo index to alternative weights used for that demo
+            (for tests of learners with slack).
+        names: Demo names (M,); ``"demo_0"``, ``"demo_1"``, ... when omitted.
+
+    Returns:
+        A :class:`DemoSet` with keys ``t``, ``q``, ``v``, ``u`` per demo and metadata
+        ``robot``, ``dt = problem.dynamics.dt``, ``units = "SI"`` and a ``source`` naming the
+        solver and noise level.
+
+    Raises:
+        ShapeError: If ``starts`` is not (M, nx).
+        ValueError: If ``noise`` is negative, a ``suboptimal`` index is out of range, or
+            ``names`` has the wrong length.
+        TypeError: If ``noise > 0`` and ``rng`` is not a ``numpy.random.Generator``.
+        NotConvergedError: If a solve does not converge (the message gives the start index and
+            the solver's message).
+    """
+    dynamics = problem.dynamics
+    space = dynamics.space
+    nx, ndx, T, dt = space.nx, space.ndx, problem.horizon, float(dynamics.dt)
+    nq, nv = _split(space)
+    starts_array = np.asarray(starts, dtype=float)
+    if starts_array.ndim != 2 or starts_array.shape[0] < 1:
+        raise ShapeError(f"starts has shape {starts_array.shape}; expected (M, nx) = (M, {nx})")
+    M = starts_array.shape[0]
+    starts_array = as_matrix(starts_array, (M, nx), "starts", "(M, nx)")
+    noise = float(noise)
+    if not (math.isfinite(noise) and noise >= 0):
+        raise ValueError(f"noise must be a non-negative standard deviation; got {noise!r}")
+    if noise > 0 and not isinstance(rng, np.random.Generator):
+        raise TypeError(f"noise > 0 needs rng, a numpy.random.Generator; got {type(rng).__name__}")
+    suboptimal = dict(suboptimal or {})
+    for index in suboptimal:
+        if not (isinstance(index, int | np.integer) and 0 <= index < M):
+            raise ValueError(f"suboptimal has demo index {index!r}; expected 0 <= index < {M}")
+    if names is None:
+        names = [f"demo_{i}" for i in range(M)]
+    names = list(names)
+    if len(names) != M:
+        raise ValueError(f"names has {len(names)} entries; expected one per start ({M})")
+
+    cost = problem.cost.with_weights(weights)
+    euclidean = getattr(space, "euclidean", False)
+    t = dt * np.arange(T + 1)
+    demos = []
+    for i, x0 in enumerate(starts_array):
+        demo_cost = problem.cost.with_weights(suboptimal[i]) if i in suboptimal else cost
+        result = solver.solve(problem.with_x0(x0).with_cost(demo_cost))
+        if not result.success:
+            raise NotConvergedError(
+                f"generate: the solve from start {i} ({names[i]!r}) did not converge: "
+                f"{result.message}"
+            )
+        xs, us = np.array(result.xs), np.array(result.us)
+        if noise > 0:
+            xs = _perturb(space, euclidean, xs, noise * rng.standard_normal((T + 1, ndx)))
+            us = us + noise * rng.standard_normal(us.shape)
+        demos.append(Demonstration(names[i], t, xs[:, :nq], xs[:, nq:], us, robot=robot))
+    detail = f", suboptimal demos {sorted(suboptimal)}" if suboptimal else ""
+    source = f"ioc.demos.generate: {solver!r}, noise {noise:g}{detail}"
+    return DemoSet(demos, robot=robot, dt=dt, units=UNITS, source=source)
+
+
+def _split(space: Any) -> tuple[int, int]:
+    """``(nq, nv)`` of a state space: its own, else halves of ``nx``."""
+    nq = getattr(space, "nq", None)
+    if nq is not None:
+        return int(nq), int(space.nv)
+    if space.nx % 2:
+        raise ValueError(
+            f"cannot split states of size nx = {space.nx} into (q, v): the space has no nq "
+            "and nx is odd"
+        )
+    return space.nx // 2, space.nx // 2
+
+
+def _perturb(space: Any, euclidean: bool, xs: Array, dxs: Array) -> Array:
+    if euclidean:
+        return xs + dxs
+    return np.array([space.integrate(x, dx) for x, dx in zip(xs, dxs, strict=True)])
