@@ -1,5 +1,11 @@
 """Standard problems built from the registry robots, for benchmarks, demos and tests.
 
+``two_link_arm_problem`` is the two-link arm of the IOC literature (planar, l = m = 1, no gravity,
+explicit Euler, dt = 0.1, T = 35) with the cost
+``sum_t [w1 (q1 - pi/2)^2 + w2 q2^2 + w3 dq1^2 + w4 dq2^2] + 0.01 |u|^2`` and the same state terms
+at the final knot, true weights (1, 1, 0.5, 0.5). Our features are ``0.5 r^2``, so the weights
+here are twice the paper's: ``TWO_LINK_ARM_WEIGHTS = (2, 2, 1, 1, 0.02)``.
+
 ``reaching_problem`` is the classic manipulator reaching task of Crocoddyl's examples (and of
 ``tests/data/crocoddyl_reaching_*``): semi-implicit Euler dynamics, a frame-position term towards
 a fixed goal, state regularisation to the start and control regularisation as running costs,
@@ -14,8 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from ioc.costs import ControlEffort, FramePosition, LinearCost, StateRegularization
-from ioc.dynamics import MultibodyDynamics
+from ioc.costs import ControlEffort, FeatureSum, FramePosition, LinearCost, StateRegularization
+from ioc.dynamics import ExplicitEuler, MultibodyDynamics
 from ioc.solvers import Problem
 from ioc.types import as_vector
 
@@ -83,3 +89,39 @@ def reaching_problem(
         weights.terminal_state,
     ]
     return Problem(dynamics, LinearCost(features, w), x0, horizon, u_bounds=u_bounds)
+
+
+TWO_LINK_ARM_WEIGHTS = (2.0, 2.0, 1.0, 1.0, 0.02)
+"""True weights of :func:`two_link_arm_problem` (features q1, q2, dq1, dq2, control)."""
+
+
+def two_link_arm_problem(
+    robot, x0: npt.ArrayLike, *, dt: float = 0.1, horizon: int = 35
+) -> Problem:
+    """The two-link arm IOC benchmark from a start ``x0`` (q1, q2, dq1, dq2).
+
+    Args:
+        robot: ``robots.load("planar_arm", n_links=2)`` (l = m = 1, g = 0 by default).
+        x0: Start state (4,).
+        dt: Time step (s); explicit Euler.
+        horizon: Number of control steps.
+
+    Returns:
+        The problem with features ``q1``, ``q2``, ``dq1``, ``dq2`` (each at every knot,
+        running and final) and ``control``, weighted by ``TWO_LINK_ARM_WEIGHTS``.
+    """
+    dynamics = MultibodyDynamics.from_robot(robot, dt, integrator=ExplicitEuler())
+    space = dynamics.space
+    target = np.array([np.pi / 2, 0.0, 0.0, 0.0])
+    features = []
+    for i, name in enumerate(("q1", "q2", "dq1", "dq2")):
+        w = np.zeros(4)
+        w[i] = 1.0
+        parts = [
+            StateRegularization(space, target, w, name=f"{name}_running"),
+            StateRegularization(space, target, w, terminal=True, name=f"{name}_final"),
+        ]
+        features.append(FeatureSum(name, parts))
+    features.append(ControlEffort(robot.nu, ndx=space.ndx, name="control"))
+    cost = LinearCost(features, TWO_LINK_ARM_WEIGHTS)
+    return Problem(dynamics, cost, as_vector(x0, space.nx, "x0"), horizon)

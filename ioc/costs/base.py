@@ -616,3 +616,56 @@ def _build_evaluators(features: Iterable[Feature]) -> dict[Hashable, Evaluator]:
             key = requirement.key
             merged[key] = merged[key].merge(requirement) if key in merged else requirement
     return {key: requirement.build() for key, requirement in merged.items()}
+
+
+class FeatureSum:
+    """A feature that is the sum of other features, e.g. the same term at running and final knots.
+
+    ``FeatureSum("posture", [Posture(...), Posture(..., terminal=True)])`` carries one weight for
+    both parts.
+
+    Args:
+        name: Feature name.
+        parts: The summed features (their own names only need to be distinct among themselves).
+    """
+
+    def __init__(self, name: str, parts: Sequence[Feature]) -> None:
+        parts = tuple(parts)
+        if not parts:
+            raise ValueError("parts must hold at least one feature")
+        self.name = name
+        self.parts = parts
+        self.requirements = tuple(r for p in parts for r in getattr(p, "requirements", ()))
+        for size in ("nx", "ndx", "nu"):
+            setattr(self, size, _common_size(parts, size))
+
+    def values(self, xs: Array, us: Array, cache: EvaluationCache | None = None) -> Array:
+        """Per-knot sum of the parts' values (T + 1,)."""
+        if cache is None:
+            cache = EvaluationCache.for_features(self.parts, xs, us, derivatives=False)
+        return sum(p.values(xs, us, cache) for p in self.parts)
+
+    def derivatives(
+        self, xs: Array, us: Array, cache: EvaluationCache | None = None
+    ) -> CostDerivatives:
+        """Sum of the parts' derivatives."""
+        if cache is None:
+            cache = EvaluationCache.for_features(self.parts, xs, us, derivatives=True)
+        ndx = self.ndx if self.ndx is not None else xs.shape[1]
+        out = CostDerivatives.zeros(us.shape[0], ndx, us.shape[1])
+        self.add_derivatives(xs, us, cache, 1.0, out)
+        return out
+
+    def add_derivatives(
+        self, xs: Array, us: Array, cache: EvaluationCache, weight: float, out: CostDerivatives
+    ) -> None:
+        """Adds ``weight`` times the parts' derivatives to ``out``."""
+        for p in self.parts:
+            add = getattr(p, "add_derivatives", None)
+            if add is not None:
+                add(xs, us, cache, weight, out)
+            else:
+                out.add_scaled(p.derivatives(xs, us, cache), weight)
+
+    def __repr__(self) -> str:
+        return f"FeatureSum(name={self.name!r}, parts={len(self.parts)})"

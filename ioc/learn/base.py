@@ -1,0 +1,95 @@
+"""What every learner shares: demonstrations on the problem grid, results and iteration records."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ioc.errors import ShapeError
+from ioc.solvers import Problem, Status
+from ioc.types import Array, Trajectory
+
+__all__ = ["LearnIterationInfo", "LearnResult", "Status", "demo_problems", "demo_trajectory"]
+
+
+@dataclass(frozen=True)
+class LearnIterationInfo:
+    """One outer iteration of a learner, as passed to callbacks and kept in ``history``."""
+
+    iteration: int
+    weights: Array
+    """Weights after the iteration (n_features,)."""
+    loss: float
+    """Learning objective after the iteration."""
+    grad_norm: float
+    """Norm of the objective's (sub)gradient with respect to the free weights."""
+
+
+@dataclass(frozen=True)
+class LearnResult:
+    """The outcome of a fit."""
+
+    weights: Array
+    """Learned weights (n_features,)."""
+    cost: object
+    """The learned ``LinearCost`` (the template's features with the learned weights)."""
+    demo_losses: Array
+    """Imitation loss of each demonstration's plan under the learned weights (M,)."""
+    status: Status
+    message: str
+    iterations: int
+    history: tuple[LearnIterationInfo, ...]
+    inner_solves: int
+    """Number of inner optimal-control solves."""
+    timing: dict = field(default_factory=dict)
+    """Wall times in seconds: ``total`` and ``inner`` (solves)."""
+    plans: tuple[Trajectory, ...] = ()
+    """The plans from each demonstration's start under the learned weights."""
+
+    @property
+    def success(self) -> bool:
+        """Whether the learner converged."""
+        return self.status is Status.CONVERGED
+
+    def __repr__(self) -> str:
+        w = ", ".join(f"{v:.4g}" for v in self.weights)
+        return (
+            f"LearnResult({self.status.name}, iterations={self.iterations}, weights=[{w}], "
+            f"loss={float(np.sum(self.demo_losses)):.4g}, inner_solves={self.inner_solves})"
+        )
+
+
+def demo_trajectory(demo, template: Problem) -> Trajectory:
+    """A demonstration as a trajectory on the template's grid.
+
+    Accepts a :class:`~ioc.types.Trajectory` or any object with ``to_trajectory()`` (an
+    ``ioc.demos.Demonstration`` sampled at the problem's ``dt``).
+
+    Raises:
+        ShapeError: If its state or control size differs from the problem's.
+    """
+    trajectory = demo if isinstance(demo, Trajectory) else demo.to_trajectory()
+    nx, nu = template.dynamics.space.nx, template.dynamics.nu
+    if trajectory.xs.shape[1] != nx or trajectory.us.shape[1] != nu:
+        raise ShapeError(
+            f"demonstration has states of size {trajectory.xs.shape[1]} and controls of size "
+            f"{trajectory.us.shape[1]}; expected the problem's (nx, nu) = ({nx}, {nu})"
+        )
+    return trajectory
+
+
+def demo_problems(template: Problem, demos) -> list[tuple[Problem, Trajectory]]:
+    """One problem per demonstration: the template from the demo's start over its horizon."""
+    out = []
+    for i, demo in enumerate(demos):
+        trajectory = demo_trajectory(demo, template)
+        if len(trajectory) < 1:
+            raise ShapeError(f"demonstration {i} has no control step")
+        problem = Problem(
+            template.dynamics, template.cost, trajectory.xs[0], len(trajectory), template.u_bounds
+        )
+        out.append((problem, trajectory))
+    if not out:
+        raise ValueError("demos is empty; expected at least one demonstration")
+    return out
