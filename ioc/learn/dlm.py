@@ -123,6 +123,29 @@ class DirectLossMinimization:
             print(f"DirectLossMinimization[{self.gradient}]: {result!r}")
         return result
 
+    def evaluate(self, demos, template: Problem, weights) -> tuple[float, Array]:
+        """The objective ``F(w)`` and its gradient with respect to all weights, by this route.
+
+        Args:
+            demos: As in :meth:`fit`.
+            template: As in :meth:`fit`.
+            weights: Weights (n_features,).
+
+        Returns:
+            ``F(w)`` and ``dF/dw`` (n_features,): exact (``"exact"`` and ``"blackbox"``) or the
+            direct-loss estimate (``"perturbation"``).
+        """
+        fit = _Fit(self, demos, template, weights, None)
+        w = fit.w0
+        try:
+            if self.gradient == "perturbation":
+                g = fit.perturbation_gradient(w)
+            else:
+                g = fit.exact_gradient(w)
+        except _Stop as stop:
+            raise ValueError(stop.message) from None
+        return fit.objective(w), g
+
     def __repr__(self) -> str:
         return f"DirectLossMinimization(gradient={self.gradient!r}, max_iter={self.max_iter})"
 
@@ -325,7 +348,11 @@ class _Fit:
         )
         out = scipy.optimize.minimize(
             fun, theta0, jac=True, method="L-BFGS-B", bounds=bounds, callback=record,
-            options={"maxiter": self.learner.max_iter, "ftol": self.learner.tol, "gtol": self.learner.tol},
+            options={
+                "maxiter": self.learner.max_iter,
+                "ftol": self.learner.tol,
+                "gtol": self.learner.tol,
+            },
         )  # fmt: skip
         status = Status.CONVERGED if out.success else Status.MAX_ITER
         return out.x, status, f"L-BFGS-B: {out.message}"

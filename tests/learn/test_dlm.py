@@ -1,0 +1,156 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ioc.errors import ShapeError
+from ioc.learn import DirectLossMinimization, TaskSpaceLoss, TrajectoryLoss
+from ioc.types import Trajectory
+from tests.learn.arm import (
+    HELD_OUT,
+    SOLVER,
+    W_TRUE,
+    clean_demos,
+    noisy_demos,
+    perturbed_weights,
+    plans,
+    template,
+)
+
+
+def _relative_error(w):
+    return np.linalg.norm(w - W_TRUE) / np.linalg.norm(W_TRUE)
+
+
+def test_loss_and_exact_gradient_vanish_at_true_weights():
+    value, gradient = DirectLossMinimization(SOLVER).evaluate(clean_demos(), template(), W_TRUE)
+    assert value < 1e-16
+    assert np.abs(gradient).max() < 1e-8
+
+
+def test_exact_gradient_matches_finite_differences_through_the_solver(rng):
+    learner = DirectLossMinimization(SOLVER)
+    w = perturbed_weights(rng)
+    value, gradient = learner.evaluate(clean_demos(), template(), w)
+    assert value > 1e-4  # away from the optimum: the gradient is not trivially small
+    numeric = np.empty_like(w)
+    for k in range(w.size):
+        h = 1e-5 * w[k]
+        plus, minus = w.copy(), w.copy()
+        plus[k] += h
+        minus[k] -= h
+        numeric[k] = (
+            learner.evaluate(clean_demos(), template(), plus)[0]
+            - learner.evaluate(clean_demos(), template(), minus)[0]
+        ) / (2 * h)
+    np.testing.assert_allclose(gradient, numeric, rtol=1e-4, atol=1e-6 * np.abs(numeric).max())
+
+
+def test_perturbation_estimate_converges_to_the_exact_gradient(rng):
+    w = perturbed_weights(rng)
+    _, exact = DirectLossMinimization(SOLVER).evaluate(clean_demos(), template(), w)
+    errors = []
+    for epsilon in (1e-2, 1e-3, 1e-4, 1e-5):
+        learner = DirectLossMinimization(SOLVER, gradient="perturbation", epsilon=epsilon)
+        _, estimate = learner.evaluate(clean_demos(), template(), w)
+        errors.append(np.linalg.norm(estimate - exact) / np.linalg.norm(exact))
+    # First order in epsilon: each tenfold decrease divides the error by about ten.
+    assert all(b < 0.3 * a for a, b in zip(errors, errors[1:], strict=False)), errors
+    assert errors[-1] < 1e-3
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_exact_route_recovers_true_weights_from_exact_demos(seed):
+    rng = np.random.default_rng(seed)
+    fit = DirectLossMinimization(SOLVER).fit(
+        clean_demos(), template(), weights_init=perturbed_weights(rng)
+    )
+    assert fit.success, fit.message
+    assert _relative_error(fit.weights) < 1e-3
+    assert fit.weights[-1] == W_TRUE[-1]  # the fixed scale
+
+
+@pytest.mark.parametrize("noise, bound", [(0.01, 0.015), (0.03, 0.045)])
+def test_exact_route_with_noisy_demos(noise, bound):
+    """Median over seeds within the stated bar (1% at 0.01, 3% at 0.03); each seed within bound."""
+    errors = []
+    for seed in range(5):
+        rng = np.random.default_rng(seed)
+        fit = DirectLossMinimization(SOLVER).fit(
+            noisy_demos(noise, rng), template(), weights_init=perturbed_weights(rng)
+        )
+        errors.append(_relative_error(fit.weights))
+    assert np.median(errors) <= noise, errors
+    assert max(errors) <= bound, errors
+
+
+def test_plans_from_held_out_starts_match_true_plans():
+    rng = np.random.default_rng(3)
+    fit = DirectLossMinimization(SOLVER).fit(
+        noisy_demos(0.01, rng), template(), weights_init=perturbed_weights(rng)
+    )
+    learned, true = plans(fit.weights, HELD_OUT), plans(W_TRUE, HELD_OUT)
+    rms = [np.sqrt(np.mean((a.xs - b.xs) ** 2)) for a, b in zip(learned, true, strict=True)]
+    assert max(rms) < 5e-3  # rad and rad/s
+
+
+def test_perturbation_and_blackbox_routes_recover_weights():
+    rng = np.random.default_rng(4)
+    w0 = perturbed_weights(rng)
+    perturbation = DirectLossMinimization(SOLVER, gradient="perturbation", epsilon=1e-4).fit(
+        clean_demos(), template(), weights_init=w0
+    )
+    assert _relative_error(perturbation.weights) < 1e-3
+    blackbox = DirectLossMinimization(SOLVER, gradient="blackbox", max_iter=40).fit(
+        clean_demos(), template(), weights_init=w0
+    )
+    assert _relative_error(blackbox.weights) < 2e-2
+
+
+def test_task_space_and_keyframe_demos():
+    problem = template()
+    robot_model = problem.dynamics.model
+    rng = np.random.default_rng(5)
+    w0 = perturbed_weights(rng, spread=0.3)
+    tip = []
+    for d in clean_demos():
+        data = robot_model.createData()
+        import pinocchio as pin
+
+        positions = []
+        for x in d.xs:
+            pin.framesForwardKinematics(robot_model, data, x[:2])
+            positions.append(data.oMf[robot_model.getFrameId("tip")].translation.copy())
+        tip.append(np.array(positions))
+    it = iter(tip)
+
+    def task_space(problem, demo):
+        return TaskSpaceLoss(robot_model, "tip", next(it))
+
+    fit = DirectLossMinimization(SOLVER, loss=task_space, max_iter=60).fit(
+        clean_demos(), problem, weights_init=w0
+    )
+    assert _relative_error(fit.weights) < 1e-2, fit
+
+    def keyframes(problem, demo):
+        return TrajectoryLoss(problem.dynamics.space, demo.xs, knots=[5, 15, 25, 35])
+
+    fit = DirectLossMinimization(SOLVER, loss=keyframes).fit(
+        clean_demos(), problem, weights_init=w0
+    )
+    assert _relative_error(fit.weights) < 1e-3, fit
+
+
+def test_bad_inputs_raise_clear_errors():
+    learner = DirectLossMinimization(SOLVER)
+    demo = clean_demos()[0]
+    with pytest.raises(ShapeError, match=r"expected the problem's \(nx, nu\) = \(4, 2\)"):
+        learner.fit([Trajectory(np.zeros((36, 12)), np.zeros((35, 6)))], template())
+    with pytest.raises(ValueError, match="all zeros"):
+        learner.fit([demo], template(), weights_init=np.zeros(5))
+    with pytest.raises(ValueError, match="fixed names no feature"):
+        DirectLossMinimization(SOLVER, fixed="nope").fit([demo], template())
+    with pytest.raises(ValueError, match="gradient must be one of"):
+        DirectLossMinimization(SOLVER, gradient="magic")
+    with pytest.raises(ShapeError, match="weights_init has shape"):
+        learner.fit([demo], template(), weights_init=np.ones(3))
