@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache, lru_cache
 
 import numpy as np
 
@@ -22,11 +22,11 @@ def template():
     return two_link_arm_problem(robots.load("planar_arm", n_links=2), STARTS[0])
 
 
-@lru_cache(maxsize=None)
-def clean_demos(starts=tuple(map(tuple, STARTS))):
+@cache
+def clean_demos():
     problem = template()
     out = []
-    for x0 in starts:
+    for x0 in STARTS:
         result = SOLVER.solve(problem.with_x0(np.array(x0)))
         assert result.success
         out.append(Trajectory(result.xs, result.us))
