@@ -19,10 +19,20 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+import pinocchio as pin
 
-from ioc.costs import ControlEffort, FeatureSum, FramePosition, LinearCost, StateRegularization
+from ioc.costs import (
+    ControlEffort,
+    FeatureSum,
+    FramePosition,
+    JointVelocity,
+    LinearCost,
+    Posture,
+    SphereObstacle,
+    StateRegularization,
+)
 from ioc.dynamics import ExplicitEuler, MultibodyDynamics
-from ioc.solvers import Problem
+from ioc.solvers import ILQR, Problem
 from ioc.types import as_vector
 
 
@@ -125,3 +135,81 @@ def two_link_arm_problem(
     features.append(ControlEffort(robot.nu, ndx=space.ndx, name="control"))
     cost = LinearCost(features, TWO_LINK_ARM_WEIGHTS)
     return Problem(dynamics, cost, as_vector(x0, space.nx, "x0"), horizon)
+
+
+OBSTACLE_REACHING_WEIGHTS = (1e2, 1e-1, 1e-2, 1e-4, 10.0)
+"""True weights of :func:`obstacle_reaching_problem`: terminal goal, posture, joint velocity,
+control effort, obstacle clearance."""
+
+
+def obstacle_reaching_problem(
+    robot,
+    x0: npt.ArrayLike,
+    goal: npt.ArrayLike,
+    obstacle_center: npt.ArrayLike,
+    obstacle_radius: float,
+    *,
+    dt: float = 0.02,
+    horizon: int = 50,
+) -> Problem:
+    """An arm reaching a goal around a spherical obstacle: the IOC benchmark with 5 features.
+
+    Features (running unless stated): ``goal`` (terminal frame position), ``posture`` (towards
+    the robot's ``q0``), ``velocity`` (joint velocity), ``control`` (effort) and ``obstacle``
+    (smooth clearance of the default frame from the sphere), weighted by
+    ``OBSTACLE_REACHING_WEIGHTS``.
+
+    Args:
+        robot: A registry arm.
+        x0: Start state (nx,).
+        goal: Goal position of the frame (3,).
+        obstacle_center: Sphere centre (3,).
+        obstacle_radius: Sphere radius (m).
+        dt: Time step (s).
+        horizon: Number of control steps.
+    """
+    dynamics = MultibodyDynamics.from_robot(robot, dt)
+    space = dynamics.space
+    features = [
+        FramePosition(robot.model, robot.frame, goal, terminal=True, name="goal"),
+        Posture(space, robot.q0, name="posture"),
+        JointVelocity(space, name="velocity"),
+        ControlEffort(robot.nu, ndx=space.ndx, name="control"),
+        SphereObstacle(
+            robot.model, [robot.frame], obstacle_center, obstacle_radius, name="obstacle"
+        ),
+    ]
+    cost = LinearCost(features, OBSTACLE_REACHING_WEIGHTS)
+    return Problem(dynamics, cost, as_vector(x0, space.nx, "x0"), horizon)
+
+
+def obstacle_reaching_benchmark(
+    robot, *, offset: npt.ArrayLike = (-0.3, 0.25, -0.1), radius: float = 0.08
+) -> Problem:
+    """The obstacle-reaching template with the sphere placed where it matters.
+
+    The goal is the frame's position at ``q0`` plus ``offset``. The sphere (``radius``) is
+    centred 3 cm above the midpoint (t = T / 2) of the obstacle-free optimal motion from rest at
+    ``q0``, so that the optimal motions under ``OBSTACLE_REACHING_WEIGHTS`` touch its smooth
+    clearance zone and the obstacle weight is identifiable.
+
+    Args:
+        robot: A registry arm.
+        offset: Goal offset from the frame's start position (m).
+        radius: Sphere radius (m).
+
+    Returns:
+        The template problem from rest at ``q0``.
+    """
+    model, data = robot.model, robot.model.createData()
+    frame = model.getFrameId(robot.frame)
+    pin.framesForwardKinematics(model, data, robot.q0)
+    goal = data.oMf[frame].translation + np.asarray(offset, dtype=float)
+    x0 = np.concatenate((robot.q0, np.zeros(robot.nv)))
+    free = obstacle_reaching_problem(robot, x0, goal, goal, 1e-3)
+    weights = np.array(OBSTACLE_REACHING_WEIGHTS)
+    weights[-1] = 0.0
+    plan = ILQR(max_iter=300).solve(free.with_cost(free.cost.with_weights(weights)))
+    pin.framesForwardKinematics(model, data, plan.xs[free.horizon // 2, : robot.nq])
+    center = data.oMf[frame].translation + np.array([0.0, 0.0, 0.03])
+    return obstacle_reaching_problem(robot, x0, goal, center, radius)
