@@ -154,3 +154,24 @@ def test_bad_inputs_raise_clear_errors():
         DirectLossMinimization(SOLVER, gradient="magic")
     with pytest.raises(ShapeError, match="weights_init has shape"):
         learner.fit([demo], template(), weights_init=np.ones(3))
+
+
+def test_fit_from_a_saved_demo_set(tmp_path):
+    """The whole user path: generate, save, load, check the robot, learn."""
+    import robots
+    from ioc.demos import DemoSet, generate
+    from tests.learn.arm import STARTS
+
+    demos = generate(
+        template(), STARTS, W_TRUE, solver=SOLVER, robot="planar_arm", noise=0.001,
+        rng=np.random.default_rng(0),
+    )  # fmt: skip
+    path = tmp_path / "arm.npz"
+    demos.save(path)
+    loaded = DemoSet.load(path).check_robot(robots.load("planar_arm", n_links=2))
+    rng = np.random.default_rng(1)
+    fit = DirectLossMinimization(SOLVER).fit(
+        loaded, template(), weights_init=perturbed_weights(rng)
+    )
+    assert _relative_error(fit.weights) < 3e-3
+    assert len(fit.plans) == len(loaded) and fit.demo_losses.shape == (len(loaded),)
