@@ -159,6 +159,10 @@ class MultibodyDynamics(SecondOrderDynamics):
         self.space = MultibodySpace(model)
         self.nq, self.nv, self.nu = model.nq, model.nv, actuation.nu
         self._data = model.createData()
+        # Views of the buffers computeABADerivatives writes in place: each attribute access
+        # builds a new wrapper, which costs as much as copying a matrix; Data never reallocates.
+        d = self._data
+        self._aba_buffers = (d.ddq_dq, d.ddq_dv, d.Minv, d.ddq)
         self._B = actuation.matrix
         self._damping = actuation.damping if actuation.damped else None
         self._fully_actuated = (
@@ -220,9 +224,8 @@ class MultibodyDynamics(SecondOrderDynamics):
         a = np.empty((N, nv)) if with_acceleration else None
         da_dq, da_dv = da_dx[:, :, :nv], da_dx[:, :, nv:]
         # Only Pinocchio calls and copies in the per-knot loop; the chain rule is batched by the
-        # integrator. The views into data are taken once: each attribute access builds a new
-        # array wrapper, which costs as much as a copy; Pinocchio writes these buffers in place.
-        ddq_dq, ddq_dv, data_Minv, ddq = data.ddq_dq, data.ddq_dv, data.Minv, data.ddq
+        # integrator.
+        ddq_dq, ddq_dv, data_Minv, ddq = self._aba_buffers
         derivatives = pin.computeABADerivatives
         for t in range(N):
             derivatives(model, data, qs[t], vs[t], taus[t])
@@ -274,6 +277,20 @@ class MultibodyDynamics(SecondOrderDynamics):
                 a = aba(model, data, xs[t, :nq], xs[t, nq:], tau)
             _policy_knot(T, a, *args, self._B, damping, semi_implicit)
         return xs, us
+
+    def _derivatives(self, x: Array, u: Array) -> tuple[Array, Array]:
+        """One knot; vector-space configurations with Euler integration take a compiled path."""
+        euler = type(self.integrator) in (SemiImplicitEuler, ExplicitEuler)
+        if not (self.euclidean and euler):
+            return super()._derivatives(x, u)
+        nq = self.nq
+        tau = u if self._fully_actuated else self.torque(x, u)
+        pin.computeABADerivatives(self.model, self._data, x[:nq], x[nq:], tau)
+        ddq_dq, ddq_dv, Minv, _ = self._aba_buffers
+        return _euler_jacobians(
+            ddq_dq, ddq_dv, Minv, self._B, self.actuation.damping, self.dt,
+            type(self.integrator) is SemiImplicitEuler,
+        )  # fmt: skip
 
     def integrate_many(self, xs: Array, dxs: Array) -> Array:
         """Returns ``xs[i] (+) dxs[i]`` for N knots, shape (N, nx)."""
@@ -337,3 +354,35 @@ def _policy_knot(
         for j in range(nu):
             s += B[i, j] * us[t, j]
         tau[i] = s
+
+
+@numba.njit(cache=True)
+def _euler_jacobians(da_dq, da_dv, Minv, B, damping, dt, semi_implicit):
+    """``fx``, ``fu`` of an Euler step on a vector space from ABA's derivatives at one knot.
+
+    With ``A = [da_dq, da_dv - Minv diag(damping)]`` and ``Bu = Minv B``: the velocity rows are
+    ``[0, I] + dt A`` and ``dt Bu``; the configuration rows are ``[I, dt I] + dt^2 A`` and
+    ``dt^2 Bu`` (semi-implicit) or ``[I, dt I]`` and 0 (explicit).
+    """
+    nv, nu = B.shape
+    fx = np.zeros((2 * nv, 2 * nv))
+    fu = np.zeros((2 * nv, nu))
+    c = dt * dt if semi_implicit else 0.0
+    for i in range(nv):
+        for j in range(nv):
+            a_q = da_dq[i, j]
+            a_v = da_dv[i, j] - Minv[i, j] * damping[j]
+            fx[nv + i, j] = dt * a_q
+            fx[nv + i, nv + j] = dt * a_v
+            fx[i, j] = c * a_q
+            fx[i, nv + j] = c * a_v
+        fx[i, i] += 1.0
+        fx[nv + i, nv + i] += 1.0
+        fx[i, nv + i] += dt
+        for j in range(nu):
+            s = 0.0
+            for p in range(nv):
+                s += Minv[i, p] * B[p, j]
+            fu[nv + i, j] = dt * s
+            fu[i, j] = c * s
+    return fx, fu
