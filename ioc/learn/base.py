@@ -6,7 +6,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ioc.errors import ShapeError
 from ioc.solvers import Problem, Status
 from ioc.types import Array, Trajectory
 
@@ -70,26 +69,15 @@ def demo_trajectory(demo, template: Problem) -> Trajectory:
         ShapeError: If its state or control size differs from the problem's.
     """
     trajectory = demo if isinstance(demo, Trajectory) else demo.to_trajectory()
-    nx, nu = template.dynamics.space.nx, template.dynamics.nu
-    if trajectory.xs.shape[1] != nx or trajectory.us.shape[1] != nu:
-        raise ShapeError(
-            f"demonstration has states of size {trajectory.xs.shape[1]} and controls of size "
-            f"{trajectory.us.shape[1]}; expected the problem's (nx, nu) = ({nx}, {nu})"
-        )
+    template.for_demonstration(trajectory)  # validates the sizes
     return trajectory
 
 
 def demo_problems(template: Problem, demos) -> list[tuple[Problem, Trajectory]]:
-    """One problem per demonstration: the template from the demo's start over its horizon."""
-    out = []
-    for i, demo in enumerate(demos):
-        trajectory = demo_trajectory(demo, template)
-        if len(trajectory) < 1:
-            raise ShapeError(f"demonstration {i} has no control step")
-        problem = Problem(
-            template.dynamics, template.cost, trajectory.xs[0], len(trajectory), template.u_bounds
-        )
-        out.append((problem, trajectory))
+    """One problem per demonstration: ``template.for_demonstration(demo)`` and the trajectory."""
+    out = [
+        (template.for_demonstration(t), t) for t in (demo_trajectory(d, template) for d in demos)
+    ]
     if not out:
         raise ValueError("demos is empty; expected at least one demonstration")
     return out

@@ -67,6 +67,25 @@ class Problem:
         """Returns the same problem from another initial state."""
         return replace(self, x0=x0)
 
+    def for_demonstration(self, demo: Any) -> Problem:
+        """The same problem from a demonstration's first state over its number of steps.
+
+        Args:
+            demo: A ``Trajectory`` or an object with ``to_trajectory()`` (a demonstration on
+                this problem's time grid).
+
+        Raises:
+            ShapeError: If the demonstration's state or control size differs from the problem's.
+        """
+        trajectory = demo.to_trajectory() if hasattr(demo, "to_trajectory") else demo
+        nx, nu = self.dynamics.space.nx, self.nu
+        if trajectory.xs.shape[1] != nx or trajectory.us.shape[1] != nu:
+            raise ShapeError(
+                f"demonstration has states of size {trajectory.xs.shape[1]} and controls of size "
+                f"{trajectory.us.shape[1]}; expected the problem's (nx, nu) = ({nx}, {nu})"
+            )
+        return replace(self, x0=trajectory.xs[0], horizon=trajectory.us.shape[0])
+
     def with_cost(self, cost: Any) -> Problem:
         """Returns the same problem with another cost (e.g. ``cost.with_weights(w)``)."""
         return replace(self, cost=cost)
