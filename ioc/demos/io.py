@@ -21,15 +21,14 @@ from __future__ import annotations
 import json
 import math
 import os
-import secrets
 import zipfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from ioc.errors import IOCError
+from ioc.files import write_atomic
 
 FORMAT = "ioc-demos"
 """Value of ``meta["format"]``."""
@@ -219,19 +218,7 @@ def write_npz(
         for key in KEYS:
             if key in demo:
                 entries[f"{name}/{key}"] = np.asarray(demo[key])
-    target = Path(path)
-    tmp = target.with_name(f".{target.name}.{secrets.token_hex(8)}.tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            np.savez(handle, **entries)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, target)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    _fsync_directory(target.parent)
+    write_atomic(path, lambda handle: np.savez(handle, **entries))
 
 
 def _parse_meta(stored: dict[str, np.ndarray], where: str) -> object:
@@ -283,17 +270,3 @@ def _failing_key(archive: np.lib.npyio.NpzFile) -> str:
         except ValueError:
             return key
     return "?"
-
-
-def _fsync_directory(directory: Path) -> None:
-    """Makes the rename durable where the platform allows opening a directory."""
-    try:
-        fd = os.open(directory, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
