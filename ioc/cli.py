@@ -1,0 +1,255 @@
+"""The ``ioc`` command line (DESIGN.md section 4).
+
+    ioc solve CONFIG --out traj.npz
+    ioc generate CONFIG --starts N --noise SIGMA --seed S --out demos.npz
+    ioc fit CONFIG --demos demos.npz [--method dlm|max_margin] --out fit.json
+    ioc demo [--out FOLDER]
+
+Every command exits with status 0 on success and 2 with a one-line ``ioc: error: ...`` on bad
+input (missing file, unknown robot, feature, method or config key, a demo file of another robot).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ioc import config as config_module
+from ioc.demos import DemoSet, generate
+from ioc.errors import IOCError
+from ioc.files import write_json
+from ioc.learn import DirectLossMinimization
+
+EXAMPLES = {
+    "solve": "example: ioc solve demos/configs/arm_fit.toml --out plan.npz",
+    "generate": "example: ioc generate demos/configs/arm_fit.toml --starts 4 --noise 0.01 "
+    "--seed 0 --out demos.npz",
+    "fit": "example: ioc fit demos/configs/arm_fit.toml --demos demos.npz --method dlm "
+    "--out fit.json",
+    "demo": "example: ioc demo --out ioc-demo",
+}
+
+
+class CLIError(Exception):
+    """A user error reported as one line."""
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Runs the command line; returns the exit status."""
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    try:
+        args.run(args)
+    except (CLIError, IOCError, config_module.ConfigError, ValueError, TypeError, OSError) as error:
+        print(f"ioc: error: {_one_line(error)}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="ioc", description="Inverse optimal control on Pinocchio."
+    )
+    sub = parser.add_subparsers(dest="command")
+
+    def command(name, help_, run):
+        p = sub.add_parser(name, help=help_, description=help_, epilog=EXAMPLES[name])
+        p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+        p.add_argument("--verbose", action="store_true", help="print per-iteration progress")
+        p.set_defaults(run=run)
+        return p
+
+    p = command("solve", "Plan with the config's weights and write a one-demo set.", _solve)
+    p.add_argument("config")
+    p.add_argument("--out", required=True, help="output .npz demo set")
+
+    p = command("generate", "Synthetic demonstrations from the config's (true) weights.", _generate)
+    p.add_argument("config")
+    p.add_argument("--starts", type=int, default=4, help="number of demonstrations")
+    p.add_argument(
+        "--spread", type=float, default=0.3, help="std of the start configurations (rad)"
+    )
+    p.add_argument("--noise", type=float, default=0.0, help="std of the noise on states, controls")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, help="output .npz demo set")
+
+    p = command("fit", "Learn the cost weights from demonstrations.", _fit)
+    p.add_argument("config")
+    p.add_argument("--demos", required=True, help="input .npz demo set")
+    p.add_argument("--method", choices=config_module.LEARNERS, help="overrides [learner] method")
+    p.add_argument("--out", required=True, help="output fit.json")
+
+    p = command("demo", "The quickstart: generate noisy demos, learn, report.", _demo)
+    p.add_argument("--out", default="ioc-demo", help="output folder (plot, replay, fit.json)")
+    p.add_argument("--seed", type=int, default=0)
+    return parser
+
+
+def _say(args, *lines):
+    if not args.quiet:
+        for line in lines:
+            print(line)
+
+
+def _solve(args) -> None:
+    cfg = config_module.load(args.config)
+    result = cfg.solver.solve(cfg.problem)
+    _say(args, f"{result!r}: {result.message}")
+    if not np.all(np.isfinite(result.xs)):
+        raise CLIError(f"the solve failed: {result.message}")
+    starts = result.xs[:1]
+    demos = generate(cfg.problem, starts, cfg.weights, solver=cfg.solver, robot=cfg.robot.name)
+    demos.save(args.out)
+    _say(args, f"wrote {args.out}")
+
+
+def _starts(cfg, n: int, spread: float, rng: np.random.Generator) -> np.ndarray:
+    space = cfg.problem.dynamics.space
+    x0 = cfg.problem.x0
+    out = []
+    for _ in range(n):
+        dq = np.zeros(space.ndx)
+        dq[: space.nv] = spread * rng.standard_normal(space.nv)
+        out.append(space.integrate(x0, dq))
+    return np.array(out)
+
+
+def _generate(args) -> None:
+    if args.starts < 1:
+        raise CLIError(f"--starts must be >= 1; got {args.starts}")
+    cfg = config_module.load(args.config)
+    rng = np.random.default_rng(args.seed)
+    starts = _starts(cfg, args.starts, args.spread, rng)
+    demos = generate(
+        cfg.problem, starts, cfg.weights, solver=cfg.solver, robot=cfg.robot.name,
+        noise=args.noise, rng=rng,
+    )  # fmt: skip
+    demos.save(args.out)
+    _say(args, f"wrote {len(demos)} demonstrations to {args.out}")
+
+
+def _learner(cfg, method: str | None, verbose: bool):
+    options = dict(cfg.learner)
+    method = method or options.pop("method", "dlm")
+    options.pop("method", None)
+    options.pop("loss", None)
+    if method == "dlm":
+        allowed = {"gradient", "fixed", "max_iter", "tol"}
+        return "dlm", DirectLossMinimization(
+            cfg.solver, verbose=2 * verbose, **_only(options, allowed)
+        )
+    from ioc.learn import MaxMarginPlanning
+
+    allowed = {"margin", "reg", "max_iter", "tol"}
+    return "max_margin", MaxMarginPlanning(
+        cfg.solver, verbose=2 * verbose, **_only(options, allowed)
+    )
+
+
+def _only(options: dict, allowed: set[str]) -> dict:
+    unknown = sorted(set(options) - allowed)
+    if unknown:
+        raise CLIError(
+            f"[learner] option {unknown[0]!r} does not apply; allowed: {sorted(allowed)}"
+        )
+    return options
+
+
+def _fit(args) -> None:
+    cfg = config_module.load(args.config)
+    if not Path(args.demos).exists():
+        raise CLIError(f"demo file {args.demos!r} does not exist")
+    demos = DemoSet.load(args.demos).check_robot(cfg.robot)
+    dt = cfg.problem.dynamics.dt
+    if demos.dt is not None and not np.isclose(demos.dt, dt):
+        demos = DemoSet([d.resample(dt, cfg.robot.model) for d in demos], robot=demos.robot)
+    name, learner = _learner(cfg, args.method, args.verbose)
+    start = time.perf_counter()
+    fit = learner.fit(demos, cfg.problem)
+    elapsed = time.perf_counter() - start
+    report = {
+        "method": name,
+        "weights": dict(zip(cfg.problem.cost.names, map(float, fit.weights), strict=True)),
+        "status": fit.status.name.lower(),
+        "iterations": fit.iterations,
+        "loss": float(np.sum(fit.demo_losses)),
+        "history": [
+            {"iteration": h.iteration, "loss": h.loss, "weights": list(map(float, h.weights))}
+            for h in fit.history
+        ],
+        "timing": {**fit.timing, "wall": elapsed, "inner_solves": fit.inner_solves},
+    }
+    write_json(args.out, report)
+    _say(args, f"{fit!r}", f"wrote {args.out}")
+
+
+def _demo(args) -> None:
+    import robots
+    from ioc.solvers import ILQR
+    from ioc.tasks import TWO_LINK_ARM_WEIGHTS, two_link_arm_problem
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    robot = robots.load("planar_arm", n_links=2)
+    template = two_link_arm_problem(robot, [0.2, -0.5, 0, 0])
+    solver = ILQR(max_iter=200, tol=1e-12)
+    w_true = np.array(TWO_LINK_ARM_WEIGHTS)
+    rng = np.random.default_rng(args.seed)
+    starts = [[0.2, -0.5, 0, 0], [-0.4, 0.8, 0, 0], [1.0, 1.2, 0, 0], [-1.0, -0.3, 0, 0]]
+    demos = generate(
+        template, np.array(starts), w_true, solver=solver, robot="planar_arm", noise=0.01, rng=rng
+    )
+    demos.save(out / "demos.npz")
+    w0 = w_true * (1 + rng.uniform(-0.45, 0.45, w_true.size))
+    w0[-1] = w_true[-1]
+    start = time.perf_counter()
+    fit = DirectLossMinimization(solver).fit(demos, template, weights_init=w0)
+    elapsed = time.perf_counter() - start
+    held_out = np.array([[0.6, -1.0, 0, 0], [-0.8, 0.4, 0, 0]])
+    errors = []
+    for x0 in held_out:
+        learned = solver.solve(template.with_x0(x0).with_cost(fit.cost))
+        true = solver.solve(template.with_x0(x0))
+        errors.append(float(np.sqrt(np.mean((learned.xs - true.xs) ** 2))))
+    error = np.linalg.norm(fit.weights - w_true) / np.linalg.norm(w_true)
+    names = template.cost.names
+    write_json(
+        out / "fit.json",
+        {
+            "method": "dlm",
+            "weights": dict(zip(names, map(float, fit.weights), strict=True)),
+            "true_weights": dict(zip(names, map(float, w_true), strict=True)),
+            "relative_error": float(error),
+            "held_out_rmse": errors,
+            "wall_time": elapsed,
+        },
+    )
+    rows = [
+        f"  {n:<8} {t:8.4f} {v:10.4f}" for n, t, v in zip(names, w_true, fit.weights, strict=True)
+    ]
+    _say(
+        args,
+        "two-link arm, 4 demonstrations with noise 0.01, DLM (exact gradients)",
+        f"  {'feature':<8} {'true':>8} {'learned':>10}",
+        *rows,
+        f"  relative weight error {100 * error:.3f}% in {elapsed:.2f} s "
+        f"({fit.inner_solves} inner solves)",
+        f"  held-out plans: RMSE to the true-weight plans {max(errors):.2e}",
+        f"  wrote {out / 'demos.npz'} and {out / 'fit.json'}",
+    )
+
+
+def _one_line(error: Exception) -> str:
+    text = str(error).strip() or type(error).__name__
+    return " ".join(text.split())
+
+
+if __name__ == "__main__":
+    sys.exit(main())

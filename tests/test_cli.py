@@ -1,0 +1,110 @@
+"""The ioc command line end to end, and its error messages."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ioc.cli import main
+from ioc.demos import DemoSet
+
+CONFIG = Path(__file__).parent.parent / "demos" / "configs" / "arm_fit.toml"
+
+
+def run(capsys, *argv):
+    status = main(list(argv))
+    out = capsys.readouterr()
+    return status, out.out, out.err
+
+
+def test_generate_fit_solve_end_to_end(tmp_path, capsys):
+    demos, fit, plan = tmp_path / "demos.npz", tmp_path / "fit.json", tmp_path / "plan.npz"
+    status, out, _ = run(capsys, "generate", str(CONFIG), "--starts", "4", "--noise", "0",
+                         "--seed", "3", "--out", str(demos))  # fmt: skip
+    assert status == 0 and "wrote 4 demonstrations" in out
+    loaded = DemoSet.load(demos)
+    assert len(loaded) == 4 and loaded.robot == "planar_arm"
+    assert loaded[0].q.shape == (36, 2) and loaded[0].u.shape == (35, 2)
+
+    status, _, _ = run(capsys, "fit", str(CONFIG), "--demos", str(demos), "--out", str(fit))
+    assert status == 0
+    report = json.loads(fit.read_text())
+    assert report["method"] == "dlm" and report["status"] == "converged"
+    truth = {"q1": 2.0, "q2": 2.0, "velocity": 1.0, "final_state": 2.0, "control": 0.02}
+    for name, value in truth.items():
+        assert report["weights"][name] == pytest.approx(value, rel=1e-3)
+    assert report["history"] and report["timing"]["inner_solves"] > 0
+
+    status, _, _ = run(capsys, "solve", str(CONFIG), "--out", str(plan))
+    assert status == 0
+    solved = DemoSet.load(plan)
+    np.testing.assert_allclose(solved[0].q[0], [0.2, -0.5])
+    assert abs(solved[0].q[-1, 0] - np.pi / 2) < 0.1  # the plan reaches the posture target
+
+
+def test_quickstart_demo(tmp_path, capsys):
+    status, out, _ = run(capsys, "demo", "--out", str(tmp_path / "q"))
+    assert status == 0
+    report = json.loads((tmp_path / "q" / "fit.json").read_text())
+    assert report["relative_error"] < 0.02 and max(report["held_out_rmse"]) < 5e-3
+    assert "relative weight error" in out
+
+
+def _config(tmp_path, text):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    return str(path)
+
+
+BASE = CONFIG.read_text()
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (('robot = "planar_arm"', 'robot = "nope"'), "unknown robot 'nope'"),
+        (('name = "joint_velocity"', 'name = "jerk"'), "unknown feature 'jerk'"),
+        (("dt = 0.1", "dt = 0.1\nspeed = 3"), "unknown key 'speed' in the top level; allowed:"),
+        (('method = "ilqr"', 'method = "newton"'), "[solver] method: unknown 'newton'"),
+        (("max_iter = 200", "max_iters = 200"), "unexpected keyword argument 'max_iters'"),
+        (("q = [0.2, -0.5]", "q = [0.2]"), "[x0]: q has shape (1,)"),
+    ],
+)
+def test_config_errors_are_one_line(tmp_path, capsys, change, message):
+    path = _config(tmp_path, BASE.replace(*change))
+    status, _, err = run(capsys, "solve", path, "--out", str(tmp_path / "x.npz"))
+    assert status == 2
+    assert err.startswith("ioc: error: ") and message in err and err.count("\n") == 1
+
+
+def test_missing_files_and_foreign_demos(tmp_path, capsys):
+    status, _, err = run(capsys, "solve", str(tmp_path / "none.toml"), "--out", "x.npz")
+    assert status == 2 and "does not exist" in err
+    status, _, err = run(capsys, "fit", str(CONFIG), "--demos", str(tmp_path / "no.npz"),
+                         "--out", "f.json")  # fmt: skip
+    assert status == 2 and "does not exist" in err
+    # A demo set recorded on another robot (same state size: only the name tells them apart).
+    other = _config(tmp_path, BASE.replace('robot = "planar_arm"\nrobot_options = { n_links = 2 }',
+                                           'robot = "point_mass"'))  # fmt: skip
+    demos = tmp_path / "dp.npz"
+    assert run(capsys, "solve", other, "--out", str(demos))[0] == 0
+    status, _, err = run(capsys, "fit", str(CONFIG), "--demos", str(demos), "--out", "f.json")
+    assert status == 2 and "point_mass" in err and "planar_arm" in err
+
+
+def test_unknown_method_is_refused(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["fit", str(CONFIG), "--demos", "d.npz", "--method", "magic", "--out", "f.json"])
+    assert exit_info.value.code == 2
+    assert "invalid choice: 'magic'" in capsys.readouterr().err
+
+
+def test_console_script_help():
+    out = subprocess.run([sys.executable, "-m", "ioc.cli", "fit", "--help"], capture_output=True,
+                         text=True, check=True).stdout  # fmt: skip
+    assert "example: ioc fit" in out
