@@ -3,6 +3,7 @@
     ioc solve CONFIG --out traj.npz
     ioc generate CONFIG --starts N --noise SIGMA --seed S --out demos.npz
     ioc fit CONFIG --demos demos.npz [--method dlm|max_margin] --out fit.json
+    ioc align --demos demos.npz --robot NAME --out intended.npz
     ioc demo [--out FOLDER]
 
 Every command exits with status 0 on success and 2 with a one-line ``ioc: error: ...`` on bad
@@ -30,6 +31,7 @@ EXAMPLES = {
     "--seed 0 --out demos.npz",
     "fit": "example: ioc fit demos/configs/arm_fit.toml --demos demos.npz --method dlm "
     "--out fit.json",
+    "align": "example: ioc align --demos demos.npz --robot planar_arm --out intended.npz",
     "demo": "example: ioc demo --out ioc-demo",
 }
 
@@ -85,6 +87,17 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--demos", required=True, help="input .npz demo set")
     p.add_argument("--method", choices=config_module.LEARNERS, help="overrides [learner] method")
     p.add_argument("--out", required=True, help="output fit.json")
+
+    p = command("align", "Infer the intended trajectory of several demonstrations.", _align)
+    p.add_argument("--demos", required=True, help="input .npz demo set (two or more demos)")
+    p.add_argument("--robot", required=True, help="registry name the demos must come from")
+    p.add_argument("--max-iter", type=int, default=20, help="EM iterations")
+    p.add_argument(
+        "--out",
+        required=True,
+        help="output .npz with the demo 'intended'; time indices, drifts and the objective "
+        "history go to the same name with .json",
+    )
 
     p = command("demo", "The quickstart: generate noisy demos, learn, report.", _demo)
     p.add_argument("--out", default="ioc-demo", help="output folder (plot, replay, fit.json)")
@@ -188,6 +201,39 @@ def _fit(args) -> None:
     }
     write_json(args.out, report)
     _say(args, f"{fit!r}", f"wrote {args.out}")
+
+
+def _align(args) -> None:
+    import robots
+    from ioc.align import align_demonstrations
+    from ioc.demos import Demonstration
+
+    robot = robots.load(args.robot)
+    if not Path(args.demos).exists():
+        raise CLIError(f"demo file {args.demos!r} does not exist")
+    demos = DemoSet.load(args.demos).check_robot(robot)
+    if robot.nq != robot.nv:
+        raise CLIError(
+            f"robot {args.robot!r} has nq = {robot.nq} != nv = {robot.nv}; the alignment handles "
+            "vector-space configurations only (no free-flyer or continuous joints yet)"
+        )
+    result = align_demonstrations(list(demos), max_iter=args.max_iter)
+    intended = Demonstration("intended", result.times, q=result.intended, v=result.velocities)
+    DemoSet([intended], robot=robot.name).save(args.out)
+    sidecar = Path(args.out).with_suffix(".json")
+    write_json(
+        sidecar,
+        {
+            "status": result.status.name.lower(),
+            "message": result.message,
+            "time_indices": {
+                d.name: a.tolist() for d, a in zip(demos, result.alignments, strict=True)
+            },
+            "drift": {d.name: b.tolist() for d, b in zip(demos, result.drift, strict=True)},
+            "objective": [h.objective for h in result.history],
+        },
+    )
+    _say(args, f"{result!r}", f"wrote {args.out} and {sidecar}")
 
 
 def _demo(args) -> None:

@@ -108,3 +108,22 @@ def test_console_script_help():
     out = subprocess.run([sys.executable, "-m", "ioc.cli", "fit", "--help"], capture_output=True,
                          text=True, check=True).stdout  # fmt: skip
     assert "example: ioc fit" in out
+
+
+def test_align_writes_the_intended_trajectory_and_time_indices(tmp_path, capsys):
+    demos, intended = tmp_path / "demos.npz", tmp_path / "intended.npz"
+    assert run(capsys, "generate", str(CONFIG), "--starts", "3", "--spread", "0.02",
+               "--noise", "0.001", "--out", str(demos))[0] == 0  # fmt: skip
+    status, out, err = run(capsys, "align", "--demos", str(demos), "--robot", "planar_arm",
+                           "--out", str(intended))  # fmt: skip
+    assert status == 0, err
+    result = DemoSet.load(intended)
+    assert result.names == ("intended",) and result[0].q.shape[1] == 2
+    sidecar = json.loads(intended.with_suffix(".json").read_text())
+    indices = sidecar["time_indices"]
+    assert sorted(indices) == sorted(DemoSet.load(demos).names)
+    assert all(np.all(np.diff(v) >= 1) for v in indices.values())
+    objective = sidecar["objective"]
+    assert all(b >= a - 1e-9 for a, b in zip(objective, objective[1:], strict=False))
+    status, _, err = run(capsys, "align", "--demos", str(demos), "--robot", "ur5", "--out", "x.npz")
+    assert status == 2 and "ur5" in err
