@@ -4,6 +4,7 @@
     ioc generate CONFIG --starts N --noise SIGMA --seed S --out demos.npz
     ioc fit CONFIG --demos demos.npz [--method dlm|max_margin] --out fit.json
     ioc align --demos demos.npz --robot NAME --out intended.npz
+    ioc view FILE... [--html out.html]
     ioc demo [--out FOLDER]
 
 Every command exits with status 0 on success and 2 with a one-line ``ioc: error: ...`` on bad
@@ -13,6 +14,7 @@ input (missing file, unknown robot, feature, method or config key, a demo file o
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
@@ -32,6 +34,7 @@ EXAMPLES = {
     "fit": "example: ioc fit demos/configs/arm_fit.toml --demos demos.npz --method dlm "
     "--out fit.json",
     "align": "example: ioc align --demos demos.npz --robot planar_arm --out intended.npz",
+    "view": "example: ioc view demos.npz intended.npz --html replay.html",
     "demo": "example: ioc demo --out ioc-demo",
 }
 
@@ -97,6 +100,19 @@ def _parser() -> argparse.ArgumentParser:
         required=True,
         help="output .npz with the demo 'intended'; time indices, drifts and the objective "
         "history go to the same name with .json",
+    )
+
+    p = command(
+        "view", "Replay demo sets in MeshCat, live or as a self-contained HTML file.", _view
+    )
+    p.add_argument("files", nargs="+", help=".npz demo sets of one robot")
+    p.add_argument("--html", help="write a standalone animated HTML file instead of serving")
+    p.add_argument(
+        "--robot-option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="option of robots.load (e.g. n_links=3), for robots built in code",
     )
 
     p = command("demo", "The quickstart: generate noisy demos, learn, report.", _demo)
@@ -236,6 +252,49 @@ def _align(args) -> None:
     _say(args, f"{result!r}", f"wrote {args.out} and {sidecar}")
 
 
+def _view(args) -> None:
+    import robots
+
+    try:
+        from ioc.viz import replay
+    except ImportError as error:
+        raise CLIError(str(error)) from None
+    sets = []
+    for name in args.files:
+        if not Path(name).exists():
+            raise CLIError(f"demo file {name!r} does not exist")
+        sets.append(DemoSet.load(name))
+    names = {s.robot for s in sets}
+    if len(names) != 1:
+        raise CLIError(f"the files come from different robots {sorted(names)}; view one at a time")
+    options = dict(_option(o) for o in args.robot_option)
+    robot = robots.load(names.pop(), **options)
+    demos = [d.check_robot(robot) for d in sets]
+    trajectories = [d.q for s in demos for d in s]
+    dt = float(np.median(np.concatenate([np.diff(d.t) for s in demos for d in s])))
+    if args.html:
+        shown = replay(robot, trajectories, dt=dt, html=args.html)
+        _say(args, f"wrote {args.html} ({shown.frames} frames, {shown.duration:.2f} s)")
+        return
+    with replay(robot, trajectories, dt=dt, open_server=True) as shown:
+        _say(args, f"open {shown.url} (Ctrl-C to stop)")
+        try:
+            while True:
+                time.sleep(1.0)
+        except KeyboardInterrupt:
+            pass
+
+
+def _option(text: str) -> tuple[str, object]:
+    key, sep, value = text.partition("=")
+    if not sep:
+        raise CLIError(f"--robot-option expects KEY=VALUE; got {text!r}")
+    try:
+        return key, json.loads(value)
+    except json.JSONDecodeError:
+        return key, value
+
+
 def _demo(args) -> None:
     import robots
     from ioc.solvers import ILQR
@@ -290,6 +349,14 @@ def _demo(args) -> None:
         f"  held-out plans: RMSE to the true-weight plans {max(errors):.2e}",
         f"  wrote {out / 'demos.npz'} and {out / 'fit.json'}",
     )
+    learned_plans = [p.xs for p in fit.plans]
+    try:
+        from ioc.viz import replay
+
+        replay(robot, [d.q for d in demos] + learned_plans, dt=0.1, html=out / "replay.html")
+        _say(args, f"  wrote {out / 'replay.html'} (demonstrations and learned plans)")
+    except ImportError:
+        _say(args, '  (no 3-D replay: pip install "ioc[viz]")')
 
 
 def _one_line(error: Exception) -> str:

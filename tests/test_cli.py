@@ -127,3 +127,16 @@ def test_align_writes_the_intended_trajectory_and_time_indices(tmp_path, capsys)
     assert all(b >= a - 1e-9 for a, b in zip(objective, objective[1:], strict=False))
     status, _, err = run(capsys, "align", "--demos", str(demos), "--robot", "ur5", "--out", "x.npz")
     assert status == 2 and "ur5" in err
+
+
+def test_view_writes_a_self_contained_replay(tmp_path, capsys):
+    pytest.importorskip("meshcat")
+    demos, page = tmp_path / "demos.npz", tmp_path / "replay.html"
+    assert run(capsys, "generate", str(CONFIG), "--starts", "2", "--out", str(demos))[0] == 0
+    status, out, err = run(capsys, "view", str(demos), "--html", str(page))
+    assert status == 0, err
+    text = page.read_text()
+    assert "set_animation" in text and 'src="http' not in text
+    assert "36 frames" in out
+    status, _, err = run(capsys, "view", str(tmp_path / "none.npz"), "--html", str(page))
+    assert status == 2 and "does not exist" in err
