@@ -2,13 +2,15 @@
 
 from ioc.learn.base import LearnIterationInfo, LearnResult, demo_problems, demo_trajectory
 from ioc.learn.dlm import DirectLossMinimization, trajectory_loss
-from ioc.learn.identifiability import IdentifiabilityReport, identifiability
+from ioc.learn.identifiability import IdentifiabilityReport, identifiability, optimality_matrix
+from ioc.learn.inverse_kkt import InverseKKT
 from ioc.learn.losses import BoundedLoss, TaskSpaceLoss, TrajectoryLoss
 
 __all__ = [
     "BoundedLoss",
     "DirectLossMinimization",
     "IdentifiabilityReport",
+    "InverseKKT",
     "LearnIterationInfo",
     "LearnResult",
     "TaskSpaceLoss",
@@ -16,5 +18,6 @@ __all__ = [
     "demo_problems",
     "demo_trajectory",
     "identifiability",
+    "optimality_matrix",
     "trajectory_loss",
 ]

@@ -57,15 +57,12 @@ class IdentifiabilityReport:
         )
 
 
-def identifiability(demos, template: Problem) -> IdentifiabilityReport:
-    """Analyses the optimality conditions of the demonstrations for the template's features.
+def optimality_matrix(demos, template: Problem) -> Array:
+    """``G`` (sum_i T_i nu, K): column k is feature k's total control gradient along the demos.
 
-    Args:
-        demos: Demonstrations on the template's grid (as for the learners).
-        template: Problem with a ``LinearCost``.
-
-    Returns:
-        The :class:`IdentifiabilityReport`.
+    The gradient runs through the dynamics by adjoints along each demonstration's states, so
+    ``G @ w`` is the gradient of the cost ``w . Phi`` with respect to all demonstrated controls,
+    which vanishes at the weights the demonstrations are optimal for.
     """
     features = template.cost.features
     blocks = []
@@ -80,7 +77,21 @@ def identifiability(demos, template: Problem) -> IdentifiabilityReport:
                 lam = f.lx[t] + d.fx[t].T @ lam
             columns.append(grad.ravel())
         blocks.append(np.array(columns).T)
-    G = np.concatenate(blocks)
+    return np.concatenate(blocks)
+
+
+def identifiability(demos, template: Problem) -> IdentifiabilityReport:
+    """Analyses the optimality conditions of the demonstrations for the template's features.
+
+    Args:
+        demos: Demonstrations on the template's grid (as for the learners).
+        template: Problem with a ``LinearCost``.
+
+    Returns:
+        The :class:`IdentifiabilityReport`.
+    """
+    features = template.cost.features
+    G = optimality_matrix(demos, template)
     norms = np.linalg.norm(G, axis=0)
     active = norms > INACTIVE_TOL * max(norms.max(), 1e-300)
     inactive = tuple(n for n, a in zip(features.names, active, strict=True) if not a)
