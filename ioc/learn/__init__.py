@@ -5,6 +5,7 @@ from ioc.learn.dlm import DirectLossMinimization, trajectory_loss
 from ioc.learn.identifiability import IdentifiabilityReport, identifiability, optimality_matrix
 from ioc.learn.inverse_kkt import InverseKKT
 from ioc.learn.losses import BoundedLoss, TaskSpaceLoss, TrajectoryLoss
+from ioc.learn.max_margin import MaxMarginPlanning, bounded_trajectory_loss
 
 __all__ = [
     "BoundedLoss",
@@ -13,8 +14,10 @@ __all__ = [
     "InverseKKT",
     "LearnIterationInfo",
     "LearnResult",
+    "MaxMarginPlanning",
     "TaskSpaceLoss",
     "TrajectoryLoss",
+    "bounded_trajectory_loss",
     "demo_problems",
     "demo_trajectory",
     "identifiability",
