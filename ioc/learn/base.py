@@ -9,7 +9,14 @@ import numpy as np
 from ioc.solvers import Problem, Status
 from ioc.types import Array, Trajectory
 
-__all__ = ["LearnIterationInfo", "LearnResult", "Status", "demo_problems", "demo_trajectory"]
+__all__ = [
+    "FitStopped",
+    "LearnIterationInfo",
+    "LearnResult",
+    "Status",
+    "demo_problems",
+    "demo_trajectory",
+]
 
 
 @dataclass(frozen=True)
@@ -57,6 +64,14 @@ class LearnResult:
             f"LearnResult({self.status.name}, iterations={self.iterations}, weights=[{w}], "
             f"loss={float(np.sum(self.demo_losses)):.4g}, inner_solves={self.inner_solves})"
         )
+
+
+class FitStopped(Exception):
+    """Raised inside a learner's outer loop to end the fit (callback or numerical failure)."""
+
+    def __init__(self, status: Status, message: str) -> None:
+        super().__init__(message)
+        self.status, self.message = status, message
 
 
 def demo_trajectory(demo, template: Problem) -> Trajectory:

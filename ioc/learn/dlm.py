@@ -32,7 +32,7 @@ import numpy as np
 import scipy.optimize
 
 from ioc.costs import FeatureSet, LinearCost
-from ioc.learn.base import LearnIterationInfo, LearnResult, Status, demo_problems
+from ioc.learn.base import FitStopped, LearnIterationInfo, LearnResult, Status, demo_problems
 from ioc.learn.losses import TrajectoryLoss
 from ioc.solvers import Problem, SolutionSensitivity
 from ioc.types import Array, Trajectory, as_vector
@@ -43,14 +43,6 @@ GRADIENTS = ("exact", "perturbation", "blackbox")
 def trajectory_loss(problem: Problem, demo) -> TrajectoryLoss:
     """The default loss: squared tangent-space distance to every demonstrated state."""
     return TrajectoryLoss(problem.dynamics.space, demo.xs)
-
-
-class _Stop(Exception):
-    """Raised inside the outer optimiser to end the fit (callback or numerical failure)."""
-
-    def __init__(self, status: Status, message: str) -> None:
-        super().__init__(message)
-        self.status, self.message = status, message
 
 
 class DirectLossMinimization:
@@ -142,7 +134,7 @@ class DirectLossMinimization:
                 g = fit.perturbation_gradient(w)
             else:
                 g = fit.exact_gradient(w)
-        except _Stop as stop:
+        except FitStopped as stop:
             raise ValueError(stop.message) from None
         return fit.objective(w), g
 
@@ -194,7 +186,7 @@ class _Fit:
         self.inner_time += time.perf_counter() - start
         self.inner_solves += 1
         if not np.all(np.isfinite(result.xs)):
-            raise _Stop(Status.NUMERICAL_ERROR, f"inner solve {i} diverged: {result.message}")
+            raise FitStopped(Status.NUMERICAL_ERROR, f"inner solve {i} diverged: {result.message}")
         return problem, result
 
     def plans(self, w: Array):
@@ -222,7 +214,7 @@ class _Fit:
 
     def _sensitivity(self, problem, result):
         if not result.success:
-            raise _Stop(
+            raise FitStopped(
                 Status.NUMERICAL_ERROR,
                 f"an inner solve did not converge ({result.message}); the gradient needs optima",
             )
@@ -269,7 +261,7 @@ class _Fit:
             try:
                 self.callback(info)
             except StopIteration:
-                raise _Stop(Status.STOPPED_BY_CALLBACK, "stopped by callback") from None
+                raise FitStopped(Status.STOPPED_BY_CALLBACK, "stopped by callback") from None
 
     def run(self) -> LearnResult:
         start = time.perf_counter()
@@ -282,7 +274,7 @@ class _Fit:
                 theta, status, message = self._cma(theta0)
             else:
                 theta, status, message = self._lbfgs(theta0, method)
-        except _Stop as stop:
+        except FitStopped as stop:
             theta = self.history[-1].weights[self.free] if self.history else theta0
             status, message = stop.status, stop.message
         w = self.weights(theta)

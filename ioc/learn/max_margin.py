@@ -62,7 +62,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ioc.costs import CostDerivatives, FeatureSet, LinearCost
-from ioc.learn.base import LearnIterationInfo, LearnResult, Status, demo_problems
+from ioc.learn.base import FitStopped, LearnIterationInfo, LearnResult, Status, demo_problems
 from ioc.learn.losses import BoundedLoss, TrajectoryLoss
 from ioc.solvers import Problem
 from ioc.types import Array, Trajectory, as_vector
@@ -133,14 +133,6 @@ class _Gain:
             out.lux[:] += k[:-1, None, None] * d.lu[:, :, None] * d.lx[:-1, None, :]
             out.luu[:] += k[:-1, None, None] * d.lu[:, :, None] * d.lu[:, None, :]
         return out
-
-
-class _Stop(Exception):
-    """Raised inside the outer loop to end the fit (callback or numerical failure)."""
-
-    def __init__(self, status: Status, message: str) -> None:
-        super().__init__(message)
-        self.status, self.message = status, message
 
 
 class MaxMarginPlanning:
@@ -291,7 +283,7 @@ class _Fit:
         self.inner_time += time.perf_counter() - start
         self.inner_solves += 1
         if not (np.all(np.isfinite(result.xs)) and np.all(np.isfinite(result.us))):
-            raise _Stop(Status.NUMERICAL_ERROR, f"inner solve {i} diverged: {result.message}")
+            raise FitStopped(Status.NUMERICAL_ERROR, f"inner solve {i} diverged: {result.message}")
         return result
 
     def evaluate(self, w: Array) -> _Evaluation:
@@ -319,7 +311,7 @@ class _Fit:
             try:
                 self.callback(info)
             except StopIteration:
-                raise _Stop(Status.STOPPED_BY_CALLBACK, "stopped by callback") from None
+                raise FitStopped(Status.STOPPED_BY_CALLBACK, "stopped by callback") from None
 
     def run(self) -> LearnResult:
         start = time.perf_counter()
@@ -329,7 +321,7 @@ class _Fit:
                 status, message = self._subgradient()
             else:
                 status, message = self._constraint_generation()
-        except _Stop as stop:
+        except FitStopped as stop:
             status, message = stop.status, stop.message
         if self.best is None:  # stopped before any evaluation finished
             w, zeta = self.w0, np.full(len(self.pairs), np.nan)
@@ -342,7 +334,7 @@ class _Fit:
             demo_losses = np.array(
                 [L.value(r.xs, r.us) for L, r in zip(self.losses, plans, strict=True)]
             )
-        except _Stop as stop:
+        except FitStopped as stop:
             status, message = stop.status, f"{message}; {stop.message}"
             plans, demo_losses = [], np.full(len(self.pairs), np.nan)
         return LearnResult(
@@ -409,7 +401,7 @@ class _Fit:
             direction = ev.gradient / c
             w = np.maximum(ev.w - scale / np.sqrt(t) * direction / np.linalg.norm(direction) / c, 0)
             if not np.any(w):
-                raise _Stop(
+                raise FitStopped(
                     Status.NUMERICAL_ERROR,
                     f"the projected step made every weight zero at iteration {t}; reduce step",
                 )
@@ -436,7 +428,7 @@ class _Fit:
                 learner._qp_plugins,
             )
             if not np.any(w > 0):
-                raise _Stop(
+                raise FitStopped(
                     Status.NUMERICAL_ERROR,
                     "the QP gave all-zero weights; increase margin or decrease reg",
                 )
@@ -502,7 +494,7 @@ def _solve_qp(D: Array, b: Array, demo: Array, M: int, reg: float, plugins: tupl
         ``(w (K,), zeta (M,), optimal value)``.
 
     Raises:
-        _Stop: If every plugin fails.
+        FitStopped: If every plugin fails.
     """
     import casadi
 
@@ -525,4 +517,4 @@ def _solve_qp(D: Array, b: Array, demo: Array, M: int, reg: float, plugins: tupl
             z = np.maximum(np.asarray(out["x"]).ravel(), 0.0)
             return z[:K], z[K:], float(out["cost"])
         failures.append(f"{plugin}: {stats.get('return_status', 'unknown status')}")
-    raise _Stop(Status.NUMERICAL_ERROR, f"the QP failed ({'; '.join(failures)})")
+    raise FitStopped(Status.NUMERICAL_ERROR, f"the QP failed ({'; '.join(failures)})")
