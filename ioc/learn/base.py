@@ -16,6 +16,7 @@ __all__ = [
     "Status",
     "demo_problems",
     "demo_trajectory",
+    "notify",
 ]
 
 
@@ -72,6 +73,16 @@ class FitStopped(Exception):
     def __init__(self, status: Status, message: str) -> None:
         super().__init__(message)
         self.status, self.message = status, message
+
+
+def notify(callback, info: LearnIterationInfo) -> None:
+    """Runs a learner's callback; its ``StopIteration`` becomes :class:`FitStopped`."""
+    if callback is None:
+        return
+    try:
+        callback(info)
+    except StopIteration:
+        raise FitStopped(Status.STOPPED_BY_CALLBACK, "stopped by callback") from None
 
 
 def demo_trajectory(demo, template: Problem) -> Trajectory:

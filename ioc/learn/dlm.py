@@ -32,7 +32,14 @@ import numpy as np
 import scipy.optimize
 
 from ioc.costs import FeatureSet, LinearCost
-from ioc.learn.base import FitStopped, LearnIterationInfo, LearnResult, Status, demo_problems
+from ioc.learn.base import (
+    FitStopped,
+    LearnIterationInfo,
+    LearnResult,
+    Status,
+    demo_problems,
+    notify,
+)
 from ioc.learn.losses import TrajectoryLoss
 from ioc.solvers import Problem, SolutionSensitivity
 from ioc.types import Array, Trajectory, as_vector
@@ -257,11 +264,7 @@ class _Fit:
         self.history.append(info)
         if self.learner.verbose >= 2:
             print(f"{info.iteration:4d} loss {info.loss:.6e} |g| {info.grad_norm:.3e} w {w}")
-        if self.callback is not None:
-            try:
-                self.callback(info)
-            except StopIteration:
-                raise FitStopped(Status.STOPPED_BY_CALLBACK, "stopped by callback") from None
+        notify(self.callback, info)
 
     def run(self) -> LearnResult:
         start = time.perf_counter()

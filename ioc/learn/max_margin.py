@@ -62,7 +62,14 @@ from collections.abc import Callable
 import numpy as np
 
 from ioc.costs import CostDerivatives, FeatureSet, LinearCost
-from ioc.learn.base import FitStopped, LearnIterationInfo, LearnResult, Status, demo_problems
+from ioc.learn.base import (
+    FitStopped,
+    LearnIterationInfo,
+    LearnResult,
+    Status,
+    demo_problems,
+    notify,
+)
 from ioc.learn.losses import BoundedLoss, TrajectoryLoss
 from ioc.solvers import Problem
 from ioc.types import Array, Trajectory, as_vector
@@ -307,11 +314,7 @@ class _Fit:
                 f"{info.iteration:4d} objective {info.loss:.6e} |g| {info.grad_norm:.3e} "
                 f"max slack {ev.zeta.max():.3e} w {ev.w}"
             )
-        if self.callback is not None:
-            try:
-                self.callback(info)
-            except StopIteration:
-                raise FitStopped(Status.STOPPED_BY_CALLBACK, "stopped by callback") from None
+        notify(self.callback, info)
 
     def run(self) -> LearnResult:
         start = time.perf_counter()
