@@ -60,6 +60,9 @@ def ur5_task():
 
 LEARNERS = {
     "dlm-exact": lambda fixed: DirectLossMinimization(SOLVER, fixed=fixed),
+    "dlm-exact-starts": lambda fixed: DirectLossMinimization(
+        SOLVER, fixed=fixed, refine_starts=True
+    ),
     "dlm-perturbation": lambda fixed: DirectLossMinimization(
         SOLVER, gradient="perturbation", epsilon=1e-4, fixed=fixed
     ),

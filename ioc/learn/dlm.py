@@ -70,6 +70,10 @@ class DirectLossMinimization:
         population: CMA-ES population size (default ``4 + 3 ln n``).
         sigma: Initial CMA-ES step on the log-weights.
         seed: CMA-ES seed.
+        refine_starts: Also estimate each demonstration's start state (errors in variables): a
+            noisy recorded start otherwise biases the weights, since every plan starts from it.
+            Needs ``gradient="exact"`` and a residual-form loss; the plans in the result start
+            from the refined states.
         verbose: 0 silent, 1 a summary line, 2 a line per iteration (never reaches the solver).
     """
 
@@ -87,6 +91,7 @@ class DirectLossMinimization:
         population: int | None = None,
         sigma: float = 0.3,
         seed: int = 0,
+        refine_starts: bool = False,
         verbose: int = 0,
     ) -> None:
         if gradient not in GRADIENTS:
@@ -95,6 +100,7 @@ class DirectLossMinimization:
         self.fixed, self.nonnegative = fixed, bool(nonnegative)
         self.max_iter, self.tol, self.epsilon = int(max_iter), float(tol), float(epsilon)
         self.population, self.sigma, self.seed = population, float(sigma), int(seed)
+        self.refine_starts = bool(refine_starts)
         self.verbose = int(verbose)
 
     def fit(self, demos, template: Problem, *, weights_init=None, callback=None) -> LearnResult:
@@ -174,6 +180,16 @@ class _Fit:
         self.w0 = w0
         self.pairs = demo_problems(template, demos)
         self.losses = [learner.loss(p, d) for p, d in self.pairs]
+        self.refine = learner.refine_starts
+        self.ndx = template.dynamics.space.ndx
+        self.deltas = np.zeros((len(self.pairs), self.ndx))
+        if self.refine and not (
+            learner.gradient == "exact"
+            and all(hasattr(L, "residual_jacobian") for L in self.losses)
+        ):
+            raise ValueError(
+                "refine_starts needs gradient='exact' and losses in residual form (TrajectoryLoss)"
+            )
         self.warm = [None] * len(self.pairs)
         self.history: list[LearnIterationInfo] = []
         self.inner_solves, self.inner_time = 0, 0.0
@@ -183,11 +199,14 @@ class _Fit:
 
     def weights(self, theta: Array) -> Array:
         w = self.w0.copy()
-        w[self.free] = theta
+        w[self.free] = theta[: len(self.free)]
         return w
 
     def _solve(self, i: int, cost) -> object:
         problem = self.pairs[i][0].with_cost(cost)
+        if self.refine:
+            space = problem.dynamics.space
+            problem = problem.with_x0(space.integrate(self.pairs[i][1].xs[0], self.deltas[i]))
         start = time.perf_counter()
         result = self.learner.solver.solve(problem, us_init=self.warm[i])
         self.inner_time += time.perf_counter() - start
@@ -197,8 +216,8 @@ class _Fit:
         return problem, result
 
     def plans(self, w: Array):
-        """Solves every demonstration's problem at ``w`` (cached for the last w)."""
-        key = w.tobytes()
+        """Solves every demonstration's problem at ``w`` (cached for the last w and starts)."""
+        key = w.tobytes() + self.deltas.tobytes()
         if key != self._cache_key:
             cost = self.template.cost.with_weights(w)
             solved = [self._solve(i, cost) for i in range(len(self.pairs))]
@@ -233,12 +252,28 @@ class _Fit:
         )
 
     def residual_jacobian(self, w: Array) -> Array:
-        blocks = []
-        for L, (problem, r) in zip(self.losses, self.plans(w), strict=True):
-            dxs, _ = self._sensitivity(problem, r).jacobian()  # (K, T + 1, ndx)
+        blocks, start_blocks = [], []
+        for i, (L, (problem, r)) in enumerate(zip(self.losses, self.plans(w), strict=True)):
+            sensitivity = self._sensitivity(problem, r)
+            dxs, _ = sensitivity.jacobian()  # (K, T + 1, ndx)
             J = L.residual_jacobian(r.xs)  # (T + 1, ndx, ndx): d residual / d x
             blocks.append(np.einsum("tij,ktj->tik", J, dxs).reshape(-1, len(w)))
-        return np.concatenate(blocks)[:, self.free]
+            if self.refine:
+                space = problem.dynamics.space
+                _, dstart = space.integrate_jacobians(self.pairs[i][1].xs[0], self.deltas[i])
+                dx0, _ = sensitivity.start_jacobian()  # (T + 1, ndx, ndx)
+                start_blocks.append(
+                    np.einsum("tij,tjk,kl->til", J, dx0, dstart).reshape(-1, self.ndx)
+                )
+        jacobian = np.concatenate(blocks)[:, self.free]
+        if not self.refine:
+            return jacobian
+        starts = np.zeros((jacobian.shape[0], self.deltas.size))
+        row = 0
+        for i, block in enumerate(start_blocks):
+            starts[row : row + block.shape[0], i * self.ndx : (i + 1) * self.ndx] = block
+            row += block.shape[0]
+        return np.hstack((jacobian, starts))
 
     def perturbation_gradient(self, w: Array) -> Array:
         plans = self.plans(w)
@@ -304,22 +339,34 @@ class _Fit:
 
     def _least_squares(self, theta0):
         def fun(theta):
+            self._set_starts(theta)
             return self.residuals(self.weights(theta))
 
         def jac(theta):
+            self._set_starts(theta)
             J = self.residual_jacobian(self.weights(theta))
             self.record(theta, float(np.linalg.norm(J.T @ fun(theta))))
             return J
 
         lower, upper = self._bounds()
         theta0 = np.clip(theta0, lower, upper)
+        if self.refine:  # the start corrections are free, unbounded parameters
+            n = self.deltas.size
+            theta0 = np.concatenate((theta0, np.zeros(n)))
+            lower = np.concatenate((np.broadcast_to(lower, len(self.free)), np.full(n, -np.inf)))
+            upper = np.concatenate((np.broadcast_to(upper, len(self.free)), np.full(n, np.inf)))
         out = scipy.optimize.least_squares(
             fun, theta0, jac=jac, bounds=(lower, upper), method="trf", x_scale="jac",
             ftol=self.learner.tol, xtol=self.learner.tol, gtol=self.learner.tol,
             max_nfev=self.learner.max_iter,
         )  # fmt: skip
+        self._set_starts(out.x)
         status = Status.CONVERGED if out.status > 0 else Status.MAX_ITER
-        return out.x, status, f"least squares: {out.message}"
+        return out.x[: len(self.free)], status, f"least squares: {out.message}"
+
+    def _set_starts(self, theta: Array) -> None:
+        if self.refine:
+            self.deltas = theta[len(self.free) :].reshape(self.deltas.shape).copy()
 
     def _lbfgs(self, theta0, method):
         def fun(theta):

@@ -110,6 +110,34 @@ class SolutionSensitivity:
         """
         T, nu = self.us.shape
         ndx = self._fx.shape[1]
+        K, k = self._lqr(lx, lu)
+        dxs, dus = np.zeros((T + 1, ndx)), np.zeros((T, nu))
+        for t in range(T):
+            dus[t] = -k[t] - K[t] @ dxs[t]
+            dxs[t + 1] = self._fx[t] @ dxs[t] + self._fu[t] @ dus[t]
+        return dxs, dus
+
+    def start_jacobian(self) -> tuple[Array, Array]:
+        """How the optimal trajectory moves with the initial state.
+
+        Returns:
+            ``dxs_dx0`` (T + 1, ndx, ndx) and ``dus_dx0`` (T, nu, ndx), in the tangent spaces:
+            the closed loop of the sensitivity LQR's gains from each unit start perturbation.
+        """
+        T, nu = self.us.shape
+        ndx = self._fx.shape[1]
+        K, _ = self._lqr(np.zeros((T + 1, ndx)), np.zeros((T, nu)))
+        dxs, dus = np.zeros((T + 1, ndx, ndx)), np.zeros((T, nu, ndx))
+        dxs[0] = np.eye(ndx)
+        for t in range(T):
+            dus[t] = -K[t] @ dxs[t]
+            dxs[t + 1] = self._fx[t] @ dxs[t] + self._fu[t] @ dus[t]
+        return dxs, dus
+
+    def _lqr(self, lx: Array, lu: Array) -> tuple[Array, Array]:
+        """Gains ``K`` (T, nu, ndx) and ``k`` (T, nu) of the sensitivity LQR."""
+        T, nu = self.us.shape
+        ndx = self._fx.shape[1]
         K, k = np.zeros((T, nu, ndx)), np.zeros((T, nu))
         Vx, Vxx = np.zeros((T + 1, ndx)), np.zeros((T + 1, ndx, ndx))
         Qu, Quuk = np.zeros((T, nu)), np.zeros((T, nu))
@@ -124,11 +152,7 @@ class SolutionSensitivity:
                 f"the reduced Hessian is not positive definite (knot {failed}): the solution is "
                 "not a strict local minimum"
             )
-        dxs, dus = np.zeros((T + 1, ndx)), np.zeros((T, nu))
-        for t in range(T):
-            dus[t] = -k[t] - K[t] @ dxs[t]
-            dxs[t + 1] = self._fx[t] @ dxs[t] + self._fu[t] @ dus[t]
-        return dxs, dus
+        return K, k
 
     def gradient(self, loss_x: Array, loss_u: Array) -> Array:
         """``dL/dw`` for a loss with partial derivatives ``loss_x``, ``loss_u`` at the solution.

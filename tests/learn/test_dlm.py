@@ -175,3 +175,29 @@ def test_fit_from_a_saved_demo_set(tmp_path):
     )
     assert _relative_error(fit.weights) < 3e-3
     assert len(fit.plans) == len(loaded) and fit.demo_losses.shape == (len(loaded),)
+
+
+def test_refining_the_starts_removes_the_bias_of_noisy_recorded_starts():
+    plain, refined = [], []
+    for seed in range(5):
+        rng = np.random.default_rng(seed)
+        demos, w0 = noisy_demos(0.01, rng), perturbed_weights(rng)
+        plain.append(
+            _relative_error(
+                DirectLossMinimization(SOLVER).fit(demos, template(), weights_init=w0).weights
+            )
+        )
+        fit = DirectLossMinimization(SOLVER, refine_starts=True).fit(
+            demos, template(), weights_init=w0
+        )
+        refined.append(_relative_error(fit.weights))
+        assert fit.success
+    assert np.median(refined) < 0.6 * np.median(plain), (plain, refined)
+    assert np.median(refined) < 0.005 and max(refined) < 0.015  # medians 0.36% vs 0.95%
+
+
+def test_refine_starts_needs_the_exact_residual_route():
+    with pytest.raises(ValueError, match="refine_starts needs"):
+        DirectLossMinimization(SOLVER, gradient="perturbation", refine_starts=True).fit(
+            clean_demos(), template()
+        )

@@ -50,3 +50,24 @@ def test_dlm_recovers_ur5_weights_and_generalizes(task):
         learned = SOLVER.solve(template.with_x0(x0).with_cost(fit.cost))
         true = SOLVER.solve(template.with_x0(x0))
         assert np.sqrt(np.mean((learned.xs - true.xs) ** 2)) < 1e-3
+
+
+def test_dlm_with_refined_starts_on_noisy_ur5_demos(task):
+    template, demos, _ = task
+    errors = []
+    for seed in range(2):
+        rng = np.random.default_rng(seed)
+        noisy = [
+            Trajectory(
+                d.xs + 0.01 * rng.standard_normal(d.xs.shape),
+                d.us + 0.01 * rng.standard_normal(d.us.shape),
+            )
+            for d in demos
+        ]
+        w0 = W_TRUE * (1 + rng.uniform(-0.45, 0.45, W_TRUE.size))
+        w0[3] = W_TRUE[3]
+        fit = DirectLossMinimization(SOLVER, fixed="control", refine_starts=True).fit(
+            noisy, template, weights_init=w0
+        )
+        errors.append(np.linalg.norm(fit.weights - W_TRUE) / np.linalg.norm(W_TRUE))
+    assert max(errors) < 0.01, errors  # 0.3% and 0.6% measured; 1.5% without refining

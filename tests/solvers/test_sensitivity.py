@@ -87,3 +87,18 @@ def test_sensitivity_refuses_unconverged_or_infeasible_results():
     unconverged = FDDP(max_iter=1).solve(problem, us_init=us0)
     with pytest.raises(ValueError, match="not converged"):
         SolutionSensitivity(problem, unconverged)
+
+
+def test_start_jacobian_matches_finite_differences(rng):
+    problem, us0 = _problem(T=20)
+    base = _solve(problem, problem.cost.weights, us0)
+    dxs, dus = SolutionSensitivity(problem, base).start_jacobian()
+    assert dxs.shape == (21, 12, 12) and dus.shape == (20, 6, 12)
+    for j in (0, 3, 7):
+        h = 1e-5
+        e = np.zeros(12)
+        e[j] = h
+        plus = TIGHT.solve(problem.with_x0(problem.x0 + e), us_init=base.us)
+        minus = TIGHT.solve(problem.with_x0(problem.x0 - e), us_init=base.us)
+        fd = (plus.us - minus.us) / (2 * h)
+        np.testing.assert_allclose(dus[:, :, j], fd, atol=1e-3 * np.abs(fd).max())
