@@ -5,6 +5,7 @@
     ioc fit CONFIG --demos demos.npz [--method dlm|max_margin] --out fit.json
     ioc align --demos demos.npz --robot NAME --out intended.npz
     ioc view FILE... [--html out.html]
+    ioc experiment CONFIG [--out FOLDER]
     ioc demo [--out FOLDER]
 
 Every command exits with status 0 on success and 2 with a one-line ``ioc: error: ...`` on bad
@@ -35,6 +36,7 @@ EXAMPLES = {
     "--out fit.json",
     "align": "example: ioc align --demos demos.npz --robot planar_arm --out intended.npz",
     "view": "example: ioc view demos.npz intended.npz --html replay.html",
+    "experiment": "example: ioc experiment demos/configs/compare_learners.toml --out results",
     "demo": "example: ioc demo --out ioc-demo",
 }
 
@@ -114,6 +116,10 @@ def _parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="option of robots.load (e.g. n_links=3), for robots built in code",
     )
+
+    p = command("experiment", "Run a learners x noise x seeds grid: JSON, CSV, plots.", _experiment)
+    p.add_argument("config")
+    p.add_argument("--out", help="results folder; the config's [output] folder by default")
 
     p = command("demo", "The quickstart: generate noisy demos, learn, report.", _demo)
     p.add_argument("--out", default="ioc-demo", help="output folder (plot, replay, fit.json)")
@@ -293,6 +299,21 @@ def _option(text: str) -> tuple[str, object]:
         return key, json.loads(value)
     except json.JSONDecodeError:
         return key, value
+
+
+def _experiment(args) -> None:
+    from ioc.experiment import run_experiment
+
+    cfg = config_module.load(args.config)
+    folder = args.out or cfg.output.get("folder")
+    if not folder:
+        raise CLIError("no output folder: pass --out or set [output] folder in the config")
+    result = run_experiment(cfg, folder, progress=None if not args.quiet else False)
+    learners = sorted({r["learner"] for r in result.rows})
+    for name in learners:
+        errors = [r["relative_error"] for r in result.rows if r["learner"] == name]
+        _say(args, f"  {name:<12} median relative weight error {100 * np.median(errors):.3f}%")
+    _say(args, f"wrote {folder}/results.json, results.csv, config.json and errors.png")
 
 
 def _demo(args) -> None:

@@ -140,3 +140,27 @@ def test_view_writes_a_self_contained_replay(tmp_path, capsys):
     assert "36 frames" in out
     status, _, err = run(capsys, "view", str(tmp_path / "none.npz"), "--html", str(page))
     assert status == 2 and "does not exist" in err
+
+
+def test_experiment_writes_results_csv_and_plot(tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    config = (CONFIG.parent / "compare_learners.toml").read_text()
+    config = config.replace("noise = [0.0, 0.01]", "noise = [0.0]").replace(
+        "seeds = 2", "seeds = 1"
+    )
+    path = _config(tmp_path, config)
+    status, out, err = run(capsys, "experiment", path, "--out", str(tmp_path / "exp"))
+    assert status == 0, err
+    results = json.loads((tmp_path / "exp" / "results.json").read_text())
+    rows = {r["learner"]: r for r in results["rows"]}
+    assert set(rows) == {"dlm", "dlm_starts", "inverse_kkt"}
+    assert rows["dlm"]["relative_error"] < 1e-6 and rows["dlm"]["cosine"] > 1 - 1e-12
+    csv_lines = (tmp_path / "exp" / "results.csv").read_text().splitlines()
+    assert (
+        csv_lines[0].startswith("learner,noise,seed,status,relative_error") and len(csv_lines) == 4
+    )
+    assert (tmp_path / "exp" / "errors.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert json.loads((tmp_path / "exp" / "config.json").read_text())["robot"] == "planar_arm"
+    bad = _config(tmp_path, config.replace("seeds = 1", "seeds = 1\nrepeat = 2"))
+    status, _, err = run(capsys, "experiment", bad, "--out", str(tmp_path / "x"))
+    assert status == 2 and "unknown key 'repeat' in [experiment]" in err

@@ -1,0 +1,205 @@
+"""Scripted experiments: learners x noise levels x seeds on one configured task.
+
+The ``[experiment]`` table of a configuration (``ioc.config``) sets the grid:
+
+    [experiment]
+    learners = ["dlm", "dlm_starts", "max_margin", "inverse_kkt"]
+    noise = [0.0, 0.01]
+    seeds = 3
+    starts = 4            # demonstrations per fit
+    held_out = 2          # new starts to compare plans on
+    spread = 0.3          # std of the start configurations (rad)
+    perturbation = 0.45   # initial weights: truth times 1 + U(-p, p)
+
+For every cell the demonstrations are generated from the configuration's (true) weights, each
+learner fits from perturbed weights, and the cell records the relative weight error (after
+matching the scale of the fixed weight), the cosine to the truth, the held-out RMSE of the plans
+and the wall time. ``run_experiment`` writes ``results.json``, ``results.csv``, the resolved
+configuration and, with matplotlib, ``errors.png`` (error against noise per learner) into the
+output folder; every file is written atomically and the folder can be re-run over.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ioc.config import Config, ConfigError
+from ioc.demos import generate
+from ioc.files import write_atomic, write_json
+from ioc.learn import DirectLossMinimization, InverseKKT, MaxMarginPlanning
+
+EXPERIMENT_KEYS = {"learners", "noise", "seeds", "starts", "held_out", "spread", "perturbation"}
+LEARNER_NAMES = ("dlm", "dlm_starts", "dlm_blackbox", "max_margin", "inverse_kkt")
+
+
+@dataclass(frozen=True)
+class ExperimentResult:
+    """Rows of the grid and where they were written."""
+
+    rows: tuple[dict, ...]
+    folder: Path
+
+    def __repr__(self) -> str:
+        return f"ExperimentResult(cells={len(self.rows)}, folder={str(self.folder)!r})"
+
+
+def _settings(cfg: Config) -> dict:
+    spec = dict(cfg.raw.get("experiment", {}))
+    unknown = sorted(set(spec) - EXPERIMENT_KEYS)
+    if unknown:
+        raise ConfigError(
+            f"unknown key {unknown[0]!r} in [experiment]; allowed: {sorted(EXPERIMENT_KEYS)}"
+        )
+    settings = {
+        "learners": list(spec.get("learners", ["dlm"])),
+        "noise": [float(v) for v in spec.get("noise", [0.0, 0.01])],
+        "seeds": int(spec.get("seeds", 3)),
+        "starts": int(spec.get("starts", 4)),
+        "held_out": int(spec.get("held_out", 2)),
+        "spread": float(spec.get("spread", 0.3)),
+        "perturbation": float(spec.get("perturbation", 0.45)),
+    }
+    for name in settings["learners"]:
+        if name not in LEARNER_NAMES:
+            raise ConfigError(
+                f"[experiment] learners: unknown {name!r}; allowed: {list(LEARNER_NAMES)}"
+            )
+    return settings
+
+
+def _fixed_index(cfg: Config) -> int:
+    fixed = cfg.learner.get("fixed", -1)
+    names = cfg.problem.cost.names
+    if isinstance(fixed, str):
+        if fixed not in names:
+            raise ConfigError(f"[learner] fixed: no feature {fixed!r}; features are {list(names)}")
+        return names.index(fixed)
+    return int(fixed) % len(names)
+
+
+def _learner(name: str, cfg: Config, fixed: int):
+    if name == "dlm":
+        return DirectLossMinimization(cfg.solver, fixed=fixed)
+    if name == "dlm_starts":
+        return DirectLossMinimization(cfg.solver, fixed=fixed, refine_starts=True)
+    if name == "dlm_blackbox":
+        return DirectLossMinimization(cfg.solver, fixed=fixed, gradient="blackbox", max_iter=40)
+    if name == "max_margin":
+        return MaxMarginPlanning(cfg.solver)
+    return InverseKKT(cfg.solver, fixed=fixed)
+
+
+def _starts(cfg: Config, n: int, spread: float, rng: np.random.Generator) -> np.ndarray:
+    space = cfg.problem.dynamics.space
+    out = []
+    for _ in range(n):
+        d = np.zeros(space.ndx)
+        d[: space.nv] = spread * rng.standard_normal(space.nv)
+        out.append(space.integrate(cfg.problem.x0, d))
+    return np.array(out)
+
+
+def run_experiment(
+    cfg: Config, folder: str | Path, *, progress: bool | None = None
+) -> ExperimentResult:
+    """Runs the configured grid and writes its results.
+
+    Args:
+        cfg: A configuration with an ``[experiment]`` table (defaults otherwise).
+        folder: Output folder (created).
+        progress: Show a progress bar; by default only when standard error is a terminal.
+
+    Returns:
+        The :class:`ExperimentResult`.
+    """
+    from tqdm import tqdm
+
+    settings = _settings(cfg)
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    fixed = _fixed_index(cfg)
+    w_true = cfg.weights
+    cells = [(n, s, name) for n in settings["noise"] for s in range(settings["seeds"])
+             for name in settings["learners"]]  # fmt: skip
+    show = sys.stderr.isatty() if progress is None else progress
+    rows = []
+    demo_cache: dict = {}
+    for noise, seed, name in tqdm(cells, desc="experiment", disable=not show):
+        rng = np.random.default_rng(seed)
+        key = (noise, seed)
+        if key not in demo_cache:
+            starts = _starts(
+                cfg, settings["starts"] + settings["held_out"], settings["spread"], rng
+            )
+            demos = generate(cfg.problem, starts[: settings["starts"]], w_true, solver=cfg.solver,
+                             robot=cfg.robot.name, noise=noise, rng=rng)  # fmt: skip
+            held_out = starts[settings["starts"] :]
+            truth = [cfg.solver.solve(cfg.problem.with_x0(x0)) for x0 in held_out]
+            w0 = w_true * (
+                1 + rng.uniform(-settings["perturbation"], settings["perturbation"], w_true.size)
+            )
+            w0[fixed] = w_true[fixed]
+            demo_cache[key] = (demos, held_out, truth, w0)
+        demos, held_out, truth, w0 = demo_cache[key]
+        start = time.perf_counter()
+        fit = _learner(name, cfg, fixed).fit(demos, cfg.problem, weights_init=w0)
+        elapsed = time.perf_counter() - start
+        w = fit.weights
+        scaled = w * (w_true[fixed] / w[fixed]) if w[fixed] > 0 else w
+        rmse = []
+        for x0, t in zip(held_out, truth, strict=True):
+            plan = cfg.solver.solve(cfg.problem.with_x0(x0).with_cost(fit.cost))
+            rmse.append(float(np.sqrt(np.mean((plan.xs - t.xs) ** 2))))
+        rows.append({
+            "learner": name, "noise": noise, "seed": seed, "status": fit.status.name.lower(),
+            "relative_error": float(np.linalg.norm(scaled - w_true) / np.linalg.norm(w_true)),
+            "cosine": float(w @ w_true / (np.linalg.norm(w) * np.linalg.norm(w_true))),
+            "held_out_rmse": float(np.mean(rmse)) if rmse else float("nan"),
+            "time": elapsed, "inner_solves": fit.inner_solves,
+            **{f"w_{n}": float(v) for n, v in zip(cfg.problem.cost.names, w, strict=True)},
+        })  # fmt: skip
+    write_json(folder / "results.json", {"settings": settings, "true_weights": dict(
+        zip(cfg.problem.cost.names, map(float, w_true), strict=True)), "rows": rows})  # fmt: skip
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=list(rows[0]))
+    writer.writeheader()
+    writer.writerows(rows)
+    write_atomic(folder / "results.csv", lambda f: f.write(buffer.getvalue().encode()))
+    write_json(folder / "config.json", cfg.raw)
+    _plot(rows, settings, folder)
+    return ExperimentResult(tuple(rows), folder)
+
+
+def _plot(rows, settings, folder: Path) -> None:
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for name in settings["learners"]:
+        medians = [
+            np.median(
+                [r["relative_error"] for r in rows if r["learner"] == name and r["noise"] == n]
+            )
+            for n in settings["noise"]
+        ]
+        ax.plot(settings["noise"], medians, "o-", label=name)
+    ax.set(
+        xlabel="demonstration noise (std)", ylabel="relative weight error (median)", yscale="log"
+    )
+    ax.legend()
+    fig.tight_layout()
+    png = io.BytesIO()
+    fig.savefig(png, format="png", dpi=100)
+    plt.close(fig)
+    write_atomic(folder / "errors.png", lambda f: f.write(png.getvalue()))
