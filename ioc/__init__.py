@@ -4,6 +4,7 @@ The public names are re-exported here; see DESIGN.md for how the parts fit.
 """
 
 from ioc import numdiff
+from ioc.align import AlignResult, align_demonstrations, dtw, dtw_barycenter
 from ioc.costs import (
     ControlEffort,
     CostDerivatives,
@@ -20,6 +21,7 @@ from ioc.costs import (
     SphereObstacle,
     StateRegularization,
 )
+from ioc.demos import Demonstration, DemoSet
 from ioc.dynamics import (
     RK4,
     Dynamics,
@@ -33,6 +35,15 @@ from ioc.dynamics import (
     SymbolicDynamics,
 )
 from ioc.errors import IOCError, NonFiniteError, NotConvergedError, ShapeError
+from ioc.learn import (
+    DirectLossMinimization,
+    InverseKKT,
+    LearnResult,
+    MaxMarginPlanning,
+    TaskSpaceLoss,
+    TrajectoryLoss,
+    identifiability,
+)
 from ioc.solvers import (
     DDP,
     FDDP,
@@ -50,7 +61,20 @@ from ioc.types import Array, Trajectory
 __version__ = "0.1.0"
 
 __all__ = [
+    "AlignResult",
     "DDP",
+    "DemoSet",
+    "Demonstration",
+    "DirectLossMinimization",
+    "InverseKKT",
+    "LearnResult",
+    "MaxMarginPlanning",
+    "TaskSpaceLoss",
+    "TrajectoryLoss",
+    "align_demonstrations",
+    "dtw",
+    "dtw_barycenter",
+    "identifiability",
     "FDDP",
     "ILQR",
     "RK4",
