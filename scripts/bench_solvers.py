@@ -58,7 +58,7 @@ def ours(solver, problem, us_init, repeats):
         total.append(elapsed)
         per_iter.append(elapsed / max(result.iterations, 1))
         iters.append(result.iterations)
-        trials.append(np.mean([_trials(h.step) for h in result.history]))
+        trials.append(np.mean([h.trials for h in result.history]))
     return {
         "per_iter": per_iter,
         "total": total,

@@ -224,6 +224,7 @@ class _Run:
         self.fs = np.zeros((T + 1, ndx))
         self.history: list[IterationInfo] = []
         self.second_order = solver.second_order
+        self.trials = self.skipped = 0
         self.fxx = self.fux = self.fuu = np.zeros((1, 1, 1, 1))
 
     # -- pieces ---------------------------------------------------------------------------------
@@ -354,7 +355,16 @@ class _Run:
             accepted = False
             d0, d1 = dg, dq
             alpha = STEP_LENGTHS[-1]
+            # Without gaps the expected change does not depend on the trial: a step whose expected
+            # change is negative can only be rejected, so its rollout is skipped (Crocoddyl rolls
+            # it out and rejects it; the iterations are the same).
+            predictable = self.feasible or not solver.multiple_shooting
+            trials_before = self.trials
             for alpha in STEP_LENGTHS:
+                if predictable and alpha * (dg + 0.5 * alpha * dq) < 0:
+                    self.skipped += 1
+                    continue
+                self.trials += 1
                 xs_try, us_try, cost_try = self._forward(alpha)
                 if not math.isfinite(cost_try):
                     continue
@@ -388,7 +398,9 @@ class _Run:
                 reg = min(reg * solver.reg_factor, solver.reg_max)
             stop = abs(d0 + 0.5 * d1)
             gap = 0.0 if self.feasible else self._max_gap(accepted)
-            info = IterationInfo(iteration, cost, stop, step, used_reg, gap)
+            info = IterationInfo(
+                iteration, cost, stop, step, used_reg, gap, self.trials - trials_before
+            )
             self.history.append(info)
             try:
                 for callback in self.callbacks:

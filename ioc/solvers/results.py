@@ -35,6 +35,8 @@ class IterationInfo:
     """Regularisation used in the iteration's backward pass."""
     gap: float
     """Largest dynamics gap (infinity norm) after the step; 0 when the trajectory is feasible."""
+    trials: int = 0
+    """Rollouts the line search made (steps it could reject beforehand are not rolled out)."""
 
 
 @dataclass(frozen=True)
