@@ -2,12 +2,26 @@
 
 from ioc.learn.base import LearnIterationInfo, LearnResult, demo_problems, demo_trajectory
 from ioc.learn.dlm import DirectLossMinimization, trajectory_loss
+from ioc.learn.feature_matching import (
+    MWAL,
+    AbbeelNgMaxMargin,
+    AbbeelNgProjection,
+    FrankWolfeApprenticeship,
+    MixtureResult,
+)
 from ioc.learn.identifiability import IdentifiabilityReport, identifiability, optimality_matrix
 from ioc.learn.inverse_kkt import InverseKKT
 from ioc.learn.losses import BoundedLoss, TaskSpaceLoss, TrajectoryLoss
 from ioc.learn.max_margin import MaxMarginPlanning, bounded_trajectory_loss
+from ioc.learn.maxent import MaxEntIOC
 
 __all__ = [
+    "MWAL",
+    "AbbeelNgMaxMargin",
+    "AbbeelNgProjection",
+    "FrankWolfeApprenticeship",
+    "MaxEntIOC",
+    "MixtureResult",
     "BoundedLoss",
     "DirectLossMinimization",
     "IdentifiabilityReport",

@@ -1,0 +1,342 @@
+"""Maximum-entropy IOC with locally optimal examples (the Laplace approximation).
+
+Levine & Koltun, "Continuous inverse optimal control with locally optimal examples", ICML 2012.
+The demonstrated controls ``u`` (all ``T nu`` of them, the states implied by the dynamics) are
+modelled as ``p(u | w) ∝ exp(-J(u; w))`` with the cost ``J = w . Phi`` (a cost: planning
+minimises it). The second-order expansion of ``J`` around the demonstration, with
+``g = grad_u J`` and ``H = d^2 J / du^2`` (both through the dynamics), gives the Laplace
+approximation (the paper's eq. (3) with the cost's sign)
+
+    log p(u | w) ~ -0.5 g' H^-1 g + 0.5 log det H - (T nu / 2) log 2 pi,
+
+and the learner minimises the negative sum over the demonstrations. Both ``g`` and ``H`` are
+linear in ``w``: ``g = sum_k w_k g_k``, ``H = sum_k w_k H_k``.
+
+Hessian variant: *linearized dynamics* (the paper's cheaper variant): ``H`` is the Hessian of
+``J`` with the dynamics replaced by their linearization along the demonstration, i.e. the cost
+Hessians ``lxx, lux, luu`` of the features (Gauss-Newton for residual features) chained through
+``fx, fu``, without the dynamics' second-order terms. With non-negative weights and PSD feature
+Hessians, ``H`` is positive definite as soon as one weighted feature has a PD ``luu`` (a control
+effort), so the likelihood is defined on the whole feasible set.
+
+Evaluation in O(T): ``H`` and ``g`` are the Hessian and gradient of the time-varying LQR with the
+demonstration's linearization and the cost's derivatives as stage terms (``dx_0 = 0``, no gaps).
+One Riccati sweep (:func:`ioc.solvers.riccati.backward_pass`) gives per knot ``Qu_t``, ``k_t =
+Quu_t^-1 Qu_t`` and ``Quu_t``, and
+
+    0.5 g' H^-1 g = 0.5 sum_t Qu_t' Quu_t^-1 Qu_t     (minus the LQR's expected improvement),
+    log det H     = sum_t log det Quu_t               (the Schur complements of the backward
+                                                       block elimination of H).
+
+Gradient, exact in O(T K): with ``z = H^-1 g`` (the rollout of the LQR's policy, ``z = -du*``),
+
+    d(0.5 g' H^-1 g) / dw_k = z' g_k - 0.5 z' H_k z,
+    d log det H / dw_k      = tr(H^-1 H_k) = sum_t tr(Quu_t^-1 dQuu_t / dw_k),
+
+the last by differentiating the Riccati recursion (a forward-mode sweep of ``Vxx`` per weight).
+
+Indefinite ``H`` (possible with negative weights or non-convex features; the paper notes the
+likelihood is then undefined): a failed Cholesky of some ``Quu_t`` makes the learner add
+``mu I`` to ``H`` (to every ``luu``, which is exactly ``H + mu I``), ``mu`` growing tenfold from
+:data:`REG_MIN` (relative to the largest ``|luu|``) until the sweep succeeds; the objective and
+gradient are then those of the regularised Hessian and the number of such evaluations is
+reported in the result's message.
+
+The weights are identifiable up to scale only through the likelihood's temperature; one weight
+(``fixed``) keeps its initial value, the others are optimised over ``w >= 0`` with L-BFGS-B.
+:meth:`MaxEntIOC.weight_covariance` gives the Laplace posterior covariance of the free weights
+(inverse Hessian of the negative log-likelihood, by central differences of its exact gradient).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import scipy.optimize
+
+from ioc.learn.base import (
+    FitStopped,
+    LearnIterationInfo,
+    LearnResult,
+    Status,
+    demo_problems,
+    notify,
+)
+from ioc.learn.losses import TrajectoryLoss
+from ioc.solvers import Problem
+from ioc.solvers.riccati import backward_pass
+from ioc.types import Array, Trajectory, as_vector
+
+REG_MIN = 1e-9
+"""First Hessian regularisation tried after a failed Cholesky, relative to max |luu|."""
+REG_MAX_TRIES = 20
+"""Tenfold increases of the regularisation before giving up (1e-9 .. 1e11 relative)."""
+COVARIANCE_STEP = 1e-6
+"""Relative central-difference step on the weights for the covariance (gradient is exact)."""
+
+
+class _Demo:
+    """The weight-independent part of one demonstration: linearization and feature terms."""
+
+    def __init__(self, problem: Problem, demo: Trajectory) -> None:
+        self.problem, self.demo = problem, demo
+        d = problem.dynamics.linearize(demo.xs, demo.us)
+        self.fx, self.fu = np.ascontiguousarray(d.fx), np.ascontiguousarray(d.fu)
+        f = problem.cost.features.derivatives(demo.xs, demo.us)
+        self.lx = np.array([a.lx for a in f])  # (K, T + 1, ndx)
+        self.lu = np.array([a.lu for a in f])  # (K, T, nu)
+        self.lxx = np.array([a.lxx for a in f])  # (K, T + 1, ndx, ndx)
+        self.lux = np.array([a.lux for a in f])  # (K, T, nu, ndx)
+        self.luu = np.array([a.luu for a in f])  # (K, T, nu, nu)
+        self.T, self.nu = demo.us.shape
+        self.ndx = self.fx.shape[1]
+
+    def terms(self, w: Array) -> tuple[float, Array, float]:
+        """Negative log-likelihood, its gradient (K,) and the regularisation used."""
+        T, nu, ndx = self.T, self.nu, self.ndx
+        lx = np.ascontiguousarray(np.tensordot(w, self.lx, 1))
+        lu = np.ascontiguousarray(np.tensordot(w, self.lu, 1))
+        lxx = np.ascontiguousarray(np.tensordot(w, self.lxx, 1))
+        lux = np.ascontiguousarray(np.tensordot(w, self.lux, 1))
+        luu0 = np.tensordot(w, self.luu, 1)
+        K, k = np.zeros((T, nu, ndx)), np.zeros((T, nu))
+        Vx, Vxx = np.zeros((T + 1, ndx)), np.zeros((T + 1, ndx, ndx))
+        Qu, Quuk = np.zeros((T, nu)), np.zeros((T, nu))
+        none = np.zeros((1, 1, 1, 1))
+        fs = np.zeros((T + 1, ndx))
+        mu, scale = 0.0, max(float(np.abs(luu0).max()), 1e-300)
+        for attempt in range(REG_MAX_TRIES + 1):
+            luu = np.ascontiguousarray(luu0 + mu * np.eye(nu))
+            failed = backward_pass(
+                self.fx, self.fu, lx, lu, lxx, lux, luu, fs, 0.0, True, False, Qu, Qu,
+                False, none, none, none, K, k, Vx, Vxx, Qu, Quuk,
+            )  # fmt: skip
+            if failed < 0:
+                break
+            mu = REG_MIN * scale * 10.0**attempt
+        else:
+            raise FitStopped(
+                Status.NUMERICAL_ERROR,
+                f"the Laplace Hessian stays indefinite with regularisation {mu:.1e} at w = {w}",
+            )
+        # Quu_t = luu_t + fu' Vxx_{t+1} fu (reg 0): the Schur complements of H.
+        Quu = luu + np.einsum("tia,tij,tjb->tab", self.fu, Vxx[1:], self.fu)
+        chol = np.linalg.cholesky(Quu)
+        logdet = 2.0 * float(np.log(np.diagonal(chol, axis1=1, axis2=2)).sum())
+        quad = 0.5 * float(np.sum(Qu * k))  # 0.5 g' H^-1 g
+        nll = quad - 0.5 * logdet + 0.5 * T * nu * np.log(2 * np.pi)
+        # z = H^-1 g = -du*, du* the LQR minimiser of 0.5 du' H du + g' du.
+        dxs, dus = np.zeros((T + 1, ndx)), np.zeros((T, nu))
+        for t in range(T):
+            dus[t] = -k[t] - K[t] @ dxs[t]
+            dxs[t + 1] = self.fx[t] @ dxs[t] + self.fu[t] @ dus[t]
+        gz = -(np.einsum("ktj,tj->k", self.lx, dxs) + np.einsum("ktj,tj->k", self.lu, dus))
+        zHz = (
+            np.einsum("ti,ktij,tj->k", dxs, self.lxx, dxs)
+            + 2 * np.einsum("ta,ktaj,tj->k", dus, self.lux, dxs[:-1])
+            + np.einsum("ta,ktab,tb->k", dus, self.luu, dus)
+        )
+        dlogdet = self._logdet_gradient(K, Vxx, Quu)
+        grad = gz - 0.5 * zHz - 0.5 * dlogdet
+        return nll, grad, mu
+
+    def _logdet_gradient(self, K: Array, Vxx: Array, Quu: Array) -> Array:
+        """``tr(H^-1 H_k)`` for every k: the forward-mode derivative of the Riccati sweep."""
+        dV = self.lxx[:, -1].copy()  # (K, ndx, ndx)
+        out = np.zeros(self.lx.shape[0])
+        Quu_inv = np.linalg.inv(Quu)
+        for t in range(self.T - 1, -1, -1):
+            A, B, Kt = self.fx[t], self.fu[t], K[t]
+            dVA = dV @ A
+            dQxx = self.lxx[:, t] + A.T @ dVA
+            dQux = self.lux[:, t] + B.T @ dVA
+            dQuu = self.luu[:, t] + B.T @ dV @ B
+            out += np.einsum("ab,kba->k", Quu_inv[t], dQuu)
+            # V = Qxx - Qux' Quu^-1 Qux  =>  dV = dQxx - dQux'K - K'dQux + K'dQuu K.
+            cross = dQux.transpose(0, 2, 1) @ Kt
+            dV = dQxx - cross - cross.transpose(0, 2, 1) + Kt.T @ dQuu @ Kt
+        return out
+
+
+class MaxEntIOC:
+    """Learns weights maximising the Laplace-approximated likelihood of the demonstrations.
+
+    Levine & Koltun (ICML 2012), linearized-dynamics variant (see the module docstring).
+
+    Args:
+        solver: Inner solver used only to report the plans and losses under the learned weights
+            (``None`` skips them: no inner solve is needed to learn).
+        fixed: Index or name of the weight held at its initial value (the likelihood's
+            temperature); the last feature by default.
+        max_iter: L-BFGS-B iterations.
+        tol: L-BFGS-B tolerance on the objective and the projected gradient.
+        verbose: 0 silent, 1 a summary line, 2 a line per iteration.
+    """
+
+    def __init__(
+        self,
+        solver=None,
+        *,
+        fixed: int | str = -1,
+        max_iter: int = 200,
+        tol: float = 1e-12,
+        verbose: int = 0,
+    ) -> None:
+        self.solver, self.fixed = solver, fixed
+        self.max_iter, self.tol, self.verbose = int(max_iter), float(tol), int(verbose)
+
+    def evaluate(self, demos, template: Problem, weights) -> tuple[float, Array]:
+        """The negative log-likelihood ``-sum_i log p(u_i | w)`` and its gradient (n_features,).
+
+        Args:
+            demos: Demonstrations on the template's grid (``Trajectory`` objects or anything
+                with ``to_trajectory``).
+            template: A problem with a ``LinearCost``.
+            weights: Weights (n_features,).
+
+        Raises:
+            ValueError: If the Hessian cannot be regularised to positive definite.
+        """
+        w = as_vector(weights, len(template.cost.weights), "weights")
+        try:
+            value, grad, _ = _total(_prepare(demos, template), w)
+        except FitStopped as stop:
+            raise ValueError(stop.message) from None
+        return value, grad
+
+    def weight_covariance(self, demos, template: Problem, weights) -> Array:
+        """Laplace posterior covariance of the free weights at ``weights`` (usually the fit's).
+
+        The inverse of the Hessian of the negative log-likelihood with respect to the free
+        weights (all but ``fixed``), by central differences of the exact gradient.
+
+        Returns:
+            Covariance (n_features - 1, n_features - 1), rows in feature order without ``fixed``.
+        """
+        w = as_vector(weights, len(template.cost.weights), "weights")
+        _, free = _free_indices(template.cost, self.fixed)
+        demo_terms = _prepare(demos, template)
+        hessian = np.empty((free.size, free.size))
+        for a, k in enumerate(free):
+            h = COVARIANCE_STEP * max(abs(w[k]), 1e-3)
+            plus, minus = w.copy(), w.copy()
+            plus[k] += h
+            minus[k] -= h
+            hessian[:, a] = (_total(demo_terms, plus)[1] - _total(demo_terms, minus)[1])[free]
+            hessian[:, a] /= 2 * h
+        return np.linalg.inv(0.5 * (hessian + hessian.T))
+
+    def fit(self, demos, template: Problem, *, weights_init=None, callback=None) -> LearnResult:
+        """Maximises the likelihood over the free weights; arguments as ``DLM.fit``.
+
+        Returns:
+            The :class:`LearnResult`; ``history`` holds the negative log-likelihood as ``loss``;
+            the message states how many evaluations needed a regularised Hessian.
+        """
+        start = time.perf_counter()
+        cost = template.cost
+        n = len(cost.weights)
+        w0 = as_vector(cost.weights if weights_init is None else weights_init, n, "weights_init")
+        if np.any(w0 < 0) or not np.any(w0):
+            raise ValueError(f"weights_init must be non-negative and not all zero; got {w0}")
+        fixed, free = _free_indices(cost, self.fixed)
+        if w0[fixed] <= 0:
+            raise ValueError(f"the fixed weight {fixed} must be positive; got {w0[fixed]}")
+        demo_terms = _prepare(demos, template)
+        history: list[LearnIterationInfo] = []
+        regularised = [0]
+
+        def weights(theta):
+            w = w0.copy()
+            w[free] = theta
+            return w
+
+        def fun(theta):
+            value, grad, mus = _total(demo_terms, weights(theta))
+            regularised[0] += int(any(m > 0 for m in mus))
+            return value, grad[free]
+
+        def record(theta):
+            value, grad = fun(theta)
+            info = LearnIterationInfo(
+                len(history) + 1, weights(theta), value, _pg_norm(theta, grad)
+            )
+            history.append(info)
+            if self.verbose >= 2:
+                print(f"{info.iteration:4d} nll {value:.6e} |g| {info.grad_norm:.3e}")
+            notify(callback, info)
+
+        try:
+            out = scipy.optimize.minimize(
+                fun, w0[free], jac=True, method="L-BFGS-B", bounds=[(0.0, None)] * free.size,
+                callback=record,
+                options={"maxiter": self.max_iter, "ftol": self.tol, "gtol": self.tol},
+            )  # fmt: skip
+            theta = out.x
+            status = Status.CONVERGED if out.success else Status.MAX_ITER
+            message = f"L-BFGS-B: {out.message}"
+        except FitStopped as stop:
+            theta = history[-1].weights[free] if history else w0[free]
+            status, message = stop.status, stop.message
+        message += f"; {regularised[0]} evaluations with a regularised Hessian"
+        w = weights(theta)
+        learned = cost.with_weights(w)
+        plans, losses, inner = [], [], 0.0
+        if self.solver is not None:
+            for d in demo_terms:
+                t0 = time.perf_counter()
+                r = self.solver.solve(d.problem.with_cost(learned), us_init=d.demo.us)
+                inner += time.perf_counter() - t0
+                plans.append(Trajectory(r.xs, r.us))
+                space = d.problem.dynamics.space
+                losses.append(TrajectoryLoss(space, d.demo.xs).value(r.xs, r.us))
+        result = LearnResult(
+            weights=w,
+            cost=learned,
+            demo_losses=np.array(losses),
+            status=status,
+            message=message,
+            iterations=len(history),
+            history=tuple(history),
+            inner_solves=len(plans),
+            timing={"total": time.perf_counter() - start, "inner": inner},
+            plans=tuple(plans),
+        )
+        if self.verbose >= 1:
+            print(f"MaxEntIOC: {result!r}")
+        return result
+
+    def __repr__(self) -> str:
+        return f"MaxEntIOC(fixed={self.fixed!r}, max_iter={self.max_iter})"
+
+
+def _prepare(demos, template: Problem) -> list[_Demo]:
+    return [_Demo(p, d) for p, d in demo_problems(template, demos)]
+
+
+def _total(demo_terms: list[_Demo], w: Array) -> tuple[float, Array, list[float]]:
+    value, grad, mus = 0.0, np.zeros(len(w)), []
+    for d in demo_terms:
+        v, g, mu = d.terms(w)
+        value, grad = value + v, grad + g
+        mus.append(mu)
+    return value, grad, mus
+
+
+def _free_indices(cost, fixed) -> tuple[int, Array]:
+    n = len(cost.weights)
+    if isinstance(fixed, str):
+        if fixed not in cost.names:
+            raise ValueError(f"fixed names no feature: {fixed!r}; features are {cost.names}")
+        fixed = cost.names.index(fixed)
+    if not -n <= fixed < n:
+        raise ValueError(f"fixed = {fixed} is out of range for {n} features")
+    fixed %= n
+    return fixed, np.array([k for k in range(n) if k != fixed])
+
+
+def _pg_norm(theta: Array, grad: Array) -> float:
+    """Norm of the projected gradient on ``theta >= 0``."""
+    g = np.where((theta <= 0) & (grad > 0), 0.0, grad)
+    return float(np.linalg.norm(g))
