@@ -33,10 +33,22 @@ import numpy as np
 from ioc.config import Config, ConfigError
 from ioc.demos import generate
 from ioc.files import write_atomic, write_json
-from ioc.learn import DirectLossMinimization, InverseKKT, MaxMarginPlanning
+from ioc.learn import (
+    MWAL,
+    AbbeelNgMaxMargin,
+    AbbeelNgProjection,
+    DirectLossMinimization,
+    FrankWolfeApprenticeship,
+    InverseKKT,
+    MaxEntIOC,
+    MaxMarginPlanning,
+)
 
 EXPERIMENT_KEYS = {"learners", "noise", "seeds", "starts", "held_out", "spread", "perturbation"}
-LEARNER_NAMES = ("dlm", "dlm_starts", "dlm_blackbox", "max_margin", "inverse_kkt")
+LEARNER_NAMES = (
+    "dlm", "dlm_starts", "dlm_blackbox", "max_margin", "inverse_kkt", "maxent", "projection",
+    "feature_max_margin", "mwal", "frank_wolfe",
+)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -93,6 +105,16 @@ def _learner(name: str, cfg: Config, fixed: int):
         return DirectLossMinimization(cfg.solver, fixed=fixed, gradient="blackbox", max_iter=40)
     if name == "max_margin":
         return MaxMarginPlanning(cfg.solver)
+    if name == "maxent":
+        return MaxEntIOC(cfg.solver, fixed=fixed)
+    feature_matching = {
+        "projection": AbbeelNgProjection,
+        "feature_max_margin": AbbeelNgMaxMargin,
+        "mwal": MWAL,
+        "frank_wolfe": FrankWolfeApprenticeship,
+    }
+    if name in feature_matching:
+        return feature_matching[name](cfg.solver, fixed=fixed)
     return InverseKKT(cfg.solver, fixed=fixed)
 
 

@@ -148,6 +148,8 @@ def test_experiment_writes_results_csv_and_plot(tmp_path, capsys):
     config = config.replace("noise = [0.0, 0.01]", "noise = [0.0]").replace(
         "seeds = 2", "seeds = 1"
     )
+    learners = config.split("learners = ")[1].split("\n")[0]
+    config = config.replace(learners, '["dlm", "dlm_starts", "inverse_kkt"]')
     path = _config(tmp_path, config)
     status, out, err = run(capsys, "experiment", path, "--out", str(tmp_path / "exp"))
     assert status == 0, err
