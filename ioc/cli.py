@@ -311,8 +311,15 @@ def _experiment(args) -> None:
     result = run_experiment(cfg, folder, progress=None if not args.quiet else False)
     learners = sorted({r["learner"] for r in result.rows})
     for name in learners:
-        errors = [r["relative_error"] for r in result.rows if r["learner"] == name]
-        _say(args, f"  {name:<12} median relative weight error {100 * np.median(errors):.3f}%")
+        rows = [r for r in result.rows if r["learner"] == name]
+        error = np.median([r["relative_error"] for r in rows])
+        cosine = np.median([r["cosine"] for r in rows])
+        rmse = np.median([r["held_out_rmse"] for r in rows])
+        _say(
+            args,
+            f"  {name:<18} median weight error {100 * error:9.3f}%  cosine {cosine:.5f}  "
+            f"held-out RMSE {rmse:.2e}",
+        )
     _say(args, f"wrote {folder}/results.json, results.csv, config.json and errors.png")
 
 
