@@ -1,0 +1,172 @@
+"""The importers read every shipped third-party file and reject malformed ones clearly."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.io
+
+from ioc.demos import DemoFileError, DemoSet
+from ioc.demos.importers import load_ds_opt, load_pbdlib_letter, shared_data_dir
+
+DATA = shared_data_dir()
+needs_data = pytest.mark.skipif(DATA is None, reason="shared data folder ../shared/data absent")
+LETTER_FILES = sorted((DATA / "pbdlib_2Dletters").glob("*.mat")) if DATA else []
+DS_OPT_FILES = sorted((DATA / "ds_opt_demos").glob("*.mat")) if DATA else []
+
+
+def _check_time(demo, dt):
+    assert np.all(np.isfinite(demo.t)) and np.all(np.diff(demo.t) > 0)
+    np.testing.assert_allclose(np.diff(demo.t), dt, rtol=1e-12)
+
+
+@needs_data
+def test_every_letter_file_is_found():
+    assert [p.stem for p in LETTER_FILES] == list("ABCDEFGHIJKLM")
+    assert len(DS_OPT_FILES) == 9
+
+
+@needs_data
+@pytest.mark.parametrize("path", LETTER_FILES, ids=lambda p: p.stem)
+def test_load_pbdlib_letter(path):
+    demos = load_pbdlib_letter(path)
+    assert isinstance(demos, DemoSet)
+    assert 10 <= len(demos) <= 16
+    assert demos.robot == "point_mass" and demos.dt == 0.01 and demos.nq == demos.nv == 2
+    assert "GPL-3.0" in demos.source
+    for demo in demos:
+        assert demo.q.shape == demo.v.shape == (200, 2) and demo.p is None
+        assert np.all(np.isfinite(demo.q)) and np.all(np.isfinite(demo.v))
+        _check_time(demo, 0.01)
+        assert np.abs(demo.q).max() < 12  # tablet units, about [-10, 10]
+        assert np.ptp(demo.q, axis=0).max() > 5  # a letter, not a dot (I is thin)
+        # vel is the central-difference gradient of pos at the nominal 0.01 s
+        np.testing.assert_allclose(np.gradient(demo.q, 0.01, axis=0), demo.v, atol=1e-8)
+
+
+@needs_data
+def test_pbdlib_letter_custom_dt():
+    demos = load_pbdlib_letter(DATA / "pbdlib_2Dletters" / "A.mat", dt=0.02)
+    assert demos.dt == 0.02 and demos[0].duration == pytest.approx(199 * 0.02)
+    with pytest.raises(ValueError, match="positive"):
+        load_pbdlib_letter(DATA / "pbdlib_2Dletters" / "A.mat", dt=0.0)
+
+
+@needs_data
+@pytest.mark.parametrize("path", DS_OPT_FILES, ids=lambda p: p.stem)
+def test_load_ds_opt(path):
+    demos = load_ds_opt(path)
+    assert "GPL-3.0" in demos.source and len(demos) >= 3
+    assert 0.009 < demos.dt < 0.0125  # about 100 Hz, stored or estimated
+    three_d = path.stem.startswith("3D")
+    for demo in demos:
+        _check_time(demo, demos.dt)
+        assert 100 < demo.K < 1000
+        if three_d:
+            assert demos.robot == "kuka_lwr4" and demo.frame == "end_effector"
+            assert demo.q is None and demo.p.shape == (demo.K, 3)
+            assert np.all(np.isfinite(demo.p))
+            # metres in the robot base frame: within a 1 m cube, the target above the base
+            assert np.abs(demo.p).max() < 1.0 and demo.p[:, 2].min() > 0
+        else:
+            assert demos.robot == "point_mass" and demo.q.shape == demo.v.shape == (demo.K, 2)
+            assert np.all(np.isfinite(demo.q)) and np.abs(demo.q).max() < 10
+            # the GUI velocities are smoothed: they match the position steps only roughly
+            # (relative mismatch 0.07-0.47 measured over the 15 demos)
+            step = np.diff(demo.q, axis=0)
+            mean_v = 0.5 * (demo.v[1:] + demo.v[:-1]) * demos.dt
+            assert np.linalg.norm(step - mean_v) < 0.5 * np.linalg.norm(step)
+
+
+@needs_data
+@pytest.mark.parametrize("path", [p for p in DS_OPT_FILES if p.stem.startswith("3D")][:2])
+def test_load_ds_opt_3d_as_point_mass_keeps_velocities(path):
+    task = load_ds_opt(path)
+    demos = load_ds_opt(path, point_mass=True)
+    assert demos.robot == "point_mass" and demos.nq == demos.nv == 3 and demos.frame is None
+    np.testing.assert_array_equal(demos[0].q, task[0].p)
+    assert np.abs(demos[0].v).max() < 1.0  # m/s, about 0.5 at most
+
+
+@needs_data
+def test_ds_opt_stored_dt_is_used():
+    stored = float(scipy.io.loadmat(DATA / "ds_opt_demos" / "3D_sink.mat")["dt"].squeeze())
+    assert load_ds_opt(DATA / "ds_opt_demos" / "3D_sink.mat").dt == stored
+    assert load_ds_opt(DATA / "ds_opt_demos" / "3D_sink.mat", dt=0.01).dt == 0.01
+
+
+def test_letter_without_demos_variable(tmp_path):
+    path = tmp_path / "Z.mat"
+    scipy.io.savemat(path, {"trajectories": np.zeros((2, 200))})
+    with pytest.raises(DemoFileError, match=r"Z\.mat: no variable 'demos'.*trajectories"):
+        load_pbdlib_letter(path)
+
+
+def test_letter_with_wrong_field_shape(tmp_path):
+    path = tmp_path / "Y.mat"
+    cells = np.empty((1, 1), dtype=object)
+    cells[0, 0] = {"pos": np.zeros((3, 200)), "vel": np.zeros((3, 200))}
+    scipy.io.savemat(path, {"demos": cells})
+    with pytest.raises(DemoFileError, match=r"Y\.mat: demos\{1\}\.pos has shape \(3, 200\)"):
+        load_pbdlib_letter(path)
+
+
+def test_letter_cell_without_fields(tmp_path):
+    path = tmp_path / "X.mat"
+    cells = np.empty((1, 1), dtype=object)
+    cells[0, 0] = np.zeros((2, 200))
+    scipy.io.savemat(path, {"demos": cells})
+    with pytest.raises(DemoFileError, match=r"demos\{1\} has fields None; expected a struct"):
+        load_pbdlib_letter(path)
+
+
+def test_ds_opt_without_data_variable(tmp_path):
+    path = tmp_path / "3D_none.mat"
+    scipy.io.savemat(path, {"Data": np.zeros((6, 100))})
+    with pytest.raises(DemoFileError, match=r"3D_none\.mat: no variable 'data'.*Data"):
+        load_ds_opt(path)
+
+
+def test_ds_opt_with_wrong_rows(tmp_path):
+    path = tmp_path / "3D_bad.mat"
+    cells = np.empty((2, 1), dtype=object)
+    cells[0, 0] = np.ones((6, 50))
+    cells[1, 0] = np.ones((4, 50))
+    scipy.io.savemat(path, {"data": cells, "dt": 0.01})
+    with pytest.raises(DemoFileError, match=r"data\{2\} has shape \(4, 50\); expected \(6, N\)"):
+        load_ds_opt(path)
+
+
+def test_ds_opt_matrix_instead_of_cells(tmp_path):
+    path = tmp_path / "2D_flat.mat"
+    scipy.io.savemat(path, {"data": np.ones((4, 50))})
+    with pytest.raises(DemoFileError, match=r"variable 'data' is a float64 array"):
+        load_ds_opt(path)
+
+
+def test_synthetic_ds_opt_file_round_trip(tmp_path):
+    path = tmp_path / "2D_line.mat"
+    t = 0.01 * np.arange(50)
+    X = np.vstack([t, 2 * t, np.ones_like(t), 2 * np.ones_like(t)])
+    cells = np.empty((1, 2), dtype=object)
+    cells[0, 0], cells[0, 1] = X, X[:, :40]
+    scipy.io.savemat(path, {"data": cells})
+    demos = load_ds_opt(path)
+    assert demos.dt == pytest.approx(0.01) and [d.K for d in demos] == [50, 40]
+    np.testing.assert_allclose(demos[1].q, X[:2, :40].T)
+
+
+def test_not_a_mat_file(tmp_path):
+    path = tmp_path / "A.mat"
+    path.write_text("not matlab")
+    with pytest.raises(DemoFileError, match=r"A\.mat: not a readable MATLAB"):
+        load_pbdlib_letter(path)
+    with pytest.raises(FileNotFoundError, match="no such file"):
+        load_ds_opt(tmp_path / "missing.mat")
+
+
+def test_shared_data_dir_env_override(tmp_path, monkeypatch):
+    monkeypatch.setenv("IOC_SHARED_DATA", str(tmp_path))
+    assert shared_data_dir() == tmp_path
+    monkeypatch.setenv("IOC_SHARED_DATA", str(tmp_path / "absent"))
+    assert shared_data_dir() is None
