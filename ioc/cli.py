@@ -188,6 +188,21 @@ def _learner(cfg, method: str | None, verbose: bool):
     )
 
 
+def _progress(args, description: str, total: int):
+    """A learner callback drawing a tqdm bar on a terminal; None when quiet or piped."""
+    if args.quiet or args.verbose or not sys.stderr.isatty():
+        return None
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, desc=description, leave=False)
+
+    def update(info) -> None:
+        bar.update(1)
+        bar.set_postfix(loss=f"{info.loss:.3e}")
+
+    return update
+
+
 def _only(options: dict, allowed: set[str]) -> dict:
     unknown = sorted(set(options) - allowed)
     if unknown:
@@ -207,7 +222,7 @@ def _fit(args) -> None:
         demos = DemoSet([d.resample(dt, cfg.robot.model) for d in demos], robot=demos.robot)
     name, learner = _learner(cfg, args.method, args.verbose)
     start = time.perf_counter()
-    fit = learner.fit(demos, cfg.problem)
+    fit = learner.fit(demos, cfg.problem, callback=_progress(args, "fit", learner.max_iter))
     elapsed = time.perf_counter() - start
     report = {
         "method": name,
