@@ -1,6 +1,7 @@
 """Learning cost weights from demonstrations."""
 
 from ioc.learn.base import LearnIterationInfo, LearnResult, demo_problems, demo_trajectory
+from ioc.learn.baselines import AffinePolicy, BehaviouralCloning, DAgger
 from ioc.learn.dlm import DirectLossMinimization, trajectory_loss
 from ioc.learn.feature_matching import (
     MWAL,
@@ -16,6 +17,9 @@ from ioc.learn.max_margin import MaxMarginPlanning, bounded_trajectory_loss
 from ioc.learn.maxent import MaxEntIOC
 
 __all__ = [
+    "AffinePolicy",
+    "BehaviouralCloning",
+    "DAgger",
     "MWAL",
     "AbbeelNgMaxMargin",
     "AbbeelNgProjection",
