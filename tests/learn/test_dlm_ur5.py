@@ -71,3 +71,12 @@ def test_dlm_with_refined_starts_on_noisy_ur5_demos(task):
         )
         errors.append(np.linalg.norm(fit.weights - W_TRUE) / np.linalg.norm(W_TRUE))
     assert max(errors) < 0.01, errors  # 0.3% and 0.6% measured; 1.5% without refining
+
+
+def test_inverse_kkt_is_exact_on_exact_ur5_demos(task):
+    from ioc.learn import InverseKKT
+
+    template, demos, _ = task
+    fit = InverseKKT(fixed="control").fit(demos, template)
+    cosine = fit.weights @ W_TRUE / (np.linalg.norm(fit.weights) * np.linalg.norm(W_TRUE))
+    assert cosine > 1 - 1e-9
