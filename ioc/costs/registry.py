@@ -89,46 +89,23 @@ def _posture(
     return Posture(_space(robot, dynamics), reference, weights, terminal=terminal, name=name)
 
 
-def _frame_position(
-    robot: Any,
-    dynamics: Any,
-    *,
-    target: npt.ArrayLike,
-    frame: str | None = None,
-    weights: Vector = None,
-    terminal: bool = False,
-    name=None,
-) -> Feature:
-    frame = robot.frame if frame is None else frame
-    return FramePosition(robot.model, frame, target, weights, terminal=terminal, name=name)
+def _frame_target(cls: type) -> Callable[..., Feature]:
+    """The builder of a frame feature ``cls(model, frame, target, weights, terminal, name)``."""
 
+    def build(
+        robot: Any,
+        dynamics: Any,
+        *,
+        target: Any,
+        frame: str | None = None,
+        weights: Vector = None,
+        terminal: bool = False,
+        name=None,
+    ) -> Feature:
+        frame = robot.frame if frame is None else frame
+        return cls(robot.model, frame, target, weights, terminal=terminal, name=name)
 
-def _frame_orientation(
-    robot: Any,
-    dynamics: Any,
-    *,
-    target: npt.ArrayLike,
-    frame: str | None = None,
-    weights: Vector = None,
-    terminal: bool = False,
-    name=None,
-) -> Feature:
-    frame = robot.frame if frame is None else frame
-    return FrameOrientation(robot.model, frame, target, weights, terminal=terminal, name=name)
-
-
-def _frame_placement(
-    robot: Any,
-    dynamics: Any,
-    *,
-    target: Any,
-    frame: str | None = None,
-    weights: Vector = None,
-    terminal: bool = False,
-    name=None,
-) -> Feature:
-    frame = robot.frame if frame is None else frame
-    return FramePlacement(robot.model, frame, target, weights, terminal=terminal, name=name)
+    return build
 
 
 def _frame_velocity(
@@ -194,9 +171,9 @@ _BUILDERS: MappingProxyType[str, Callable[..., Feature]] = MappingProxyType(
         "joint_velocity": _joint_velocity,
         "joint_acceleration": _joint_acceleration,
         "posture": _posture,
-        "frame_position": _frame_position,
-        "frame_orientation": _frame_orientation,
-        "frame_placement": _frame_placement,
+        "frame_position": _frame_target(FramePosition),
+        "frame_orientation": _frame_target(FrameOrientation),
+        "frame_placement": _frame_target(FramePlacement),
         "frame_velocity": _frame_velocity,
         "joint_limits": _joint_limits,
         "sphere_obstacle": _sphere_obstacle,
