@@ -91,18 +91,10 @@ def load_pbdlib_letter(path: str | os.PathLike, *, dt: float | None = None) -> D
     """
     path = Path(path)
     dt = _positive_dt(PBDLIB_DT if dt is None else dt)
-    content = _loadmat(path)
-    if "demos" not in content:
-        raise DemoFileError(
-            f"{path}: no variable 'demos'; expected a PbDlib 2Dletters file with a 1 x K cell "
-            f"array 'demos' (found variables: {_names(content)})"
-        )
-    cells = np.asarray(content["demos"])
-    if cells.dtype != object or cells.size == 0:
-        raise DemoFileError(
-            f"{path}: variable 'demos' is a {cells.dtype} array of shape {cells.shape}; "
-            "expected a non-empty cell array of structs with fields pos, vel, acc"
-        )
+    _, cells = _cells(
+        path, "demos", "a PbDlib 2Dletters file with a 1 x K cell array",
+        "structs with fields pos, vel, acc",
+    )  # fmt: skip
     demos = []
     for i, cell in enumerate(cells.ravel()):
         where = f"{path}: demos{{{i + 1}}}"
@@ -168,18 +160,7 @@ def load_ds_opt(
             names the file, the variable and the cell).
     """
     path = Path(path)
-    content = _loadmat(path)
-    if "data" not in content:
-        raise DemoFileError(
-            f"{path}: no variable 'data'; expected a ds-opt file with a cell array 'data' of "
-            f"(2 d) x N matrices (found variables: {_names(content)})"
-        )
-    cells = np.asarray(content["data"])
-    if cells.dtype != object or cells.size == 0:
-        raise DemoFileError(
-            f"{path}: variable 'data' is a {cells.dtype} array of shape {cells.shape}; "
-            "expected a non-empty cell array of (2 d) x N matrices"
-        )
+    content, cells = _cells(path, "data", "a ds-opt file with a cell array", "(2 d) x N matrices")
     matrices = []
     for i, cell in enumerate(cells.ravel()):
         where = f"{path}: data{{{i + 1}}}"
@@ -222,6 +203,23 @@ def load_ds_opt(
         units=units,
         source=f"{DS_OPT_SOURCE}: {path.name}",
     )
+
+
+def _cells(path: Path, variable: str, kind: str, items: str) -> tuple[dict, np.ndarray]:
+    """A MAT file's variables and its non-empty cell array ``variable`` (else DemoFileError)."""
+    content = _loadmat(path)
+    if variable not in content:
+        raise DemoFileError(
+            f"{path}: no variable {variable!r}; expected {kind} {variable!r} of {items} "
+            f"(found variables: {_names(content)})"
+        )
+    cells = np.asarray(content[variable])
+    if cells.dtype != object or cells.size == 0:
+        raise DemoFileError(
+            f"{path}: variable {variable!r} is a {cells.dtype} array of shape {cells.shape}; "
+            f"expected a non-empty cell array of {items}"
+        )
+    return content, cells
 
 
 def _loadmat(path: Path) -> dict:
