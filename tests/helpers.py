@@ -21,3 +21,15 @@ def assert_jacobian_close(analytic, numeric, *, rtol=1e-6, label=""):
 def random_knots(space, nu, rng, n=3, u_scale=1.0):
     """Random (x, u) pairs: states from the space, Gaussian controls."""
     return [(space.random(rng), u_scale * rng.standard_normal(nu)) for _ in range(n)]
+
+
+def central_gradient(f, w, relative_step):
+    """Central differences of a scalar function, each step relative to its weight."""
+    numeric = np.empty_like(w)
+    for k in range(w.size):
+        h = relative_step * w[k]
+        plus, minus = w.copy(), w.copy()
+        plus[k] += h
+        minus[k] -= h
+        numeric[k] = (f(plus) - f(minus)) / (2 * h)
+    return numeric

@@ -6,6 +6,7 @@ import pytest
 from ioc.errors import ShapeError
 from ioc.learn import DirectLossMinimization, TaskSpaceLoss, TrajectoryLoss
 from ioc.types import Trajectory
+from tests.helpers import central_gradient
 from tests.learn.arm import (
     HELD_OUT,
     SOLVER,
@@ -33,16 +34,7 @@ def test_exact_gradient_matches_finite_differences_through_the_solver(rng):
     w = perturbed_weights(rng)
     value, gradient = learner.evaluate(clean_demos(), template(), w)
     assert value > 1e-4  # away from the optimum: the gradient is not trivially small
-    numeric = np.empty_like(w)
-    for k in range(w.size):
-        h = 1e-5 * w[k]
-        plus, minus = w.copy(), w.copy()
-        plus[k] += h
-        minus[k] -= h
-        numeric[k] = (
-            learner.evaluate(clean_demos(), template(), plus)[0]
-            - learner.evaluate(clean_demos(), template(), minus)[0]
-        ) / (2 * h)
+    numeric = central_gradient(lambda v: learner.evaluate(clean_demos(), template(), v)[0], w, 1e-5)
     np.testing.assert_allclose(gradient, numeric, rtol=1e-4, atol=1e-6 * np.abs(numeric).max())
 
 

@@ -5,6 +5,7 @@ import pytest
 
 from ioc.learn.maxent import MaxEntIOC, _prepare
 from ioc.types import Trajectory
+from tests.helpers import central_gradient
 from tests.learn.arm import SOLVER, W_TRUE, clean_demos, perturbed_weights, template
 
 
@@ -47,16 +48,7 @@ def test_gradient_matches_finite_differences(rng):
     learner = MaxEntIOC()
     w = perturbed_weights(rng)
     value, gradient = learner.evaluate(clean_demos(), template(), w)
-    numeric = np.empty_like(w)
-    for k in range(w.size):
-        h = 1e-6 * w[k]
-        plus, minus = w.copy(), w.copy()
-        plus[k] += h
-        minus[k] -= h
-        numeric[k] = (
-            learner.evaluate(clean_demos(), template(), plus)[0]
-            - learner.evaluate(clean_demos(), template(), minus)[0]
-        ) / (2 * h)
+    numeric = central_gradient(lambda v: learner.evaluate(clean_demos(), template(), v)[0], w, 1e-6)
     assert np.isfinite(value)
     np.testing.assert_allclose(gradient, numeric, rtol=1e-6, atol=1e-7 * np.abs(numeric).max())
 
