@@ -43,6 +43,7 @@ from ioc.learn import (
     MaxEntIOC,
     MaxMarginPlanning,
 )
+from ioc.learn.base import split_weights
 
 EXPERIMENT_KEYS = {"learners", "noise", "seeds", "starts", "held_out", "spread", "perturbation"}
 LEARNER_NAMES = (
@@ -87,13 +88,10 @@ def _settings(cfg: Config) -> dict:
 
 
 def _fixed_index(cfg: Config) -> int:
-    fixed = cfg.learner.get("fixed", -1)
-    names = cfg.problem.cost.names
-    if isinstance(fixed, str):
-        if fixed not in names:
-            raise ConfigError(f"[learner] fixed: no feature {fixed!r}; features are {list(names)}")
-        return names.index(fixed)
-    return int(fixed) % len(names)
+    try:
+        return split_weights(cfg.problem.cost, cfg.learner.get("fixed", -1))[0]
+    except ValueError as error:
+        raise ConfigError(f"[learner] {error}") from None
 
 
 def _learner(name: str, cfg: Config, fixed: int):

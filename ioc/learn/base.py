@@ -17,6 +17,7 @@ __all__ = [
     "demo_problems",
     "demo_trajectory",
     "notify",
+    "split_weights",
 ]
 
 
@@ -73,6 +74,27 @@ class FitStopped(Exception):
     def __init__(self, status: Status, message: str) -> None:
         super().__init__(message)
         self.status, self.message = status, message
+
+
+def split_weights(cost, fixed: int | str) -> tuple[int, Array]:
+    """The index of the weight that fixes the scale and the indices of the free ones.
+
+    Args:
+        cost: The ``LinearCost`` (its ``weights`` and ``names``).
+        fixed: Index (negative counts from the end) or feature name.
+
+    Raises:
+        ValueError: If ``fixed`` names no feature or is out of range.
+    """
+    n = len(cost.weights)
+    if isinstance(fixed, str):
+        if fixed not in cost.names:
+            raise ValueError(f"fixed names no feature: {fixed!r}; features are {cost.names}")
+        fixed = cost.names.index(fixed)
+    if not -n <= fixed < n:
+        raise ValueError(f"fixed = {fixed} is out of range for {n} features")
+    fixed %= n
+    return fixed, np.array([k for k in range(n) if k != fixed])
 
 
 def notify(callback, info: LearnIterationInfo) -> None:

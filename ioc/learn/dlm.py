@@ -39,6 +39,7 @@ from ioc.learn.base import (
     Status,
     demo_problems,
     notify,
+    split_weights,
 )
 from ioc.learn.losses import TrajectoryLoss
 from ioc.solvers import Problem, SolutionSensitivity
@@ -168,15 +169,7 @@ class _Fit:
             raise ValueError("weights_init is all zeros; the cost would not define a plan")
         if learner.nonnegative and np.any(w0 < 0):
             raise ValueError(f"weights_init has negative entries {w0} with nonnegative=True")
-        fixed = learner.fixed
-        if isinstance(fixed, str):
-            if fixed not in cost.names:
-                raise ValueError(f"fixed names no feature: {fixed!r}; features are {cost.names}")
-            fixed = cost.names.index(fixed)
-        if not -K <= fixed < K:
-            raise ValueError(f"fixed = {learner.fixed} is out of range for {K} features")
-        self.fixed = fixed % K
-        self.free = np.array([k for k in range(K) if k != self.fixed])
+        self.fixed, self.free = split_weights(cost, learner.fixed)
         self.w0 = w0
         self.pairs = demo_problems(template, demos)
         self.losses = [learner.loss(p, d) for p, d in self.pairs]

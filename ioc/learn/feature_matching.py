@@ -71,6 +71,7 @@ from ioc.learn.base import (
     Status,
     demo_problems,
     notify,
+    split_weights,
 )
 from ioc.learn.losses import TrajectoryLoss
 from ioc.solvers import Problem
@@ -168,14 +169,8 @@ class _Run:
         w0 = as_vector(cost.weights if weights_init is None else weights_init, n, "weights_init")
         if np.any(w0 < 0) or not np.any(w0):
             raise ValueError(f"weights_init must be non-negative and not all zero; got {w0}")
-        fixed = learner.fixed
-        if isinstance(fixed, str):
-            if fixed not in cost.names:
-                raise ValueError(f"fixed names no feature: {fixed!r}; features are {cost.names}")
-            fixed = cost.names.index(fixed)
-        if not -n <= fixed < n:
-            raise ValueError(f"fixed = {learner.fixed} is out of range for {n} features")
-        self.fixed, self.w0 = fixed % n, w0
+        self.fixed, _ = split_weights(cost, learner.fixed)
+        self.w0 = w0
         self.pairs = demo_problems(template, demos)
         self.expert = np.mean([cost.features.counts(d.xs, d.us) for _, d in self.pairs], axis=0)
         self.scale = np.maximum(self.expert, SCALE_FLOOR * max(self.expert.max(), 1e-300))

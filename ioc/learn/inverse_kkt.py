@@ -20,7 +20,7 @@ import time
 import numpy as np
 import scipy.optimize
 
-from ioc.learn.base import LearnIterationInfo, LearnResult, Status, demo_problems
+from ioc.learn.base import LearnIterationInfo, LearnResult, Status, demo_problems, split_weights
 from ioc.learn.identifiability import optimality_matrix
 from ioc.learn.losses import TrajectoryLoss
 from ioc.solvers import Problem
@@ -48,13 +48,7 @@ class InverseKKT:
         w0 = as_vector(cost.weights if weights_init is None else weights_init, K, "weights_init")
         if not np.any(w0):
             raise ValueError("weights_init is all zeros; the scale would be undefined")
-        fixed = self.fixed
-        if isinstance(fixed, str):
-            if fixed not in cost.names:
-                raise ValueError(f"fixed names no feature: {fixed!r}; features are {cost.names}")
-            fixed = cost.names.index(fixed)
-        fixed %= K
-        free = np.array([k for k in range(K) if k != fixed])
+        fixed, free = split_weights(cost, self.fixed)
         G = optimality_matrix(demos, template)
         lower = 0.0 if self.nonnegative else -np.inf
         out = scipy.optimize.lsq_linear(

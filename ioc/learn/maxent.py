@@ -62,6 +62,7 @@ from ioc.learn.base import (
     Status,
     demo_problems,
     notify,
+    split_weights,
 )
 from ioc.learn.losses import TrajectoryLoss
 from ioc.solvers import Problem
@@ -215,7 +216,7 @@ class MaxEntIOC:
             Covariance (n_features - 1, n_features - 1), rows in feature order without ``fixed``.
         """
         w = as_vector(weights, len(template.cost.weights), "weights")
-        _, free = _free_indices(template.cost, self.fixed)
+        _, free = split_weights(template.cost, self.fixed)
         demo_terms = _prepare(demos, template)
         hessian = np.empty((free.size, free.size))
         for a, k in enumerate(free):
@@ -240,7 +241,7 @@ class MaxEntIOC:
         w0 = as_vector(cost.weights if weights_init is None else weights_init, n, "weights_init")
         if np.any(w0 < 0) or not np.any(w0):
             raise ValueError(f"weights_init must be non-negative and not all zero; got {w0}")
-        fixed, free = _free_indices(cost, self.fixed)
+        fixed, free = split_weights(cost, self.fixed)
         if w0[fixed] <= 0:
             raise ValueError(f"the fixed weight {fixed} must be positive; got {w0[fixed]}")
         demo_terms = _prepare(demos, template)
@@ -322,18 +323,6 @@ def _total(demo_terms: list[_Demo], w: Array) -> tuple[float, Array, list[float]
         value, grad = value + v, grad + g
         mus.append(mu)
     return value, grad, mus
-
-
-def _free_indices(cost, fixed) -> tuple[int, Array]:
-    n = len(cost.weights)
-    if isinstance(fixed, str):
-        if fixed not in cost.names:
-            raise ValueError(f"fixed names no feature: {fixed!r}; features are {cost.names}")
-        fixed = cost.names.index(fixed)
-    if not -n <= fixed < n:
-        raise ValueError(f"fixed = {fixed} is out of range for {n} features")
-    fixed %= n
-    return fixed, np.array([k for k in range(n) if k != fixed])
 
 
 def _pg_norm(theta: Array, grad: Array) -> float:
