@@ -6,11 +6,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ioc.checkpoint import Journal, fingerprint
 from ioc.solvers import Problem, Status
 from ioc.types import Array, Trajectory
 
 __all__ = [
     "FitStopped",
+    "describe",
+    "open_journal",
+    "record_iteration",
+    "template_problem",
     "LearnIterationInfo",
     "LearnResult",
     "Status",
@@ -129,3 +134,96 @@ def demo_problems(template: Problem, demos) -> list[tuple[Problem, Trajectory]]:
     if not out:
         raise ValueError("demos is empty; expected at least one demonstration")
     return out
+
+
+def template_problem(template, executor=None) -> Problem:
+    """The template as a problem: itself, or what its spec builds.
+
+    Args:
+        template: A ``Problem`` or a spec with ``build() -> Problem`` (``ioc.specs.ProblemSpec``).
+        executor: The executor the fit runs its inner solves on, or None.
+
+    Raises:
+        TypeError: If ``template`` is neither, or is a problem while an executor is given
+            (problems travel to workers as specifications).
+    """
+    if isinstance(template, Problem):
+        if executor is not None:
+            raise TypeError(
+                "template must be a ProblemSpec (ioc.specs) when an executor is given: problems "
+                "travel to workers as small specifications; got a Problem"
+            )
+        return template
+    if not callable(getattr(template, "build", None)):
+        raise TypeError(
+            f"template must be a Problem or a ProblemSpec; got {type(template).__name__}"
+        )
+    problem = template.build()
+    if not isinstance(problem, Problem):
+        raise TypeError(f"template.build() returned {type(problem).__name__}; expected a Problem")
+    return problem
+
+
+def describe(value) -> object:
+    """A description of a learner's setting that is the same in every process.
+
+    Functions by qualified name, partials by function and arguments, objects by their ``repr``
+    (``vars`` for plain ones), so that the description does not hold memory addresses.
+    """
+    import functools
+
+    if isinstance(value, functools.partial):
+        return ["partial", describe(value.func), [describe(a) for a in value.args],
+                {k: describe(v) for k, v in value.keywords.items()}]  # fmt: skip
+    if callable(value) and hasattr(value, "__qualname__"):
+        return f"{getattr(value, '__module__', '')}.{value.__qualname__}"
+    if isinstance(value, (int, float, str, bool, type(None), np.ndarray)):
+        return value
+    if isinstance(value, (list, tuple)):
+        return [describe(v) for v in value]
+    if isinstance(value, dict):
+        return {k: describe(v) for k, v in value.items()}
+    if type(value).__repr__ is object.__repr__:
+        return [type(value).__name__, describe(vars(value))]
+    return repr(value)
+
+
+def _template_identity(template) -> object:
+    if isinstance(template, Problem):
+        bounds = None if template.u_bounds is None else list(template.u_bounds)
+        dynamics = template.dynamics
+        return ["problem", list(template.cost.names), template.cost.weights, template.x0,
+                template.horizon, dynamics.dt, repr(dynamics), bounds]  # fmt: skip
+    return ["spec", getattr(template, "key", repr(template))]
+
+
+def open_journal(checkpoint, resume: bool, learner, template, demos, weights) -> Journal | None:
+    """The checkpoint journal of a fit, identified by everything its result depends on.
+
+    Args:
+        checkpoint: A folder, or None for no checkpoint.
+        resume: Continue the checkpoint in the folder.
+        learner: The learner (its settings).
+        template: The template problem or spec.
+        demos: The demonstrations as trajectories.
+        weights: The initial weights.
+
+    Raises:
+        CheckpointError: See :class:`ioc.checkpoint.Journal`.
+    """
+    if checkpoint is None:
+        return None
+    identity = fingerprint(
+        type(learner).__name__, describe(vars(learner)), _template_identity(template),
+        [(d.xs, d.us) for d in demos], np.asarray(weights, dtype=float),
+    )  # fmt: skip
+    return Journal(checkpoint, identity, resume=resume)
+
+
+def record_iteration(journal: Journal | None, info: LearnIterationInfo) -> None:
+    """Writes an outer iteration's weights and loss into the checkpoint's state."""
+    if journal is not None:
+        journal.update(
+            iteration=info.iteration, weights=[float(v) for v in info.weights],
+            loss=float(info.loss),
+        )  # fmt: skip

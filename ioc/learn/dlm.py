@@ -31,7 +31,6 @@ from collections.abc import Callable
 import numpy as np
 import scipy.optimize
 
-from ioc.costs import FeatureSet, LinearCost
 from ioc.learn.base import (
     FitStopped,
     LearnIterationInfo,
@@ -39,10 +38,24 @@ from ioc.learn.base import (
     Status,
     demo_problems,
     notify,
+    open_journal,
+    record_iteration,
     split_weights,
+    template_problem,
+)
+from ioc.learn.inner import (
+    InnerTask,
+    Runner,
+    as_feature,
+    finite,
+    loss_gradient,
+    plan,
+    residual_jacobian,
+    succeeded,
+    tasks_for,
 )
 from ioc.learn.losses import TrajectoryLoss
-from ioc.solvers import Problem, SolutionSensitivity
+from ioc.solvers import Problem
 from ioc.types import Array, Trajectory, as_vector
 
 GRADIENTS = ("exact", "perturbation", "blackbox")
@@ -59,7 +72,8 @@ class DirectLossMinimization:
     Args:
         solver: Inner optimal-control solver (e.g. ``ILQR(max_iter=200)``); its tolerance
             bounds the accuracy of the gradients.
-        loss: ``loss(problem, demo_trajectory) -> loss object`` (see :mod:`ioc.learn.losses`);
+        loss: ``loss(problem, demo_trajectory) -> loss object`` (see :mod:`ioc.learn.losses`),
+            a function of its arguments (it is called for every inner task, maybe on a worker);
             :func:`trajectory_loss` by default.
         gradient: ``"exact"``, ``"perturbation"`` or ``"blackbox"`` (see the module docstring).
         fixed: Index or name of the weight held at its initial value (fixes the scale); the last
@@ -104,17 +118,26 @@ class DirectLossMinimization:
         self.refine_starts = bool(refine_starts)
         self.verbose = int(verbose)
 
-    def fit(self, demos, template: Problem, *, weights_init=None, callback=None) -> LearnResult:
+    def fit(
+        self, demos, template: Problem, *, weights_init=None, callback=None, executor=None,
+        checkpoint=None, resume: bool = False,
+    ) -> LearnResult:  # fmt: skip
         """Fits the weights of ``template.cost`` to the demonstrations.
 
         Args:
             demos: Demonstrations on the template's time grid (``Trajectory`` objects, or
                 ``ioc.demos.Demonstration`` / a ``DemoSet`` with ``to_trajectory``).
-            template: A problem with a ``LinearCost``; each demonstration sets ``x0`` and the
-                horizon.
+            template: A problem with a ``LinearCost``, or a spec that builds one
+                (:class:`ioc.specs.ProblemSpec`); each demonstration sets ``x0`` and the horizon.
             weights_init: Initial weights (n_features,); the template's when omitted.
             callback: Called with a :class:`LearnIterationInfo` after each outer iteration;
                 raising ``StopIteration`` ends the fit.
+            executor: A ``concurrent.futures.Executor`` for the per-demonstration solves and
+                derivatives (``template`` must then be a spec); serial when None. The result
+                does not depend on it.
+            checkpoint: Folder of a checkpoint (:mod:`ioc.checkpoint`) written as the fit goes.
+            resume: Continue the checkpoint in ``checkpoint``: the result equals the
+                uninterrupted fit's.
 
         Returns:
             The :class:`LearnResult`.
@@ -122,8 +145,11 @@ class DirectLossMinimization:
         Raises:
             ShapeError: If a demonstration does not match the problem, or the weights' size.
             ValueError: If all weights are zero, or ``fixed`` names no feature.
+            CheckpointError: If the checkpoint folder holds another run's checkpoint, or one
+                when not resuming, or a corrupt one.
         """
-        run = _Fit(self, demos, template, weights_init, callback)
+        run = _Fit(self, demos, template, weights_init, callback, executor=executor,
+                   checkpoint=checkpoint, resume=resume)  # fmt: skip
         result = run.run()
         if self.verbose >= 1:
             print(f"DirectLossMinimization[{self.gradient}]: {result!r}")
@@ -157,11 +183,13 @@ class DirectLossMinimization:
 
 
 class _Fit:
-    """State of one fit: per-demo problems, warm starts, counters."""
+    """State of one fit: per-demo tasks, warm starts, counters."""
 
-    def __init__(self, learner, demos, template, weights_init, callback) -> None:
-        self.learner, self.template, self.callback = learner, template, callback
-        cost = template.cost
+    def __init__(self, learner, demos, template, weights_init, callback, *, executor=None,
+                 checkpoint=None, resume=False) -> None:  # fmt: skip
+        self.learner, self.callback = learner, callback
+        self.source, self.template = template, template_problem(template, executor)
+        cost = self.template.cost
         K = len(cost.weights)
         w0 = cost.weights if weights_init is None else weights_init
         w0 = as_vector(w0, K, "weights_init")
@@ -171,21 +199,22 @@ class _Fit:
             raise ValueError(f"weights_init has negative entries {w0} with nonnegative=True")
         self.fixed, self.free = split_weights(cost, learner.fixed)
         self.w0 = w0
-        self.pairs = demo_problems(template, demos)
-        self.losses = [learner.loss(p, d) for p, d in self.pairs]
+        self.demos = [d for _, d in demo_problems(self.template, demos)]
+        self.residual_form = all(
+            hasattr(learner.loss(self.template.for_demonstration(d), d), "residual_jacobian")
+            for d in self.demos
+        )
         self.refine = learner.refine_starts
-        self.ndx = template.dynamics.space.ndx
-        self.deltas = np.zeros((len(self.pairs), self.ndx))
-        if self.refine and not (
-            learner.gradient == "exact"
-            and all(hasattr(L, "residual_jacobian") for L in self.losses)
-        ):
+        self.space = self.template.dynamics.space
+        self.deltas = np.zeros((len(self.demos), self.space.ndx))
+        if self.refine and not (learner.gradient == "exact" and self.residual_form):
             raise ValueError(
                 "refine_starts needs gradient='exact' and losses in residual form (TrajectoryLoss)"
             )
-        self.warm = [None] * len(self.pairs)
+        journal = open_journal(checkpoint, resume, learner, template, self.demos, w0)
+        self.runner = Runner(executor, journal)
+        self.warm = [None] * len(self.demos)
         self.history: list[LearnIterationInfo] = []
-        self.inner_solves, self.inner_time = 0, 0.0
         self._cache_key, self._cache = None, None
 
     # -- evaluation -----------------------------------------------------------------------------
@@ -195,94 +224,82 @@ class _Fit:
         w[self.free] = theta[: len(self.free)]
         return w
 
-    def _solve(self, i: int, cost) -> object:
-        problem = self.pairs[i][0].with_cost(cost)
+    def tasks(self, w: Array, **fields) -> list[InnerTask]:
         if self.refine:
-            space = problem.dynamics.space
-            problem = problem.with_x0(space.integrate(self.pairs[i][1].xs[0], self.deltas[i]))
-        start = time.perf_counter()
-        result = self.learner.solver.solve(problem, us_init=self.warm[i])
-        self.inner_time += time.perf_counter() - start
-        self.inner_solves += 1
-        if not np.all(np.isfinite(result.xs)):
-            raise FitStopped(Status.NUMERICAL_ERROR, f"inner solve {i} diverged: {result.message}")
-        return problem, result
+            fields["x0"] = [
+                self.space.integrate(d.xs[0], delta)
+                for d, delta in zip(self.demos, self.deltas, strict=True)
+            ]
+        return tasks_for(self.source, self.learner.solver, self.demos, w,
+                         loss=self.learner.loss, **fields)  # fmt: skip
 
-    def plans(self, w: Array):
+    def plans(self, w: Array) -> list[tuple[InnerTask, dict]]:
         """Solves every demonstration's problem at ``w`` (cached for the last w and starts)."""
         key = w.tobytes() + self.deltas.tobytes()
         if key != self._cache_key:
-            cost = self.template.cost.with_weights(w)
-            solved = [self._solve(i, cost) for i in range(len(self.pairs))]
-            for i, (_, r) in enumerate(solved):
-                self.warm[i] = r.us
-            self._cache_key, self._cache = key, solved
+            tasks = self.tasks(w, us_init=list(self.warm))
+            records = self.runner.map(plan, tasks)
+            for i, record in enumerate(records):
+                if not finite(record):
+                    raise FitStopped(
+                        Status.NUMERICAL_ERROR, f"inner solve {i} diverged: {record['message']}"
+                    )
+                self.warm[i] = record["us"]
+            self._cache_key, self._cache = key, list(zip(tasks, records, strict=True))
         return self._cache
 
     def objective(self, w: Array) -> float:
-        return float(
-            sum(L.value(r.xs, r.us) for L, (_, r) in zip(self.losses, self.plans(w), strict=True))
-        )
+        return float(sum(record["loss"] for _, record in self.plans(w)))
+
+    def _converged(self, w: Array) -> list[tuple[InnerTask, dict]]:
+        solved = self.plans(w)
+        for _, record in solved:
+            if not succeeded(record):
+                raise FitStopped(
+                    Status.NUMERICAL_ERROR,
+                    f"an inner solve did not converge ({record['message']}); the gradient needs "
+                    "optima",
+                )
+        return solved
 
     def exact_gradient(self, w: Array) -> Array:
-        g = np.zeros(len(w))
-        for L, (problem, r) in zip(self.losses, self.plans(w), strict=True):
-            lx, lu = L.gradient(r.xs, r.us)
-            g += self._sensitivity(problem, r).gradient(lx, lu)
-        return g
-
-    def _sensitivity(self, problem, result):
-        if not result.success:
-            raise FitStopped(
-                Status.NUMERICAL_ERROR,
-                f"an inner solve did not converge ({result.message}); the gradient needs optima",
-            )
-        return SolutionSensitivity(problem, result)
+        tasks, records = zip(*self._converged(w), strict=True)
+        return np.sum([g["gradient"] for g in self.runner.map(loss_gradient, tasks, records)],
+                      axis=0)  # fmt: skip
 
     def residuals(self, w: Array) -> Array:
-        return np.concatenate(
-            [L.residual(r.xs).ravel() for L, (_, r) in zip(self.losses, self.plans(w), strict=True)]
-        )
+        return np.concatenate([record["residual"].ravel() for _, record in self.plans(w)])
 
     def residual_jacobian(self, w: Array) -> Array:
-        blocks, start_blocks = [], []
-        for i, (L, (problem, r)) in enumerate(zip(self.losses, self.plans(w), strict=True)):
-            sensitivity = self._sensitivity(problem, r)
-            dxs, _ = sensitivity.jacobian()  # (K, T + 1, ndx)
-            J = L.residual_jacobian(r.xs)  # (T + 1, ndx, ndx): d residual / d x
-            blocks.append(np.einsum("tij,ktj->tik", J, dxs).reshape(-1, len(w)))
-            if self.refine:
-                space = problem.dynamics.space
-                _, dstart = space.integrate_jacobians(self.pairs[i][1].xs[0], self.deltas[i])
-                dx0, _ = sensitivity.start_jacobian()  # (T + 1, ndx, ndx)
-                start_blocks.append(
-                    np.einsum("tij,tjk,kl->til", J, dx0, dstart).reshape(-1, self.ndx)
-                )
-        jacobian = np.concatenate(blocks)[:, self.free]
+        tasks, records = zip(*self._converged(w), strict=True)
+        flags = [self.refine] * len(tasks)
+        blocks = self.runner.map(residual_jacobian, tasks, records, flags)
+        jacobian = np.concatenate([b["weights"] for b in blocks])[:, self.free]
         if not self.refine:
             return jacobian
         starts = np.zeros((jacobian.shape[0], self.deltas.size))
-        row = 0
-        for i, block in enumerate(start_blocks):
-            starts[row : row + block.shape[0], i * self.ndx : (i + 1) * self.ndx] = block
-            row += block.shape[0]
+        row, ndx = 0, self.space.ndx
+        for i, (block, demo) in enumerate(zip(blocks, self.demos, strict=True)):
+            _, dstart = self.space.integrate_jacobians(demo.xs[0], self.deltas[i])
+            rows = block["start"].shape[0]
+            starts[row : row + rows, i * ndx : (i + 1) * ndx] = block["start"] @ dstart
+            row += rows
         return np.hstack((jacobian, starts))
 
     def perturbation_gradient(self, w: Array) -> Array:
-        plans = self.plans(w)
+        solved = self.plans(w)
         F = self.objective(w)
-        total_cost = sum(p.cost.value(r.xs, r.us) for p, r in plans)
+        total_cost = sum(float(record["cost"]) for _, record in solved)
         eps = self.learner.epsilon * max(total_cost, 1e-12) / max(F, 1e-12)
-        features = self.template.cost.features
-        g = np.zeros(len(w))
-        for L, (problem, r) in zip(self.losses, plans, strict=True):
-            augmented = _augmented_cost(self.template.cost, w, L, eps)
-            start = time.perf_counter()
-            r_eps = self.learner.solver.solve(problem.with_cost(augmented), us_init=r.us)
-            self.inner_time += time.perf_counter() - start
-            self.inner_solves += 1
-            g += (features.counts(r_eps.xs, r_eps.us) - features.counts(r.xs, r.us)) / eps
-        return g
+        K = len(w)
+        tasks = self.tasks(w, us_init=[r["us"] for _, r in solved], augment=as_feature,
+                           augment_weight=eps)  # fmt: skip
+        perturbed = self.runner.map(plan, tasks)
+        return np.sum(
+            [(p["counts"][:K] - r["counts"]) / eps for p, (_, r) in zip(perturbed, solved,
+                                                                        strict=True)],
+            axis=0,
+        )  # fmt: skip
 
     # -- outer loops ----------------------------------------------------------------------------
 
@@ -292,6 +309,7 @@ class _Fit:
         self.history.append(info)
         if self.learner.verbose >= 2:
             print(f"{info.iteration:4d} loss {info.loss:.6e} |g| {info.grad_norm:.3e} w {w}")
+        record_iteration(self.runner.journal, info)
         notify(self.callback, info)
 
     def run(self) -> LearnResult:
@@ -299,7 +317,7 @@ class _Fit:
         theta0 = self.w0[self.free]
         method = self.learner.gradient
         try:
-            if method == "exact" and all(hasattr(L, "residual_jacobian") for L in self.losses):
+            if method == "exact" and self.residual_form:
                 theta, status, message = self._least_squares(theta0)
             elif method == "blackbox":
                 theta, status, message = self._cma(theta0)
@@ -309,21 +327,23 @@ class _Fit:
             theta = self.history[-1].weights[self.free] if self.history else theta0
             status, message = stop.status, stop.message
         w = self.weights(theta)
-        plans = self.plans(w)
-        demo_losses = np.array(
-            [L.value(r.xs, r.us) for L, (_, r) in zip(self.losses, plans, strict=True)]
-        )
+        try:
+            records = [record for _, record in self.plans(w)]
+        except FitStopped as stop:
+            status, message, records = stop.status, f"{message}; {stop.message}", []
         return LearnResult(
             weights=w,
             cost=self.template.cost.with_weights(w),
-            demo_losses=demo_losses,
+            demo_losses=np.array([float(r["loss"]) for r in records])
+            if records
+            else np.full(len(self.demos), np.nan),
             status=status,
             message=message,
             iterations=len(self.history),
             history=tuple(self.history),
-            inner_solves=self.inner_solves,
-            timing={"total": time.perf_counter() - start, "inner": self.inner_time},
-            plans=tuple(Trajectory(r.xs, r.us) for _, r in plans),
+            inner_solves=self.runner.solves,
+            timing={"total": time.perf_counter() - start, "inner": self.runner.solve_time},
+            plans=tuple(Trajectory(r["xs"], r["us"]) for r in records),
         )
 
     def _bounds(self):
@@ -414,9 +434,3 @@ class _Fit:
             if optimizer.should_stop():
                 return np.exp(best), Status.CONVERGED, "CMA-ES: converged"
         return np.exp(best), Status.MAX_ITER, "CMA-ES: maximum number of generations"
-
-
-def _augmented_cost(cost, w: Array, loss, eps: float):
-    """``w . Phi + eps L`` as a ``LinearCost`` (the loss is a feature)."""
-    features = FeatureSet((*cost.features.features, loss))
-    return LinearCost(features, np.concatenate((w, [eps])))

@@ -114,10 +114,9 @@ def test_task_space_and_keyframe_demos():
             pin.framesForwardKinematics(robot_model, data, x[:2])
             positions.append(data.oMf[robot_model.getFrameId("tip")].translation.copy())
         tip.append(np.array(positions))
-    it = iter(tip)
-
-    def task_space(problem, demo):
-        return TaskSpaceLoss(robot_model, "tip", next(it))
+    def task_space(problem, demo):  # the loss is a function of the demonstration
+        i = next(i for i, d in enumerate(clean_demos()) if np.array_equal(d.xs, demo.xs))
+        return TaskSpaceLoss(robot_model, "tip", tip[i])
 
     fit = DirectLossMinimization(SOLVER, loss=task_space, max_iter=60).fit(
         clean_demos(), problem, weights_init=w0
