@@ -61,7 +61,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ioc.costs import CostDerivatives, FeatureSet, LinearCost
+from ioc.costs import CostDerivatives
 from ioc.learn.base import (
     FitStopped,
     LearnIterationInfo,
@@ -69,7 +69,11 @@ from ioc.learn.base import (
     Status,
     demo_problems,
     notify,
+    open_journal,
+    record_iteration,
+    template_problem,
 )
+from ioc.learn.inner import Runner, finite, plan, tasks_for
 from ioc.learn.losses import BoundedLoss, TrajectoryLoss
 from ioc.solvers import Problem
 from ioc.types import Array, Trajectory, as_vector
@@ -148,8 +152,9 @@ class MaxMarginPlanning:
     Args:
         solver: Inner optimal-control solver (e.g. ``ILQR(max_iter=200)``) for the
             loss-augmented and the final plans.
-        loss: ``loss(problem, demo_trajectory) -> loss feature`` (see :mod:`ioc.learn.losses`);
-            it must be bounded per step; :func:`bounded_trajectory_loss` by default.
+        loss: ``loss(problem, demo_trajectory) -> loss feature`` (see :mod:`ioc.learn.losses`),
+            a function of its arguments (called for every inner task, maybe on a worker); it
+            must be bounded per step; :func:`bounded_trajectory_loss` by default.
         margin: Multiplier of the loss in the margin constraints (> 0).
         reg: ``lambda``, the weight of ``|w|^2 / 2`` (> 0).
         max_iter: Outer iterations, each one evaluation of the objective (one augmented solve
@@ -196,18 +201,27 @@ class MaxMarginPlanning:
         self.qp_plugin = qp_plugin
         self._qp_plugins = _qp_plugins(qp_plugin) if method == "constraint_generation" else ()
 
-    def fit(self, demos, template: Problem, *, weights_init=None, callback=None) -> LearnResult:
+    def fit(
+        self, demos, template: Problem, *, weights_init=None, callback=None, executor=None,
+        checkpoint=None, resume: bool = False,
+    ) -> LearnResult:  # fmt: skip
         """Fits the weights of ``template.cost`` to the demonstrations.
 
         Args:
             demos: Demonstrations on the template's time grid (``Trajectory`` objects, or
                 objects with ``to_trajectory``), each from its own start.
-            template: A problem with a ``LinearCost``; each demonstration sets ``x0`` and the
-                horizon.
+            template: A problem with a ``LinearCost``, or a spec that builds one
+                (:class:`ioc.specs.ProblemSpec`); each demonstration sets ``x0`` and the horizon.
             weights_init: Initial weights (n_features,), non-negative and not all zero; the
                 template's when omitted.
             callback: Called with a :class:`LearnIterationInfo` (``loss`` is ``c(w)``) after
                 each outer iteration; raising ``StopIteration`` ends the fit.
+            executor: A ``concurrent.futures.Executor`` for the per-demonstration solves
+                (``template`` must then be a spec); serial when None. The result does not
+                depend on it.
+            checkpoint: Folder of a checkpoint (:mod:`ioc.checkpoint`) written as the fit goes.
+            resume: Continue the checkpoint in ``checkpoint``: the result equals the
+                uninterrupted fit's.
 
         Returns:
             The :class:`LearnResult` at the best iterate; its ``demo_losses`` and ``plans`` come
@@ -217,7 +231,8 @@ class MaxMarginPlanning:
             ShapeError: If a demonstration does not match the problem, or the weights' size.
             ValueError: If the weights are all zero or have a negative entry.
         """
-        run = _Fit(self, demos, template, weights_init, callback)
+        run = _Fit(self, demos, template, weights_init, callback, executor=executor,
+                   checkpoint=checkpoint, resume=resume)  # fmt: skip
         result = run.run()
         if self.verbose >= 1:
             print(f"MaxMarginPlanning[{self.method}]: {result!r}")
@@ -264,44 +279,44 @@ class _Evaluation:
 class _Fit:
     """State of one fit: per-demo problems and losses, warm starts, counters."""
 
-    def __init__(self, learner, demos, template, weights_init, callback) -> None:
-        self.learner, self.template, self.callback = learner, template, callback
-        features = template.cost.features
-        K = len(template.cost.weights)
-        w0 = template.cost.weights if weights_init is None else weights_init
+    def __init__(self, learner, demos, template, weights_init, callback, *, executor=None,
+                 checkpoint=None, resume=False) -> None:  # fmt: skip
+        self.learner, self.callback = learner, callback
+        self.source, self.template = template, template_problem(template, executor)
+        features = self.template.cost.features
+        K = len(self.template.cost.weights)
+        w0 = self.template.cost.weights if weights_init is None else weights_init
         w0 = as_vector(w0, K, "weights_init")
         if not np.any(w0):
             raise ValueError("weights_init is all zeros; the cost would not define a plan")
         if np.any(w0 < 0):
             raise ValueError(f"weights_init has negative entries {w0}; expected w >= 0")
         self.w0 = w0
-        self.pairs = demo_problems(template, demos)
-        self.losses = [learner.loss(p, d) for p, d in self.pairs]
-        self.demo_counts = np.array([features.counts(d.xs, d.us) for _, d in self.pairs])
-        # One feature set per demonstration (its own evaluators): the features, then the loss.
-        self.augmented = [FeatureSet((*features.features, _Gain(L))) for L in self.losses]
-        self.warm = [d.us for _, d in self.pairs]
+        self.demos = [d for _, d in demo_problems(self.template, demos)]
+        self.demo_counts = np.array([features.counts(d.xs, d.us) for d in self.demos])
+        self.warm = [d.us for d in self.demos]
+        journal = open_journal(checkpoint, resume, learner, template, self.demos, w0)
+        self.runner = Runner(executor, journal)
         self.history: list[LearnIterationInfo] = []
-        self.inner_solves, self.inner_time = 0, 0.0
 
-    def _solve(self, i: int, cost, us_init: Array):
-        start = time.perf_counter()
-        result = self.learner.solver.solve(self.pairs[i][0].with_cost(cost), us_init=us_init)
-        self.inner_time += time.perf_counter() - start
-        self.inner_solves += 1
-        if not (np.all(np.isfinite(result.xs)) and np.all(np.isfinite(result.us))):
-            raise FitStopped(Status.NUMERICAL_ERROR, f"inner solve {i} diverged: {result.message}")
-        return result
+    def _plans(self, w: Array, us_init: list, **fields) -> list[dict]:
+        tasks = tasks_for(self.source, self.learner.solver, self.demos, w,
+                          loss=self.learner.loss, us_init=us_init, **fields)  # fmt: skip
+        records = self.runner.map(plan, tasks)
+        for i, record in enumerate(records):
+            if not finite(record):
+                raise FitStopped(
+                    Status.NUMERICAL_ERROR, f"inner solve {i} diverged: {record['message']}"
+                )
+        return records
 
     def evaluate(self, w: Array) -> _Evaluation:
         """Loss-augmented plans at ``w`` (the most violated constraints)."""
         K = len(w)
-        weights = np.concatenate((w, [self.learner.margin]))
-        counts = np.empty((len(self.pairs), K + 1))
-        for i, features in enumerate(self.augmented):
-            result = self._solve(i, LinearCost(features, weights), self.warm[i])
-            self.warm[i] = result.us
-            counts[i] = features.counts(result.xs, result.us)
+        records = self._plans(w, list(self.warm), augment=_Gain,
+                              augment_weight=self.learner.margin)  # fmt: skip
+        self.warm = [r["us"] for r in records]
+        counts = np.array([r["counts"] for r in records])
         return _Evaluation(self, w, counts[:, :K], -counts[:, K])
 
     def record(self, ev: _Evaluation) -> None:
@@ -314,6 +329,7 @@ class _Fit:
                 f"{info.iteration:4d} objective {info.loss:.6e} |g| {info.grad_norm:.3e} "
                 f"max slack {ev.zeta.max():.3e} w {ev.w}"
             )
+        record_iteration(self.runner.journal, info)
         notify(self.callback, info)
 
     def run(self) -> LearnResult:
@@ -327,30 +343,27 @@ class _Fit:
         except FitStopped as stop:
             status, message = stop.status, stop.message
         if self.best is None:  # stopped before any evaluation finished
-            w, zeta = self.w0, np.full(len(self.pairs), np.nan)
+            w, zeta = self.w0, np.full(len(self.demos), np.nan)
         else:
             w, zeta = self.best.w, self.best.zeta
         message = f"{message}; slacks at the returned weights: max {zeta.max():.3e}"
-        cost = self.template.cost.with_weights(w)
         try:
-            plans = [self._solve(i, cost, d.us) for i, (_, d) in enumerate(self.pairs)]
-            demo_losses = np.array(
-                [L.value(r.xs, r.us) for L, r in zip(self.losses, plans, strict=True)]
-            )
+            records = self._plans(w, [d.us for d in self.demos])
         except FitStopped as stop:
-            status, message = stop.status, f"{message}; {stop.message}"
-            plans, demo_losses = [], np.full(len(self.pairs), np.nan)
+            status, message, records = stop.status, f"{message}; {stop.message}", []
         return LearnResult(
             weights=w.copy(),
-            cost=cost,
-            demo_losses=demo_losses,
+            cost=self.template.cost.with_weights(w),
+            demo_losses=np.array([float(r["loss"]) for r in records])
+            if records
+            else np.full(len(self.demos), np.nan),
             status=status,
             message=message,
             iterations=len(self.history),
             history=tuple(self.history),
-            inner_solves=self.inner_solves,
-            timing={"total": time.perf_counter() - start, "inner": self.inner_time},
-            plans=tuple(Trajectory(r.xs, r.us) for r in plans),
+            inner_solves=self.runner.solves,
+            timing={"total": time.perf_counter() - start, "inner": self.runner.solve_time},
+            plans=tuple(Trajectory(r["xs"], r["us"]) for r in records),
         )
 
     def _evaluate_iteration(self, w: Array) -> _Evaluation:
@@ -417,7 +430,7 @@ class _Fit:
 
     def _constraint_generation(self) -> tuple[Status, str]:
         learner = self.learner
-        M = len(self.pairs)
+        M = len(self.demos)
         ev = self._evaluate_iteration(self.w0)
         # The collected plans: counts Phi(xi_ij) (J, K), losses L_i(xi_ij) (J,), demo i (J,).
         counts, losses, demo = ev.counts, ev.losses, np.arange(M)
