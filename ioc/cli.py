@@ -15,9 +15,11 @@ input (missing file, unknown robot, feature, method or config key, a demo file o
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +29,7 @@ from ioc.demos import DemoSet, generate
 from ioc.errors import IOCError
 from ioc.files import write_json
 from ioc.learn import DirectLossMinimization
+from ioc.specs import ProblemSpec
 
 EXAMPLES = {
     "solve": "example: ioc solve demos/configs/arm_fit.toml --out plan.npz",
@@ -92,6 +95,14 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--demos", required=True, help="input .npz demo set")
     p.add_argument("--method", choices=config_module.LEARNERS, help="overrides [learner] method")
     p.add_argument("--out", required=True, help="output fit.json")
+    p.add_argument(
+        "--checkpoint", metavar="DIR", help="write a checkpoint to DIR after every inner batch"
+    )
+    p.add_argument(
+        "--resume", action="store_true", help="continue the checkpoint in --checkpoint DIR"
+    )
+    p.add_argument("--plot", metavar="PNG", help="write the learning curve (needs matplotlib)")
+    _parallel_options(p)
 
     p = command("align", "Infer the intended trajectory of several demonstrations.", _align)
     p.add_argument("--demos", required=True, help="input .npz demo set (two or more demos)")
@@ -120,11 +131,52 @@ def _parser() -> argparse.ArgumentParser:
     p = command("experiment", "Run a learners x noise x seeds grid: JSON, CSV, plots.", _experiment)
     p.add_argument("config")
     p.add_argument("--out", help="results folder; the config's [output] folder by default")
+    p.add_argument(
+        "--resume", action="store_true", help="skip the cells the results folder already holds"
+    )
+    _parallel_options(p)
 
     p = command("demo", "The quickstart: generate noisy demos, learn, report.", _demo)
     p.add_argument("--out", default="ioc-demo", help="output folder (plot, replay, fit.json)")
     p.add_argument("--seed", type=int, default=0)
     return parser
+
+
+def _parallel_options(p: argparse.ArgumentParser) -> None:
+    group = p.add_mutually_exclusive_group()
+    group.add_argument(
+        "--workers", type=int, metavar="N", help="run the inner solves on N local processes"
+    )
+    group.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run them on a Dask cluster (e.g. tcp://10.0.0.1:8786; needs the dist extra)",
+    )
+
+
+@contextlib.contextmanager
+def _executor(args):
+    """The executor of --workers / --scheduler, shut down at the end; None for serial."""
+    if args.workers is not None:
+        if args.workers < 1:
+            raise CLIError(f"--workers must be >= 1; got {args.workers}")
+        with ProcessPoolExecutor(args.workers) as pool:
+            yield pool
+    elif args.scheduler is not None:
+        try:
+            import distributed
+        except ImportError:
+            raise CLIError(
+                "--scheduler needs Dask: pip install 'ioc[dist]' (dask[distributed])"
+            ) from None
+        try:
+            client = distributed.Client(args.scheduler, timeout=30)
+        except (OSError, TimeoutError) as error:
+            raise CLIError(f"--scheduler {args.scheduler}: cannot connect: {error}") from None
+        with client:
+            yield client.get_executor()
+    else:
+        yield None
 
 
 def _say(args, *lines):
@@ -220,9 +272,16 @@ def _fit(args) -> None:
     dt = cfg.problem.dynamics.dt
     if demos.dt is not None and not np.isclose(demos.dt, dt):
         demos = DemoSet([d.resample(dt, cfg.robot.model) for d in demos], robot=demos.robot)
+    if args.resume and args.checkpoint is None:
+        raise CLIError("--resume needs --checkpoint DIR")
     name, learner = _learner(cfg, args.method, args.verbose)
     start = time.perf_counter()
-    fit = learner.fit(demos, cfg.problem, callback=_progress(args, "fit", learner.max_iter))
+    with _executor(args) as executor:
+        template = cfg.problem if executor is None else ProblemSpec.from_config(cfg.raw)
+        fit = learner.fit(
+            demos, template, callback=_progress(args, "fit", learner.max_iter),
+            executor=executor, checkpoint=args.checkpoint, resume=args.resume,
+        )  # fmt: skip
     elapsed = time.perf_counter() - start
     report = {
         "method": name,
@@ -238,6 +297,18 @@ def _fit(args) -> None:
     }
     write_json(args.out, report)
     _say(args, f"{fit!r}", f"wrote {args.out}")
+    if args.plot:
+        _learning_curve(args, fit)
+
+
+def _learning_curve(args, fit) -> None:
+    from ioc import plots
+
+    try:
+        plots.learning_curve(fit, args.plot)
+    except ImportError as error:
+        raise CLIError(str(error)) from None
+    _say(args, f"wrote {args.plot}")
 
 
 def _align(args) -> None:
@@ -323,7 +394,11 @@ def _experiment(args) -> None:
     folder = args.out or cfg.output.get("folder")
     if not folder:
         raise CLIError("no output folder: pass --out or set [output] folder in the config")
-    result = run_experiment(cfg, folder, progress=None if not args.quiet else False)
+    with _executor(args) as executor:
+        result = run_experiment(
+            cfg, folder, progress=None if not args.quiet else False, executor=executor,
+            resume=args.resume,
+        )  # fmt: skip
     learners = sorted({r["learner"] for r in result.rows})
     for name in learners:
         rows = [r for r in result.rows if r["learner"] == name]

@@ -16,21 +16,27 @@ learner fits from perturbed weights, and the cell records the relative weight er
 matching the scale of the fixed weight), the cosine to the truth, the held-out RMSE of the plans
 and the wall time. ``run_experiment`` writes ``results.json``, ``results.csv``, the resolved
 configuration and, with matplotlib, ``errors.png`` (error against noise per learner) into the
-output folder; every file is written atomically and the folder can be re-run over.
+output folder; every file is written atomically. Finished cells go to ``cells.json`` as they
+finish: ``resume=True`` (``ioc experiment --resume``) continues a killed run, and the cells can
+run on any executor (``--workers N``, ``--scheduler ADDRESS``).
 """
 
 from __future__ import annotations
 
 import csv
 import io
+import json
 import sys
+import threading
 import time
+from concurrent.futures import as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ioc.config import Config, ConfigError
+from ioc.checkpoint import CheckpointError, fingerprint
+from ioc.config import Config, ConfigError, parse
 from ioc.demos import generate
 from ioc.files import write_atomic, write_json
 from ioc.learn import (
@@ -45,6 +51,8 @@ from ioc.learn import (
 )
 from ioc.learn.base import split_weights
 
+CELLS = "cells.json"
+CELLS_FORMAT = "ioc-experiment-cells"
 EXPERIMENT_KEYS = {"learners", "noise", "seeds", "starts", "held_out", "spread", "perturbation"}
 LEARNER_NAMES = (
     "dlm", "dlm_starts", "dlm_blackbox", "max_margin", "inverse_kkt", "maxent", "projection",
@@ -126,65 +134,130 @@ def _starts(cfg: Config, n: int, spread: float, rng: np.random.Generator) -> np.
     return np.array(out)
 
 
+_LOCAL = threading.local()
+
+
+def _config(raw: dict) -> Config:
+    """The configuration of ``raw``, parsed once per process and thread."""
+    cache = _LOCAL.__dict__.setdefault("configs", {})
+    key = json.dumps(raw, sort_keys=True)
+    if key not in cache:
+        cache[key] = parse(raw)
+    return cache[key]
+
+
+def _demos(cfg: Config, settings: dict, noise: float, seed: int):
+    """The demonstrations, held-out starts and plans, and initial weights of a grid cell."""
+    cache = _LOCAL.__dict__.setdefault("demos", {})
+    key = (id(cfg), noise, seed)
+    if key not in cache:
+        rng = np.random.default_rng(seed)
+        w_true, fixed = cfg.weights, _fixed_index(cfg)
+        starts = _starts(cfg, settings["starts"] + settings["held_out"], settings["spread"], rng)
+        demos = generate(cfg.problem, starts[: settings["starts"]], w_true, solver=cfg.solver,
+                         robot=cfg.robot.name, noise=noise, rng=rng)  # fmt: skip
+        held_out = starts[settings["starts"] :]
+        truth = [cfg.solver.solve(cfg.problem.with_x0(x0)) for x0 in held_out]
+        p = settings["perturbation"]
+        w0 = w_true * (1 + rng.uniform(-p, p, w_true.size))
+        w0[fixed] = w_true[fixed]
+        cache[key] = (demos, held_out, truth, w0)
+    return cache[key]
+
+
+def run_cell(raw: dict, settings: dict, noise: float, seed: int, name: str) -> dict:
+    """One cell of the grid: generate the demonstrations, fit, score. Runs on any worker.
+
+    Args:
+        raw: The configuration as read (the worker parses and caches it).
+        settings: The resolved ``[experiment]`` settings.
+        noise: Demonstration noise (std).
+        seed: Seed of the demonstrations and initial weights.
+        name: Learner name (:data:`LEARNER_NAMES`).
+
+    Returns:
+        The cell's row (see the module docstring).
+    """
+    cfg = _config(raw)
+    fixed, w_true = _fixed_index(cfg), cfg.weights
+    demos, held_out, truth, w0 = _demos(cfg, settings, noise, seed)
+    start = time.perf_counter()
+    fit = _learner(name, cfg, fixed).fit(demos, cfg.problem, weights_init=w0)
+    elapsed = time.perf_counter() - start
+    w = fit.weights
+    scaled = w * (w_true[fixed] / w[fixed]) if w[fixed] > 0 else w
+    rmse = []
+    for x0, t in zip(held_out, truth, strict=True):
+        plan = cfg.solver.solve(cfg.problem.with_x0(x0).with_cost(fit.cost))
+        rmse.append(float(np.sqrt(np.mean((plan.xs - t.xs) ** 2))))
+    return {
+        "learner": name, "noise": noise, "seed": seed, "status": fit.status.name.lower(),
+        "relative_error": float(np.linalg.norm(scaled - w_true) / np.linalg.norm(w_true)),
+        "cosine": float(w @ w_true / (np.linalg.norm(w) * np.linalg.norm(w_true))),
+        "held_out_rmse": float(np.mean(rmse)) if rmse else float("nan"),
+        "time": elapsed, "inner_solves": fit.inner_solves,
+        **{f"w_{n}": float(v) for n, v in zip(cfg.problem.cost.names, w, strict=True)},
+    }  # fmt: skip
+
+
 def run_experiment(
-    cfg: Config, folder: str | Path, *, progress: bool | None = None
+    cfg: Config,
+    folder: str | Path,
+    *,
+    progress: bool | None = None,
+    executor=None,
+    resume: bool = False,
 ) -> ExperimentResult:
     """Runs the configured grid and writes its results.
+
+    Every finished cell is added to ``cells.json`` in the folder (atomically), so that a killed
+    run continues with ``resume=True`` where it stopped; each cell derives its random numbers
+    from its seed, so the rows do not depend on the order the cells ran in, nor where.
 
     Args:
         cfg: A configuration with an ``[experiment]`` table (defaults otherwise).
         folder: Output folder (created).
         progress: Show a progress bar; by default only when standard error is a terminal.
+        executor: A ``concurrent.futures.Executor`` to run the cells on; serial when None.
+        resume: Keep the finished cells of the folder's ``cells.json``.
 
     Returns:
         The :class:`ExperimentResult`.
+
+    Raises:
+        CheckpointError: If the folder holds cells of a run and ``resume`` is false, or cells of
+            another configuration, or a corrupt ``cells.json``.
     """
     from tqdm import tqdm
 
     settings = _settings(cfg)
+    _fixed_index(cfg)  # validates [learner] fixed before any cell runs
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    fixed = _fixed_index(cfg)
-    w_true = cfg.weights
     cells = [(n, s, name) for n in settings["noise"] for s in range(settings["seeds"])
              for name in settings["learners"]]  # fmt: skip
+    identity = fingerprint(cfg.raw, settings)
+    done = _finished_cells(folder / CELLS, identity, resume)
     show = sys.stderr.isatty() if progress is None else progress
-    rows = []
-    demo_cache: dict = {}
-    for noise, seed, name in tqdm(cells, desc="experiment", disable=not show):
-        rng = np.random.default_rng(seed)
-        key = (noise, seed)
-        if key not in demo_cache:
-            starts = _starts(
-                cfg, settings["starts"] + settings["held_out"], settings["spread"], rng
-            )
-            demos = generate(cfg.problem, starts[: settings["starts"]], w_true, solver=cfg.solver,
-                             robot=cfg.robot.name, noise=noise, rng=rng)  # fmt: skip
-            held_out = starts[settings["starts"] :]
-            truth = [cfg.solver.solve(cfg.problem.with_x0(x0)) for x0 in held_out]
-            w0 = w_true * (
-                1 + rng.uniform(-settings["perturbation"], settings["perturbation"], w_true.size)
-            )
-            w0[fixed] = w_true[fixed]
-            demo_cache[key] = (demos, held_out, truth, w0)
-        demos, held_out, truth, w0 = demo_cache[key]
-        start = time.perf_counter()
-        fit = _learner(name, cfg, fixed).fit(demos, cfg.problem, weights_init=w0)
-        elapsed = time.perf_counter() - start
-        w = fit.weights
-        scaled = w * (w_true[fixed] / w[fixed]) if w[fixed] > 0 else w
-        rmse = []
-        for x0, t in zip(held_out, truth, strict=True):
-            plan = cfg.solver.solve(cfg.problem.with_x0(x0).with_cost(fit.cost))
-            rmse.append(float(np.sqrt(np.mean((plan.xs - t.xs) ** 2))))
-        rows.append({
-            "learner": name, "noise": noise, "seed": seed, "status": fit.status.name.lower(),
-            "relative_error": float(np.linalg.norm(scaled - w_true) / np.linalg.norm(w_true)),
-            "cosine": float(w @ w_true / (np.linalg.norm(w) * np.linalg.norm(w_true))),
-            "held_out_rmse": float(np.mean(rmse)) if rmse else float("nan"),
-            "time": elapsed, "inner_solves": fit.inner_solves,
-            **{f"w_{n}": float(v) for n, v in zip(cfg.problem.cost.names, w, strict=True)},
-        })  # fmt: skip
+    bar = tqdm(total=len(cells), initial=len(done), desc="experiment", disable=not show)
+    pending = [i for i in range(len(cells)) if str(i) not in done]
+
+    def finish(i: int, row: dict) -> None:
+        done[str(i)] = row
+        write_json(folder / CELLS, {"format": CELLS_FORMAT, "identity": identity, "rows": done})
+        bar.update(1)
+
+    if executor is None:
+        for i in pending:
+            finish(i, run_cell(cfg.raw, settings, *cells[i]))
+    else:
+        futures = {executor.submit(run_cell, cfg.raw, settings, *cells[i]): i for i in pending}
+        for future in as_completed(futures):
+            finish(futures[future], future.result())
+    bar.close()
+    _LOCAL.__dict__.pop("demos", None)
+    rows = [done[str(i)] for i in range(len(cells))]
+    w_true = cfg.weights
     write_json(folder / "results.json", {"settings": settings, "true_weights": dict(
         zip(cfg.problem.cost.names, map(float, w_true), strict=True)), "rows": rows})  # fmt: skip
     buffer = io.StringIO()
@@ -197,29 +270,36 @@ def run_experiment(
     return ExperimentResult(tuple(rows), folder)
 
 
-def _plot(rows, settings, folder: Path) -> None:
+def _finished_cells(path: Path, identity: str, resume: bool) -> dict:
+    if not path.exists():
+        return {}
+    if not resume:
+        raise CheckpointError(
+            f"{path.parent} holds the cells of an earlier run ({CELLS}); resume it (--resume) or "
+            "choose another folder"
+        )
     try:
-        import matplotlib
+        content = json.loads(path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise CheckpointError(f"{path} is corrupt or truncated: {error}") from None
+    if not isinstance(content, dict) or content.get("format") != CELLS_FORMAT:
+        raise CheckpointError(f"{path} is not an ioc experiment checkpoint")
+    if content.get("identity") != identity:
+        raise CheckpointError(
+            f"{path} holds the cells of another configuration; refusing to resume or overwrite it"
+        )
+    rows = content.get("rows")
+    if not isinstance(rows, dict):
+        raise CheckpointError(f"{path} has no table of rows")
+    return rows
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
+
+def _plot(rows, settings, folder: Path) -> None:
+    from ioc import plots
+
+    try:
+        plots.experiment_errors(
+            rows, folder / "errors.png", learners=settings["learners"], noise=settings["noise"]
+        )
+    except ImportError:  # no matplotlib: no plot
         return
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for name in settings["learners"]:
-        medians = [
-            np.median(
-                [r["relative_error"] for r in rows if r["learner"] == name and r["noise"] == n]
-            )
-            for n in settings["noise"]
-        ]
-        ax.plot(settings["noise"], medians, "o-", label=name)
-    ax.set(
-        xlabel="demonstration noise (std)", ylabel="relative weight error (median)", yscale="log"
-    )
-    ax.legend()
-    fig.tight_layout()
-    png = io.BytesIO()
-    fig.savefig(png, format="png", dpi=100)
-    plt.close(fig)
-    write_atomic(folder / "errors.png", lambda f: f.write(png.getvalue()))
