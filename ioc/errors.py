@@ -21,3 +21,7 @@ class NonFiniteError(IOCError, ValueError):
 
 class NotConvergedError(IOCError, RuntimeError):
     """A solver or learner did not converge (raised only by ``raise_for_status``)."""
+
+
+class ValidationError(IOCError, ValueError):
+    """An input value is invalid: out of range, out of order, of the wrong type or name."""

@@ -1,5 +1,6 @@
 """Demonstration alignment: DTW baselines and the EM alignment of Coates, Abbeel & Ng (2008)."""
 
+from ioc.align import dynamic, synthetic  # noqa: F401  (submodules, for ioc.align.<name>)
 from ioc.align.dtw import Alignment, dtw, dtw_barycenter
 from ioc.align.em import (
     AlignPriors,

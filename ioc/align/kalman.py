@@ -17,7 +17,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from ioc.types import Array
 
@@ -88,14 +87,16 @@ def smooth(
             PCt = P @ obs.C.T
             S = obs.C @ PCt
             S[np.diag_indices_from(S)] += obs.r
-            factor = scipy.linalg.cho_factor(S, lower=True, check_finite=False)
+            # numpy's LAPACK, not scipy's: scipy's threaded potrs is ~50x slower on these small
+            # systems when the cores are shared
+            L = np.linalg.cholesky(S)
             innovation = obs.y - obs.C @ m
-            solved = scipy.linalg.cho_solve(factor, innovation, check_finite=False)
-            logdet = 2.0 * np.log(np.diag(factor[0])).sum()
+            solved_all = np.linalg.solve(S, np.column_stack((innovation, PCt.T)))
+            solved, gain_t = solved_all[:, 0], solved_all[:, 1:]
+            logdet = 2.0 * np.log(np.diag(L)).sum()
             loglik -= 0.5 * (innovation @ solved + logdet + obs.y.shape[0] * _LOG_2PI)
             m = m + PCt @ solved
-            gain_t = scipy.linalg.cho_solve(factor, PCt.T, check_finite=False)
-            # Joseph-free symmetric update: P - P C^T S^-1 C P, symmetrised against round-off
+            # P - P C^T S^-1 C P, symmetrised against round-off
             P = P - PCt @ gain_t
             P = 0.5 * (P + P.T)
         mf[t], Pf[t] = m, P
@@ -103,11 +104,30 @@ def smooth(
     Ps = Pf.copy()
     cross = np.empty((H - 1, d, d))
     for t in range(H - 2, -1, -1):
-        # G_t = Pf_t A_t^T Pp_{t+1}^{-1}
-        factor = scipy.linalg.cho_factor(Pp[t + 1], lower=True, check_finite=False)
-        G = scipy.linalg.cho_solve(factor, A[t] @ Pf[t], check_finite=False).T
+        # G_t = Pf_t A_t^T Pp_{t+1}^{-1} (Pp symmetric)
+        G = np.linalg.solve(Pp[t + 1], A[t] @ Pf[t]).T
         ms[t] = mf[t] + G @ (ms[t + 1] - mp[t + 1])
         Ps[t] = Pf[t] + G @ (Ps[t + 1] - Pp[t + 1]) @ G.T
         Ps[t] = 0.5 * (Ps[t] + Ps[t].T)
         cross[t] = Ps[t + 1] @ G.T
     return Smoothed(ms, Ps, cross, float(loglik))
+
+
+def transition_second_moment(sm: Smoothed, A: Array, c: Array, rows: slice) -> Array:
+    """``mean_t E[e_t e_t^T]`` of ``e_t = x_{t+1} - A_t x_t - c_t`` restricted to ``rows``.
+
+    Uses the smoothed moments: ``E[e e^T] = ebar ebar^T + P_{t+1} - X_t A_t^T - A_t X_t^T +
+    A_t P_t A_t^T`` with ``X_t = Cov(x_{t+1}, x_t | y)``; ``A`` (H - 1, d, d), ``c`` (H - 1, d).
+    """
+    m, P, X = sm.means, sm.covs, sm.cross
+    Ar = A[:, rows, :]
+    e = m[1:, rows] - np.einsum("tij,tj->ti", Ar, m[:-1]) - c[:, rows]
+    XA = X[:, rows, :] @ Ar.transpose(0, 2, 1)
+    second = (
+        e[:, :, None] * e[:, None, :]
+        + P[1:, rows, rows]
+        - XA
+        - XA.transpose(0, 2, 1)
+        + Ar @ P[:-1] @ Ar.transpose(0, 2, 1)
+    )
+    return second.mean(axis=0)

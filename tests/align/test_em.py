@@ -152,5 +152,5 @@ def test_bad_inputs_are_rejected_with_the_demo_named():
         align_demonstrations(objects)
     with pytest.raises(ValueError, match="no horizon fits"):
         align_demonstrations([demos[0], demos[0][::4]])
-    with pytest.raises(NotImplementedError, match="Dynamics"):
+    with pytest.raises(TypeError, match="must be an ioc Dynamics"):
         align_demonstrations(demos, dynamics=object())
