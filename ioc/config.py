@@ -25,6 +25,7 @@ Unknown keys are errors that name the key and the allowed ones.
 
 from __future__ import annotations
 
+import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,10 +36,11 @@ import numpy as np
 import robots
 from ioc.costs import LinearCost, registry
 from ioc.dynamics import RK4, ExplicitEuler, MultibodyDynamics, SemiImplicitEuler
+from ioc.errors import IOCError
 from ioc.solvers import DDP, FDDP, ILQR, Problem
 
 
-class ConfigError(ValueError):
+class ConfigError(IOCError, ValueError):
     """A configuration file or value is invalid; the message names the key."""
 
 
@@ -55,6 +57,9 @@ SOLVERS = {"ilqr": ILQR, "ddp": DDP, "fddp": FDDP}
 FEATURE_KEYS = {"name", "label", "params", "weight"}
 LEARNER_KEYS = {"method", "gradient", "fixed", "max_iter", "tol", "margin", "reg", "loss"}
 LEARNERS = ("dlm", "max_margin")
+MAX_ROBOT_OPTION = 1000
+"""Largest integer robot option (such as ``n_links``): a size typed by mistake (10**9) would
+otherwise build for hours or exhaust memory before any check could run."""
 
 
 @dataclass(frozen=True)
@@ -88,36 +93,66 @@ def load(path: str | Path) -> Config:
     """
     path = Path(path)
     try:
-        raw = tomllib.loads(path.read_text())
+        text = path.read_bytes().decode("utf-8")
+        raw = tomllib.loads(text)
     except FileNotFoundError:
         raise ConfigError(f"config file {str(path)!r} does not exist") from None
+    except OSError as error:
+        raise ConfigError(f"config file {str(path)!r} cannot be read ({error.strerror})") from None
+    except UnicodeDecodeError as error:
+        raise ConfigError(
+            f"{path}: invalid TOML: not UTF-8 text ({error.reason} at byte {error.start})"
+        ) from None
     except tomllib.TOMLDecodeError as error:
         raise ConfigError(f"{path}: invalid TOML: {error}") from None
+    except RecursionError:
+        raise ConfigError(f"{path}: invalid TOML: arrays or tables nested too deeply") from None
     return parse(raw, path=path)
 
 
 def parse(raw: dict, *, path: Path | None = None) -> Config:
-    """Validates a configuration given as a dictionary (as ``tomllib`` returns it)."""
+    """Validates a configuration given as a dictionary (as ``tomllib`` returns it).
+
+    Raises:
+        ConfigError: On a missing or unknown key or a value of the wrong type or range; the
+            message names the key, what it expects and what it got.
+    """
     _check_keys(raw, TOP_KEYS, "the top level")
     for key in ("robot", "dt", "horizon", "features"):
         if key not in raw:
             raise ConfigError(f"missing key {key!r} at the top level")
-    options = raw.get("robot_options", {})
+    for key in ("robot_options", "x0", "solver", "learner", "align", "output", "generate",
+                "experiment"):  # fmt: skip
+        if key in raw:
+            _check_table(raw[key], f"[{key}]" if key != "robot_options" else key)
+    robot_name = _string(raw["robot"], "robot")
+    for key, value in raw.get("robot_options", {}).items():
+        if isinstance(value, int) and not isinstance(value, bool) and abs(value) > MAX_ROBOT_OPTION:
+            raise ConfigError(
+                f"robot_options {key}: {value} exceeds {MAX_ROBOT_OPTION}, the largest size a "
+                "configuration may ask for"
+            )
     try:
-        robot = robots.load(raw["robot"], **options)
-    except (ValueError, TypeError) as error:
+        robot = robots.load(robot_name, **raw.get("robot_options", {}))
+    except (ValueError, TypeError, OverflowError) as error:
         raise ConfigError(f"robot: {error}") from None
-    integrator_name = raw.get("integrator", "semi_implicit_euler")
+    integrator_name = _string(raw.get("integrator", "semi_implicit_euler"), "integrator")
     if integrator_name not in INTEGRATORS:
         raise ConfigError(
             f"integrator: unknown {integrator_name!r}; allowed: {sorted(INTEGRATORS)}"
         )
+    dt = _number(raw["dt"], "dt")
+    if not dt > 0:
+        raise ConfigError(f"dt: expected a positive number of seconds; got {raw['dt']!r}")
     try:
         dynamics = MultibodyDynamics.from_robot(
-            robot, float(raw["dt"]), integrator=INTEGRATORS[integrator_name]()
+            robot, dt, integrator=INTEGRATORS[integrator_name]()
         )
     except ValueError as error:
         raise ConfigError(f"dt: {error}") from None
+    horizon = raw["horizon"]
+    if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
+        raise ConfigError(f"horizon: expected a positive integer (steps); got {horizon!r}")
     x0 = _start(raw.get("x0", {}), robot)
     features, weights = [], []
     if not isinstance(raw["features"], list) or not raw["features"]:
@@ -127,32 +162,53 @@ def parse(raw: dict, *, path: Path | None = None) -> Config:
         _check_keys(spec, FEATURE_KEYS, where)
         if "name" not in spec or "weight" not in spec:
             raise ConfigError(f"{where}: needs 'name' and 'weight'")
-        params = dict(spec.get("params", {}))
-        params.setdefault("name", spec.get("label", spec["name"]))
+        name = _string(spec["name"], f"{where} name")
+        label = _string(spec.get("label", name), f"{where} label")
+        params = dict(_check_table(spec.get("params", {}), f"{where} params"))
+        params.setdefault("name", label)
         try:
-            features.append(registry.build(spec["name"], robot=robot, dynamics=dynamics, **params))
-        except (ValueError, TypeError) as error:
-            raise ConfigError(f"{where}: {error}") from None
-        weights.append(float(spec["weight"]))
+            features.append(registry.build(name, robot=robot, dynamics=dynamics, **params))
+        except (ValueError, TypeError, IndexError, KeyError, OverflowError) as error:
+            raise ConfigError(f"{where} ({name!r}): {error}") from None
+        weights.append(_number(spec["weight"], f"{where} weight"))
     try:
         cost = LinearCost(features, weights)
-        problem = Problem(dynamics, cost, x0, int(raw["horizon"]))
+        problem = Problem(dynamics, cost, x0, horizon)
     except ValueError as error:
         raise ConfigError(str(error)) from None
     solver = _solver(raw.get("solver", {}))
-    learner = dict(raw.get("learner", {}))
-    _check_keys(learner, LEARNER_KEYS, "[learner]")
-    if learner.get("method", "dlm") not in LEARNERS:
-        raise ConfigError(
-            f"[learner] method: unknown {learner['method']!r}; allowed: {list(LEARNERS)}"
-        )
+    learner = _learner(raw.get("learner", {}))
     return Config(path, raw, robot, problem, solver, learner, dict(raw.get("output", {})))
+
+
+def _learner(spec: dict) -> dict:
+    _check_keys(spec, LEARNER_KEYS, "[learner]")
+    learner = dict(spec)
+    method = _string(learner.get("method", "dlm"), "[learner] method")
+    if method not in LEARNERS:
+        raise ConfigError(f"[learner] method: unknown {method!r}; allowed: {list(LEARNERS)}")
+    if "gradient" in learner:
+        _string(learner["gradient"], "[learner] gradient")
+    if "fixed" in learner and (
+        isinstance(learner["fixed"], bool) or not isinstance(learner["fixed"], str | int)
+    ):
+        raise ConfigError(
+            f"[learner] fixed: expected a feature label or index; got {learner['fixed']!r}"
+        )
+    if "max_iter" in learner:
+        max_iter = learner["max_iter"]
+        if isinstance(max_iter, bool) or not isinstance(max_iter, int) or max_iter < 0:
+            raise ConfigError(f"[learner] max_iter: expected an integer >= 0; got {max_iter!r}")
+    for key in ("tol", "margin", "reg"):
+        if key in learner and not _number(learner[key], f"[learner] {key}") >= 0:
+            raise ConfigError(f"[learner] {key}: expected a number >= 0; got {learner[key]!r}")
+    return learner
 
 
 def _start(spec: dict, robot) -> np.ndarray:
     _check_keys(spec, {"q", "v"}, "[x0]")
-    q = np.array(spec.get("q", robot.q0), dtype=float)
-    v = np.array(spec.get("v", np.zeros(robot.nv)), dtype=float)
+    q = _vector(spec["q"], "[x0] q") if "q" in spec else np.array(robot.q0, dtype=float)
+    v = _vector(spec["v"], "[x0] v") if "v" in spec else np.zeros(robot.nv)
     if q.shape != (robot.nq,) or v.shape != (robot.nv,):
         raise ConfigError(
             f"[x0]: q has shape {q.shape} and v {v.shape}; expected ({robot.nq},) and ({robot.nv},)"
@@ -162,18 +218,51 @@ def _start(spec: dict, robot) -> np.ndarray:
 
 def _solver(spec: dict):
     spec = dict(spec)
-    method = spec.pop("method", "ilqr")
+    method = _string(spec.pop("method", "ilqr"), "[solver] method")
     if method not in SOLVERS:
         raise ConfigError(f"[solver] method: unknown {method!r}; allowed: {sorted(SOLVERS)}")
     try:
         return SOLVERS[method](**spec)
-    except TypeError as error:
+    except (TypeError, ValueError, OverflowError) as error:
         raise ConfigError(f"[solver]: {error}") from None
 
 
 def _check_keys(table: Any, allowed: set[str], where: str) -> None:
-    if not isinstance(table, dict):
-        raise ConfigError(f"{where}: expected a table, got {type(table).__name__}")
+    _check_table(table, where)
     unknown = sorted(set(table) - allowed)
     if unknown:
         raise ConfigError(f"unknown key {unknown[0]!r} in {where}; allowed: {sorted(allowed)}")
+
+
+def _check_table(value: Any, where: str) -> dict:
+    if not isinstance(value, dict):
+        raise ConfigError(f"{where}: expected a table, got {type(value).__name__} {value!r}")
+    return value
+
+
+def _string(value: Any, where: str) -> str:
+    if not isinstance(value, str):
+        raise ConfigError(f"{where}: expected a string, got {type(value).__name__} {value!r}")
+    return value
+
+
+def _number(value: Any, where: str) -> float:
+    """A finite int or float (not a bool) as a float."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(f"{where}: expected a number, got {type(value).__name__} {value!r}")
+    try:
+        number = float(value)
+    except OverflowError:
+        number = math.inf
+    if not math.isfinite(number):
+        raise ConfigError(f"{where}: expected a finite number, got {value!r}")
+    return number
+
+
+def _vector(value: Any, where: str) -> np.ndarray:
+    """A list of finite numbers as a 1-D float array."""
+    if not isinstance(value, list):
+        raise ConfigError(
+            f"{where}: expected a list of numbers, got {type(value).__name__} {value!r}"
+        )
+    return np.array([_number(item, f"{where}[{i}]") for i, item in enumerate(value)], dtype=float)

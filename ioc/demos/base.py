@@ -31,7 +31,7 @@ import numpy.typing as npt
 import pinocchio as pin
 
 from ioc.demos.io import FORMAT, KEYS, VERSION, read_npz, write_npz
-from ioc.errors import NonFiniteError, ShapeError
+from ioc.errors import IOCError, NonFiniteError, ShapeError, ValidationError
 from ioc.types import Array, Trajectory
 
 _COLUMNS = {"q": "nq", "v": "nv", "u": "nu", "p": "3"}
@@ -49,7 +49,7 @@ class Demonstration:
         ShapeError: If an array does not have the shape of its key (messages name the demo, the
             key and the expected shape).
         NonFiniteError: If an array holds NaN or infinite values.
-        ValueError: If ``t`` is not strictly increasing, there is neither ``q`` nor ``p``,
+        ValidationError: If ``t`` is not strictly increasing, there is neither ``q`` nor ``p``,
             ``frame`` is given without ``p``, or the name is empty.
     """
 
@@ -73,7 +73,7 @@ class Demonstration:
     def __post_init__(self) -> None:
         name = self.name
         if not isinstance(name, str) or not name:
-            raise ValueError(f"a demonstration name must be a non-empty string; got {name!r}")
+            raise ValidationError(f"a demonstration name must be a non-empty string; got {name!r}")
         t = _as_array(name, "t", self.t, 1, "(K,)")
         K = t.shape[0]
         if K < 2:
@@ -84,7 +84,7 @@ class Demonstration:
         decreasing = np.flatnonzero(np.diff(t) <= 0)
         if decreasing.size:
             i = int(decreasing[0]) + 1
-            raise ValueError(
+            raise ValidationError(
                 f"demo {name!r}: key 't' is not strictly increasing at index {i} "
                 f"(t[{i - 1}] = {float(t[i - 1])!r}, t[{i}] = {float(t[i])!r})"
             )
@@ -105,20 +105,24 @@ class Demonstration:
             _check_finite(name, key, array)
             object.__setattr__(self, key, array)
         if self.q is None and self.p is None:
-            raise ValueError(
+            raise ValidationError(
                 f"demo {name!r}: needs key 'q' (joint configurations) or key 'p' "
                 "(task-space positions)"
             )
         if self.frame is not None:
             if not isinstance(self.frame, str) or not self.frame:
-                raise ValueError(f"demo {name!r}: frame must be a frame name; got {self.frame!r}")
+                raise ValidationError(
+                    f"demo {name!r}: frame must be a frame name; got {self.frame!r}"
+                )
             if self.p is None:
-                raise ValueError(
+                raise ValidationError(
                     f"demo {name!r}: frame {self.frame!r} given without key 'p' (the frame "
                     "names the frame whose positions p are)"
                 )
         if self.robot is not None and (not isinstance(self.robot, str) or not self.robot):
-            raise ValueError(f"demo {name!r}: robot must be a registry name; got {self.robot!r}")
+            raise ValidationError(
+                f"demo {name!r}: robot must be a registry name; got {self.robot!r}"
+            )
 
     @property
     def K(self) -> int:
@@ -165,7 +169,7 @@ class Demonstration:
             A new array (K, nq + nv).
 
         Raises:
-            ValueError: If the demonstration has no ``q``.
+            ValidationError: If the demonstration has no ``q``.
             ShapeError: If ``q`` or ``v`` do not match the model.
         """
         q = self._require("q", "states need joint configurations")
@@ -187,7 +191,7 @@ class Demonstration:
             ``Trajectory(xs=states(model), us=u)``: xs (K, nq + nv), us (K - 1, nu).
 
         Raises:
-            ValueError: If ``q`` or ``u`` is missing.
+            ValidationError: If ``q`` or ``u`` is missing.
         """
         us = self._require("u", "a trajectory needs controls")
         return Trajectory(self.states(model), us)
@@ -209,18 +213,18 @@ class Demonstration:
             A new demonstration with the same name, frame and robot.
 
         Raises:
-            ValueError: If ``dt`` is not positive or exceeds the duration.
+            ValidationError: If ``dt`` is not positive or exceeds the duration.
         """
         dt = float(dt)
         if not (math.isfinite(dt) and dt > 0):
-            raise ValueError(
+            raise ValidationError(
                 f"demo {self.name!r}: dt must be a positive number of seconds; got {dt!r}"
             )
         t, K = self.t, self.K
         # Tolerate rounding in the number of steps: a duration of 10 dt minus 1 ulp has 10 steps.
         n = int(math.floor(self.duration / dt + 1e-9)) + 1
         if n < 2:
-            raise ValueError(
+            raise ValidationError(
                 f"demo {self.name!r}: dt = {dt} s exceeds the duration {self.duration} s; "
                 "the resampled demonstration would have fewer than 2 samples"
             )
@@ -256,7 +260,7 @@ class Demonstration:
     def _require(self, key: str, why: str) -> Array:
         value = getattr(self, key)
         if value is None:
-            raise ValueError(f"demo {self.name!r}: key {key!r} is missing; {why}")
+            raise ValidationError(f"demo {self.name!r}: key {key!r} is missing; {why}")
         return value
 
     def _check_columns(self, key: str, expected: int, origin: str = "") -> None:
@@ -315,7 +319,7 @@ class DemoSet:
     the set's ``robot`` or ``frame`` is not given it is taken from the demonstrations.
 
     Raises:
-        ValueError: If names repeat, a demo is from another robot or observes another frame
+        ValidationError: If names repeat, a demo is from another robot or observes another frame
             than the set's (the message names it), or a demo is not sampled at ``dt``.
         ShapeError: If demos disagree on nq, nv or nu (the message names both demos).
         TypeError: If an item is not a :class:`Demonstration`.
@@ -343,7 +347,7 @@ class DemoSet:
         index: dict[str, int] = {}
         for i, demo in enumerate(demos):
             if demo.name in index:
-                raise ValueError(
+                raise ValidationError(
                     f"duplicate demo name {demo.name!r} (positions {index[demo.name]} and {i})"
                 )
             index[demo.name] = i
@@ -365,14 +369,14 @@ class DemoSet:
         if dt is not None:
             dt = float(dt)
             if not (math.isfinite(dt) and dt > 0):
-                raise ValueError(f"dt must be a positive number of seconds; got {self.dt!r}")
+                raise ValidationError(f"dt must be a positive number of seconds; got {self.dt!r}")
             for demo in demos:
                 _check_sampling(demo, dt)
         units = self.units
         if units is not None and not isinstance(units, str):
             units = MappingProxyType({str(k): str(v) for k, v in dict(units).items()})
         if self.source is not None and not isinstance(self.source, str):
-            raise ValueError(f"source must be a string; got {self.source!r}")
+            raise ValidationError(f"source must be a string; got {self.source!r}")
         object.__setattr__(self, "demos", demos)
         object.__setattr__(self, "robot", robot)
         object.__setattr__(self, "frame", frame)
@@ -395,8 +399,9 @@ class DemoSet:
             FileNotFoundError: If there is no such file.
             DemoFileError: If the file is not a demonstration set of format version 1 or its
                 layout is wrong (a missing key names the demo and key).
-            ShapeError, NonFiniteError, ValueError: If a demo's arrays are invalid; messages
-                start with the path and name the demo and key.
+            ShapeError, NonFiniteError, ValidationError: If a demo's arrays are invalid (all three
+                are ``IOCError`` and ``ValueError``); messages start with the path and name the
+                demo and key.
         """
         content = read_npz(path)
         meta, where = content.meta, str(path)
@@ -420,7 +425,7 @@ class DemoSet:
                 units=meta.get("units"),
                 source=meta.get("source"),
             )
-        except ValueError as error:  # ShapeError and NonFiniteError too: say which file
+        except IOCError as error:  # ShapeError, NonFiniteError, ValidationError: say which file
             raise type(error)(f"{where}: {error}") from error
 
     def save(self, path: str | os.PathLike) -> None:
@@ -430,10 +435,10 @@ class DemoSet:
             path: Target file, written exactly there (no suffix is added).
 
         Raises:
-            ValueError: If the set has no robot name (the format requires one).
+            ValidationError: If the set has no robot name (the format requires one).
         """
         if self.robot is None:
-            raise ValueError(
+            raise ValidationError(
                 "cannot save a DemoSet without a robot name: the file format requires meta "
                 "'robot'; build the set with robot=..."
             )
@@ -483,11 +488,11 @@ class DemoSet:
             self, for chaining (``DemoSet.load(path).check_robot(robot)``).
 
         Raises:
-            ValueError: If the set is for another robot, or a demo's frame is not in the model.
+            ValidationError: If the set is for another robot, or a demo's frame is not in the model.
             ShapeError: If a demo's q, v or u columns differ from the robot's nq, nv or nu.
         """
         if self.robot is not None and self.robot != robot.name:
-            raise ValueError(
+            raise ValidationError(
                 f"the demonstrations are for robot {self.robot!r}; got robot {robot.name!r}"
             )
         model = robot.model
@@ -495,7 +500,7 @@ class DemoSet:
             for key, size in (("q", model.nq), ("v", model.nv), ("u", robot.nu)):
                 demo._check_columns(key, size, f" for robot {robot.name!r}")
             if demo.frame is not None and not model.existFrame(demo.frame):
-                raise ValueError(
+                raise ValidationError(
                     f"demo {demo.name!r}: frame {demo.frame!r} is not a frame of robot "
                     f"{robot.name!r}"
                 )
@@ -541,9 +546,14 @@ class DemoSet:
 def _as_array(name: str, key: str, value: npt.ArrayLike, ndim: int, expected: str) -> Array:
     """A read-only float64 copy of ``value`` with ``ndim`` dimensions."""
     try:
-        array = np.array(value, dtype=float)
-    except (TypeError, ValueError) as error:
-        raise ValueError(f"demo {name!r}: key {key!r} is not a numeric array ({error})") from None
+        array = np.asarray(value)
+        if array.dtype.kind not in "fiuO":  # not bool, complex, str: float() would accept them
+            raise TypeError(f"dtype {array.dtype}; expected real numbers")
+        array = np.array(array, dtype=float)
+    except (TypeError, ValueError, OverflowError) as error:
+        raise ValidationError(
+            f"demo {name!r}: key {key!r} is not a real numeric array ({error})"
+        ) from None
     if array.ndim != ndim:
         raise ShapeError(f"demo {name!r}: key {key!r} has shape {array.shape}; expected {expected}")
     array.setflags(write=False)
@@ -564,7 +574,7 @@ def _check_sampling(demo: Demonstration, dt: float) -> None:
     off = np.flatnonzero(np.abs(steps - dt) > tol)
     if off.size:
         i = int(off[0])
-        raise ValueError(
+        raise ValidationError(
             f"demo {demo.name!r}: key 't' is not sampled at dt = {dt} s "
             f"(t[{i + 1}] - t[{i}] = {float(steps[i])!r})"
         )
@@ -573,7 +583,7 @@ def _check_sampling(demo: Demonstration, dt: float) -> None:
 def _common(demos: tuple[Demonstration, ...], what: str, given: str | None, of: Any) -> str | None:
     """The set-level robot or frame: ``given`` (checked against the demos) or the demos' one."""
     if given is not None and (not isinstance(given, str) or not given):
-        raise ValueError(f"{what} must be a non-empty string; got {given!r}")
+        raise ValidationError(f"{what} must be a non-empty string; got {given!r}")
     owner = None  # the demo the value was taken from, when not given
     noun = "is from robot" if what == "robot" else "observes frame"
     for demo in demos:
@@ -588,7 +598,7 @@ def _common(demos: tuple[Demonstration, ...], what: str, given: str | None, of: 
                 if owner is None
                 else f"demo {owner!r} {noun} {given!r}"
             )
-            raise ValueError(
+            raise ValidationError(
                 f"demo {demo.name!r} {noun} {value!r} but {other}; a set holds one {what}"
             )
     return given

@@ -42,6 +42,7 @@ import scipy.io
 
 from ioc.demos.base import Demonstration, DemoSet
 from ioc.demos.io import DemoFileError
+from ioc.errors import ValidationError
 
 __all__ = ["load_ds_opt", "load_pbdlib_letter", "shared_data_dir"]
 
@@ -87,7 +88,8 @@ def load_pbdlib_letter(path: str | os.PathLike, *, dt: float | None = None) -> D
     Raises:
         FileNotFoundError: If there is no such file.
         DemoFileError: If the file is not a MAT file or lacks the ``demos`` layout (the message
-            names the file, the variable and the field).
+            names the file, the variable and the field), or is truncated or corrupt.
+        ValidationError: If ``dt`` is not a positive number.
     """
     path = Path(path)
     dt = _positive_dt(PBDLIB_DT if dt is None else dt)
@@ -99,6 +101,11 @@ def load_pbdlib_letter(path: str | os.PathLike, *, dt: float | None = None) -> D
     for i, cell in enumerate(cells.ravel()):
         where = f"{path}: demos{{{i + 1}}}"
         fields = cell.dtype.names if isinstance(cell, np.ndarray) else None
+        if fields and cell.size != 1:
+            raise DemoFileError(
+                f"{where} is a struct array of shape {cell.shape}; expected one struct with "
+                "fields pos, vel, acc"
+            )
         if not fields or not {"pos", "vel"} <= set(fields):
             raise DemoFileError(
                 f"{where} has fields {fields}; expected a struct with fields pos, vel, acc"
@@ -157,7 +164,9 @@ def load_ds_opt(
     Raises:
         FileNotFoundError: If there is no such file.
         DemoFileError: If the file is not a MAT file or lacks the ``data`` layout (the message
-            names the file, the variable and the cell).
+            names the file, the variable and the cell), is truncated or corrupt, or its
+            stored or estimated ``dt`` is not positive.
+        ValidationError: If ``dt`` is not a positive number.
     """
     path = Path(path)
     content, cells = _cells(path, "data", "a ds-opt file with a cell array", "(2 d) x N matrices")
@@ -171,16 +180,21 @@ def load_ds_opt(
             raise DemoFileError(f"{where} has shape {X.shape}; expected {expected}, N >= 2")
         matrices.append(X)
     d = matrices[0].shape[0] // 2
-    if dt is None and "dt" in content:
+    if dt is not None:
+        dt = _positive_dt(dt)
+    elif "dt" in content:
         stored = _numeric(content["dt"], f"{path}: variable 'dt'")
         if stored.size != 1:
             raise DemoFileError(f"{path}: variable 'dt' has shape {stored.shape}; expected 1 x 1")
-        dt = float(stored.ravel()[0])
-    if dt is None:
+        dt = _positive_dt(stored.ravel()[0], f"{path}: variable 'dt'", DemoFileError)
+    else:
         steps = np.concatenate([np.diff(X[:d], axis=1).ravel() for X in matrices])
         mean_v = np.concatenate([(0.5 * (X[d:, :-1] + X[d:, 1:])).ravel() for X in matrices])
-        dt = float(steps @ mean_v / (mean_v @ mean_v))
-    dt = _positive_dt(dt, where=f"{path}: dt")
+        with np.errstate(all="ignore"):  # zero or huge velocities: refused just below
+            estimate = float(steps @ mean_v / (mean_v @ mean_v))
+        dt = _positive_dt(
+            estimate, f"{path}: dt estimated from the positions and velocities", DemoFileError
+        )
     task_space = d == 3 and not point_mass
     robot = DS_OPT_ROBOT if task_space else "point_mass"
     demos = []
@@ -227,8 +241,14 @@ def _loadmat(path: Path) -> dict:
         raise FileNotFoundError(f"{path}: no such file")
     try:
         return scipy.io.loadmat(path)
-    except (scipy.io.matlab.MatReadError, ValueError, TypeError, OSError) as error:
-        raise DemoFileError(f"{path}: not a readable MATLAB v5 file ({error})") from error
+    except MemoryError:
+        raise DemoFileError(
+            f"{path}: not a readable MATLAB v5 file (it declares more data than fits in memory)"
+        ) from None
+    except Exception as error:  # scipy raises many undocumented types on corrupt bytes
+        raise DemoFileError(
+            f"{path}: not a readable MATLAB v5 file ({type(error).__name__}: {error})"
+        ) from error
 
 
 def _names(content: dict) -> str:
@@ -236,17 +256,21 @@ def _names(content: dict) -> str:
 
 
 def _numeric(value: object, where: str) -> np.ndarray:
-    try:
-        array = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise DemoFileError(f"{where} is not a numeric matrix") from None
+    array = np.asarray(value)
+    if array.dtype.kind not in "fiu":  # complex, logical, char, cell or struct: not a matrix
+        raise DemoFileError(f"{where} is a {array.dtype} array; expected a real numeric matrix")
+    array = array.astype(float)
     if not np.all(np.isfinite(array)):
         raise DemoFileError(f"{where} holds NaN or infinite values")
     return array
 
 
-def _positive_dt(dt: float, where: str = "dt") -> float:
-    dt = float(dt)
+def _positive_dt(dt: float, where: str = "dt", error: type[ValueError] = ValidationError) -> float:
+    """``dt`` as a float, else ``error`` (DemoFileError when the value comes from the file)."""
+    try:
+        dt = float(dt)
+    except (TypeError, ValueError):
+        raise error(f"{where} must be a positive number of seconds; got {dt!r}") from None
     if not (math.isfinite(dt) and dt > 0):
-        raise ValueError(f"{where} must be a positive number of seconds; got {dt!r}")
+        raise error(f"{where} must be a positive number of seconds; got {dt!r}")
     return dt

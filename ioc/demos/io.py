@@ -1,6 +1,6 @@
 """The demonstration-set file: an ``.npz`` archive in the format of DESIGN.md section 4.
 
-Layout (read with ``numpy.load(path, allow_pickle=False)``, so no entry may hold Python objects):
+Layout (readable with ``numpy.load(path, allow_pickle=False)``: no entry may hold Python objects):
 
 - ``meta``: a string holding a JSON object ``{"format": "ioc-demos", "version": 1, "robot":
   "<registry name>"}`` with the optional keys ``frame`` (str), ``dt`` (seconds, > 0), ``units``
@@ -9,8 +9,11 @@ Layout (read with ``numpy.load(path, allow_pickle=False)``, so no entry may hold
 - for each name ``N``: ``N/t`` and ``N/q`` and/or ``N/p``; optionally ``N/v`` and ``N/u``; no
   other keys.
 
-This module checks the container: the format string and version, the types in ``meta``, the
-names, which keys exist and that every entry is a numeric array. Shapes, finiteness and monotone
+This module checks the container: the archive and the ``.npy`` header of every entry (an entry
+whose header declares Python objects or more data than the entry holds is refused before any
+data is read, so a corrupt file can neither unpickle nor allocate a declared size), the format
+string and version, the types in ``meta``, the names, which keys exist and that every entry is
+a real numeric array. Shapes, finiteness and monotone
 time are the business of :class:`~ioc.demos.base.Demonstration`, which names the demo and key.
 Writing is atomic: the archive goes to a temporary file in the target's directory, is flushed
 to disk and renamed over the target, so a failure midway leaves any previous file intact.
@@ -21,11 +24,14 @@ from __future__ import annotations
 import json
 import math
 import os
+import struct
 import zipfile
+import zlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.lib.format as npy_format
 
 from ioc.errors import IOCError
 from ioc.files import write_atomic
@@ -96,11 +102,7 @@ def check_meta(meta: Mapping, where: str = "meta") -> dict:
             raise DemoFileError(f"{where}: meta {key} is {out[key]!r}; expected a string")
     if "dt" in out:
         dt = out["dt"]
-        if (
-            isinstance(dt, bool)
-            or not isinstance(dt, int | float)
-            or not (math.isfinite(dt) and dt > 0)
-        ):
+        if not (_is_number(dt) and math.isfinite(float(dt)) and dt > 0):
             raise DemoFileError(f"{where}: meta dt is {dt!r}; expected a positive number (s)")
     if "units" in out:
         units = out["units"]
@@ -128,29 +130,12 @@ def read_npz(path: str | os.PathLike) -> DemoFile:
 
     Raises:
         FileNotFoundError: If there is no such file.
-        DemoFileError: If the file is not an ``.npz`` archive, an entry holds Python objects,
-            ``meta`` or ``names`` are malformed, or a demo's keys are missing or unknown.
+        DemoFileError: If the file is not an ``.npz`` archive or is truncated or corrupt, an
+            entry holds Python objects or declares more data than it holds, ``meta`` or
+            ``names`` are malformed, or a demo's keys are missing or unknown.
     """
     where = os.fspath(path)
-    try:
-        archive = np.load(path, allow_pickle=False)
-    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as error:
-        if isinstance(error, FileNotFoundError | IsADirectoryError | PermissionError):
-            raise
-        raise DemoFileError(f"{where}: not an .npz archive ({error})") from error
-    if not isinstance(archive, np.lib.npyio.NpzFile):
-        raise DemoFileError(f"{where}: a single .npy array, not an .npz archive")
-    with archive:
-        try:
-            stored = {key: archive[key] for key in archive.files}
-        except ValueError as error:
-            key = _failing_key(archive)
-            raise DemoFileError(
-                f"{where}: entry {key!r} holds Python objects (pickled data), which the format "
-                "does not allow; files are read with allow_pickle=False"
-            ) from error
-        except (OSError, EOFError, zipfile.BadZipFile) as error:
-            raise DemoFileError(f"{where}: corrupt archive ({error})") from error
+    stored = _read_entries(path, where)
     meta = check_meta(_parse_meta(stored, where), where)
     names = _parse_names(stored, where)
     arrays: dict[str, dict[str, np.ndarray]] = {}
@@ -221,6 +206,17 @@ def write_npz(
     write_atomic(path, lambda handle: np.savez(handle, **entries))
 
 
+def _is_number(value: object) -> bool:
+    """Whether ``value`` is an int or float (not a bool) that converts to a float."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return False
+    try:
+        float(value)
+    except OverflowError:  # an int beyond the float range
+        return False
+    return True
+
+
 def _parse_meta(stored: dict[str, np.ndarray], where: str) -> object:
     if "meta" not in stored:
         raise DemoFileError(f"{where}: missing entry 'meta' (not a demonstration set)")
@@ -232,8 +228,8 @@ def _parse_meta(stored: dict[str, np.ndarray], where: str) -> object:
         )
     try:
         return json.loads(str(raw.reshape(())[()]))
-    except json.JSONDecodeError as error:
-        raise DemoFileError(f"{where}: entry 'meta' is not valid JSON ({error})") from error
+    except (ValueError, RecursionError) as error:  # JSONDecodeError, too many digits, nesting
+        raise DemoFileError(f"{where}: entry 'meta' is not valid JSON ({error})") from None
 
 
 def _parse_names(stored: dict[str, np.ndarray], where: str) -> tuple[str, ...]:
@@ -262,11 +258,81 @@ def _check_names(names: tuple[str, ...], where: str) -> None:
         seen[name] = i
 
 
-def _failing_key(archive: np.lib.npyio.NpzFile) -> str:
-    """The first entry that cannot be loaded without pickle."""
-    for key in archive.files:
+_CORRUPT = (
+    ValueError, TypeError, OSError, EOFError, OverflowError, NotImplementedError, RuntimeError,
+    zipfile.BadZipFile, zlib.error, struct.error,
+)  # fmt: skip
+"""What ``zipfile`` and ``numpy.lib.format`` raise on corrupt bytes (bad headers, CRC, EOF,
+unsupported compression or encryption)."""
+
+
+def _read_entries(path: str | os.PathLike, where: str) -> dict[str, np.ndarray]:
+    """Every entry of an ``.npz`` archive by name (without ``.npy``), read without pickle."""
+    with open(path, "rb") as handle:  # FileNotFoundError, IsADirectoryError: the caller's
         try:
-            archive[key]
-        except ValueError:
-            return key
-    return "?"
+            archive = zipfile.ZipFile(handle)
+        except _CORRUPT as error:
+            handle.seek(0)
+            if handle.read(len(npy_format.MAGIC_PREFIX)) == npy_format.MAGIC_PREFIX:
+                raise DemoFileError(f"{where}: a single .npy array, not an .npz archive") from None
+            raise DemoFileError(f"{where}: not an .npz archive ({error})") from None
+        with archive:
+            try:
+                members = archive.infolist()
+                stored: dict[str, np.ndarray] = {}
+                for info in members:
+                    if not info.filename.endswith(".npy"):
+                        raise DemoFileError(
+                            f"{where}: entry {info.filename!r} is not an .npy array (an .npz "
+                            "archive holds only NAME.npy entries)"
+                        )
+                    key = info.filename[: -len(".npy")]
+                    if key in stored:
+                        raise DemoFileError(f"{where}: entry {key!r} appears twice")
+                    stored[key] = _read_entry(archive, info, key, where)
+            except DemoFileError:
+                raise
+            except _CORRUPT as error:
+                raise DemoFileError(f"{where}: corrupt archive ({error})") from None
+    return stored
+
+
+def _read_entry(
+    archive: zipfile.ZipFile, info: zipfile.ZipInfo, key: str, where: str
+) -> np.ndarray:
+    """One ``.npy`` entry: the header is checked before any data is read."""
+    with archive.open(info) as member:
+        version = npy_format.read_magic(member)
+        if version == (1, 0):
+            shape, fortran_order, dtype = npy_format.read_array_header_1_0(member)
+        elif version == (2, 0):
+            shape, fortran_order, dtype = npy_format.read_array_header_2_0(member)
+        else:
+            raise DemoFileError(
+                f"{where}: entry {key!r} has .npy format version {version}; expected 1.0 or 2.0"
+            )
+        if dtype.hasobject:
+            raise DemoFileError(
+                f"{where}: entry {key!r} holds Python objects (pickled data), which the format "
+                "does not allow; files are read with allow_pickle=False"
+            )
+        if dtype.itemsize == 0 or dtype.names or dtype.subdtype or any(n < 0 for n in shape):
+            raise DemoFileError(
+                f"{where}: entry {key!r} declares dtype {dtype} and shape {shape}; expected a "
+                "numeric or string array"
+            )
+        declared = math.prod(shape) * dtype.itemsize
+        held = info.file_size - member.tell()
+        if declared != held:
+            raise DemoFileError(
+                f"{where}: entry {key!r} declares shape {shape} of {dtype} ({declared} bytes) "
+                f"but holds {held} bytes of data (truncated or corrupt file)"
+            )
+        data = member.read()  # to the end, so that zipfile checks the CRC
+    if len(data) != declared:
+        raise DemoFileError(
+            f"{where}: entry {key!r} holds {len(data)} bytes of data; its header declares "
+            f"{declared} (truncated or corrupt file)"
+        )
+    array = np.frombuffer(data, dtype=dtype).reshape(shape, order="F" if fortran_order else "C")
+    return array.copy()

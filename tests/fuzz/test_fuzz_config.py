@@ -1,0 +1,206 @@
+"""Fuzzing the TOML configuration loader with random, truncated and mistyped configurations.
+
+Every input must end either in a :class:`~ioc.config.Config` or in a
+:class:`~ioc.config.ConfigError` (an ``IOCError``) naming the key, never in another exception.
+"""
+
+from __future__ import annotations
+
+import copy
+import datetime
+import math
+import tomllib
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from ioc import config
+from ioc.config import Config, ConfigError
+from ioc.errors import IOCError
+
+FUZZ = settings(
+    max_examples=200,
+    deadline=None,
+    derandomize=True,
+    database=None,
+    suppress_health_check=[HealthCheck.too_slow],
+)
+TEXT = (Path(__file__).resolve().parents[2] / "demos" / "configs" / "arm_fit.toml").read_text()
+RAW = tomllib.loads(TEXT)
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory):
+    return tmp_path_factory.mktemp("fuzz_config")
+
+
+def load_or_error(load, *args, **kwargs):
+    """The Config, or the ConfigError raised; any other exception fails the test."""
+    try:
+        return load(*args, **kwargs)
+    except ConfigError as error:
+        assert isinstance(error, IOCError) and str(error).strip()
+        return error
+
+
+def test_config_error_is_an_ioc_error():
+    assert issubclass(ConfigError, IOCError) and issubclass(ConfigError, ValueError)
+    assert isinstance(config.parse(copy.deepcopy(RAW)), Config)
+
+
+@FUZZ
+@given(cut=st.integers(0, len(TEXT.encode()) - 1))
+def test_truncated_files_load_or_are_refused(folder, cut):
+    path = folder / "truncated.toml"
+    path.write_bytes(TEXT.encode()[:cut])
+    load_or_error(config.load, path)
+
+
+@FUZZ
+@given(
+    raw=st.one_of(
+        st.binary(max_size=300),
+        st.text(max_size=300),
+        st.binary(max_size=100).map(lambda b: TEXT.encode() + b),
+        st.integers(1, 3000).map(lambda n: "x = " + "[" * n),
+        st.integers(1, 3000).map(lambda n: "x = " + "[" * n + "]" * n),
+        st.integers(1, 3000).map(lambda n: "x = " + "{a = " * n + "1" + "}" * n),
+    )
+)
+def test_random_text_and_bytes_are_refused(folder, raw):
+    path = folder / "random.toml"
+    path.write_bytes(raw if isinstance(raw, bytes) else raw.encode("utf-8", "surrogatepass"))
+    assert isinstance(load_or_error(config.load, path), ConfigError | Config)
+
+
+def test_invalid_utf8_and_folders_are_config_errors(folder):
+    path = folder / "latin1.toml"
+    path.write_bytes(TEXT.encode() + b"\n# caf\xe9\n")
+    with pytest.raises(ConfigError, match="not UTF-8"):
+        config.load(path)
+    with pytest.raises(ConfigError, match="cannot be read"):
+        config.load(folder)
+    with pytest.raises(ConfigError, match="nested too deeply"):
+        path.write_text("x = " + "[" * 5000 + "]" * 5000)
+        config.load(path)
+
+
+TOML_VALUES = st.recursive(
+    st.one_of(
+        st.booleans(),
+        st.integers(-(2**63), 2**63 - 1),
+        st.floats(allow_nan=True, allow_infinity=True),
+        st.text(max_size=10),
+        st.sampled_from(["ilqr", "dlm", "planar_arm", "nope", "control_effort", "jerk", "rk4"]),
+        st.just(datetime.date(2024, 1, 1)),
+        st.just(datetime.datetime(2024, 1, 1, 12, 0)),
+    ),
+    lambda children: (
+        st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=6), children, max_size=3)
+    ),
+    max_leaves=10,
+)
+SMALL = st.one_of(st.integers(-3, 5), st.floats(-3, 5), st.booleans(), st.text(max_size=4))
+
+
+def paths(raw):
+    """Every (table, key) pair of a parsed configuration, for the mutations to pick from."""
+    out = []
+
+    def walk(table):
+        for key, value in table.items():
+            out.append((table, key))
+            if isinstance(value, dict):
+                walk(value)
+            elif isinstance(value, list):
+                for item in value:
+                    if isinstance(item, dict):
+                        walk(item)
+
+    walk(raw)
+    return out
+
+
+@st.composite
+def mutated(draw):
+    """The example configuration with one to three wrong types, missing or extra keys."""
+    raw = copy.deepcopy(RAW)
+    for _ in range(draw(st.integers(1, 3))):
+        table, key = draw(st.sampled_from(paths(raw)))
+        action = draw(st.sampled_from(["value", "drop", "extra", "number"]))
+        if action == "value":
+            # robot_options go to the robot's builder as they are: keep their sizes small.
+            within_options = table is raw.get("robot_options")
+            table[key] = draw(SMALL if within_options else TOML_VALUES)
+        elif action == "drop":
+            table.pop(key)
+        elif action == "extra":
+            table[draw(st.sampled_from(["speed", "nam", "weights", "q", "method", "x"]))] = 1
+        else:
+            table[key] = draw(
+                st.sampled_from([0, -1, 1, 0.0, -0.5, math.nan, math.inf, 2**63 - 1, True])
+            )
+    return raw
+
+
+@FUZZ
+@given(raw=mutated())
+def test_mistyped_configurations_are_refused_naming_the_key(raw):
+    load_or_error(config.parse, raw)
+
+
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        ({"dt": "0.1"}, r"dt: expected a number, got str '0.1'"),
+        ({"dt": [0.1]}, r"dt: expected a number, got list"),
+        ({"dt": math.nan}, r"dt: expected a finite number, got nan"),
+        ({"dt": True}, r"dt: expected a number, got bool"),
+        ({"horizon": 3.5}, r"horizon: expected a positive integer \(steps\); got 3.5"),
+        ({"horizon": "35"}, r"horizon: expected a positive integer"),
+        ({"robot": 5}, r"robot: expected a string, got int 5"),
+        ({"robot_options": [1]}, r"robot_options: expected a table, got list"),
+        ({"integrator": ["rk4"]}, r"integrator: expected a string, got list"),
+        ({"x0": {"q": "0.2"}}, r"\[x0\] q: expected a list of numbers, got str"),
+        ({"x0": {"q": [0.2, math.inf]}}, r"\[x0\] q\[1\]: expected a finite number, got inf"),
+        ({"x0": {"q": [0.2, "a"]}}, r"\[x0\] q\[1\]: expected a number, got str"),
+        ({"solver": {"tol": "tight"}}, r"\[solver\]: "),
+        ({"solver": "ilqr"}, r"\[solver\]: expected a table, got str"),
+        ({"solver": {"method": 1}}, r"\[solver\] method: expected a string, got int"),
+        ({"learner": {"max_iter": "many"}}, r"\[learner\] max_iter: expected an integer >= 0"),
+        ({"learner": {"tol": -1}}, r"\[learner\] tol: expected a number >= 0"),
+        ({"learner": {"fixed": True}}, r"\[learner\] fixed: expected a feature label or index"),
+        ({"learner": {"method": ["dlm"]}}, r"\[learner\] method: expected a string, got list"),
+        ({"output": 3}, r"\[output\]: expected a table, got int"),
+        ({"features": {}}, r"features: expected a non-empty list"),
+    ],
+)
+def test_wrong_types_name_the_key(change, match):
+    with pytest.raises(ConfigError, match=match):
+        config.parse({**copy.deepcopy(RAW), **change})
+
+
+@pytest.mark.parametrize(
+    ("feature", "match"),
+    [
+        ({"name": 3, "weight": 1.0}, r"features\[0\] name: expected a string, got int"),
+        ({"name": "jerk", "weight": 1.0}, r"features\[0\] \('jerk'\): unknown feature 'jerk'"),
+        ({"name": "control_effort", "weight": "1"}, r"features\[0\] weight: expected a number"),
+        ({"name": "control_effort", "weight": 1.0, "params": 2}, r"features\[0\] params: expected"),
+        ({"name": "control_effort", "weight": 1.0, "label": 2}, r"features\[0\] label: expected"),
+        ({"name": "control_effort"}, r"features\[0\]: needs 'name' and 'weight'"),
+        ({"name": "control_effort", "weight": 1.0, "gain": 2}, r"unknown key 'gain' in features"),
+    ],
+)
+def test_wrong_features_name_the_feature(feature, match):
+    with pytest.raises(ConfigError, match=match):
+        config.parse({**copy.deepcopy(RAW), "features": [feature]})
+
+
+def test_huge_robot_sizes_are_refused_before_building():
+    raw = copy.deepcopy(RAW)
+    raw["robot_options"]["n_links"] = 2**63 - 1
+    with pytest.raises(ConfigError, match="robot_options n_links: 9223372036854775807 exceeds"):
+        config.parse(raw)
