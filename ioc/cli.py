@@ -37,7 +37,9 @@ EXAMPLES = {
     "--seed 0 --out demos.npz",
     "fit": "example: ioc fit demos/configs/arm_fit.toml --demos demos.npz --method dlm "
     "--out fit.json",
-    "align": "example: ioc align --demos demos.npz --robot planar_arm --out intended.npz",
+    "align": "example: ioc align demos/configs/align_letters.toml --demos C.npz --out "
+    "intended.npz --plot alignment.png",
+    "convert": "example: ioc convert pbdlib ../shared/data/pbdlib_2Dletters/C.mat --out C.npz",
     "view": "example: ioc view demos.npz intended.npz --html replay.html",
     "experiment": "example: ioc experiment demos/configs/compare_learners.toml --out results",
     "demo": "example: ioc demo --out ioc-demo",
@@ -105,15 +107,23 @@ def _parser() -> argparse.ArgumentParser:
     _parallel_options(p)
 
     p = command("align", "Infer the intended trajectory of several demonstrations.", _align)
+    p.add_argument("config", nargs="?", help="optional TOML with robot and an [align] table")
     p.add_argument("--demos", required=True, help="input .npz demo set (two or more demos)")
-    p.add_argument("--robot", required=True, help="registry name the demos must come from")
-    p.add_argument("--max-iter", type=int, default=20, help="EM iterations")
+    p.add_argument("--robot", help="registry name the demos must come from (or the config's)")
+    p.add_argument("--max-iter", type=int, help="EM iterations (default 20 or the config's)")
+    p.add_argument("--plot", metavar="PNG", help="plot the alignment (needs matplotlib)")
     p.add_argument(
         "--out",
         required=True,
         help="output .npz with the demo 'intended'; time indices, drifts and the objective "
         "history go to the same name with .json",
     )
+
+    p = command("convert", "Convert recorded demonstrations into an .npz demo set.", _convert)
+    p.add_argument("format", choices=("pbdlib", "ds_opt"), help="PbDlib 2Dletters or ds-opt .mat")
+    p.add_argument("file", help="input .mat file")
+    p.add_argument("--dt", type=float, help="sampling period (s); the format's nominal one")
+    p.add_argument("--out", required=True, help="output .npz demo set")
 
     p = command(
         "view", "Replay demo sets in MeshCat, live or as a self-contained HTML file.", _view
@@ -316,16 +326,30 @@ def _align(args) -> None:
     from ioc.align import align_demonstrations
     from ioc.demos import Demonstration
 
-    robot = robots.load(args.robot)
+    spec = {"robot": None, "robot_options": {}, "options": {}, "dynamics": False}
+    if args.config is not None:
+        spec = config_module.load_align(args.config)
+    name = args.robot or spec["robot"]
+    if name is None:
+        raise CLIError("no robot: pass --robot NAME or set robot in the config")
+    robot = robots.load(name, **(spec["robot_options"] if name == spec["robot"] else {}))
     if not Path(args.demos).exists():
         raise CLIError(f"demo file {args.demos!r} does not exist")
     demos = DemoSet.load(args.demos).check_robot(robot)
-    if robot.nq != robot.nv:
+    options = dict(spec["options"])
+    options["max_iter"] = (
+        args.max_iter if args.max_iter is not None else options.get("max_iter", 20)
+    )
+    if spec["dynamics"]:
+        from ioc.dynamics import MultibodyDynamics
+
+        options["dynamics"] = MultibodyDynamics.from_robot(robot, _median_dt(demos))
+    elif robot.nq != robot.nv:
         raise CLIError(
-            f"robot {args.robot!r} has nq = {robot.nq} != nv = {robot.nv}; the alignment handles "
-            "vector-space configurations only (no free-flyer or continuous joints yet)"
+            f"robot {name!r} has nq = {robot.nq} != nv = {robot.nv}; set dynamics = true in the "
+            "[align] table to align on its state space"
         )
-    result = align_demonstrations(list(demos), max_iter=args.max_iter)
+    result = align_demonstrations(list(demos), **options)
     intended = Demonstration("intended", result.times, q=result.intended, v=result.velocities)
     DemoSet([intended], robot=robot.name).save(args.out)
     sidecar = Path(args.out).with_suffix(".json")
@@ -342,6 +366,29 @@ def _align(args) -> None:
         },
     )
     _say(args, f"{result!r}", f"wrote {args.out} and {sidecar}")
+    if args.plot:
+        from ioc import plots
+
+        try:
+            plots.alignment(result, list(demos), args.plot)
+        except ImportError as error:
+            raise CLIError(str(error)) from None
+        _say(args, f"wrote {args.plot}")
+
+
+def _median_dt(demos) -> float:
+    return float(np.median(np.concatenate([np.diff(d.t) for d in demos])))
+
+
+def _convert(args) -> None:
+    from ioc.demos.importers import load_ds_opt, load_pbdlib_letter
+
+    if not Path(args.file).exists():
+        raise CLIError(f"file {args.file!r} does not exist")
+    load = load_pbdlib_letter if args.format == "pbdlib" else load_ds_opt
+    demos = load(args.file, dt=args.dt)
+    demos.save(args.out)
+    _say(args, f"wrote {len(demos)} demonstrations ({demos.robot}) to {args.out}")
 
 
 def _view(args) -> None:
@@ -363,7 +410,7 @@ def _view(args) -> None:
     robot = robots.load(names.pop(), **options)
     demos = [d.check_robot(robot) for d in sets]
     trajectories = [d.q for s in demos for d in s]
-    dt = float(np.median(np.concatenate([np.diff(d.t) for s in demos for d in s])))
+    dt = float(np.median([_median_dt(s) for s in demos]))
     if args.html:
         shown = replay(robot, trajectories, dt=dt, html=args.html)
         _say(args, f"wrote {args.html} ({shown.frames} frames, {shown.duration:.2f} s)")

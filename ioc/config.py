@@ -92,9 +92,81 @@ def load(path: str | Path) -> Config:
         ConfigError: On a missing file, a TOML syntax error or an invalid key or value.
     """
     path = Path(path)
+    return parse(_read(path), path=path)
+
+
+ALIGN_TOP_KEYS = {"robot", "robot_options", "align"}
+ALIGN_KEYS = {"max_iter", "window", "drift", "horizon", "tol", "dynamics", "priors"}
+PRIOR_KEYS = {"start", "end", "std", "bias_std"}
+
+
+def load_align(path: str | Path) -> dict:
+    """Reads an alignment configuration: ``robot``, ``robot_options`` and an ``[align]`` table.
+
+        robot = "point_mass"
+        [align]
+        max_iter = 20          # EM alternations
+        window = 30            # half-width of the time-index band (hidden steps)
+        drift = 1e-4           # std of the bias random walk per hidden step (data units)
+        horizon = 400          # hidden steps
+        tol = 1e-7
+        dynamics = false       # true: the extended smoother through the robot's dynamics
+        [align.priors]
+        start = [0.0, 0.0]     # known start / end positions (or states)
+        end = [1.0, 2.0]
+        std = 1e-3             # their noise std
+        bias_std = 0.01        # prior std of the initial biases
+
+    Returns:
+        ``{"robot": name or None, "robot_options": {...}, "options": keyword arguments of
+        align_demonstrations (priors as an ioc.align.AlignPriors), "dynamics": bool}``.
+
+    Raises:
+        ConfigError: On a missing file, invalid TOML or an invalid key or value.
+    """
+    from ioc.align import AlignPriors
+
+    path = Path(path)
+    raw = _read(path)
+    _check_keys(raw, ALIGN_TOP_KEYS, "the top level")
+    table = _check_table(raw.get("align", {}), "[align]")
+    _check_keys(table, ALIGN_KEYS, "[align]")
+    options: dict[str, Any] = {}
+    for key in ("max_iter", "window", "horizon"):
+        if key in table:
+            options[key] = _integer(table[key], f"[align] {key}", minimum=1)
+    if "tol" in table:
+        options["tol"] = _number(table["tol"], "[align] tol")
+    if "drift" in table:
+        value = table["drift"]
+        options["drift"] = (
+            _vector(value, "[align] drift") if isinstance(value, list)
+            else _number(value, "[align] drift")
+        )  # fmt: skip
+    dynamics = table.get("dynamics", False)
+    if not isinstance(dynamics, bool):
+        raise ConfigError(f"[align] dynamics: expected true or false, got {dynamics!r}")
+    if "priors" in table:
+        priors = _check_table(table["priors"], "[align.priors]")
+        _check_keys(priors, PRIOR_KEYS, "[align.priors]")
+        options["priors"] = AlignPriors(
+            start=_vector(priors["start"], "[align.priors] start") if "start" in priors else None,
+            end=_vector(priors["end"], "[align.priors] end") if "end" in priors else None,
+            std=_number(priors.get("std", 1e-3), "[align.priors] std"),
+            bias_std=_number(priors["bias_std"], "[align.priors] bias_std")
+            if "bias_std" in priors
+            else None,
+        )
+    robot = _string(raw["robot"], "robot") if "robot" in raw else None
+    robot_options = _check_table(raw.get("robot_options", {}), "robot_options")
+    return {"robot": robot, "robot_options": robot_options, "options": options,
+            "dynamics": dynamics}  # fmt: skip
+
+
+def _read(path: Path) -> dict:
     try:
         text = path.read_bytes().decode("utf-8")
-        raw = tomllib.loads(text)
+        return tomllib.loads(text)
     except FileNotFoundError:
         raise ConfigError(f"config file {str(path)!r} does not exist") from None
     except OSError as error:
@@ -107,7 +179,6 @@ def load(path: str | Path) -> Config:
         raise ConfigError(f"{path}: invalid TOML: {error}") from None
     except RecursionError:
         raise ConfigError(f"{path}: invalid TOML: arrays or tables nested too deeply") from None
-    return parse(raw, path=path)
 
 
 def parse(raw: dict, *, path: Path | None = None) -> Config:
@@ -196,9 +267,7 @@ def _learner(spec: dict) -> dict:
             f"[learner] fixed: expected a feature label or index; got {learner['fixed']!r}"
         )
     if "max_iter" in learner:
-        max_iter = learner["max_iter"]
-        if isinstance(max_iter, bool) or not isinstance(max_iter, int) or max_iter < 0:
-            raise ConfigError(f"[learner] max_iter: expected an integer >= 0; got {max_iter!r}")
+        _integer(learner["max_iter"], "[learner] max_iter", minimum=0)
     for key in ("tol", "margin", "reg"):
         if key in learner and not _number(learner[key], f"[learner] {key}") >= 0:
             raise ConfigError(f"[learner] {key}: expected a number >= 0; got {learner[key]!r}")
@@ -257,6 +326,13 @@ def _number(value: Any, where: str) -> float:
     if not math.isfinite(number):
         raise ConfigError(f"{where}: expected a finite number, got {value!r}")
     return number
+
+
+def _integer(value: Any, where: str, *, minimum: int) -> int:
+    """An int (not a bool) of at least ``minimum``."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ConfigError(f"{where}: expected an integer >= {minimum}; got {value!r}")
+    return value
 
 
 def _vector(value: Any, where: str) -> np.ndarray:

@@ -166,3 +166,64 @@ def test_experiment_writes_results_csv_and_plot(tmp_path, capsys):
     bad = _config(tmp_path, config.replace("seeds = 1", "seeds = 1\nrepeat = 2"))
     status, _, err = run(capsys, "experiment", bad, "--out", str(tmp_path / "x"))
     assert status == 2 and "unknown key 'repeat' in [experiment]" in err
+
+
+def _png_size(path):
+    data = path.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+
+
+def test_fit_on_workers_with_a_plot_equals_the_serial_fit(tmp_path, capsys):
+    demos = tmp_path / "demos.npz"
+    run(capsys, "generate", str(CONFIG), "--starts", "3", "--noise", "0.01", "--seed", "2",
+        "--out", str(demos))  # fmt: skip
+    serial, pooled, png = tmp_path / "serial.json", tmp_path / "pooled.json", tmp_path / "fit.png"
+    status, _, err = run(capsys, "fit", str(CONFIG), "--demos", str(demos), "--out", str(serial),
+                         "--plot", str(png))  # fmt: skip
+    assert status == 0, err
+    assert _png_size(png)[0] > 300
+    status, _, err = run(capsys, "fit", str(CONFIG), "--demos", str(demos), "--out", str(pooled),
+                         "--workers", "2")  # fmt: skip
+    assert status == 0, err
+    a, b = json.loads(serial.read_text()), json.loads(pooled.read_text())
+    assert a["weights"] == b["weights"] and a["iterations"] == b["iterations"]
+    status, _, err = run(capsys, "fit", str(CONFIG), "--demos", str(demos), "--out", str(pooled),
+                         "--resume")  # fmt: skip
+    assert status == 2 and "--resume needs --checkpoint DIR" in err
+    status, _, err = run(capsys, "fit", str(CONFIG), "--demos", str(demos), "--out", str(pooled),
+                         "--workers", "0")  # fmt: skip
+    assert status == 2 and "--workers must be >= 1; got 0" in err
+
+
+LETTERS = Path(__file__).resolve().parents[2] / "shared" / "data" / "pbdlib_2Dletters"
+
+
+@pytest.mark.skipif(not LETTERS.is_dir(), reason="no shared pbdlib_2Dletters data")
+def test_convert_and_align_a_letter_with_the_example_config(tmp_path, capsys):
+    letter, intended = tmp_path / "C.npz", tmp_path / "intended.npz"
+    status, out, err = run(capsys, "convert", "pbdlib", str(LETTERS / "C.mat"), "--out",
+                           str(letter))  # fmt: skip
+    assert status == 0, err
+    demos = DemoSet.load(letter)
+    assert demos.robot == "point_mass" and len(demos) >= 10 and demos[0].q.shape == (200, 2)
+    config = CONFIG.parent / "align_letters.toml"
+    png = tmp_path / "alignment.png"
+    status, out, err = run(capsys, "align", str(config), "--demos", str(letter), "--out",
+                           str(intended), "--max-iter", "4", "--plot", str(png))  # fmt: skip
+    assert status == 0, err
+    result = DemoSet.load(intended)[0]
+    sidecar = json.loads(intended.with_suffix(".json").read_text())
+    assert len(sidecar["time_indices"]) == len(demos) and len(sidecar["objective"]) == 5
+    # the intended letter lies among the demonstrations: start and end within their spread
+    starts = np.array([d.q[0] for d in demos])
+    assert np.all(np.abs(result.q[0] - starts.mean(axis=0)) < 3 * starts.std(axis=0) + 0.1)
+    assert _png_size(png)[0] > 300
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text('robot = "point_mass"\n[align]\nwindows = 3\n')
+    status, _, err = run(capsys, "align", str(bad), "--demos", str(letter), "--out",
+                         str(intended))  # fmt: skip
+    assert status == 2 and "unknown key 'windows' in [align]" in err and "'window'" in err
+    status, _, err = run(capsys, "align", "--demos", str(letter), "--out", str(intended))
+    assert status == 2 and "no robot: pass --robot NAME" in err
