@@ -251,7 +251,7 @@ def _learner(cfg, method: str | None, verbose: bool):
 
 
 def _progress(args, description: str, total: int):
-    """A learner callback drawing a tqdm bar on a terminal; None when quiet or piped."""
+    """A learner or EM callback drawing a tqdm bar on a terminal; None when quiet or piped."""
     if args.quiet or args.verbose or not sys.stderr.isatty():
         return None
     from tqdm import tqdm
@@ -260,7 +260,10 @@ def _progress(args, description: str, total: int):
 
     def update(info) -> None:
         bar.update(1)
-        bar.set_postfix(loss=f"{info.loss:.3e}")
+        if hasattr(info, "loss"):
+            bar.set_postfix(loss=f"{info.loss:.3e}")
+        else:
+            bar.set_postfix(objective=f"{info.objective:.6e}")
 
     return update
 
@@ -349,7 +352,8 @@ def _align(args) -> None:
             f"robot {name!r} has nq = {robot.nq} != nv = {robot.nv}; set dynamics = true in the "
             "[align] table to align on its state space"
         )
-    result = align_demonstrations(list(demos), **options)
+    callback = _progress(args, "align (EM)", options["max_iter"])
+    result = align_demonstrations(list(demos), callback=callback, **options)
     intended = Demonstration("intended", result.times, q=result.intended, v=result.velocities)
     DemoSet([intended], robot=robot.name).save(args.out)
     sidecar = Path(args.out).with_suffix(".json")

@@ -55,7 +55,7 @@ from __future__ import annotations
 
 import enum
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -222,6 +222,7 @@ def align_demonstrations(
     horizon: int | None = None,
     tol: float = 1e-7,
     rng: np.random.Generator | None = None,
+    callback: Callable[[EMIterationInfo], None] | None = None,
 ) -> AlignResult:
     """Estimates the intended trajectory of several demonstrations (Coates, Abbeel & Ng 2008).
 
@@ -252,6 +253,8 @@ def align_demonstrations(
         tol: Convergence when no time index moves and the objective improves by less than
             ``tol * |J|``.
         rng: Unused (the algorithm is deterministic); accepted for a uniform interface.
+        callback: Called with the :class:`EMIterationInfo` of each accepted iteration (for
+            progress reports).
 
     Returns:
         The intended trajectory, alignments, biases, noise levels and objective history.
@@ -281,6 +284,7 @@ def align_demonstrations(
             priors=priors,
             horizon=horizon,
             tol=tol,
+            callback=callback,
         )
     K, n = len(data.q), data.q[0].shape[1]
     lengths = np.array([q.shape[0] for q in data.q])
@@ -332,7 +336,7 @@ def align_demonstrations(
             if J_alt >= J:
                 gain = J_alt - J
                 sm, J, theta = sm_alt, J_alt, theta_new
-                history.append(EMIterationInfo(it, J, 0))
+                _record(history, EMIterationInfo(it, J, 0), callback)
             else:
                 gain = 0.0
             status = AlignStatus.CONVERGED
@@ -343,7 +347,7 @@ def align_demonstrations(
             break
         gain = J_new - J
         sm, J, theta, tau, steps = sm_new, J_new, theta_new, tau_new, steps_new
-        history.append(EMIterationInfo(it, J, shift))
+        _record(history, EMIterationInfo(it, J, shift), callback)
         if shift == 0 and gain <= tol * abs(J):
             status = AlignStatus.CONVERGED
             message = f"{status.value}: no time index moved and the objective gain {gain:.3e}"
@@ -373,7 +377,15 @@ def _check_dynamics(dynamics: Any) -> None:
         raise ValidationError(f"dynamics.dt must be positive; got {dynamics.dt!r}")
 
 
-def _align_with_dynamics(data, dynamics, *, max_iter, window, drift, priors, horizon, tol):
+def _record(history: list, info: EMIterationInfo, callback) -> None:
+    history.append(info)
+    if callback is not None:
+        callback(info)
+
+
+def _align_with_dynamics(
+    data, dynamics, *, max_iter, window, drift, priors, horizon, tol, callback
+):  # fmt: skip
     """The EM alternation with the extended Kalman smoother (:mod:`ioc.align.dynamic`)."""
     space = dynamics.space
     second = hasattr(space, "nq") and hasattr(space, "nv")
@@ -455,7 +467,7 @@ def _align_with_dynamics(data, dynamics, *, max_iter, window, drift, priors, hor
             if alt["J"] >= J:
                 gain = alt["J"] - J
                 cur, theta = alt, theta_new
-                history.append(EMIterationInfo(it, cur["J"], 0))
+                _record(history, EMIterationInfo(it, cur["J"], 0), callback)
             status = AlignStatus.CONVERGED
             message = (
                 f"{status.value}: the time-index step no longer increases the objective "
@@ -464,7 +476,7 @@ def _align_with_dynamics(data, dynamics, *, max_iter, window, drift, priors, hor
             break
         gain = cand["J"] - J
         cur, theta, tau, steps = cand, theta_new, tau_new, steps_new
-        history.append(EMIterationInfo(it, cur["J"], shift))
+        _record(history, EMIterationInfo(it, cur["J"], shift), callback)
         if shift == 0 and gain <= tol * abs(cur["J"]):
             status = AlignStatus.CONVERGED
             message = f"{status.value}: no time index moved and the objective gain {gain:.3e}"

@@ -154,3 +154,11 @@ def test_bad_inputs_are_rejected_with_the_demo_named():
         align_demonstrations([demos[0], demos[0][::4]])
     with pytest.raises(TypeError, match="must be an ioc Dynamics"):
         align_demonstrations(demos, dynamics=object())
+
+
+def test_callback_sees_every_accepted_iteration():
+    demos, _ = make_demos(np.random.default_rng(7), K=3, noise=0.01)
+    seen = []
+    result = align_demonstrations(demos, max_iter=4, callback=seen.append)
+    assert seen == list(result.history[1:])
+    assert [info.iteration for info in seen] == list(range(1, len(seen) + 1))
