@@ -518,6 +518,15 @@ def _demo(args) -> None:
         f"  held-out plans: RMSE to the true-weight plans {max(errors):.2e}",
         f"  wrote {out / 'demos.npz'} and {out / 'fit.json'}",
     )
+    try:
+        from ioc import plots
+
+        plots.learning_curve(fit, out / "learning.png", true_weights=w_true)
+        plots.weights_comparison(fit, w_true, out / "weights.png", names=names)
+        plots.demos_vs_plans(demos, list(fit.plans), out / "plans.png", robot=robot)
+        _say(args, f"  wrote {out / 'learning.png'}, weights.png and plans.png")
+    except ImportError:
+        _say(args, '  (no plots: pip install "ioc[plot]")')
     learned_plans = [p.xs for p in fit.plans]
     try:
         from ioc.viz import replay

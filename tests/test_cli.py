@@ -53,6 +53,9 @@ def test_quickstart_demo(tmp_path, capsys):
     report = json.loads((tmp_path / "q" / "fit.json").read_text())
     assert report["relative_error"] < 0.02 and max(report["held_out_rmse"]) < 5e-3
     assert "relative weight error" in out
+    for name in ("learning.png", "weights.png", "plans.png"):  # dev installs matplotlib
+        data = (tmp_path / "q" / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
 
 
 def _config(tmp_path, text):
