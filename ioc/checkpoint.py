@@ -34,7 +34,7 @@ FORMAT = "ioc-checkpoint"
 VERSION = 1
 MANIFEST = "manifest.json"
 
-__all__ = ["CheckpointError", "Journal", "fingerprint"]
+__all__ = ["CheckpointError", "Journal", "fingerprint", "read_manifest"]
 
 
 class CheckpointError(IOCError, ValueError):
@@ -102,20 +102,10 @@ class Journal:
         return self.position < len(self.entries)
 
     def _load(self, manifest: Path) -> list[dict]:
-        try:
-            content = json.loads(manifest.read_text())
-        except (UnicodeDecodeError, json.JSONDecodeError) as error:
-            raise CheckpointError(f"{manifest} is corrupt or truncated: {error}") from None
-        if not isinstance(content, dict) or content.get("format") != FORMAT:
-            raise CheckpointError(f"{manifest} is not an ioc checkpoint")
+        content = read_manifest(manifest, FORMAT, self.identity)
         if content.get("version") != VERSION:
             raise CheckpointError(
                 f"{manifest} has version {content.get('version')!r}; expected {VERSION}"
-            )
-        if content.get("identity") != self.identity:
-            raise CheckpointError(
-                f"{self.folder} holds the checkpoint of another run (different learner, "
-                "problem, demonstrations or initial weights); refusing to resume or overwrite it"
             )
         entries = content.get("entries")
         if not isinstance(entries, list):
@@ -176,6 +166,26 @@ class Journal:
                 "state": self.state,
             },
         )
+
+
+def read_manifest(path: Path, format: str, identity: str) -> dict:
+    """A checkpoint's JSON manifest, checked to be of ``format`` and of the run ``identity``.
+
+    Raises:
+        CheckpointError: If it is not JSON, of another format, or of another run.
+    """
+    try:
+        content = json.loads(path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise CheckpointError(f"{path} is corrupt or truncated: {error}") from None
+    if not isinstance(content, dict) or content.get("format") != format:
+        raise CheckpointError(f"{path} is not an ioc checkpoint of this kind ({format})")
+    if content.get("identity") != identity:
+        raise CheckpointError(
+            f"{path} holds the checkpoint of another run (different configuration, learner, "
+            "problem, demonstrations or initial weights); refusing to resume or overwrite it"
+        )
+    return content
 
 
 def _sha256(path: Path) -> str:

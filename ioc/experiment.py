@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ioc.checkpoint import CheckpointError, fingerprint
+from ioc.checkpoint import CheckpointError, fingerprint, read_manifest
 from ioc.config import Config, ConfigError, parse
 from ioc.demos import generate
 from ioc.files import write_atomic, write_json
@@ -278,16 +278,7 @@ def _finished_cells(path: Path, identity: str, resume: bool) -> dict:
             f"{path.parent} holds the cells of an earlier run ({CELLS}); resume it (--resume) or "
             "choose another folder"
         )
-    try:
-        content = json.loads(path.read_text())
-    except (UnicodeDecodeError, json.JSONDecodeError) as error:
-        raise CheckpointError(f"{path} is corrupt or truncated: {error}") from None
-    if not isinstance(content, dict) or content.get("format") != CELLS_FORMAT:
-        raise CheckpointError(f"{path} is not an ioc experiment checkpoint")
-    if content.get("identity") != identity:
-        raise CheckpointError(
-            f"{path} holds the cells of another configuration; refusing to resume or overwrite it"
-        )
+    content = read_manifest(path, CELLS_FORMAT, identity)
     rows = content.get("rows")
     if not isinstance(rows, dict):
         raise CheckpointError(f"{path} has no table of rows")

@@ -181,5 +181,5 @@ def test_experiment_resumes_from_its_finished_cells_and_runs_on_a_pool(tmp_path)
     assert _without_time(pooled.rows) == _without_time(full.rows)
 
     other = config_module.parse({**cfg.raw, "horizon": 30})
-    with pytest.raises(CheckpointError, match="another configuration"):
+    with pytest.raises(CheckpointError, match="checkpoint of another run"):
         run_experiment(other, partial, progress=False, resume=True)

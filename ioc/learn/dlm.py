@@ -48,6 +48,7 @@ from ioc.learn.inner import (
     Runner,
     as_feature,
     finite,
+    learn_result,
     loss_gradient,
     plan,
     residual_jacobian,
@@ -56,7 +57,7 @@ from ioc.learn.inner import (
 )
 from ioc.learn.losses import TrajectoryLoss
 from ioc.solvers import Problem
-from ioc.types import Array, Trajectory, as_vector
+from ioc.types import Array, as_vector
 
 GRADIENTS = ("exact", "perturbation", "blackbox")
 
@@ -327,23 +328,8 @@ class _Fit:
             theta = self.history[-1].weights[self.free] if self.history else theta0
             status, message = stop.status, stop.message
         w = self.weights(theta)
-        try:
-            records = [record for _, record in self.plans(w)]
-        except FitStopped as stop:
-            status, message, records = stop.status, f"{message}; {stop.message}", []
-        return LearnResult(
-            weights=w,
-            cost=self.template.cost.with_weights(w),
-            demo_losses=np.array([float(r["loss"]) for r in records])
-            if records
-            else np.full(len(self.demos), np.nan),
-            status=status,
-            message=message,
-            iterations=len(self.history),
-            history=tuple(self.history),
-            inner_solves=self.runner.solves,
-            timing={"total": time.perf_counter() - start, "inner": self.runner.solve_time},
-            plans=tuple(Trajectory(r["xs"], r["us"]) for r in records),
+        return learn_result(
+            self, w, status, message, lambda: [record for _, record in self.plans(w)], start
         )
 
     def _bounds(self):

@@ -22,6 +22,7 @@ import numpy as np
 
 from ioc.checkpoint import Journal, fingerprint
 from ioc.costs import FeatureSet, LinearCost
+from ioc.learn.base import FitStopped, LearnResult
 from ioc.solvers import Problem, SolutionSensitivity, SolveResult, Status
 from ioc.types import Array, Trajectory
 
@@ -207,3 +208,29 @@ def tasks_for(template, solver, demos, weights, **fields) -> list[InnerTask]:
         values = {k: (v[i] if isinstance(v, list) else v) for k, v in fields.items()}
         out.append(replace(base, demo=demo, **values))
     return out
+
+
+def learn_result(fit, w: Array, status, message: str, plans: Callable[[], list[Record]],
+                 start: float) -> LearnResult:  # fmt: skip
+    """The :class:`LearnResult` of a fit at ``w``, with the plans that ``plans()`` returns.
+
+    ``fit`` has ``template``, ``demos``, ``history`` and ``runner``. A failing final solve ends
+    the result with its status, NaN losses and no plans.
+    """
+    try:
+        records = plans()
+    except FitStopped as stop:
+        status, message, records = stop.status, f"{message}; {stop.message}", []
+    losses = [float(r["loss"]) for r in records] if records else [np.nan] * len(fit.demos)
+    return LearnResult(
+        weights=w.copy(),
+        cost=fit.template.cost.with_weights(w),
+        demo_losses=np.array(losses),
+        status=status,
+        message=message,
+        iterations=len(fit.history),
+        history=tuple(fit.history),
+        inner_solves=fit.runner.solves,
+        timing={"total": time.perf_counter() - start, "inner": fit.runner.solve_time},
+        plans=tuple(Trajectory(r["xs"], r["us"]) for r in records),
+    )

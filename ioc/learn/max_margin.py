@@ -73,10 +73,10 @@ from ioc.learn.base import (
     record_iteration,
     template_problem,
 )
-from ioc.learn.inner import Runner, finite, plan, tasks_for
+from ioc.learn.inner import Runner, finite, learn_result, plan, tasks_for
 from ioc.learn.losses import BoundedLoss, TrajectoryLoss
 from ioc.solvers import Problem
-from ioc.types import Array, Trajectory, as_vector
+from ioc.types import Array, as_vector
 
 METHODS = ("subgradient", "constraint_generation")
 QP_PLUGINS = ("proxqp", "ipqp", "qpoases", "osqp", "qrqp")
@@ -347,23 +347,8 @@ class _Fit:
         else:
             w, zeta = self.best.w, self.best.zeta
         message = f"{message}; slacks at the returned weights: max {zeta.max():.3e}"
-        try:
-            records = self._plans(w, [d.us for d in self.demos])
-        except FitStopped as stop:
-            status, message, records = stop.status, f"{message}; {stop.message}", []
-        return LearnResult(
-            weights=w.copy(),
-            cost=self.template.cost.with_weights(w),
-            demo_losses=np.array([float(r["loss"]) for r in records])
-            if records
-            else np.full(len(self.demos), np.nan),
-            status=status,
-            message=message,
-            iterations=len(self.history),
-            history=tuple(self.history),
-            inner_solves=self.runner.solves,
-            timing={"total": time.perf_counter() - start, "inner": self.runner.solve_time},
-            plans=tuple(Trajectory(r["xs"], r["us"]) for r in records),
+        return learn_result(
+            self, w, status, message, lambda: self._plans(w, [d.us for d in self.demos]), start
         )
 
     def _evaluate_iteration(self, w: Array) -> _Evaluation:
