@@ -348,20 +348,28 @@ def npy_with_header(shape: tuple[int, ...], dtype: str = "<f8", data: bytes = b"
     )
 
 
+def _write_valid_except_q(archive) -> None:
+    for key, value in VALID.items():
+        if key != "full/q":
+            archive.writestr(f"{key}.npy", _npy(value))
+
+
+def _load_measuring_memory(path):
+    tracemalloc.start()
+    try:
+        error = load_or_error(path)
+        return error, tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
 @pytest.mark.parametrize("shape", [(10**12,), (10**6, 10**6), (10**9, 2), (2**62, 4)])
 def test_huge_declared_sizes_are_refused_without_allocating(folder, shape):
     path = folder / "huge.npz"
     with zipfile.ZipFile(path, "w") as archive:
-        for key, value in VALID.items():
-            if key != "full/q":
-                archive.writestr(f"{key}.npy", _npy(value))
+        _write_valid_except_q(archive)
         archive.writestr("full/q.npy", npy_with_header(shape, data=b"\0" * 64))
-    tracemalloc.start()
-    try:
-        error = load_or_error(path)
-        peak = tracemalloc.get_traced_memory()[1]
-    finally:
-        tracemalloc.stop()
+    error, peak = _load_measuring_memory(path)
     assert isinstance(error, DemoFileError) and "entry 'full/q' declares shape" in str(error)
     assert peak < 20e6, f"peak allocation {peak / 1e6:.0f} MB"
 
@@ -370,9 +378,7 @@ def test_a_lying_zip_directory_is_refused_without_allocating(folder):
     """Zip size fields and .npy header both claim far more data than the entry holds."""
     buffer = io.BytesIO()
     with zipfile.ZipFile(buffer, "w") as archive:
-        for key, value in VALID.items():
-            if key != "full/q":
-                archive.writestr(f"{key}.npy", _npy(value))
+        _write_valid_except_q(archive)
         archive.writestr("full/q.npy", npy_with_header((10**12,)))
     raw = bytearray(buffer.getvalue())
     name = b"full/q.npy"
@@ -384,12 +390,7 @@ def test_a_lying_zip_directory_is_refused_without_allocating(folder):
             raw[offset - 30 + 18 : offset - 30 + 26] = sizes
     path = folder / "lying.npz"
     path.write_bytes(bytes(raw))
-    tracemalloc.start()
-    try:
-        error = load_or_error(path)
-        peak = tracemalloc.get_traced_memory()[1]
-    finally:
-        tracemalloc.stop()
+    error, peak = _load_measuring_memory(path)
     assert isinstance(error, DemoFileError), error
     assert peak < 20e6, f"peak allocation {peak / 1e6:.0f} MB"
 
