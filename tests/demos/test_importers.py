@@ -78,6 +78,30 @@ def test_load_ds_opt(path):
             assert np.linalg.norm(step - mean_v) < 0.5 * np.linalg.norm(step)
 
 
+# Demos per file and samples per demo, from the table of ds_opt_demos/README.md.
+DS_OPT_SIZES = {
+    "2D_Ashape": (3, 228, 288),
+    "2D_Lshape": (3, 228, 288),
+    "2D_messy-snake": (3, 451, 637),
+    "2D_multi-behavior": (6, 189, 374),
+    "3D-cube-pick": (14, 266, 376),
+    "3D_Cshape_top": (12, 344, 623),
+    "3D_sink": (11, 624, 803),
+    "3D_viapoint_1": (21, 399, 683),
+    "3D_viapoint_2": (15, 497, 659),
+}
+
+
+@needs_data
+def test_ds_opt_sizes_match_the_readme():
+    assert sorted(p.stem for p in DS_OPT_FILES) == sorted(DS_OPT_SIZES)
+    for path in DS_OPT_FILES:
+        demos = load_ds_opt(path)
+        count, shortest, longest = DS_OPT_SIZES[path.stem]
+        assert len(demos) == count, path.stem
+        assert all(shortest <= demo.K <= longest for demo in demos), path.stem
+
+
 @needs_data
 @pytest.mark.parametrize("path", [p for p in DS_OPT_FILES if p.stem.startswith("3D")][:2])
 def test_load_ds_opt_3d_as_point_mass_keeps_velocities(path):
