@@ -166,7 +166,13 @@ class TaskSpaceLoss:
         """Frame positions (T + 1, 3) and, with ``jacobians``, their Jacobians (T + 1, 3, ndx)."""
         feats = (self._running, self._terminal)
         if cache is None:
-            cache = EvaluationCache.for_features(feats, xs, us, derivatives=True)
+            cache = EvaluationCache.for_features(feats, xs, us, derivatives=jacobians)
+        if not jacobians:  # a values-only evaluation (inside a cost) has no Jacobians
+            T = us.shape[0]
+            p = np.empty((T + 1, 3))
+            for f in feats:
+                p[f.rows(T)] = f._residual(xs, us, f.rows(T), cache, False)[0]
+            return p, None
         # Each feature's residual is p - 0 at its own knots and zero elsewhere: their sum is p.
         running, terminal = (f.residual(xs, us, cache) for f in feats)
         return running.r + terminal.r, running.rx + terminal.rx
