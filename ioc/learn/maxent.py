@@ -42,15 +42,31 @@ likelihood is then undefined): a failed Cholesky of some ``Quu_t`` makes the lea
 gradient are then those of the regularised Hessian and the number of such evaluations is
 reported in the result's message.
 
-The weights are identifiable up to scale only through the likelihood's temperature; one weight
-(``fixed``) keeps its initial value, the others are optimised over ``w >= 0`` with L-BFGS-B.
-:meth:`MaxEntIOC.weight_covariance` gives the Laplace posterior covariance of the free weights
-(inverse Hessian of the negative log-likelihood, by central differences of its exact gradient).
+Temperature. Scaling the weights by ``beta`` scales ``0.5 g' H^-1 g`` by ``beta`` and adds
+``-(n / 2) log beta`` to ``-0.5 log det H`` (``n = sum T nu``): the scale of the weights is the
+likelihood's inverse temperature, and its maximum-likelihood value is ``beta* = n / (2 Q)``,
+``Q = sum_i 0.5 g_i' H_i^-1 g_i``, which grows like the inverse square of the demonstrations'
+noise. With the scale pinned by a fixed weight (``temperature="fixed"``) far from ``beta*``, the
+``log det`` term pushes every free weight up (on the two-link arm with the control weight at
+0.02, ``beta*`` is 2e3-2e4 and the cosine to the true weights 0.78). The default
+``temperature="fit"`` minimises the profile objective instead, the negative log-likelihood at
+``beta* w``,
+
+    P(w) = n / 2 - (n / 2) log beta*(w) - 0.5 sum_i log det H_i(w) + const,
+    grad P = beta* grad Q - 0.5 grad log det H      (beta* is optimal: no term through it),
+
+a function of the direction of ``w`` only; ``fixed`` then sets the reported scale alone, and the
+message gives ``beta*``.
+
+One weight (``fixed``) keeps its initial value, the others are optimised over ``w >= 0`` with
+L-BFGS-B. :meth:`MaxEntIOC.weight_covariance` gives the Laplace posterior covariance of the free
+weights (inverse Hessian of the objective, by central differences of its exact gradient).
 """
 
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.optimize
@@ -73,8 +89,33 @@ REG_MIN = 1e-9
 """First Hessian regularisation tried after a failed Cholesky, relative to max |luu|."""
 REG_MAX_TRIES = 20
 """Tenfold increases of the regularisation before giving up (1e-9 .. 1e11 relative)."""
+TEMPERATURES = ("fit", "fixed")
+QUAD_FLOOR = 1e-12
+"""``floor`` of the fitted temperature relative to ``Q`` at the initial weights, ``beta* = n /
+(2 (Q + floor))``: exact demonstrations make ``Q`` vanish at the true weights, where the profile
+objective would tend to minus infinity; the floor bounds the precision they are credited with
+(1e12 times that of the initial weights), which keeps the objective smooth and bounded below
+and moves its minimiser by a relative 1e-12."""
 COVARIANCE_STEP = 1e-6
 """Relative central-difference step on the weights for the covariance (gradient is exact)."""
+
+
+@dataclass(frozen=True)
+class _Terms:
+    """One demonstration's Laplace terms: ``nll = quad - 0.5 logdet + (n / 2) log 2 pi``."""
+
+    quad: float
+    """``0.5 g' H^-1 g``."""
+    dquad: Array
+    """Its gradient with respect to the weights (K,)."""
+    logdet: float
+    """``log det H``."""
+    dlogdet: Array
+    """Its gradient (K,)."""
+    n: int
+    """Number of controls ``T nu``."""
+    mu: float
+    """Regularisation added to ``H`` (0 when positive definite)."""
 
 
 class _Demo:
@@ -93,8 +134,8 @@ class _Demo:
         self.T, self.nu = demo.us.shape
         self.ndx = self.fx.shape[1]
 
-    def terms(self, w: Array) -> tuple[float, Array, float]:
-        """Negative log-likelihood, its gradient (K,) and the regularisation used."""
+    def terms(self, w: Array) -> _Terms:
+        """The likelihood's parts at ``w`` and their gradients."""
         T, nu, ndx = self.T, self.nu, self.ndx
         lx = np.ascontiguousarray(np.tensordot(w, self.lx, 1))
         lu = np.ascontiguousarray(np.tensordot(w, self.lu, 1))
@@ -126,7 +167,6 @@ class _Demo:
         chol = np.linalg.cholesky(Quu)
         logdet = 2.0 * float(np.log(np.diagonal(chol, axis1=1, axis2=2)).sum())
         quad = 0.5 * float(np.sum(Qu * k))  # 0.5 g' H^-1 g
-        nll = quad - 0.5 * logdet + 0.5 * T * nu * np.log(2 * np.pi)
         # z = H^-1 g = -du*, du* the LQR minimiser of 0.5 du' H du + g' du.
         dxs, dus = np.zeros((T + 1, ndx)), np.zeros((T, nu))
         for t in range(T):
@@ -139,8 +179,7 @@ class _Demo:
             + np.einsum("ta,ktab,tb->k", dus, self.luu, dus)
         )
         dlogdet = self._logdet_gradient(K, Vxx, Quu)
-        grad = gz - 0.5 * zHz - 0.5 * dlogdet
-        return nll, grad, mu
+        return _Terms(quad, gz - 0.5 * zHz, logdet, dlogdet, T * nu, mu)
 
     def _logdet_gradient(self, K: Array, Vxx: Array, Quu: Array) -> Array:
         """``tr(H^-1 H_k)`` for every k: the forward-mode derivative of the Riccati sweep."""
@@ -168,8 +207,14 @@ class MaxEntIOC:
     Args:
         solver: Inner solver used only to report the plans and losses under the learned weights
             (``None`` skips them: no inner solve is needed to learn).
-        fixed: Index or name of the weight held at its initial value (the likelihood's
-            temperature); the last feature by default.
+        fixed: Index or name of the weight held at its initial value (it fixes the scale of
+            the reported weights); the last feature by default.
+        temperature: ``"fit"`` (default): the scale of the weights in the likelihood, its
+            inverse temperature, is fitted too, in closed form (module docstring), so the
+            fixed weight only sets the reported scale; ``"fixed"``: the weights enter the
+            likelihood as they are, the fixed weight setting the temperature (the paper's
+            formulation; biased towards large weights unless that scale matches the
+            demonstrations' noise).
         max_iter: L-BFGS-B iterations.
         tol: L-BFGS-B tolerance on the objective and the projected gradient.
         verbose: 0 silent, 1 a summary line, 2 a line per iteration.
@@ -180,11 +225,14 @@ class MaxEntIOC:
         solver=None,
         *,
         fixed: int | str = -1,
+        temperature: str = "fit",
         max_iter: int = 200,
         tol: float = 1e-12,
         verbose: int = 0,
     ) -> None:
-        self.solver, self.fixed = solver, fixed
+        if temperature not in TEMPERATURES:
+            raise ValueError(f"temperature must be one of {TEMPERATURES}; got {temperature!r}")
+        self.solver, self.fixed, self.temperature = solver, fixed, temperature
         self.max_iter, self.tol, self.verbose = int(max_iter), float(tol), int(verbose)
 
     def evaluate(self, demos, template: Problem, weights) -> tuple[float, Array]:
@@ -201,7 +249,7 @@ class MaxEntIOC:
         """
         w = as_vector(weights, len(template.cost.weights), "weights")
         try:
-            value, grad, _ = _total(_prepare(demos, template), w)
+            value, grad, _, _ = _total(_prepare(demos, template), w, self.temperature)
         except FitStopped as stop:
             raise ValueError(stop.message) from None
         return value, grad
@@ -224,7 +272,11 @@ class MaxEntIOC:
             plus, minus = w.copy(), w.copy()
             plus[k] += h
             minus[k] -= h
-            hessian[:, a] = (_total(demo_terms, plus)[1] - _total(demo_terms, minus)[1])[free]
+            difference = (
+                _total(demo_terms, plus, self.temperature)[1]
+                - _total(demo_terms, minus, self.temperature)[1]
+            )
+            hessian[:, a] = difference[free]
             hessian[:, a] /= 2 * h
         return np.linalg.inv(0.5 * (hessian + hessian.T))
 
@@ -245,8 +297,9 @@ class MaxEntIOC:
         if w0[fixed] <= 0:
             raise ValueError(f"the fixed weight {fixed} must be positive; got {w0[fixed]}")
         demo_terms = _prepare(demos, template)
+        floor = QUAD_FLOOR * sum(d.terms(w0).quad for d in demo_terms)
         history: list[LearnIterationInfo] = []
-        regularised = [0]
+        regularised, beta = [0], [1.0]
 
         def weights(theta):
             w = w0.copy()
@@ -254,7 +307,7 @@ class MaxEntIOC:
             return w
 
         def fun(theta):
-            value, grad, mus = _total(demo_terms, weights(theta))
+            value, grad, mus, beta[0] = _total(demo_terms, weights(theta), self.temperature, floor)
             regularised[0] += int(any(m > 0 for m in mus))
             return value, grad[free]
 
@@ -282,6 +335,9 @@ class MaxEntIOC:
             status, message = stop.status, stop.message
         message += f"; {regularised[0]} evaluations with a regularised Hessian"
         w = weights(theta)
+        if self.temperature == "fit":
+            beta[0] = _total(demo_terms, w, "fit", floor)[3]
+            message += f"; maximum-likelihood scale {beta[0]:.4g} x the weights"
         learned = cost.with_weights(w)
         plans, losses, inner = [], [], 0.0
         if self.solver is not None:
@@ -309,20 +365,38 @@ class MaxEntIOC:
         return result
 
     def __repr__(self) -> str:
-        return f"MaxEntIOC(fixed={self.fixed!r}, max_iter={self.max_iter})"
+        return (
+            f"MaxEntIOC(fixed={self.fixed!r}, temperature={self.temperature!r}, "
+            f"max_iter={self.max_iter})"
+        )
 
 
 def _prepare(demos, template: Problem) -> list[_Demo]:
     return [_Demo(p, d) for p, d in demo_problems(template, demos)]
 
 
-def _total(demo_terms: list[_Demo], w: Array) -> tuple[float, Array, list[float]]:
-    value, grad, mus = 0.0, np.zeros(len(w)), []
-    for d in demo_terms:
-        v, g, mu = d.terms(w)
-        value, grad = value + v, grad + g
-        mus.append(mu)
-    return value, grad, mus
+def _total(
+    demo_terms: list[_Demo], w: Array, temperature: str = "fixed", floor: float = 0.0
+) -> tuple[float, Array, list[float], float]:
+    """Objective, gradient (K,), regularisations and the temperature ``beta`` it implies.
+
+    ``"fixed"``: the negative log-likelihood at ``w`` (``beta = 1``). ``"fit"``: the negative
+    log-likelihood at ``beta* w``, ``beta* = n / (2 (Q + floor))`` maximising it in closed form
+    (module docstring); the gradient is that of this profile objective.
+    """
+    parts = [d.terms(w) for d in demo_terms]
+    n = sum(p.n for p in parts)
+    quad = sum(p.quad for p in parts)
+    logdet = sum(p.logdet for p in parts)
+    dquad = np.sum([p.dquad for p in parts], axis=0)
+    dlogdet = np.sum([p.dlogdet for p in parts], axis=0)
+    mus = [p.mu for p in parts]
+    constant = 0.5 * n * np.log(2 * np.pi)
+    if temperature == "fixed":
+        return quad - 0.5 * logdet + constant, dquad - 0.5 * dlogdet, mus, 1.0
+    beta = 0.5 * n / (quad + floor)
+    value = 0.5 * n - 0.5 * n * np.log(beta) - 0.5 * logdet + constant
+    return value, beta * dquad - 0.5 * dlogdet, mus, beta
 
 
 def _pg_norm(theta: Array, grad: Array) -> float:

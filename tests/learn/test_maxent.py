@@ -6,7 +6,14 @@ import pytest
 from ioc.learn.maxent import MaxEntIOC, _prepare
 from ioc.types import Trajectory
 from tests.helpers import central_gradient
-from tests.learn.arm import SOLVER, W_TRUE, clean_demos, perturbed_weights, template
+from tests.learn.arm import (
+    SOLVER,
+    W_TRUE,
+    clean_demos,
+    noisy_demos,
+    perturbed_weights,
+    template,
+)
 
 
 def _cosine(w):
@@ -39,13 +46,15 @@ def test_riccati_evaluation_equals_dense_laplace_formula(rng):
     for demo in clean_demos()[:2]:
         short = Trajectory(demo.xs[:6], demo.us[:5])  # T = 5
         (terms,) = _prepare([short], template())
-        value, _, mu = terms.terms(w)
-        assert mu == 0.0
+        parts = terms.terms(w)
+        assert parts.mu == 0.0
+        value = parts.quad - 0.5 * parts.logdet + 0.5 * parts.n * np.log(2 * np.pi)
         np.testing.assert_allclose(value, _dense_nll(terms, w), rtol=1e-10)
 
 
-def test_gradient_matches_finite_differences(rng):
-    learner = MaxEntIOC()
+@pytest.mark.parametrize("temperature", ["fit", "fixed"])
+def test_gradient_matches_finite_differences(rng, temperature):
+    learner = MaxEntIOC(temperature=temperature)
     w = perturbed_weights(rng)
     value, gradient = learner.evaluate(clean_demos(), template(), w)
     numeric = central_gradient(lambda v: learner.evaluate(clean_demos(), template(), v)[0], w, 1e-6)
@@ -57,28 +66,44 @@ def test_indefinite_hessian_is_regularised():
     w = W_TRUE.copy()
     w[-1] = -1e-3  # negative control weight: H indefinite
     (terms,) = _prepare(clean_demos()[:1], template())
-    value, gradient, mu = terms.terms(w)
-    assert mu > 0 and np.isfinite(value) and np.all(np.isfinite(gradient))
+    parts = terms.terms(w)
+    assert parts.mu > 0 and np.isfinite(parts.quad) and np.isfinite(parts.logdet)
+    assert np.all(np.isfinite(parts.dquad)) and np.all(np.isfinite(parts.dlogdet))
 
 
-@pytest.mark.parametrize("scale, bound", [(1e3, 1e-3), (1e4, 1e-5)])
-def test_recovers_direction_from_exact_demos(scale, bound):
-    """Exact demos have g = 0 at w_true; the log-det term biases the free weights by O(1/scale).
-
-    Measured (seed 1): cosine 0.795 at the benchmark's scale (control weight 0.02), 0.99997 at
-    1e3 times it, 0.9999997 at 1e4.
-    """
-    w0 = scale * perturbed_weights(np.random.default_rng(1))
+@pytest.mark.parametrize("noise, bound", [(0.0, 1e-6), (0.01, 1e-3)])
+def test_fitted_temperature_recovers_the_weights(noise, bound):
+    """The scale is fitted: from the benchmark's scale (control weight 0.02) the direction is
+    recovered. Measured (seed 1): 1 - cosine 3e-11 on exact demos, 3e-6 with noise 0.01."""
+    demos = clean_demos() if noise == 0 else noisy_demos(noise, np.random.default_rng(2))
+    w0 = perturbed_weights(np.random.default_rng(1))
     learner = MaxEntIOC(SOLVER)
-    fit = learner.fit(clean_demos(), template(), weights_init=w0)
+    fit = learner.fit(demos, template(), weights_init=w0)
     assert fit.success, fit.message
     assert fit.weights[-1] == w0[-1]
-    assert 1 - _cosine(fit.weights) < bound
+    assert 1 - _cosine(fit.weights) < bound, fit
     assert "0 evaluations with a regularised Hessian" in fit.message
-    assert fit.demo_losses.shape == (len(clean_demos()),)
-    covariance = learner.weight_covariance(clean_demos(), template(), fit.weights)
-    assert covariance.shape == (4, 4)
-    assert np.all(np.linalg.eigvalsh(covariance) > 0)  # a strict maximum of the likelihood
+    assert "maximum-likelihood scale" in fit.message
+    assert fit.demo_losses.shape == (len(demos),)
+    if noise > 0:  # exact demos are infinitely precise: no finite covariance
+        covariance = learner.weight_covariance(demos, template(), fit.weights)
+        assert covariance.shape == (4, 4)
+        assert np.all(np.linalg.eigvalsh(covariance) > 0)  # a strict maximum of the likelihood
+
+
+@pytest.mark.parametrize("scale, bound", [(1.0, None), (1e4, 1e-5)])
+def test_fixed_temperature_is_biased_unless_the_scale_matches(scale, bound):
+    """With the scale pinned, the log-det term pushes the free weights up by O(1/scale).
+
+    Measured (seed 1): cosine 0.795 at the benchmark's scale, 0.9999997 at 1e4 times it.
+    """
+    w0 = scale * perturbed_weights(np.random.default_rng(1))
+    fit = MaxEntIOC(SOLVER, temperature="fixed").fit(clean_demos(), template(), weights_init=w0)
+    assert fit.success, fit.message
+    if bound is None:
+        assert _cosine(fit.weights) < 0.9
+    else:
+        assert 1 - _cosine(fit.weights) < bound
 
 
 def test_callback_stops_the_fit():
@@ -88,3 +113,27 @@ def test_callback_stops_the_fit():
     fit = MaxEntIOC().fit(clean_demos(), template(), weights_init=1e3 * W_TRUE, callback=stop)
     assert fit.status.name == "STOPPED_BY_CALLBACK"
     assert fit.iterations == 1
+
+
+def test_fitted_temperature_recovers_the_ur5_obstacle_weights():
+    """Measured: cosine 1 - 1e-10 on exact demos (fixed temperature: 0.434)."""
+    import robots
+    from ioc.solvers import ILQR
+    from ioc.tasks import OBSTACLE_REACHING_WEIGHTS, obstacle_reaching_benchmark
+
+    robot = robots.load("ur5")
+    template_ur5 = obstacle_reaching_benchmark(robot)
+    solver = ILQR(max_iter=300, tol=1e-12)
+    rng = np.random.default_rng(0)
+    demos = [
+        solver.solve(
+            template_ur5.with_x0(np.r_[robot.q0 + 0.1 * rng.standard_normal(6), [0] * 6])
+        ).trajectory
+        for _ in range(3)
+    ]
+    w_true = np.array(OBSTACLE_REACHING_WEIGHTS)
+    w0 = w_true * (1 + np.random.default_rng(1).uniform(-0.45, 0.45, w_true.size))
+    w0[3] = w_true[3]
+    fit = MaxEntIOC(fixed="control").fit(demos, template_ur5, weights_init=w0)
+    cosine = fit.weights @ w_true / np.linalg.norm(fit.weights) / np.linalg.norm(w_true)
+    assert cosine > 0.999, fit
