@@ -38,7 +38,7 @@ import numpy as np
 import numpy.typing as npt
 import scipy.linalg
 
-from ioc.align.kalman import Observation, Smoothed, smooth, transition_second_moment
+from ioc.align.kalman import Observations, Smoothed, smooth, transition_second_moment
 from ioc.errors import NonFiniteError, ShapeError, ValidationError
 from ioc.types import Array
 
@@ -111,47 +111,30 @@ class DynamicsModel:
 
     def residuals(self, xbar: Array, data, k: int, rows: npt.NDArray[np.int64], cols) -> Array:
         """``q^k_j (-) q_t`` (and ``v^k_j - v_t``) for the pairs ``(rows[i], cols[i])``."""
-        out = np.empty((len(rows), 2 * self.nv if self.use_v else self.nv))
         nv = self.nv
-        obs = data.x[k]
-        diff = self.space.difference
-        for i, (j, t) in enumerate(zip(rows, cols, strict=True)):
-            x_obs = obs[j].copy()
-            if not self.use_v and self.second_order:
-                x_obs[self.nq :] = xbar[t, self.nq :]
-            dx = diff(xbar[t], x_obs)
-            out[i, :nv] = dx[:nv]
-            if self.use_v:
-                out[i, nv:] = dx[nv : 2 * nv]
-        return out
+        x_nominal = xbar[cols]
+        x_obs = data.x[k][rows]
+        if not self.use_v and self.second_order:
+            x_obs[:, self.nq :] = x_nominal[:, self.nq :]
+        dx = differences(self.space, x_nominal, x_obs)
+        return dx[:, : 2 * nv] if self.use_v else dx[:, :nv]
 
-    def observations(self, xbar, data, tau, theta, prior_obs) -> list[Observation | None]:
-        """Per hidden step, the demos' residuals about the nominal (and the priors)."""
-        buckets: list[list[tuple[int, Array]]] = [[] for _ in range(self.H)]
+    def observations(self, xbar, data, tau, theta, prior_obs) -> Observations:
+        """The demos' residuals about the nominal at their steps (and the priors)."""
+        if self.use_v:
+            r = np.concatenate([theta["r_q"], theta["r_v"]])
+        else:
+            r = theta["r_q"]
+        parts = []
         for k, tk in enumerate(tau):
+            C = np.vstack([self.Cq[k], self.Cv]) if self.use_v else self.Cq[k]
             res = self.residuals(xbar, data, k, np.arange(len(tk)), tk)
-            for t, r in zip(tk, res, strict=True):
-                buckets[t].append((k, r))
-        out: list[Observation | None] = []
-        nv = self.nv
-        for t in range(self.H):
-            Cs, ys, rs = [], [], []
-            for k, r in buckets[t]:
-                Cs.append(self.Cq[k])
-                ys.append(r[:nv])
-                rs.append(theta["r_q"])
-                if self.use_v:
-                    Cs.append(self.Cv)
-                    ys.append(r[nv:])
-                    rs.append(theta["r_v"])
-            for C, target, var in prior_obs.get(t, ()):
-                Cs.append(C)
-                ys.append(self._prior_residual(xbar[t], target, C.shape[0]))
-                rs.append(var)
-            out.append(
-                Observation(np.vstack(Cs), np.concatenate(ys), np.concatenate(rs)) if Cs else None
-            )
-        return out
+            parts.append(Observations.repeated(tk, C, res, r))
+        for t, items in prior_obs.items():
+            for C, target, var in items:
+                y = self._prior_residual(xbar[t], target, C.shape[0])
+                parts.append(Observations.repeated(np.array([t]), C, y[None], var))
+        return Observations.stack(parts)
 
     def _prior_residual(self, x: Array, target: Array, size: int) -> Array:
         full = x.copy()
@@ -199,7 +182,7 @@ class DynamicsModel:
                 if key == "v" and not self.use_v:
                     continue
                 e = res[:, block] - sm.means[tk] @ C.T
-                var = np.einsum("id,tde,ie->ti", C, sm.covs[tk], C)
+                var = np.einsum("tid,id->ti", C @ sm.covs[tk], C)
                 part = (e**2 + var).sum(axis=0)
                 if key == "q":
                     total_q += part
@@ -225,6 +208,17 @@ class DynamicsModel:
         """Per demo and step, the bias ``b^k_t`` (K, H, nv)."""
         c = sm.means[:, self.ib].reshape(self.H, self.K - 1, self.nv)
         return np.einsum("kl,tln->ktn", self.basis, c)
+
+
+def differences(space, x0s: Array, x1s: Array) -> Array:
+    """Row-wise ``x1s (-) x0s`` (M, ndx): one batched call where the space has ``difference_many``.
+
+    The time-index search takes one difference per cell of its band, too many for a Python loop.
+    """
+    if hasattr(space, "difference_many"):
+        return space.difference_many(x0s, x1s)
+    rows = [space.difference(a, b) for a, b in zip(x0s, x1s, strict=True)]
+    return np.array(rows).reshape(x0s.shape[0], space.ndx)
 
 
 def initial_nominal(model: DynamicsModel, data) -> tuple[Array, Array, Array]:
@@ -308,8 +302,9 @@ def initial_prior(model: DynamicsModel, xbar, ubar, spread, bias_std) -> tuple[A
 def smooth_about(model: DynamicsModel, xbar, ubar, data, tau, theta, prior_obs, m0, P0):
     """Linearizes about the nominal and smooths the deviations."""
     model.linearize(xbar, ubar)
+    moving = model.ndx + model.nu  # the biases are random walks
     return smooth(
-        model.A,
+        model.A[:, :moving, :moving],
         model.c,
         model.Q(theta),
         m0,

@@ -65,7 +65,7 @@ import numpy.typing as npt
 import scipy.linalg
 
 from ioc.align import dynamic
-from ioc.align.kalman import Observation, Smoothed, smooth, transition_second_moment
+from ioc.align.kalman import Observations, Smoothed, smooth, transition_second_moment
 from ioc.errors import NonFiniteError, ShapeError, ValidationError
 from ioc.types import Array, Trajectory
 
@@ -309,7 +309,7 @@ def align_demonstrations(
 
     def evaluate(tau, theta, steps):
         sm = smooth(
-            model.A,
+            model.A_z,
             model.c,
             model.Q(theta),
             m0,
@@ -564,6 +564,8 @@ class _Model:
         A = np.eye(d)
         A[: m * n, : m * n] = self.Az
         self.A = np.broadcast_to(A, (H - 1, d, d))
+        # the smoother's transitions: Az on z, the biases are random walks
+        self.A_z = np.broadcast_to(self.Az, (H - 1, m * n, m * n))
         self.c = np.zeros((H - 1, d))
         self.Cq = []
         for k in range(K):
@@ -582,30 +584,20 @@ class _Model:
         Q[m * n :, m * n :] = np.diag(np.tile(theta["drift2"], self.K - 1))
         return Q
 
-    def observations(self, data, tau, theta, prior_obs) -> list[Observation | None]:
-        buckets: list[list[tuple[int, int]]] = [[] for _ in range(self.H)]
+    def observations(self, data, tau, theta, prior_obs) -> Observations:
+        """Rows ``Cq[k]`` (and ``Cv``) of every sample at its step tau^k_j, then the priors."""
+        parts = []
         for k, tk in enumerate(tau):
-            for j, t in enumerate(tk):
-                buckets[t].append((k, j))
-        out: list[Observation | None] = []
-        for t in range(self.H):
-            Cs, ys, rs = [], [], []
-            for k, j in buckets[t]:
-                Cs.append(self.Cq[k])
-                ys.append(data.q[k][j])
-                rs.append(theta["r_q"])
-                if self.use_v:
-                    Cs.append(self.Cv)
-                    ys.append(data.v[k][j])
-                    rs.append(theta["r_v"])
-            for C, y, r in prior_obs.get(t, ()):
-                Cs.append(C)
-                ys.append(y)
-                rs.append(r)
-            out.append(
-                Observation(np.vstack(Cs), np.concatenate(ys), np.concatenate(rs)) if Cs else None
-            )
-        return out
+            if self.use_v:
+                C = np.vstack([self.Cq[k], self.Cv])
+                y = np.hstack([data.q[k], data.v[k]])
+                r = np.concatenate([theta["r_q"], theta["r_v"]])
+            else:
+                C, y, r = self.Cq[k], data.q[k], theta["r_q"]
+            parts.append(Observations.repeated(tk, C, y, r))
+        for t, items in prior_obs.items():
+            parts += [Observations.repeated(np.array([t]), C, y[None], r) for C, y, r in items]
+        return Observations.stack(parts)
 
     def m_step(self, sm: Smoothed, data, tau, theta, floors) -> dict[str, Array]:
         """EM update of the noise levels (Shumway & Stoffer 1982, eqs. 12-14).
@@ -630,28 +622,23 @@ class _Model:
         total, count = np.zeros(self.n), 0
         for y, tk, C in zip(ys, tau, Cs, strict=True):
             res = y - sm.means[tk] @ C.T
-            var = np.einsum("id,tde,ie->ti", C, sm.covs[tk], C)
+            var = np.einsum("tid,id->ti", C @ sm.covs[tk], C)
             total += (res**2 + var).sum(axis=0)
             count += y.shape[0]
         return total / count
 
     def time_indices(self, sm, data, k, tau_k, theta, steps_k, W) -> npt.NDArray[np.int64]:
         """The banded DP over tau^k (paper, section 4.2) around the previous indices."""
-        H, N = self.H, tau_k.shape[0]
-        lo = tau_k - W
-        cols = lo[:, None] + np.arange(2 * W + 1)[None, :]
-        valid = (cols >= 0) & (cols <= H - 1)
-        cols_c = np.clip(cols, 0, H - 1)
-        pred = sm.means @ self.Cq[k].T
-        ll = -0.5 * (((data.q[k][:, None, :] - pred[cols_c]) ** 2) / theta["r_q"]).sum(axis=2)
         if self.use_v:
-            pred_v = sm.means @ self.Cv.T
-            ll -= 0.5 * (((data.v[k][:, None, :] - pred_v[cols_c]) ** 2) / theta["r_v"]).sum(2)
-        ll[~valid] = -np.inf
-        ll[0, cols[0] != 0] = -np.inf
-        ll[N - 1, cols[N - 1] != H - 1] = -np.inf
+            y = np.hstack([data.q[k], data.v[k]])
+            C = np.vstack([self.Cq[k], self.Cv])
+            var = np.concatenate([theta["r_q"], theta["r_v"]])
+        else:
+            y, C, var = data.q[k], self.Cq[k], theta["r_q"]
+        lo = tau_k - W
+        ll = _band_log_likelihoods(y, sm.means @ C.T, var, lo, 2 * W + 1)
         new = _time_index_dp(ll, lo, np.log(steps_k))
-        assert new[0] == 0 and new[-1] == H - 1, "the previous alignment lies in the band"
+        assert new[0] == 0 and new[-1] == self.H - 1, "the previous alignment lies in the band"
         return new
 
     def result(self, sm, data, tau, theta, steps, drift_std, status, message, history):
@@ -687,6 +674,30 @@ class _Model:
             message=message,
             history=tuple(history),
         )
+
+
+@numba.njit(cache=True)
+def _band_log_likelihoods(y, pred, var, lo, B):
+    """Gaussian log-likelihoods, up to a constant, of the samples in the band of the DP.
+
+    ``ll[j, c] = -0.5 sum_i (y[j, i] - pred[t, i])^2 / var[i]`` at the hidden step ``t = lo[j] +
+    c``, for ``y`` (N, m), ``pred`` (H, m) and ``var`` (m,); -inf at steps outside [0, H) and,
+    for the first and last sample, at steps other than 0 and H - 1. Returns ``ll`` (N, B).
+    """
+    N, m = y.shape
+    H = pred.shape[0]
+    ll = np.full((N, B), -np.inf)
+    for j in range(N):
+        for c in range(B):
+            t = lo[j] + c
+            if t < 0 or t >= H or (j == 0 and t != 0) or (j == N - 1 and t != H - 1):
+                continue
+            total = 0.0
+            for i in range(m):
+                e = y[j, i] - pred[t, i]
+                total += e * e / var[i]
+            ll[j, c] = -0.5 * total
+    return ll
 
 
 @numba.njit(cache=True)

@@ -9,7 +9,7 @@ import robots
 from ioc import MultibodyDynamics
 from ioc.align import AlignPriors, align_demonstrations, dynamic
 from ioc.align.em import _check_demos
-from ioc.align.kalman import Observation, smooth
+from ioc.align.kalman import Observations, smooth
 from ioc.align.synthetic import airshow_maneuver, warped_demonstrations
 from ioc.errors import ShapeError, ValidationError
 from robots import helicopter
@@ -108,17 +108,14 @@ def test_extended_smoother_with_linear_dynamics_equals_the_linear_smoother():
     A = np.eye(d)
     A[:4, :4] = np.block([[eye, h * eye], [zero, eye]])
     A[:4, 4:6] = np.vstack([h * h / mass * eye, h / mass * eye])
-    observations = []
-    for t in range(H):
-        Cs, ys, rs = [], [], []
-        for k, tk in enumerate(tau):
-            for j in np.flatnonzero(tk == t):
-                Cs += [model.Cq[k], model.Cv]
-                ys += [demos[k].q[j], demos[k].v[j]]
-                rs += [theta["r_q"], theta["r_v"]]
-        observations.append(
-            Observation(np.vstack(Cs), np.concatenate(ys), np.concatenate(rs)) if Cs else None
-        )
+    C = [np.vstack([model.Cq[k], model.Cv]) for k in range(K)]
+    r = np.concatenate([theta["r_q"], theta["r_v"]])
+    observations = Observations.stack(
+        [
+            Observations.repeated(tk, C[k], np.hstack([demos[k].q, demos[k].v]), r)
+            for k, tk in enumerate(tau)
+        ]
+    )
     m0 = np.zeros(d)
     m0[:4], m0[4:6] = x_start, u_start
     linear = smooth(

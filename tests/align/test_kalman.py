@@ -1,0 +1,56 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ioc.align.kalman import Observations, smooth
+
+
+def test_smoother_matches_the_dense_gaussian_posterior(rng):
+    # a chain with a moving block (k = 2 of d = 3; the last coordinate is a random walk) and
+    # 0 to 3 scalar observations per step, solved as one joint Gaussian over all H d states
+    H, d, k = 6, 3, 2
+    A = np.eye(k) + 0.3 * rng.standard_normal((H - 1, k, k))
+    c = rng.standard_normal((H - 1, d))
+    L = rng.standard_normal((d, d))
+    Q = 0.1 * (L @ L.T + np.eye(d))
+    m0, P0 = rng.standard_normal(d), np.diag(rng.uniform(0.5, 2.0, d))
+    steps = np.repeat(np.arange(H), rng.integers(0, 4, H))
+    C = rng.standard_normal((steps.size, d))
+    obs = Observations(steps, C, rng.standard_normal(steps.size), rng.uniform(0.1, 1.0, steps.size))
+    sm = smooth(A, c, Q, m0, P0, obs)
+    # prior of x = (x_0, .., x_{H-1}): x_{t+1} = diag(A_t, I) x_t + c_t + w_t
+    mean, cov = np.zeros(H * d), np.zeros((H * d, H * d))
+    mean[:d], cov[:d, :d] = m0, P0
+    for t in range(H - 1):
+        F = np.eye(d)
+        F[:k, :k] = A[t]
+        # x_{t+1} = F x_t + c_t + w_t as a linear map of (x_0 .. x_t, w_t)
+        T = np.zeros((d, H * d))
+        T[:, t * d : (t + 1) * d] = F
+        now, nxt = slice(0, (t + 1) * d), slice((t + 1) * d, (t + 2) * d)
+        mean[nxt] = F @ mean[t * d : (t + 1) * d] + c[t]
+        cov[nxt, now] = T[:, now] @ cov[now, now]
+        cov[now, nxt] = cov[nxt, now].T
+        cov[nxt, nxt] = T[:, now] @ cov[now, now] @ T[:, now].T + Q
+    Cy = np.zeros((steps.size, H * d))
+    for i, t in enumerate(steps):
+        Cy[i, t * d : (t + 1) * d] = obs.C[i]
+    S = Cy @ cov @ Cy.T + np.diag(obs.r)
+    gain = cov @ Cy.T @ np.linalg.inv(S)
+    innovation = obs.y - Cy @ mean
+    post_mean = mean + gain @ innovation
+    post_cov = cov - gain @ Cy @ cov
+    loglik = -0.5 * (
+        innovation @ np.linalg.solve(S, innovation)
+        + np.linalg.slogdet(S)[1]
+        + steps.size * np.log(2 * np.pi)
+    )
+    np.testing.assert_allclose(sm.means, post_mean.reshape(H, d), atol=1e-10)
+    for t in range(H):
+        block = post_cov[t * d : (t + 1) * d, t * d : (t + 1) * d]
+        np.testing.assert_allclose(sm.covs[t], block, atol=1e-10)
+    for t in range(H - 1):
+        lag = post_cov[(t + 1) * d : (t + 2) * d, t * d : (t + 1) * d]
+        np.testing.assert_allclose(sm.cross[t], lag, atol=1e-10)
+    assert sm.loglik == pytest.approx(loglik, rel=1e-12)
