@@ -3,8 +3,9 @@
 For each robot, solver pair and horizon T, alternates rounds of our solves (this process) and
 Crocoddyl's (scripts/reference/bench.py in Crocoddyl's own virtual environment, see
 scripts/reference/README.md), then prints median time per iteration, iterations, median time to
-convergence and the ratios ours / Crocoddyl. Line-search trials per iteration come from the
-iteration logs (ours: history; Crocoddyl: tests/data reference logs, T = 100).
+convergence and the ratios ours / Crocoddyl (also the median of the per-round ratios, which
+pairs measurements close in time on a loaded machine). Line-search trials per iteration come from
+the iteration logs (ours: history; Crocoddyl: tests/data reference logs, T = 100).
 
     python scripts/bench_solvers.py [--crocoddyl-python .venv-crocoddyl/bin/python]
         [--robots ur5 talos_arm panda] [--horizons 50 100 200 400] [--rounds 5] [--json out.json]
@@ -145,6 +146,7 @@ def main(argv=None):
         solver.solve(problem, us_init=us_init)  # warm-up (compiled kernels, caches)
         mine = {"per_iter": [], "total": []}
         theirs = {"per_iter": [], "total": []}
+        round_ratios = []  # neighbours in time share the machine's load
         for _ in range(args.rounds):
             m = ours(solver, problem, us_init, args.repeats)
             mine = {
@@ -159,6 +161,7 @@ def main(argv=None):
                     "per_iter": theirs["per_iter"] + c["per_iter"],
                     "total": theirs["total"] + c["total"],
                 }
+                round_ratios.append(np.median(m["per_iter"]) / np.median(c["per_iter"]))
         row = {
             "robot": name,
             "solver": label,
@@ -181,6 +184,7 @@ def main(argv=None):
             )
             row["ratio_per_iter"] = row["ours_ms_per_iter"] / row["croco_ms_per_iter"]
             row["ratio_total"] = row["ours_ms_total"] / row["croco_ms_total"]
+            row["ratio_per_iter_rounds"] = float(np.median(round_ratios))
             if T == 100:
                 row["croco_trials_per_iter"] = crocoddyl_trials(name, croco_solver)
         rows.append(row)
@@ -198,7 +202,7 @@ def _format(r):
         s += (
             f" | croco {r['croco_ms_per_iter']:6.2f} ms/it {r['croco_iterations']:3d} it "
             f"{r['croco_ms_total']:7.1f} ms | ratio/it {r['ratio_per_iter']:.2f} "
-            f"total {r['ratio_total']:.2f}"
+            f"(median over rounds {r['ratio_per_iter_rounds']:.2f}) total {r['ratio_total']:.2f}"
         )
     if "croco_trials_per_iter" in r:
         s += f" | trials/it {r['ours_trials_per_iter']:.2f} vs {r['croco_trials_per_iter']:.2f}"

@@ -23,7 +23,7 @@ trajectory, and features that need the same per-knot work (a Pinocchio kinematic
 dynamics) declare a :class:`Requirement`; requirements with equal keys are merged when the set is
 built, and the merged work runs once per call, lazily, at the knots some feature needs. A
 values-only call (``values``, ``counts``, ``LinearCost.value``) asks for no derivatives, so no
-Jacobian is computed.
+feature Jacobian is formed.
 
 A :class:`FeatureSet` owns the evaluators of its requirements (each with its own
 ``pinocchio.Data``): one instance is not thread-safe; use :meth:`FeatureSet.copy` per thread.

@@ -30,9 +30,10 @@ formulas (:func:`log3`, :func:`jlog3`, :func:`log6`, :func:`jlog6`).
 Kinematics are shared: each kinematic feature declares a :class:`KinematicsRequirement` (frames,
 frame velocities, running and/or terminal knots); the requirements of one model are merged into
 one :class:`KinematicsEvaluator`, which makes ONE Pinocchio call per needed knot:
-``forwardKinematics`` (values only) or ``computeJointJacobians`` (derivatives), or, when a frame
-velocity is needed, ``forwardKinematics(q, v)`` / ``computeForwardKinematicsDerivatives`` followed
-by ``getFrameVelocity`` / ``getFrameVelocityDerivatives``. It copies the parent-joint placements
+``computeJointJacobians``, for values too, and kept for derivatives at the same configurations
+(a solver's accepted trial), or, when a frame velocity is needed, ``forwardKinematics(q, v)`` /
+``computeForwardKinematicsDerivatives`` followed by ``getFrameVelocity`` /
+``getFrameVelocityDerivatives``. It copies the parent-joint placements
 and the joint Jacobians into stacked arrays and forms the frames' placements and Jacobians for all
 knots at once (a :class:`Kinematics` record); all further arithmetic is batched numpy or the
 compiled kernels of :mod:`ioc.costs._kernels`.
@@ -184,6 +185,7 @@ class KinematicsEvaluator:
                 self._support[s, start : start + model.joints[j].nv] = 1.0
         self._full_support = bool(self._support.all())
         self._live = self._views_are_live()
+        self._last: tuple | None = None  # see _joint_kinematics
 
     def _views(self) -> tuple[Array, list[tuple[int, Array, Array]]]:
         data = self._data
@@ -214,42 +216,53 @@ class KinematicsEvaluator:
 
     def evaluate(self, xs: Array, us: Array, *, derivatives: bool) -> Kinematics:
         """Placements (and Jacobians, velocities and their derivatives) at the needed knots."""
-        model, data, nq, nv = self.model, self._data, self.model.nq, self.model.nv
+        nq, nv = self.model.nq, self.model.nv
         N, G, nj = xs.shape[0], len(self._velocities), len(self._joints)
         knots = self._knots(N - 1)
         qs, vs = xs[:, :nq], xs[:, nq:]
-        joint_p, joint_R = np.zeros((N, nj, 3)), np.zeros((N, nj, 3, 3))
-        J = np.zeros((N, 6, nv)) if derivatives else None
         V = np.zeros((N, G, 6)) if G else None
         dVq = np.zeros((N, G, 6, nv)) if G and derivatives else None
         dVv = np.zeros((N, G, 6, nv)) if G and derivatives else None
-        J_view, joint_views = self._views()
         # Only Pinocchio calls and copies into stacked arrays in the per-knot loops.
         if G or not self._live or nj != 1:
+            joint_p, joint_R = np.zeros((N, nj, 3)), np.zeros((N, nj, 3, 3))
+            J = np.zeros((N, 6, nv)) if derivatives else None
             self._general_loop(knots, qs, vs, derivatives, J, joint_p, joint_R, V, dVq, dVv)
         else:
-            # The common case (one parent joint, no velocities) in the tightest loop.
-            ((_, p_view, R_view),) = joint_views
-            p_out, R_out = joint_p[:, 0], joint_R[:, 0]
-            if J is not None:
-                joint_jacobians = pin.computeJointJacobians
-                for t in knots:
-                    joint_jacobians(model, data, qs[t])
-                    J[t] = J_view
-                    p_out[t] = p_view
-                    R_out[t] = R_view
-            else:
-                forward_kinematics = pin.forwardKinematics
-                for t in knots:
-                    forward_kinematics(model, data, qs[t])
-                    p_out[t] = p_view
-                    R_out[t] = R_view
+            joint_p, joint_R, J = self._joint_kinematics(qs, knots)
+            J = J if derivatives else None
         positions, rotations, jacobians = self._frames_from_joints(
             slice(knots.start, knots.stop), joint_p, joint_R, J
         )
         return Kinematics(
             self._frame_slot, self._velocity_slot, positions, rotations, jacobians, V, dVq, dVv
         )
+
+    def _joint_kinematics(self, qs: Array, knots: range) -> tuple[Array, Array, Array]:
+        """The common case (one parent joint, no velocities) in the tightest loop.
+
+        Placements of the parent joint (N, 1, 3), (N, 1, 3, 3) and joint Jacobians (N, 6, nv)
+        come from one ``computeJointJacobians`` per knot, Jacobians included even for values: a
+        solver evaluates the cost of a trial trajectory and, once it accepts it, the derivatives
+        at the same configurations, which then reuse this pass (kept until the next one).
+        """
+        needed = qs[knots.start : knots.stop]
+        last = self._last
+        if last is not None and last[0] == qs.shape[0] and np.array_equal(last[1], needed):
+            return last[2:]
+        model, data = self.model, self._data
+        N, nv = qs.shape[0], model.nv
+        joint_p, joint_R, J = np.zeros((N, 1, 3)), np.zeros((N, 1, 3, 3)), np.zeros((N, 6, nv))
+        J_view, ((_, p_view, R_view),) = self._views()
+        p_out, R_out = joint_p[:, 0], joint_R[:, 0]
+        joint_jacobians = pin.computeJointJacobians
+        for t in knots:
+            joint_jacobians(model, data, qs[t])
+            J[t] = J_view
+            p_out[t] = p_view
+            R_out[t] = R_view
+        self._last = (N, needed.copy(), joint_p, joint_R, J)
+        return joint_p, joint_R, J
 
     def _general_loop(
         self,

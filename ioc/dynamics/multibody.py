@@ -118,6 +118,75 @@ class MultibodySpace:
     def __repr__(self) -> str:
         return f"MultibodySpace(nq={self.nq}, nv={self.nv}, euclidean={self.euclidean})"
 
+    def difference_many(self, x0s: Array, x1s: Array) -> Array:
+        """Row-wise :meth:`difference`: ``x1s[i] (-) x0s[i]``, vectorized over the rows.
+
+        Vector-space joints subtract, unbounded revolute joints take the ``atan2`` of
+        :meth:`difference`, and a free-flyer follows Pinocchio's SE(3) difference through the
+        relative quaternion (``log6`` of ``explog-quaternion.hxx``, with its Taylor branches), so
+        the result agrees with :meth:`difference` to rounding. Models with other joints
+        (spherical, planar) fall back to :meth:`difference` per row.
+
+        Args:
+            x0s: States (M, nx).
+            x1s: States (M, nx).
+
+        Returns:
+            Tangent vectors, shape (M, ndx).
+        """
+        x0s, x1s = np.asarray(x0s, dtype=float), np.asarray(x1s, dtype=float)
+        joints = self.model.joints[1:]
+        free_flyer = "JointModelFreeFlyer"
+        if not all(j.nq == j.nv or j.nv == 1 or j.shortname() == free_flyer for j in joints):
+            rows = [self.difference(a, b) for a, b in zip(x0s, x1s, strict=True)]
+            return np.array(rows).reshape(x0s.shape[0], self.ndx)
+        out = np.empty((x0s.shape[0], self.ndx))
+        out[:, self.nv :] = x1s[:, self.nq :] - x0s[:, self.nq :]
+        eps = np.finfo(float).eps
+        for joint in joints:
+            q0 = x0s[:, joint.idx_q : joint.idx_q + joint.nq]
+            q1 = x1s[:, joint.idx_q : joint.idx_q + joint.nq]
+            dq = out[:, joint.idx_v : joint.idx_v + joint.nv]
+            if joint.nq == joint.nv:
+                dq[:] = q1 - q0
+                continue
+            if joint.nv == 1:  # (cos, sin)
+                c0, s0, c1, s1 = q0[:, 0], q0[:, 1], q1[:, 0], q1[:, 1]
+                dq[:, 0] = np.arctan2(c0 * s1 - s0 * c1, c0 * c1 + s0 * s1)
+                continue
+            # free-flyer (p, quaternion (x, y, z, w)): the relative rotation conj(quat0) quat1
+            # and p1 - p0 rotated by conj(quat0), by Eigen's formulas
+            p0, u0, w0 = q0[:, :3], q0[:, 3:6], q0[:, 6:]
+            p1, u1, w1 = q1[:, :3], q1[:, 3:6], q1[:, 6:]
+            w = w0 * w1 + np.sum(u0 * u1, axis=1, keepdims=True)
+            u = w0 * u1 - w1 * u0 - np.cross(u0, u1)
+            t = -2.0 * np.cross(u0, p1 - p0)
+            dp = p1 - p0 + w0 * t - np.cross(u0, t)
+            # log3 of the relative quaternion, taken with w >= 0
+            sign = np.where(w >= 0.0, 1.0, -1.0)
+            w, u = sign * w, sign * u
+            norm_sq = np.sum(u * u, axis=1, keepdims=True)
+            norm = np.sqrt(norm_sq + eps * eps)
+            half = np.arctan2(norm, w)
+            small = norm_sq < eps ** (1.0 / 3.0)
+            with np.errstate(divide="ignore", invalid="ignore"):  # in the branches not taken
+                theta = np.where(small, 2.0 * (1.0 - norm_sq / (w * w) / 3.0) * norm / w, 2 * half)
+                th2_2 = theta * theta / 4.0
+                inv_sinc = np.where(
+                    small, 2.0 * (1.0 + th2_2 / 6.0 + 7.0 / 360.0 * th2_2**2), theta / np.sin(half)
+                )
+                omega = inv_sinc * u
+                t2 = np.sum(omega * omega, axis=1, keepdims=True)
+                beta = np.where(
+                    theta <= eps**0.25,
+                    (1.0 / 3.0 - t2 / 4.0 / 45.0) / 4.0,
+                    1.0 / t2 - (w / norm) * 0.5 / theta,
+                )
+            wxp = np.cross(omega, dp)
+            dq[:, :3] = dp - 0.5 * wxp + beta * np.cross(omega, wxp)
+            dq[:, 3:] = omega
+        return out
+
 
 class MultibodyDynamics(SecondOrderDynamics):
     """Discrete forward dynamics of a Pinocchio model with analytic derivatives.
@@ -170,6 +239,12 @@ class MultibodyDynamics(SecondOrderDynamics):
             and np.array_equal(actuation.matrix, np.eye(model.nv))
             and not actuation.damped
         )
+        # Vector-space configurations with an Euler step take the compiled per-knot paths.
+        self._euclidean_euler = self.space.euclidean and type(self.integrator) in (
+            SemiImplicitEuler,
+            ExplicitEuler,
+        )
+        self._semi_implicit = type(self.integrator) is SemiImplicitEuler
 
     @classmethod
     def from_robot(
@@ -253,44 +328,66 @@ class MultibodyDynamics(SecondOrderDynamics):
         """Closed-loop rollout of an affine feedback policy; see ``DynamicsBase.rollout_policy``.
 
         For vector-space configurations with an Euler integrator, each knot is one compiled
-        kernel (policy, torque, Euler update) and one ``pinocchio.aba`` call.
+        kernel (policy, torque, Euler update) and one ``pinocchio.aba`` call, which reads the
+        knot from a buffer the kernel fills and leaves the acceleration in ``data.ddq``.
         """
-        euler = type(self.integrator) in (SemiImplicitEuler, ExplicitEuler)
-        if not (self.euclidean and euler):
+        if not self._euclidean_euler:
             return super().rollout_policy(x0, xs_ref, us_ref, K, k, alpha, u_bounds=u_bounds)
         model, data, nq = self.model, self._data, self.nq
         T = us_ref.shape[0]
         xs = np.empty((T + 1, self.space.nx))
         us = np.empty((T, self.nu))
         xs[0] = x0
-        tau = np.zeros(self.nv)
-        a = np.zeros(self.nv)
+        x = np.empty(self.space.nx)
+        q, v = x[:nq], x[nq:]
+        tau = np.empty(self.nv)
+        a = self._aba_buffers[3]  # data.ddq, overwritten in place by each aba call
         bounded = u_bounds is not None
         lb, ub = u_bounds if bounded else (us_ref[0], us_ref[0])
-        damping = self.actuation.damping
-        semi_implicit = type(self.integrator) is SemiImplicitEuler
-        args = (xs, us, tau, xs_ref, us_ref, K, k, float(alpha), bounded, lb, ub, self.dt, nq)
+        B, damping, dt = self._B, self.actuation.damping, self.dt
+        semi_implicit = self._semi_implicit
         aba = pin.aba
         with np.errstate(all="ignore"):
-            for t in range(T):
-                _policy_knot(t, a, *args, self._B, damping, semi_implicit)
-                a = aba(model, data, xs[t, :nq], xs[t, nq:], tau)
-            _policy_knot(T, a, *args, self._B, damping, semi_implicit)
+            u_ff = us_ref - alpha * k
+            for t in range(T + 1):
+                _policy_knot(
+                    t, xs, us, x, tau, a, u_ff, xs_ref, K, bounded, lb, ub, B, damping, dt,
+                    semi_implicit,
+                )  # fmt: skip
+                if t < T:
+                    aba(model, data, q, v, tau)
         return xs, us
 
     def _derivatives(self, x: Array, u: Array) -> tuple[Array, Array]:
         """One knot; vector-space configurations with Euler integration take a compiled path."""
-        euler = type(self.integrator) in (SemiImplicitEuler, ExplicitEuler)
-        if not (self.euclidean and euler):
+        if not self._euclidean_euler:
             return super()._derivatives(x, u)
-        nq = self.nq
-        tau = u if self._fully_actuated else self.torque(x, u)
-        pin.computeABADerivatives(self.model, self._data, x[:nq], x[nq:], tau)
+        fx, fu = self._linearize(x[None], u[None])
+        return fx[0], fu[0]
+
+    def _linearize(self, xs: Array, us: Array) -> tuple[Array, Array]:
+        """N knots; vector-space configurations with Euler integration take a compiled path.
+
+        Each knot is one ``computeABADerivatives`` call and one compiled kernel writing ``fx[t]``
+        and ``fu[t]`` straight from Pinocchio's buffers (no stacked copies, no batched chain rule).
+        """
+        if not self._euclidean_euler:
+            return super()._linearize(xs, us)
+        model, data, nq, ndx = self.model, self._data, self.nq, self.space.ndx
+        N = xs.shape[0]
+        qs, vs = xs[:, :nq], xs[:, nq:]
+        taus = us if self._fully_actuated else us @ self._B.T
+        if self._damping is not None:
+            taus = taus - self._damping * vs
+        fx, fu = np.empty((N, ndx, ndx)), np.empty((N, ndx, self.nu))
         ddq_dq, ddq_dv, Minv, _ = self._aba_buffers
-        return _euler_jacobians(
-            ddq_dq, ddq_dv, Minv, self._B, self.actuation.damping, self.dt,
-            type(self.integrator) is SemiImplicitEuler,
-        )  # fmt: skip
+        B, damping, dt = self._B, self.actuation.damping, self.dt
+        semi_implicit = self._semi_implicit
+        derivatives = pin.computeABADerivatives
+        for t in range(N):
+            derivatives(model, data, qs[t], vs[t], taus[t])
+            _euler_jacobians(t, fx, fu, ddq_dq, ddq_dv, Minv, B, damping, dt, semi_implicit)
+        return fx, fu
 
     def integrate_many(self, xs: Array, dxs: Array) -> Array:
         """Returns ``xs[i] (+) dxs[i]`` for N knots, shape (N, nx)."""
@@ -323,16 +420,16 @@ class MultibodyDynamics(SecondOrderDynamics):
 
 @numba.njit(cache=True)
 def _policy_knot(
-    t, a, xs, us, tau, xs_ref, us_ref, K, k, alpha, bounded, lb, ub, dt, nq, B, damping,
-    semi_implicit,
+    t, xs, us, x, tau, a, u_ff, xs_ref, K, bounded, lb, ub, B, damping, dt, semi_implicit
 ):  # fmt: skip
     """One knot of ``rollout_policy`` for vector-space configurations, in place.
 
-    Completes ``xs[t]`` from ``xs[t-1]`` and the acceleration ``a`` (t > 0), then (t < T) writes
-    ``us[t] = us_ref[t] - alpha k[t] - K[t] (xs[t] - xs_ref[t])`` (clamped) and
-    ``tau = B us[t] - damping * v_t``.
+    Completes ``xs[t]`` from ``xs[t-1]`` and the acceleration ``a`` (t > 0), then (t < T) copies
+    it to ``x`` and writes ``us[t] = u_ff[t] - K[t] (xs[t] - xs_ref[t])`` (clamped), with
+    ``u_ff = us_ref - alpha k``, and ``tau = B us[t] - damping * v_t``.
     """
-    nv = xs.shape[1] - nq
+    nv = B.shape[0]
+    nq = xs.shape[1] - nv
     if t > 0:
         for i in range(nv):
             v = xs[t - 1, nq + i]
@@ -341,9 +438,10 @@ def _policy_knot(
             xs[t, i] = xs[t - 1, i] + dt * (v_next if semi_implicit else v)
     if t == us.shape[0]:
         return
+    x[:] = xs[t]
     nu, ndx = K.shape[1], K.shape[2]
     for i in range(nu):
-        s = us_ref[t, i] - alpha * k[t, i]
+        s = u_ff[t, i]
         for j in range(ndx):
             s -= K[t, i, j] * (xs[t, j] - xs_ref[t, j])
         if bounded:
@@ -357,32 +455,30 @@ def _policy_knot(
 
 
 @numba.njit(cache=True)
-def _euler_jacobians(da_dq, da_dv, Minv, B, damping, dt, semi_implicit):
-    """``fx``, ``fu`` of an Euler step on a vector space from ABA's derivatives at one knot.
+def _euler_jacobians(t, fx, fu, da_dq, da_dv, Minv, B, damping, dt, semi_implicit):
+    """Writes ``fx[t]``, ``fu[t]`` of an Euler step on a vector space from ABA's derivatives.
 
     With ``A = [da_dq, da_dv - Minv diag(damping)]`` and ``Bu = Minv B``: the velocity rows are
-    ``[0, I] + dt A`` and ``dt Bu``; the configuration rows are ``[I, dt I] + dt^2 A`` and
-    ``dt^2 Bu`` (semi-implicit) or ``[I, dt I]`` and 0 (explicit).
+    ``[0, I] + dt A`` and ``dt Bu``; the configuration rows are ``[I, dt I] + dt (dt A)`` and
+    ``dt (dt Bu)`` (semi-implicit) or ``[I, dt I]`` and 0 (explicit), rounded as the batched
+    integrators round them.
     """
     nv, nu = B.shape
-    fx = np.zeros((2 * nv, 2 * nv))
-    fu = np.zeros((2 * nv, nu))
-    c = dt * dt if semi_implicit else 0.0
     for i in range(nv):
         for j in range(nv):
-            a_q = da_dq[i, j]
-            a_v = da_dv[i, j] - Minv[i, j] * damping[j]
-            fx[nv + i, j] = dt * a_q
-            fx[nv + i, nv + j] = dt * a_v
-            fx[i, j] = c * a_q
-            fx[i, nv + j] = c * a_v
-        fx[i, i] += 1.0
-        fx[nv + i, nv + i] += 1.0
-        fx[i, nv + i] += dt
+            a_q = dt * da_dq[i, j]
+            a_v = dt * (da_dv[i, j] - Minv[i, j] * damping[j])
+            fx[t, nv + i, j] = a_q
+            fx[t, nv + i, nv + j] = a_v
+            fx[t, i, j] = dt * a_q if semi_implicit else 0.0
+            fx[t, i, nv + j] = dt * a_v if semi_implicit else 0.0
+        fx[t, i, nv + i] += dt
+        fx[t, i, i] += 1.0
+        fx[t, nv + i, nv + i] += 1.0
         for j in range(nu):
             s = 0.0
             for p in range(nv):
                 s += Minv[i, p] * B[p, j]
-            fu[nv + i, j] = dt * s
-            fu[i, j] = c * s
-    return fx, fu
+            s *= dt
+            fu[t, nv + i, j] = s
+            fu[t, i, j] = dt * s if semi_implicit else 0.0

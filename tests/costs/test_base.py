@@ -136,7 +136,7 @@ def test_control_only_set_takes_ndx_from_the_feature(rng):
     assert d.lx.shape == (4, 12)
 
 
-def test_one_kinematics_pass_per_knot_and_none_for_values(rng, monkeypatch):
+def test_one_kinematics_pass_per_knot_shared_by_values_and_derivatives(rng, monkeypatch):
     robot, dynamics, features = _reaching()
     features = features[:5]  # frame positions and state terms: no velocity derivatives
     cost = LinearCost(features, np.ones(len(features)))
@@ -154,10 +154,19 @@ def test_one_kinematics_pass_per_knot_and_none_for_values(rng, monkeypatch):
         pin, "computeJointJacobians", counting("jacobians", pin.computeJointJacobians)
     )
     monkeypatch.setattr(pin, "forwardKinematics", counting("kinematics", pin.forwardKinematics))
-    cost.value(xs, us)
-    assert calls == {"jacobians": 0, "kinematics": 6}  # running and terminal knots, once each
-    cost.derivatives(xs, us)
-    assert calls == {"jacobians": 6, "kinematics": 6}
+    value = cost.value(xs, us)
+    assert calls == {"jacobians": 6, "kinematics": 0}  # running and terminal knots, once each
+    derivatives = cost.derivatives(xs.copy(), us)  # equal configurations: the pass is reused
+    assert calls == {"jacobians": 6, "kinematics": 0}
+    moved = xs.copy()
+    moved[2, 0] += 0.1
+    cost.derivatives(moved, us)
+    assert calls == {"jacobians": 12, "kinematics": 0}
+    fresh = LinearCost(features, np.ones(len(features)))
+    assert fresh.value(xs, us) == value
+    expected = fresh.derivatives(xs, us)
+    for name in ("lx", "lu", "lxx", "lux", "luu"):
+        np.testing.assert_array_equal(getattr(derivatives, name), getattr(expected, name))
 
 
 def test_terminal_only_set_evaluates_only_the_final_knot(rng, monkeypatch):

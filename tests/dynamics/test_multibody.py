@@ -193,3 +193,37 @@ def test_copy_has_independent_data(arm, rng):
     assert twin._data is not dynamics._data
     x, u = dynamics.space.random(rng), rng.standard_normal(6)
     np.testing.assert_array_equal(twin.step(x, u), dynamics.step(x, u))
+
+
+@pytest.mark.parametrize("name", robots.names())
+def test_difference_many_matches_difference_row_by_row(name, rng):
+    space = MultibodyDynamics.from_robot(robots.load(name), 0.01).space
+    x0s = np.array([space.random(rng) for _ in range(40)])
+    # far pairs, near pairs (the Taylor branches of the SE(3) log) and identical pairs
+    scales = np.repeat([3.0, 1e-2, 1e-5, 1e-9, 0.0], 8)[:, None]
+    steps = scales * rng.standard_normal((40, space.ndx))
+    x1s = np.array([space.integrate(x, dx) for x, dx in zip(x0s, steps, strict=True)])
+    for joint in space.model.joints:
+        if joint.shortname() == "JointModelFreeFlyer":  # q and -q: the same orientation
+            x1s[::3, joint.idx_q + 3 : joint.idx_q + 7] *= -1.0
+    expected = np.array([space.difference(a, b) for a, b in zip(x0s, x1s, strict=True)])
+    np.testing.assert_allclose(space.difference_many(x0s, x1s), expected, rtol=0, atol=1e-12)
+
+
+def test_difference_many_jacobian_matches_difference_jacobians(floating, rng):
+    space = MultibodyDynamics.from_robot(floating, 0.01).space
+    for _ in range(3):
+        x, y = space.random(rng), space.random(rng)
+        J0, J1 = space.difference_jacobians(x, y)
+        assert_jacobian_close(
+            J0,
+            numdiff.jacobian(
+                lambda z: space.difference_many(z[None], y[None])[0], x, space_in=space
+            ),
+        )
+        assert_jacobian_close(
+            J1,
+            numdiff.jacobian(
+                lambda z: space.difference_many(x[None], z[None])[0], y, space_in=space
+            ),
+        )
