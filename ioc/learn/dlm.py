@@ -19,8 +19,11 @@ Gradient routes:
   not differentiable.
 
 The weights are identifiable only up to scale: one weight (``fixed``) keeps its initial value.
-Weights stay non-negative (bounds, or the log parametrisation). Every inner solve is warm-started
-from the previous plan of the same demonstration.
+Weights stay non-negative (bounds, or the log parametrisation). Every inner solve starts from the
+demonstration's controls (``warm_start="demo"``), so that ``F`` is a function of ``w`` alone;
+starting from the previous plan of the same demonstration (``"previous"``) makes the solves
+follow the optimiser's path, and on the UR5 reaching task (3 exact demonstrations) that path led
+into a worse local optimum of the inner problem: relative weight error 0.99 against 6e-4.
 """
 
 from __future__ import annotations
@@ -60,6 +63,7 @@ from ioc.solvers import Problem
 from ioc.types import Array, as_vector
 
 GRADIENTS = ("exact", "perturbation", "blackbox")
+WARM_STARTS = ("previous", "demo")
 
 
 def trajectory_loss(problem: Problem, demo) -> TrajectoryLoss:
@@ -90,6 +94,8 @@ class DirectLossMinimization:
             noisy recorded start otherwise biases the weights, since every plan starts from it.
             Needs ``gradient="exact"`` and a residual-form loss; the plans in the result start
             from the refined states.
+        warm_start: Initial controls of the inner solves: ``"demo"``, the demonstration's, or
+            ``"previous"``, the last plan of the same demonstration (see the module docstring).
         verbose: 0 silent, 1 a summary line, 2 a line per iteration (never reaches the solver).
     """
 
@@ -108,10 +114,14 @@ class DirectLossMinimization:
         sigma: float = 0.3,
         seed: int = 0,
         refine_starts: bool = False,
+        warm_start: str = "demo",
         verbose: int = 0,
     ) -> None:
         if gradient not in GRADIENTS:
             raise ValueError(f"gradient must be one of {GRADIENTS}; got {gradient!r}")
+        if warm_start not in WARM_STARTS:
+            raise ValueError(f"warm_start must be one of {WARM_STARTS}; got {warm_start!r}")
+        self.warm_start = warm_start
         self.solver, self.loss, self.gradient = solver, loss, gradient
         self.fixed, self.nonnegative = fixed, bool(nonnegative)
         self.max_iter, self.tol, self.epsilon = int(max_iter), float(tol), float(epsilon)
@@ -215,6 +225,7 @@ class _Fit:
         journal = open_journal(checkpoint, resume, learner, template, self.demos, w0)
         self.runner = Runner(executor, journal)
         self.warm = [None] * len(self.demos)
+        self._demo_controls = [d.us for d in self.demos]
         self.history: list[LearnIterationInfo] = []
         self._cache_key, self._cache = None, None
 
@@ -238,7 +249,8 @@ class _Fit:
         """Solves every demonstration's problem at ``w`` (cached for the last w and starts)."""
         key = w.tobytes() + self.deltas.tobytes()
         if key != self._cache_key:
-            tasks = self.tasks(w, us_init=list(self.warm))
+            warm = self.warm if self.learner.warm_start == "previous" else self._demo_controls
+            tasks = self.tasks(w, us_init=list(warm))
             records = self.runner.map(plan, tasks)
             for i, record in enumerate(records):
                 if not finite(record):

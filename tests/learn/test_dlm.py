@@ -26,7 +26,7 @@ def _relative_error(w):
 def test_loss_and_exact_gradient_vanish_at_true_weights():
     value, gradient = DirectLossMinimization(SOLVER).evaluate(clean_demos(), template(), W_TRUE)
     assert value < 1e-16
-    assert np.abs(gradient).max() < 1e-8
+    assert np.abs(gradient).max() < 1e-7  # residuals of ~1e-8 (the inner tolerance) remain
 
 
 def test_exact_gradient_matches_finite_differences_through_the_solver(rng):
