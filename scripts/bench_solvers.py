@@ -51,6 +51,9 @@ def build(name: str, T: int, bounded: bool):
 
 
 def ours(solver, problem, us_init, repeats):
+    """Times ``repeats`` solves after one untimed one, as Crocoddyl's side does (``--warmup 1``):
+    each round follows a Crocoddyl process that has evicted our caches."""
+    solver.solve(problem, us_init=us_init)
     per_iter, total, iters, trials = [], [], [], []
     for _ in range(repeats):
         start = time.perf_counter()
