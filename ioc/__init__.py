@@ -5,6 +5,7 @@ The public names are re-exported here; see DESIGN.md for how the parts fit.
 
 from ioc import numdiff
 from ioc.align import AlignResult, align_demonstrations, dtw, dtw_barycenter
+from ioc.checkpoint import CheckpointError
 from ioc.costs import (
     ControlEffort,
     CostDerivatives,
@@ -34,11 +35,12 @@ from ioc.dynamics import (
     SemiImplicitEuler,
     SymbolicDynamics,
 )
-from ioc.errors import IOCError, NonFiniteError, NotConvergedError, ShapeError
+from ioc.errors import IOCError, NonFiniteError, NotConvergedError, ShapeError, ValidationError
 from ioc.learn import (
     DirectLossMinimization,
     InverseKKT,
     LearnResult,
+    MaxEntIOC,
     MaxMarginPlanning,
     TaskSpaceLoss,
     TrajectoryLoss,
@@ -56,6 +58,7 @@ from ioc.solvers import (
     Status,
 )
 from ioc.spaces import EuclideanSpace, StateSpace
+from ioc.specs import ProblemSpec
 from ioc.types import Array, Trajectory
 
 __version__ = "0.1.0"
@@ -68,7 +71,9 @@ __all__ = [
     "DirectLossMinimization",
     "InverseKKT",
     "LearnResult",
+    "MaxEntIOC",
     "MaxMarginPlanning",
+    "ProblemSpec",
     "TaskSpaceLoss",
     "TrajectoryLoss",
     "align_demonstrations",
@@ -104,6 +109,7 @@ __all__ = [
     "EuclideanSpace",
     "ExplicitEuler",
     "FiniteDifferenceDynamics",
+    "CheckpointError",
     "IOCError",
     "LinearActuation",
     "MultibodyDynamics",
@@ -112,6 +118,7 @@ __all__ = [
     "NotConvergedError",
     "SemiImplicitEuler",
     "ShapeError",
+    "ValidationError",
     "StateSpace",
     "SymbolicDynamics",
     "Trajectory",
