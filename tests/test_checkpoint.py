@@ -107,7 +107,7 @@ def test_sigkilled_cli_fit_resumes_to_the_uninterrupted_weights(tmp_path):
     text = (
         ARM.read_text()
         .replace("weight = 2.0", "weight = 3.0")
-        .replace('fixed = "control"', 'fixed = "control"\ngradient = "blackbox"\nmax_iter = 12')
+        .replace('fixed = "control"', 'fixed = "control"\ngradient = "blackbox"\nmax_iter = 20')
     )
     config = tmp_path / "fit.toml"
     config.write_text(text)
@@ -122,7 +122,7 @@ def test_sigkilled_cli_fit_resumes_to_the_uninterrupted_weights(tmp_path):
         assert process.poll() is None, "the fit ended before it could be killed"
         assert time.monotonic() < deadline
         try:
-            if json.loads(manifest.read_text())["state"].get("iteration", 0) >= 3:
+            if json.loads(manifest.read_text())["state"].get("iteration", 0) >= 2:
                 break
         except (FileNotFoundError, json.JSONDecodeError, KeyError):
             pass
@@ -131,7 +131,7 @@ def test_sigkilled_cli_fit_resumes_to_the_uninterrupted_weights(tmp_path):
     process.wait(timeout=30)
     assert not (tmp_path / "killed.json").exists()
     done = json.loads(manifest.read_text())["state"]["iteration"]
-    assert 3 <= done < 12
+    assert 2 <= done < 20
 
     _finish(_ioc(*fit, "--out", tmp_path / "resumed.json", "--checkpoint", folder, "--resume"))
     full = json.loads((tmp_path / "full.json").read_text())
