@@ -92,49 +92,66 @@ def box_qp(H, q, lb, ub, x, free):
     for i in range(n):
         x[i] = min(max(x[i], lb[i]), ub[i])
     inv = np.zeros((n, n))
-    dx = np.zeros(n)
-    xn = np.empty(n)
+    dx, xn, g = np.zeros(n), np.empty(n), np.empty(n)
+    idx = np.empty(n, dtype=np.int64)
+    Hff, L, Hff_inv, eye = np.empty((n, n)), np.empty((n, n)), np.empty((n, n)), np.eye(n)
+    # Explicit loops on preallocated buffers: at n <= 10 they are ~3x faster than numba's
+    # small BLAS calls and temporaries.
     for _ in range(BOX_QP_MAX_ITER):
-        g = q + H @ x
+        nf = 0
         for i in range(n):
-            free[i] = not ((x[i] == lb[i] and g[i] > 0.0) or (x[i] == ub[i] and g[i] < 0.0))
-        idx = np.flatnonzero(free)
-        nf = idx.shape[0]
-        Hff = np.empty((nf, nf))
-        qf = np.empty((nf, 1))
+            s = q[i]
+            for j in range(n):
+                s += H[i, j] * x[j]
+            g[i] = s
+            free[i] = not ((x[i] == lb[i] and s > 0.0) or (x[i] == ub[i] and s < 0.0))
+            if free[i]:
+                idx[nf] = i
+                nf += 1
         for a in range(nf):
-            qf[a, 0] = g[idx[a]]
             for b in range(nf):
                 Hff[a, b] = H[idx[a], idx[b]]
-        L = np.empty((nf, nf))
-        if not _cholesky(Hff, L):
+        if not _cholesky(Hff[:nf, :nf], L[:nf, :nf]):
             return np.full((n, n), np.nan)
-        Hff_inv = np.empty((nf, nf))
-        _cho_solve(L, np.eye(nf), Hff_inv)
+        _cho_solve(L[:nf, :nf], eye[:nf, :nf], Hff_inv[:nf, :nf])
         inv[:, :] = 0.0
-        for a in range(nf):
-            for b in range(nf):
-                inv[idx[a], idx[b]] = Hff_inv[a, b]
-        step = Hff_inv @ qf
         dx[:] = 0.0
         gnorm = 0.0
         for a in range(nf):
-            dx[idx[a]] = -step[a, 0]
-            g[idx[a]] = -qf[a, 0]  # Crocoddyl's sign on the free gradient
-            gnorm = max(gnorm, abs(qf[a, 0]))
-        f_old = 0.5 * x @ (H @ x) + q @ x
+            s = 0.0
+            for b in range(nf):
+                inv[idx[a], idx[b]] = Hff_inv[a, b]
+                s += Hff_inv[a, b] * g[idx[b]]
+            dx[idx[a]] = -s
+        for a in range(nf):
+            gnorm = max(gnorm, abs(g[idx[a]]))
+            g[idx[a]] = -g[idx[a]]  # Crocoddyl's sign on the free gradient
+        f_old = _quadratic(H, q, x)
         alpha = 1.0
         for _ls in range(10):
+            decrease = 0.0
             for i in range(n):
                 xn[i] = min(max(x[i] + alpha * dx[i], lb[i]), ub[i])
-            f_new = 0.5 * xn @ (H @ xn) + q @ xn
-            if f_old - f_new > BOX_QP_ACCEPT * (g @ (x - xn)):
+                decrease += g[i] * (x[i] - xn[i])
+            if f_old - _quadratic(H, q, xn) > BOX_QP_ACCEPT * decrease:
                 x[:] = xn
                 break
             alpha *= 0.5
         if gnorm <= BOX_QP_TOL:
             break
     return inv
+
+
+@numba.njit(cache=True)
+def _quadratic(H, q, x):
+    """``0.5 x'Hx + q'x``."""
+    f = 0.0
+    for i in range(x.shape[0]):
+        s = 0.0
+        for j in range(x.shape[0]):
+            s += H[i, j] * x[j]
+        f += x[i] * (0.5 * s + q[i])
+    return f
 
 
 @numba.njit(cache=True)
