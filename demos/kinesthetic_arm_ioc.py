@@ -16,7 +16,7 @@ person's joint angles were never recorded (and were the KUKA's), and a 7-joint a
 3-D point keeps a 4-D null space that inverse kinematics fills with its own posture choice, so
 a joint-space loss would fit the IK's choice, not the person (``loss = "joint"`` learns from
 the IK joint paths instead, for comparison). Inverse kinematics
-(``ioc.demos.kinematic``) gives each demo's start configuration (at rest) and the joint path
+(``ioc.data.kinematic``) gives each demo's start configuration (at rest) and the joint path
 that carries a training demo into the learner (its loss compares only the frame positions) or
 is replayed.
 
@@ -70,8 +70,8 @@ from ioc import (
     Trajectory,
     TrajectoryLoss,
 )
-from ioc.demos.importers import load_ds_opt, shared_data_dir
-from ioc.demos.kinematic import frame_positions, inverse_kinematics
+from ioc.data.importers import load_ds_opt, shared_data_dir
+from ioc.data.kinematic import frame_positions, inverse_kinematics
 from ioc.errors import ValidationError
 from ioc.files import write_json
 

@@ -22,7 +22,7 @@ import argparse
 import numpy as np
 
 from ioc.align import align_demonstrations, dtw, dtw_barycenter
-from ioc.demos.importers import load_pbdlib_letter, shared_data_dir
+from ioc.data.importers import load_pbdlib_letter, shared_data_dir
 
 LETTERS = "ABCDEFGHIJKLM"
 

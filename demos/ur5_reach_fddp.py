@@ -1,6 +1,6 @@
 """Plan a UR5 reaching motion with FDDP, with and without torque bounds.
 
-The classic manipulator reaching task (``ioc.tasks.reaching_problem``): the tool frame moves to a
+The classic manipulator reaching task (``ioc.app.tasks.reaching_problem``): the tool frame moves to a
 goal 25 cm away in one second while state and control regularisation keep the motion smooth.
 Shows the registry robot, the whole-horizon cost, the FDDP solver with its iteration table, the
 box-constrained variant, and the sensitivity of the final tool error to the cost weights.
@@ -17,7 +17,7 @@ import pinocchio as pin
 
 import robots
 from ioc import FDDP, SolutionSensitivity
-from ioc.tasks import reaching_problem
+from ioc.app.tasks import reaching_problem
 
 
 def main(argv: list[str] | None = None) -> dict:

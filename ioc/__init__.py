@@ -22,7 +22,7 @@ from ioc.costs import (
     SphereObstacle,
     StateRegularization,
 )
-from ioc.demos import Demonstration, DemoSet
+from ioc.data import Demonstration, DemoSet
 from ioc.dynamics import (
     RK4,
     Dynamics,
@@ -58,7 +58,7 @@ from ioc.solvers import (
     Status,
 )
 from ioc.spaces import EuclideanSpace, StateSpace
-from ioc.specs import ProblemSpec
+from ioc.app.specs import ProblemSpec
 from ioc.types import Array, Trajectory
 
 __version__ = "0.1.0"

@@ -33,7 +33,7 @@ import robots
 from ioc import MultibodyDynamics
 from ioc.align import AlignPriors, align_demonstrations, dtw, dtw_barycenter
 from ioc.align.synthetic import airshow_maneuver, warped_demonstrations
-from ioc.demos import Demonstration
+from ioc.data import Demonstration
 from robots import helicopter
 
 DT = 0.01

@@ -23,7 +23,7 @@ import numpy as np
 import robots
 from ioc.learn import DirectLossMinimization, MaxMarginPlanning
 from ioc.solvers import ILQR
-from ioc.tasks import (
+from ioc.app.tasks import (
     OBSTACLE_REACHING_WEIGHTS,
     TWO_LINK_ARM_WEIGHTS,
     obstacle_reaching_benchmark,

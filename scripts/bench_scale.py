@@ -30,15 +30,15 @@ from bench_solvers import build as reaching  # the Crocoddyl reaching problem, q
 import robots
 from ioc.learn import DirectLossMinimization
 from ioc.solvers import ILQR
-from ioc.specs import ProblemSpec
-from ioc.tasks import OBSTACLE_REACHING_WEIGHTS
+from ioc.app.specs import ProblemSpec
+from ioc.app.tasks import OBSTACLE_REACHING_WEIGHTS
 from ioc.types import Trajectory
 
 SOLVER = ILQR(max_iter=300, tol=1e-12)
 LONG = ILQR(max_iter=200, tol=1e-9)
 """Crocoddyl's ``th_stop``: the stopping test is absolute, and rounding in a long horizon's
 expected improvement reaches 1e-12."""
-SPEC = ProblemSpec("ioc.tasks:obstacle_reaching_benchmark", robot="ur5")
+SPEC = ProblemSpec("ioc.app.tasks:obstacle_reaching_benchmark", robot="ur5")
 
 
 def _demos(n: int) -> tuple[list[Trajectory], np.ndarray]:

@@ -24,7 +24,7 @@ import pinocchio as pin
 
 import robots
 from ioc.solvers import FDDP, ILQR
-from ioc.tasks import reaching_problem
+from ioc.app.tasks import reaching_problem
 
 ROOT = Path(__file__).resolve().parent.parent
 DATA = ROOT / "tests" / "data"

@@ -4,7 +4,7 @@ Tasks: ``arm`` (the two-link arm of the IOC literature, ``two_link_arm_problem``
 ``ur5_reach`` (``reaching_problem`` on the UR5) and ``ur5_obstacle``
 (``obstacle_reaching_benchmark`` on the UR5). For every task and seed the training and held-out
 starts are drawn around the template's start (configurations perturbed by ``spread``, at rest);
-for every noise level ``ioc.demos.generate`` solves the training starts under the true weights
+for every noise level ``ioc.app.generate`` solves the training starts under the true weights
 and adds the noise, and the first ``n`` of those demonstrations make the ``n``-demo set (so the
 sets are nested). Every weight learner fits from the true weights perturbed by up to +-45 %
 (the scale weight, ``control``, kept at its true value).
@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 import robots
-from ioc.demos import generate
+from ioc.app.generate import generate
 from ioc.errors import NotConvergedError
 from ioc.files import write_atomic, write_json, write_text
 from ioc.learn import (
@@ -58,7 +58,7 @@ from ioc.learn import (
 )
 from ioc.learn.base import split_weights
 from ioc.solvers import ILQR, Problem
-from ioc.tasks import obstacle_reaching_benchmark, reaching_problem, two_link_arm_problem
+from ioc.app.tasks import obstacle_reaching_benchmark, reaching_problem, two_link_arm_problem
 
 SOLVER = ILQR(max_iter=300, tol=1e-12)
 HELD_OUT = 3
@@ -120,7 +120,7 @@ LEARNERS = {
     "bc": lambda s, t, q: BehaviouralCloning(),
     "dagger": lambda s, t, q: DAgger(s, t.template.cost.weights, iterations=_options(q, 4, 2)),
 }
-"""Learner factories ``(solver, task, quick) -> learner``; names as in ``ioc.experiment``."""
+"""Learner factories ``(solver, task, quick) -> learner``; names as in ``ioc.app.experiment``."""
 
 
 class CountingSolver:

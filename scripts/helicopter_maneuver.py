@@ -5,7 +5,7 @@ climb, loop, axial roll, recovery, rolled out through the helicopter's dynamics 
 observed by ``--demos`` demonstrations sampled every ``2 dt``, each at its own locally varying
 pace (0.7-1.4x, velocities scaled by it), with a drifting tangent bias (``--drift``, zero mean
 over the demos), white noise (``--noise``) and different lengths. Writes a demo file (the
-format of ``ioc.demos``) and, with ``--truth``, the intended states and controls (npz).
+format of ``ioc.data``) and, with ``--truth``, the intended states and controls (npz).
 
     python scripts/helicopter_maneuver.py --out airshow.npz [--truth truth.npz] [--seed 0]
 """
@@ -19,7 +19,7 @@ import numpy as np
 import robots
 from ioc import MultibodyDynamics
 from ioc.align.synthetic import airshow_maneuver, warped_demonstrations
-from ioc.demos import Demonstration, DemoSet
+from ioc.data import Demonstration, DemoSet
 from robots import helicopter
 
 

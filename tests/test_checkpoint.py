@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ioc import config as config_module
+from ioc.app import config as config_module
 from ioc.checkpoint import CheckpointError
-from ioc.experiment import run_experiment
+from ioc.app.experiment import run_experiment
 from ioc.learn import DirectLossMinimization
 from tests.learn.arm import SOLVER, noisy_demos, perturbed_weights, template
 
@@ -90,7 +90,7 @@ def test_checkpoints_are_refused_unless_they_are_this_fits_and_intact(tmp_path):
 
 def _ioc(*args, **kwargs):
     return subprocess.Popen(
-        [sys.executable, "-m", "ioc.cli", *map(str, args)],
+        [sys.executable, "-m", "ioc.app.cli", *map(str, args)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=kwargs.get("cwd"),
     )  # fmt: skip
 

@@ -231,7 +231,7 @@ def align_demonstrations(
     Args:
         demos: At least two demonstrations, each an array (N_k, n) of positions sampled at a
             constant period, or an object with ``.q`` (N_k, n), optional ``.v`` (N_k, n) and
-            optional ``.t`` (N_k,) (an :class:`ioc.demos.Demonstration`). Velocities are
+            optional ``.t`` (N_k,) (an :class:`ioc.data.Demonstration`). Velocities are
             observed only when every demo has them; ``.t`` sets the time unit (its mean period).
         dynamics: None for the kinematic model (module docstring); or an ioc ``Dynamics``
             for the extended Kalman smoother through it (:mod:`ioc.align.dynamic`): demos then

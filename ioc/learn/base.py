@@ -116,7 +116,7 @@ def demo_trajectory(demo, template: Problem) -> Trajectory:
     """A demonstration as a trajectory on the template's grid.
 
     Accepts a :class:`~ioc.types.Trajectory` or any object with ``to_trajectory()`` (an
-    ``ioc.demos.Demonstration`` sampled at the problem's ``dt``).
+    ``ioc.data.Demonstration`` sampled at the problem's ``dt``).
 
     Raises:
         ShapeError: If its state or control size differs from the problem's.
@@ -140,7 +140,7 @@ def template_problem(template, executor=None) -> Problem:
     """The template as a problem: itself, or what its spec builds.
 
     Args:
-        template: A ``Problem`` or a spec with ``build() -> Problem`` (``ioc.specs.ProblemSpec``).
+        template: A ``Problem`` or a spec with ``build() -> Problem`` (``ioc.app.specs.ProblemSpec``).
         executor: The executor the fit runs its inner solves on, or None.
 
     Raises:
@@ -150,7 +150,7 @@ def template_problem(template, executor=None) -> Problem:
     if isinstance(template, Problem):
         if executor is not None:
             raise TypeError(
-                "template must be a ProblemSpec (ioc.specs) when an executor is given: problems "
+                "template must be a ProblemSpec (ioc.app.specs) when an executor is given: problems "
                 "travel to workers as small specifications; got a Problem"
             )
         return template

@@ -137,9 +137,9 @@ class DirectLossMinimization:
 
         Args:
             demos: Demonstrations on the template's time grid (``Trajectory`` objects, or
-                ``ioc.demos.Demonstration`` / a ``DemoSet`` with ``to_trajectory``).
+                ``ioc.data.Demonstration`` / a ``DemoSet`` with ``to_trajectory``).
             template: A problem with a ``LinearCost``, or a spec that builds one
-                (:class:`ioc.specs.ProblemSpec`); each demonstration sets ``x0`` and the horizon.
+                (:class:`ioc.app.specs.ProblemSpec`); each demonstration sets ``x0`` and the horizon.
             weights_init: Initial weights (n_features,); the template's when omitted.
             callback: Called with a :class:`LearnIterationInfo` after each outer iteration;
                 raising ``StopIteration`` ends the fit.

@@ -3,7 +3,7 @@
 A learner's work per demonstration at given weights -- the plan, plain or loss-augmented, and
 the plan's derivatives with respect to the weights -- is an :class:`InnerTask`: the template
 (a ``Problem``, or a picklable spec whose ``build()`` returns it, e.g.
-:class:`ioc.specs.ProblemSpec`), the solver, the demonstration, the weights and the warm start.
+:class:`ioc.app.specs.ProblemSpec`), the solver, the demonstration, the weights and the warm start.
 A worker rebuilds the demonstration's problem and loss from it (the spec caches the model per
 process), so nothing large travels per task, and returns plain arrays. :class:`Runner` maps the
 task functions over a batch, serially or on a ``concurrent.futures.Executor`` (a process pool,

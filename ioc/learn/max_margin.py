@@ -211,7 +211,7 @@ class MaxMarginPlanning:
             demos: Demonstrations on the template's time grid (``Trajectory`` objects, or
                 objects with ``to_trajectory``), each from its own start.
             template: A problem with a ``LinearCost``, or a spec that builds one
-                (:class:`ioc.specs.ProblemSpec`); each demonstration sets ``x0`` and the horizon.
+                (:class:`ioc.app.specs.ProblemSpec`); each demonstration sets ``x0`` and the horizon.
             weights_init: Initial weights (n_features,), non-negative and not all zero; the
                 template's when omitted.
             callback: Called with a :class:`LearnIterationInfo` (``loss`` is ``c(w)``) after

@@ -2,21 +2,12 @@
 
 from __future__ import annotations
 
-import enum
 from dataclasses import dataclass
 
-from ioc.errors import NotConvergedError
+from ioc.status import Outcome, Status
 from ioc.types import Array, Trajectory
 
-
-class Status(enum.Enum):
-    """How a solve ended."""
-
-    CONVERGED = "converged"
-    MAX_ITER = "maximum number of iterations reached"
-    LINE_SEARCH_FAILED = "line search could not decrease the cost"
-    NUMERICAL_ERROR = "non-finite value encountered"
-    STOPPED_BY_CALLBACK = "stopped by callback"
+__all__ = ["IterationInfo", "SolveResult", "Status"]
 
 
 @dataclass(frozen=True)
@@ -40,7 +31,7 @@ class IterationInfo:
 
 
 @dataclass(frozen=True)
-class SolveResult:
+class SolveResult(Outcome):
     """Everything a solve returns; arrays are fresh copies."""
 
     trajectory: Trajectory
@@ -68,17 +59,6 @@ class SolveResult:
     def us(self) -> Array:
         """Controls (T, nu)."""
         return self.trajectory.us
-
-    @property
-    def success(self) -> bool:
-        """Whether the solver converged."""
-        return self.status is Status.CONVERGED
-
-    def raise_for_status(self) -> SolveResult:
-        """Returns self if converged, else raises :class:`NotConvergedError` with the message."""
-        if not self.success:
-            raise NotConvergedError(self.message)
-        return self
 
     def __repr__(self) -> str:
         return (

@@ -1,7 +1,7 @@
 """Fuzzing the TOML configuration loader with random, truncated and mistyped configurations.
 
-Every input must end either in a :class:`~ioc.config.Config` or in a
-:class:`~ioc.config.ConfigError` (an ``IOCError``) naming the key, never in another exception.
+Every input must end either in a :class:`~ioc.app.config.Config` or in a
+:class:`~ioc.app.config.ConfigError` (an ``IOCError``) naming the key, never in another exception.
 """
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from ioc import config
-from ioc.config import Config, ConfigError
+from ioc.app import config
+from ioc.app.config import Config, ConfigError
 from ioc.errors import IOCError
 
 FUZZ = settings(

@@ -25,7 +25,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import robots
-from ioc.demos import DemoFileError, Demonstration, DemoSet, load_ds_opt, load_pbdlib_letter
+from ioc.data import DemoFileError, Demonstration, DemoSet, load_ds_opt, load_pbdlib_letter
 from ioc.errors import IOCError
 
 FUZZ = settings(

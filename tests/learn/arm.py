@@ -8,7 +8,7 @@ import numpy as np
 
 import robots
 from ioc.solvers import ILQR
-from ioc.tasks import TWO_LINK_ARM_WEIGHTS, two_link_arm_problem
+from ioc.app.tasks import TWO_LINK_ARM_WEIGHTS, two_link_arm_problem
 from ioc.types import Trajectory
 
 STARTS = np.array([[0.2, -0.5, 0, 0], [-0.4, 0.8, 0, 0], [1.0, 1.2, 0, 0], [-1.0, -0.3, 0, 0]])

@@ -150,7 +150,8 @@ def test_bad_inputs_raise_clear_errors():
 def test_fit_from_a_saved_demo_set(tmp_path):
     """The whole user path: generate, save, load, check the robot, learn."""
     import robots
-    from ioc.demos import DemoSet, generate
+    from ioc.app.generate import generate
+    from ioc.data import DemoSet
     from tests.learn.arm import STARTS
 
     demos = generate(

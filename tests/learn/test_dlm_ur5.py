@@ -8,7 +8,7 @@ import pytest
 import robots
 from ioc.learn import DirectLossMinimization
 from ioc.solvers import ILQR
-from ioc.tasks import OBSTACLE_REACHING_WEIGHTS, obstacle_reaching_benchmark
+from ioc.app.tasks import OBSTACLE_REACHING_WEIGHTS, obstacle_reaching_benchmark
 from ioc.types import Trajectory
 
 SOLVER = ILQR(max_iter=300, tol=1e-12)

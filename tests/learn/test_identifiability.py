@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 
 from ioc.learn.identifiability import identifiability
-from ioc.tasks import two_link_arm_problem
+from ioc.app.tasks import two_link_arm_problem
 from tests.learn.arm import W_TRUE, clean_demos, template
 
 

@@ -11,7 +11,7 @@ from ioc.learn.losses import BoundedLoss, TrajectoryLoss
 from ioc.learn.max_margin import MaxMarginPlanning, _Gain, bounded_trajectory_loss
 from ioc.numdiff import jacobian
 from ioc.solvers import ILQR
-from ioc.tasks import TWO_LINK_ARM_WEIGHTS, two_link_arm_problem
+from ioc.app.tasks import TWO_LINK_ARM_WEIGHTS, two_link_arm_problem
 from ioc.types import Trajectory
 from tests.helpers import assert_jacobian_close
 

@@ -119,7 +119,7 @@ def test_fitted_temperature_recovers_the_ur5_obstacle_weights():
     """Measured: cosine 1 - 1e-10 on exact demos (fixed temperature: 0.434)."""
     import robots
     from ioc.solvers import ILQR
-    from ioc.tasks import OBSTACLE_REACHING_WEIGHTS, obstacle_reaching_benchmark
+    from ioc.app.tasks import OBSTACLE_REACHING_WEIGHTS, obstacle_reaching_benchmark
 
     robot = robots.load("ur5")
     template_ur5 = obstacle_reaching_benchmark(robot)

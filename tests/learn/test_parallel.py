@@ -15,13 +15,13 @@ import numpy as np
 import pytest
 
 from ioc.learn import DirectLossMinimization, MaxMarginPlanning
-from ioc.specs import ProblemSpec, SpecError
-from ioc.tasks import two_link_arm_problem
+from ioc.app.specs import ProblemSpec, SpecError
+from ioc.app.tasks import two_link_arm_problem
 from ioc.types import Trajectory
 from tests.learn.arm import HELD_OUT, SOLVER, STARTS, W_TRUE, perturbed_weights
 
 SPEC = ProblemSpec(
-    "ioc.tasks:two_link_arm_problem",
+    "ioc.app.tasks:two_link_arm_problem",
     robot="planar_arm",
     robot_options={"n_links": 2},
     options={"x0": STARTS[0]},
@@ -70,11 +70,11 @@ def test_spec_builds_once_per_thread_and_equals_the_direct_problem():
 
 def test_spec_errors_name_the_problem():
     with pytest.raises(SpecError, match="module:function"):
-        ProblemSpec("ioc.tasks.two_link_arm_problem")
+        ProblemSpec("ioc.app.tasks.two_link_arm_problem")
     with pytest.raises(SpecError, match="JSON values"):
-        ProblemSpec("ioc.tasks:x", options={"f": print})
+        ProblemSpec("ioc.app.tasks:x", options={"f": print})
     with pytest.raises(SpecError, match="cannot be imported"):
-        ProblemSpec("ioc.tasks:no_such_builder").build()
+        ProblemSpec("ioc.app.tasks:no_such_builder").build()
 
 
 def test_executor_needs_a_spec():

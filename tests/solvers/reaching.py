@@ -1,4 +1,4 @@
-"""The Crocoddyl reaching problems of tests/data, rebuilt with ``ioc.tasks.reaching_problem``."""
+"""The Crocoddyl reaching problems of tests/data, rebuilt with ``ioc.app.tasks.reaching_problem``."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 
 import robots
-from ioc.tasks import ReachingWeights
-from ioc.tasks import reaching_problem as build_reaching_problem
+from ioc.app.tasks import ReachingWeights
+from ioc.app.tasks import reaching_problem as build_reaching_problem
 
 DATA = Path(__file__).parent.parent / "data"
 

@@ -6,7 +6,7 @@ import pytest
 
 import robots
 from ioc.solvers import FDDP, ILQR, SolutionSensitivity
-from ioc.tasks import reaching_problem
+from ioc.app.tasks import reaching_problem
 
 
 def _problem(name="ur5", T=30):

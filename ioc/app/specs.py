@@ -7,7 +7,7 @@ of a parallel fit a few hundred bytes, and every worker process builds the Pinoc
 data once: :meth:`ProblemSpec.build` caches per process and per thread (a problem's evaluators
 hold mutable buffers, so threads never share one).
 
-    spec = ProblemSpec("ioc.tasks:two_link_arm_problem", robot="planar_arm",
+    spec = ProblemSpec("ioc.app.tasks:two_link_arm_problem", robot="planar_arm",
                        robot_options={"n_links": 2}, options={"x0": [0.2, -0.5, 0, 0]})
     spec = ProblemSpec.from_config(cfg.raw)     # the problem of a TOML configuration
 
@@ -65,7 +65,7 @@ class ProblemSpec:
     @classmethod
     def from_config(cls, raw: dict) -> ProblemSpec:
         """The problem of a configuration, given as the dictionary ``tomllib`` returns."""
-        return cls("ioc.specs:config_problem", options={"raw": raw})
+        return cls("ioc.app.specs:config_problem", options={"raw": raw})
 
     @property
     def key(self) -> str:
@@ -109,7 +109,7 @@ class ProblemSpec:
 
 def config_problem(raw: dict):
     """The problem of a configuration dictionary (the builder of :meth:`from_config`)."""
-    from ioc import config
+    from ioc.app import config
 
     return config.parse(raw).problem
 

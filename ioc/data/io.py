@@ -14,7 +14,7 @@ whose header declares Python objects or more data than the entry holds is refuse
 data is read, so a corrupt file can neither unpickle nor allocate a declared size), the format
 string and version, the types in ``meta``, the names, which keys exist and that every entry is
 a real numeric array. Shapes, finiteness and monotone
-time are the business of :class:`~ioc.demos.base.Demonstration`, which names the demo and key.
+time are the business of :class:`~ioc.data.base.Demonstration`, which names the demo and key.
 Writing is atomic: the archive goes to a temporary file in the target's directory, is flushed
 to disk and renamed over the target, so a failure midway leaves any previous file intact.
 """

@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ioc.cli import main
-from ioc.demos import DemoSet
+from ioc.app.cli import main
+from ioc.data import DemoSet
 
-CONFIG = Path(__file__).parent.parent / "demos" / "configs" / "arm_fit.toml"
+CONFIG = Path(__file__).resolve().parents[2] / "demos" / "configs" / "arm_fit.toml"
 
 
 def run(capsys, *argv):
@@ -108,7 +108,7 @@ def test_unknown_method_is_refused(capsys):
 
 
 def test_console_script_help():
-    out = subprocess.run([sys.executable, "-m", "ioc.cli", "fit", "--help"], capture_output=True,
+    out = subprocess.run([sys.executable, "-m", "ioc.app.cli", "fit", "--help"], capture_output=True,
                          text=True, check=True).stdout  # fmt: skip
     assert "example: ioc fit" in out
 
@@ -199,7 +199,7 @@ def test_fit_on_workers_with_a_plot_equals_the_serial_fit(tmp_path, capsys):
     assert status == 2 and "--workers must be >= 1; got 0" in err
 
 
-LETTERS = Path(__file__).resolve().parents[2] / "shared" / "data" / "pbdlib_2Dletters"
+LETTERS = Path(__file__).resolve().parents[3] / "shared" / "data" / "pbdlib_2Dletters"
 
 
 @pytest.mark.skipif(not LETTERS.is_dir(), reason="no shared pbdlib_2Dletters data")

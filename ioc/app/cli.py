@@ -24,12 +24,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ioc import config as config_module
-from ioc.demos import DemoSet, generate
+from ioc.app import config as config_module
+from ioc.app.generate import generate
+from ioc.data import DemoSet
 from ioc.errors import IOCError
 from ioc.files import write_json
 from ioc.learn import DirectLossMinimization
-from ioc.specs import ProblemSpec
+from ioc.app.specs import ProblemSpec
 
 EXAMPLES = {
     "solve": "example: ioc solve demos/configs/arm_fit.toml --out plan.npz",
@@ -315,7 +316,7 @@ def _fit(args) -> None:
 
 
 def _learning_curve(args, fit) -> None:
-    from ioc import plots
+    from ioc.app import plots
 
     try:
         plots.learning_curve(fit, args.plot)
@@ -327,7 +328,7 @@ def _learning_curve(args, fit) -> None:
 def _align(args) -> None:
     import robots
     from ioc.align import align_demonstrations
-    from ioc.demos import Demonstration
+    from ioc.data import Demonstration
 
     spec = {"robot": None, "robot_options": {}, "options": {}, "dynamics": False}
     if args.config is not None:
@@ -371,7 +372,7 @@ def _align(args) -> None:
     )
     _say(args, f"{result!r}", f"wrote {args.out} and {sidecar}")
     if args.plot:
-        from ioc import plots
+        from ioc.app import plots
 
         try:
             plots.alignment(result, list(demos), args.plot)
@@ -385,7 +386,7 @@ def _median_dt(demos) -> float:
 
 
 def _convert(args) -> None:
-    from ioc.demos.importers import load_ds_opt, load_pbdlib_letter
+    from ioc.data.importers import load_ds_opt, load_pbdlib_letter
 
     if not Path(args.file).exists():
         raise CLIError(f"file {args.file!r} does not exist")
@@ -439,7 +440,7 @@ def _option(text: str) -> tuple[str, object]:
 
 
 def _experiment(args) -> None:
-    from ioc.experiment import run_experiment
+    from ioc.app.experiment import run_experiment
 
     cfg = config_module.load(args.config)
     folder = args.out or cfg.output.get("folder")
@@ -467,7 +468,7 @@ def _experiment(args) -> None:
 def _demo(args) -> None:
     import robots
     from ioc.solvers import ILQR
-    from ioc.tasks import TWO_LINK_ARM_WEIGHTS, two_link_arm_problem
+    from ioc.app.tasks import TWO_LINK_ARM_WEIGHTS, two_link_arm_problem
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -519,7 +520,7 @@ def _demo(args) -> None:
         f"  wrote {out / 'demos.npz'} and {out / 'fit.json'}",
     )
     try:
-        from ioc import plots
+        from ioc.app import plots
 
         plots.learning_curve(fit, out / "learning.png", true_weights=w_true)
         plots.weights_comparison(fit, w_true, out / "weights.png", names=names)

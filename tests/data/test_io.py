@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from ioc.demos import DemoFileError, Demonstration, DemoSet
+from ioc.data import DemoFileError, Demonstration, DemoSet
 from ioc.errors import NonFiniteError, ShapeError
 
 

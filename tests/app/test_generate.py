@@ -7,7 +7,8 @@ import pytest
 
 import robots
 from ioc.costs import ControlEffort, LinearCost, StateRegularization
-from ioc.demos import DemoSet, generate
+from ioc.app.generate import generate
+from ioc.data import DemoSet
 from ioc.dynamics import MultibodyDynamics
 from ioc.errors import NotConvergedError
 from ioc.solvers import ILQR, Problem

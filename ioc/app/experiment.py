@@ -1,6 +1,6 @@
 """Scripted experiments: learners x noise levels x seeds on one configured task.
 
-The ``[experiment]`` table of a configuration (``ioc.config``) sets the grid:
+The ``[experiment]`` table of a configuration (``ioc.app.config``) sets the grid:
 
     [experiment]
     learners = ["dlm", "dlm_starts", "max_margin", "inverse_kkt"]
@@ -36,8 +36,8 @@ from pathlib import Path
 import numpy as np
 
 from ioc.checkpoint import CheckpointError, fingerprint, read_manifest
-from ioc.config import Config, ConfigError, parse
-from ioc.demos import generate
+from ioc.app.config import Config, ConfigError, parse
+from ioc.app.generate import generate
 from ioc.files import write_atomic, write_json
 from ioc.learn import (
     MWAL,
@@ -286,7 +286,7 @@ def _finished_cells(path: Path, identity: str, resume: bool) -> dict:
 
 
 def _plot(rows, settings, folder: Path) -> None:
-    from ioc import plots
+    from ioc.app import plots
 
     try:
         plots.experiment_errors(

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 import robots
-from ioc import plots
+from ioc.app import plots
 from ioc.align import align_demonstrations
-from ioc.demos import Demonstration, DemoSet
+from ioc.data import Demonstration, DemoSet
 from ioc.errors import NonFiniteError, ShapeError
 from ioc.learn import DirectLossMinimization
 from tests.align.test_em import make_demos
@@ -58,7 +58,7 @@ def as_demonstration(name, trajectory):
 
 
 def test_import_ioc_does_not_import_matplotlib():
-    code = "import sys, ioc, ioc.plots; sys.exit('matplotlib' in sys.modules)"
+    code = "import sys, ioc, ioc.app.plots; sys.exit('matplotlib' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
 
 

@@ -3,7 +3,7 @@
 For each start ``x0_i`` the problem ``problem.with_x0(x0_i)`` is solved with the cost
 ``problem.cost.with_weights(w)`` (``w`` the true weights, or the demo's alternative weights for
 deliberately suboptimal demonstrations), and the solution is recorded as a
-:class:`~ioc.demos.base.Demonstration` sampled at ``t = dt * arange(T + 1)``. Measurement noise,
+:class:`~ioc.data.base.Demonstration` sampled at ``t = dt * arange(T + 1)``. Measurement noise,
 when requested, is Gaussian with standard deviation ``noise`` on every sample, the first
 included: on the states it is drawn in the tangent space (``x (+) dx``, so configurations on a
 manifold stay on it and the std is that of ``difference(x_clean, x_noisy)``), on the controls it
@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from ioc.demos.base import Demonstration, DemoSet
+from ioc.data.base import Demonstration, DemoSet
 from ioc.errors import NotConvergedError, ShapeError
 from ioc.solvers.problem import Problem
 from ioc.types import Array, as_matrix
@@ -116,7 +116,7 @@ def generate(
             us = us + noise * rng.standard_normal(us.shape)
         demos.append(Demonstration(names[i], t, xs[:, :nq], xs[:, nq:], us, robot=robot))
     detail = f", suboptimal demos {sorted(suboptimal)}" if suboptimal else ""
-    source = f"ioc.demos.generate: {solver!r}, noise {noise:g}{detail}"
+    source = f"ioc.app.generate: {solver!r}, noise {noise:g}{detail}"
     return DemoSet(demos, robot=robot, dt=dt, units=UNITS, source=source)
 
 

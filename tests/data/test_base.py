@@ -5,7 +5,7 @@ import pinocchio as pin
 import pytest
 
 import robots
-from ioc.demos import Demonstration, DemoSet
+from ioc.data import Demonstration, DemoSet
 from ioc.errors import NonFiniteError, ShapeError
 from ioc.types import Trajectory
 

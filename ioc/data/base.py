@@ -7,7 +7,7 @@ controls ``u`` (K - 1, nu), ``u[k]`` applied on ``[t[k], t[k + 1])``, and the po
 Every key but ``t`` is optional; a demonstration has ``q`` or ``p``.
 
 A :class:`DemoSet` is an ordered, immutable collection of demonstrations of one robot with the
-metadata of the file format (DESIGN.md section 4, :mod:`ioc.demos.io`): ``DemoSet.load(path)``
+metadata of the file format (DESIGN.md section 4, :mod:`ioc.data.io`): ``DemoSet.load(path)``
 and ``demo_set.save(path)``.
 
 Configurations may live on a manifold (continuous joints store ``(cos, sin)``, free-flyers a
@@ -30,7 +30,7 @@ import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
-from ioc.demos.io import FORMAT, KEYS, VERSION, read_npz, write_npz
+from ioc.data.io import FORMAT, KEYS, VERSION, read_npz, write_npz
 from ioc.errors import IOCError, NonFiniteError, ShapeError, ValidationError
 from ioc.types import Array, Trajectory
 

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ioc.demos.importers import shared_data_dir
+from ioc.data.importers import shared_data_dir
 from ioc.errors import ValidationError
 
 ROOT = Path(__file__).resolve().parents[2]

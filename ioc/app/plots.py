@@ -5,13 +5,13 @@ atomically (rendered in memory, then :func:`ioc.files.write_atomic`: a temporary
 folder renamed into place) and returns the ``matplotlib.figure.Figure``.
 
 matplotlib (the ``plot`` extra) is imported only when a function runs, so ``import ioc`` and
-``import ioc.plots`` work without it. Figures are built as ``matplotlib.figure.Figure`` objects
+``import ioc.app.plots`` work without it. Figures are built as ``matplotlib.figure.Figure`` objects
 and rendered by Agg, without ``pyplot``: no GUI backend is selected, so the functions work
 headless, the caller's backend is left as it was, and nothing accumulates in pyplot's figure
 registry (a figure is freed with its last reference). A returned figure displays inline in
 Jupyter; to draw it elsewhere, ``fig.savefig(...)`` to any format.
 
-    from ioc import plots
+    from ioc.app import plots
     plots.learning_curve(fit, "fit.png", true_weights=w_true, names=template.cost.names)
     plots.weights_comparison(fit, w_true, "weights.png")
     plots.demos_vs_plans(demos, fit.plans, "plans.png", robot=robot)
@@ -31,7 +31,7 @@ import numpy.typing as npt
 import pinocchio as pin
 
 from ioc.align.em import AlignResult
-from ioc.demos.base import Demonstration, DemoSet
+from ioc.data.base import Demonstration, DemoSet
 from ioc.errors import ShapeError
 from ioc.files import write_atomic
 from ioc.learn.base import LearnIterationInfo, LearnResult
@@ -50,7 +50,7 @@ __all__ = [
     "weights_comparison",
 ]
 
-_INSTALL_HINT = 'ioc.plots needs matplotlib, from the `plot` extra: pip install "ioc[plot]"'
+_INSTALL_HINT = 'ioc.app.plots needs matplotlib, from the `plot` extra: pip install "ioc[plot]"'
 _DPI = 100
 """Resolution of the written PNG files (dots per inch of the figure sizes below)."""
 _LOG_RATIO = 1e3
@@ -461,7 +461,7 @@ def experiment_errors(
     """Plots the median relative weight error against the demonstration noise, per learner.
 
     Args:
-        rows: Rows of :func:`ioc.experiment.run_experiment` (``ExperimentResult.rows``), each
+        rows: Rows of :func:`ioc.app.experiment.run_experiment` (``ExperimentResult.rows``), each
             with ``learner``, ``noise`` and ``relative_error``.
         path: PNG file to write (suffix ``.png``; its folder must exist).
         learners: Learners to draw, in order; default those in ``rows``, in order of appearance.

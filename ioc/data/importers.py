@@ -1,4 +1,4 @@
-"""Importers of third-party recorded demonstrations into :class:`~ioc.demos.DemoSet`.
+"""Importers of third-party recorded demonstrations into :class:`~ioc.data.DemoSet`.
 
 Two public data sets of real (human) demonstrations, both GPL-3.0 and therefore never shipped
 inside the package: they are read at run time from the shared data folder
@@ -40,8 +40,8 @@ from pathlib import Path
 import numpy as np
 import scipy.io
 
-from ioc.demos.base import Demonstration, DemoSet
-from ioc.demos.io import DemoFileError
+from ioc.data.base import Demonstration, DemoSet
+from ioc.data.io import DemoFileError
 from ioc.errors import ValidationError
 
 __all__ = ["load_ds_opt", "load_pbdlib_letter", "shared_data_dir"]

@@ -7,7 +7,7 @@ import pinocchio as pin
 import pytest
 
 import robots
-from ioc.demos.kinematic import frame_positions, inverse_kinematics
+from ioc.data.kinematic import frame_positions, inverse_kinematics
 from ioc.errors import ShapeError
 
 

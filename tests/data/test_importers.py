@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import scipy.io
 
-from ioc.demos import DemoFileError, DemoSet
-from ioc.demos.importers import load_ds_opt, load_pbdlib_letter, shared_data_dir
+from ioc.data import DemoFileError, DemoSet
+from ioc.data.importers import load_ds_opt, load_pbdlib_letter, shared_data_dir
 
 DATA = shared_data_dir()
 needs_data = pytest.mark.skipif(DATA is None, reason="shared data folder ../shared/data absent")

@@ -1,0 +1,29 @@
+"""Demonstrations: recorded or synthetic motions, their sets and their file format.
+
+Typical use::
+
+    robot = robots.load("ur5")
+    demos = DemoSet.load("demos.npz").check_robot(robot)
+    xs = demos[0].states(robot.model)  # (K, nq + nv); v estimated if missing
+    demos.save("demos.npz")  # atomic; the format of DESIGN.md section 4
+
+:mod:`ioc.data.base` holds the two classes, :mod:`ioc.data.io` the file format and
+:mod:`ioc.data.importers` the readers of recorded data sets (PbDlib letters, ds-opt
+kinesthetic and drawn demonstrations). Synthetic demonstrations are made by the application,
+:mod:`ioc.app.generate`.
+"""
+
+from ioc.data.base import Demonstration, DemoSet
+from ioc.data.importers import load_ds_opt, load_pbdlib_letter, shared_data_dir
+from ioc.data.io import FORMAT, VERSION, DemoFileError
+
+__all__ = [
+    "FORMAT",
+    "VERSION",
+    "DemoFileError",
+    "DemoSet",
+    "Demonstration",
+    "load_ds_opt",
+    "load_pbdlib_letter",
+    "shared_data_dir",
+]
