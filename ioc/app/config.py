@@ -15,7 +15,8 @@
     params = { reference = [1.5708, 0, 0, 0], weights = [1, 0, 0, 0] }
     weight = 2.0
 
-    [solver]                             # method ilqr | ddp | fddp and its options
+    [solver]                             # method ilqr | ddp | fddp, warm_start static | zero,
+                                         # and the solver's options
     [learner]                            # method dlm | max_margin, gradient, fixed, ...
     [align]                              # options of the alignment
     [output]                             # folder = "results"
@@ -37,7 +38,7 @@ import robots
 from ioc.costs import LinearCost, registry
 from ioc.dynamics import RK4, ExplicitEuler, MultibodyDynamics, SemiImplicitEuler
 from ioc.errors import IOCError
-from ioc.solvers import DDP, FDDP, ILQR, Problem
+from ioc.solvers import DDP, FDDP, ILQR, Problem, quasi_static, zero_controls
 
 
 class ConfigError(IOCError, ValueError):
@@ -54,6 +55,7 @@ INTEGRATORS = {
     "rk4": RK4,
 }
 SOLVERS = {"ilqr": ILQR, "ddp": DDP, "fddp": FDDP}
+WARM_STARTS = {"static": quasi_static, "zero": zero_controls}
 FEATURE_KEYS = {"name", "label", "params", "weight"}
 LEARNER_KEYS = {"method", "gradient", "fixed", "max_iter", "tol", "margin", "reg", "loss"}
 LEARNERS = ("dlm", "max_margin")
@@ -290,6 +292,12 @@ def _solver(spec: dict):
     method = _string(spec.pop("method", "ilqr"), "[solver] method")
     if method not in SOLVERS:
         raise ConfigError(f"[solver] method: unknown {method!r}; allowed: {sorted(SOLVERS)}")
+    warm_start = _string(spec.pop("warm_start", "static"), "[solver] warm_start")
+    if warm_start not in WARM_STARTS:
+        raise ConfigError(
+            f"[solver] warm_start: unknown {warm_start!r}; allowed: {sorted(WARM_STARTS)}"
+        )
+    spec["initial_controls"] = WARM_STARTS[warm_start]
     try:
         return SOLVERS[method](**spec)
     except (TypeError, ValueError, OverflowError) as error:

@@ -278,6 +278,29 @@ class MultibodyDynamics(SecondOrderDynamics):
             tau = tau - self._damping * x[self.nq :]
         return tau
 
+    def static_control(self, x: Array) -> Array:
+        """The control that holds the state still: zero acceleration at ``x``.
+
+        Solves ``B u = rnea(q, v, 0) + damping * v`` in the least-squares sense (gravity, and
+        at ``v != 0`` the Coriolis and damping forces); at ``v = 0`` this is Crocoddyl's
+        ``quasiStatic``. An underactuated model gets the control closest to holding still.
+
+        Args:
+            x: State (nx,).
+
+        Returns:
+            The control, shape (nu,).
+        """
+        nq = self.nq
+        q, v = x[:nq], x[nq:]
+        tau = pin.rnea(self.model, self._data, q, v, np.zeros(self.nv)).copy()
+        if self._damping is not None:
+            tau += self._damping * v
+        if self._fully_actuated:
+            return tau
+        u, *_ = np.linalg.lstsq(self._B, tau, rcond=None)
+        return u
+
     def acceleration(self, x: Array, u: Array) -> Array:
         """Returns ``ABA(q, v, tau(x, u))``, shape (nv,), without validation."""
         nq = self.nq

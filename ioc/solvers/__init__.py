@@ -5,6 +5,7 @@ from ioc.solvers.ddp import DDP, FDDP, ILQR, ShootingSolver
 from ioc.solvers.problem import Problem
 from ioc.solvers.results import IterationInfo, SolveResult, Status
 from ioc.solvers.sensitivity import SolutionSensitivity
+from ioc.solvers.warm_start import quasi_static, zero_controls
 
 __all__ = [
     "DDP",
@@ -17,4 +18,6 @@ __all__ = [
     "SolutionSensitivity",
     "SolveResult",
     "Status",
+    "quasi_static",
+    "zero_controls",
 ]

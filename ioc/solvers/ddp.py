@@ -34,6 +34,7 @@ from ioc.solvers.callbacks import PrintIterations
 from ioc.solvers.problem import Problem
 from ioc.solvers.results import IterationInfo, SolveResult, Status
 from ioc.solvers.riccati import backward_pass
+from ioc.solvers.warm_start import quasi_static
 from ioc.types import Array, Trajectory, as_matrix
 
 logger = logging.getLogger(__name__)
@@ -62,6 +63,9 @@ class ShootingSolver:
         reg_max: Upper bound; reaching it ends the solve (the problem is badly conditioned).
         reg_factor: Multiplicative regularisation update (Crocoddyl's 10).
         accept_ratio: Fraction of the expected decrease a step must achieve (Crocoddyl's 0.1).
+        initial_controls: ``f(problem) -> us`` (T, nu), the warm start when ``solve`` gets
+            none: :func:`~ioc.solvers.warm_start.quasi_static` (hold the start still) by
+            default, or :func:`~ioc.solvers.warm_start.zero_controls`.
         verbose: 0 silent, 1 a summary line, 2 an iteration table.
     """
 
@@ -78,6 +82,7 @@ class ShootingSolver:
         reg_max: float = 1e9,
         reg_factor: float = 10.0,
         accept_ratio: float = 0.1,
+        initial_controls=quasi_static,
         verbose: int = 0,
     ) -> None:
         if max_iter < 0:
@@ -95,6 +100,7 @@ class ShootingSolver:
         self.reg_max = float(reg_max)
         self.reg_factor = float(reg_factor)
         self.accept_ratio = float(accept_ratio)
+        self.initial_controls = initial_controls
         self.verbose = int(verbose)
 
     def solve(
@@ -109,7 +115,8 @@ class ShootingSolver:
 
         Args:
             problem: The optimal control problem.
-            us_init: Initial controls (T, nu); zeros when omitted.
+            us_init: Initial controls (T, nu); the solver's ``initial_controls(problem)`` when
+                omitted (by default the controls that hold the start still).
             xs_init: Initial states (T + 1, nx); the rollout of ``us_init`` from ``x0`` when
                 omitted. A trajectory that does not satisfy the dynamics (a demonstration, say)
                 starts the solver with gaps.
@@ -192,11 +199,9 @@ class _Run:
         self.cost_model = problem.cost
         T, nu, nx, ndx = problem.horizon, dynamics.nu, space.nx, space.ndx
         self.T, self.nu, self.ndx = T, nu, ndx
-        us = (
-            np.zeros((T, nu))
-            if us_init is None
-            else as_matrix(us_init, (T, nu), "us_init", "(horizon, nu)")
-        )
+        if us_init is None:
+            us_init = solver.initial_controls(problem)
+        us = as_matrix(us_init, (T, nu), "us_init", "(horizon, nu)")
         self.bounded = problem.u_bounds is not None
         if self.bounded:
             self.u_lb, self.u_ub = problem.u_bounds
