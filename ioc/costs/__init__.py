@@ -2,7 +2,8 @@
 
 See :mod:`ioc.costs.base` for the conventions (running and terminal features, no ``dt`` inside
 features, tangent-space derivatives, shared evaluation), :mod:`ioc.costs.basic` and
-:mod:`ioc.costs.multibody` for the features and :mod:`ioc.costs.registry` for features by name.
+:mod:`ioc.costs.multibody` for the features, :mod:`ioc.costs.imitation` for the imitation
+losses (features too, for loss-augmented plans) and :mod:`ioc.costs.registry` for features by name.
 """
 
 from ioc.costs import registry
@@ -19,6 +20,7 @@ from ioc.costs.base import (
     ResidualFeature,
 )
 from ioc.costs.basic import AccelerationRequirement, ControlEffort, JointAcceleration, JointVelocity
+from ioc.costs.imitation import BoundedLoss, ResidualJacobian, TaskSpaceLoss, TrajectoryLoss
 from ioc.costs.multibody import (
     FrameOrientation,
     FramePlacement,
@@ -35,6 +37,7 @@ from ioc.costs.multibody import (
 
 __all__ = [
     "AccelerationRequirement",
+    "BoundedLoss",
     "ControlEffort",
     "CostDerivatives",
     "EvaluationCache",
@@ -57,7 +60,10 @@ __all__ = [
     "Requirement",
     "Residual",
     "ResidualFeature",
+    "ResidualJacobian",
     "SphereObstacle",
     "StateRegularization",
+    "TaskSpaceLoss",
+    "TrajectoryLoss",
     "registry",
 ]

@@ -1,8 +1,21 @@
-"""Learning cost weights from demonstrations."""
+"""Learning cost weights from demonstrations.
 
-from ioc.learn.base import LearnIterationInfo, LearnResult, demo_problems, demo_trajectory
-from ioc.learn.baselines import AffinePolicy, BehaviouralCloning, DAgger
-from ioc.learn.dlm import DirectLossMinimization, trajectory_loss
+Every learner follows one contract, ``fit(demos, template, *, weights_init=None, callback=None,
+runner=None) -> LearnResult`` (:mod:`ioc.learn.base`), and is listed by name, with its options,
+in :mod:`ioc.learn.registry`.
+"""
+
+from ioc.costs.imitation import BoundedLoss, TaskSpaceLoss, TrajectoryLoss
+from ioc.learn.base import LearnIterationInfo, LearnResult, Learner, demo_problems, demo_trajectory
+from ioc.learn.baselines import AffinePolicy, BehaviouralCloning, DAgger, PolicyResult
+from ioc.learn.dlm import (
+    BlackBox,
+    DemoControls,
+    DirectLossMinimization,
+    ExactGradient,
+    PerturbationGradient,
+    PreviousPlan,
+)
 from ioc.learn.feature_matching import (
     MWAL,
     AbbeelNgMaxMargin,
@@ -10,29 +23,48 @@ from ioc.learn.feature_matching import (
     FrankWolfeApprenticeship,
     MixtureResult,
 )
+from ioc.learn.fit import PrintLearnIterations, trajectory_loss
 from ioc.learn.identifiability import IdentifiabilityReport, identifiability, optimality_matrix
 from ioc.learn.inverse_kkt import InverseKKT
-from ioc.learn.losses import BoundedLoss, TaskSpaceLoss, TrajectoryLoss
-from ioc.learn.max_margin import MaxMarginPlanning, bounded_trajectory_loss
-from ioc.learn.maxent import MaxEntIOC
+from ioc.learn.max_margin import (
+    ConstraintGeneration,
+    MaxMarginPlanning,
+    Subgradient,
+    bounded_trajectory_loss,
+)
+from ioc.learn.maxent import FittedTemperature, FixedTemperature, MaxEntIOC
+from ioc.learn.runner import Runner
 
 __all__ = [
-    "AffinePolicy",
-    "BehaviouralCloning",
-    "DAgger",
-    "MWAL",
     "AbbeelNgMaxMargin",
     "AbbeelNgProjection",
-    "FrankWolfeApprenticeship",
-    "MaxEntIOC",
-    "MixtureResult",
+    "AffinePolicy",
+    "BehaviouralCloning",
+    "BlackBox",
     "BoundedLoss",
+    "ConstraintGeneration",
+    "DAgger",
+    "DemoControls",
     "DirectLossMinimization",
+    "ExactGradient",
+    "FittedTemperature",
+    "FixedTemperature",
+    "FrankWolfeApprenticeship",
     "IdentifiabilityReport",
     "InverseKKT",
     "LearnIterationInfo",
     "LearnResult",
+    "Learner",
+    "MWAL",
+    "MaxEntIOC",
     "MaxMarginPlanning",
+    "MixtureResult",
+    "PerturbationGradient",
+    "PolicyResult",
+    "PreviousPlan",
+    "PrintLearnIterations",
+    "Runner",
+    "Subgradient",
     "TaskSpaceLoss",
     "TrajectoryLoss",
     "bounded_trajectory_loss",

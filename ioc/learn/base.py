@@ -1,28 +1,39 @@
-"""What every learner shares: demonstrations on the problem grid, results and iteration records."""
+"""What every learner shares: the contract, results, iteration records and demonstrations.
+
+A learner is any object with
+
+    fit(demos, template, *, weights_init=None, callback=None, runner=None) -> LearnResult
+
+(:class:`Learner`). ``demos`` are demonstrations on the template's grid, ``template`` a
+``Problem`` with a ``LinearCost`` (or a spec that builds one), ``weights_init`` the starting
+weights, ``callback`` runs after each outer iteration with a :class:`LearnIterationInfo` (raising
+``StopIteration`` ends the fit), and ``runner`` (:class:`ioc.learn.runner.Runner`) says where
+the inner solves run and where they are checkpointed. :class:`ioc.learn.fit.Fit` is the shared
+run that implements the checks, the history, the notifications and the result.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
-from ioc.checkpoint import Journal, fingerprint
-from ioc.solvers import Problem, Status
+from ioc.solvers import Problem
+from ioc.status import Outcome, Status
 from ioc.types import Array, Trajectory
 
 __all__ = [
     "FitStopped",
-    "describe",
-    "open_journal",
-    "record_iteration",
-    "template_problem",
     "LearnIterationInfo",
     "LearnResult",
+    "Learner",
     "Status",
     "demo_problems",
     "demo_trajectory",
-    "notify",
+    "json_values",
     "split_weights",
+    "template_problem",
 ]
 
 
@@ -40,7 +51,7 @@ class LearnIterationInfo:
 
 
 @dataclass(frozen=True)
-class LearnResult:
+class LearnResult(Outcome):
     """The outcome of a fit."""
 
     weights: Array
@@ -54,23 +65,68 @@ class LearnResult:
     iterations: int
     history: tuple[LearnIterationInfo, ...]
     inner_solves: int
-    """Number of inner optimal-control solves."""
+    """Number of inner optimal-control solves (the final plans included)."""
     timing: dict = field(default_factory=dict)
-    """Wall times in seconds: ``total`` and ``inner`` (solves)."""
+    """Wall times in seconds: ``total``, ``learn`` (everything but the final plans), ``plans``
+    (the final plans under the learned weights) and ``inner`` (the summed inner solve times,
+    as measured where they ran)."""
     plans: tuple[Trajectory, ...] = ()
     """The plans from each demonstration's start under the learned weights."""
+    method: str = ""
+    """The learner (its registry name, or its class name)."""
+    doubts: tuple[str, ...] = ()
+    """Why the result may not be trustworthy (empty when nothing is suspicious); the message
+    repeats them."""
 
     @property
-    def success(self) -> bool:
-        """Whether the learner converged."""
-        return self.status is Status.CONVERGED
+    def loss(self) -> float:
+        """Total imitation loss of the final plans."""
+        return float(np.sum(self.demo_losses))
+
+    def to_dict(self) -> dict:
+        """The fit as JSON values: what ``fit.json`` holds (DESIGN.md section 4).
+
+        Returns:
+            ``method``, ``weights`` by feature name, ``status``, ``message``, ``doubts``,
+            ``iterations``, ``loss``, ``demo_losses``, ``history`` (iteration, loss, weights),
+            ``timing`` and ``inner_solves``; non-finite numbers become None.
+        """
+        names = getattr(self.cost, "names", [f"w{k}" for k in range(len(self.weights))])
+        return json_values({
+            "method": self.method,
+            "weights": dict(zip(names, map(float, self.weights), strict=True)),
+            "status": self.status.name.lower(),
+            "message": self.message,
+            "doubts": list(self.doubts),
+            "iterations": self.iterations,
+            "loss": self.loss,
+            "demo_losses": [float(v) for v in self.demo_losses],
+            "history": [
+                {"iteration": h.iteration, "loss": float(h.loss),
+                 "weights": [float(v) for v in h.weights]}
+                for h in self.history
+            ],
+            "timing": {k: float(v) for k, v in self.timing.items()},
+            "inner_solves": self.inner_solves,
+        })  # fmt: skip
 
     def __repr__(self) -> str:
         w = ", ".join(f"{v:.4g}" for v in self.weights)
+        doubt = f", doubts={len(self.doubts)}" if self.doubts else ""
         return (
             f"LearnResult({self.status.name}, iterations={self.iterations}, weights=[{w}], "
-            f"loss={float(np.sum(self.demo_losses)):.4g}, inner_solves={self.inner_solves})"
+            f"loss={self.loss:.4g}, inner_solves={self.inner_solves}{doubt})"
         )
+
+
+class Learner(Protocol):
+    """What the configs, the CLI, the experiments and the learner chains call."""
+
+    def fit(
+        self, demos, template, *, weights_init=None, callback=None, runner=None
+    ) -> LearnResult:
+        """Fits the weights of ``template.cost`` to the demonstrations."""
+        ...
 
 
 class FitStopped(Exception):
@@ -102,16 +158,6 @@ def split_weights(cost, fixed: int | str) -> tuple[int, Array]:
     return fixed, np.array([k for k in range(n) if k != fixed])
 
 
-def notify(callback, info: LearnIterationInfo) -> None:
-    """Runs a learner's callback; its ``StopIteration`` becomes :class:`FitStopped`."""
-    if callback is None:
-        return
-    try:
-        callback(info)
-    except StopIteration:
-        raise FitStopped(Status.STOPPED_BY_CALLBACK, "stopped by callback") from None
-
-
 def demo_trajectory(demo, template: Problem) -> Trajectory:
     """A demonstration as a trajectory on the template's grid.
 
@@ -136,23 +182,16 @@ def demo_problems(template: Problem, demos) -> list[tuple[Problem, Trajectory]]:
     return out
 
 
-def template_problem(template, executor=None) -> Problem:
+def template_problem(template) -> Problem:
     """The template as a problem: itself, or what its spec builds.
 
     Args:
         template: A ``Problem`` or a spec with ``build() -> Problem`` (``ioc.app.specs.ProblemSpec``).
-        executor: The executor the fit runs its inner solves on, or None.
 
     Raises:
-        TypeError: If ``template`` is neither, or is a problem while an executor is given
-            (problems travel to workers as specifications).
+        TypeError: If ``template`` is neither.
     """
     if isinstance(template, Problem):
-        if executor is not None:
-            raise TypeError(
-                "template must be a ProblemSpec (ioc.app.specs) when an executor is given: problems "
-                "travel to workers as small specifications; got a Problem"
-            )
         return template
     if not callable(getattr(template, "build", None)):
         raise TypeError(
@@ -164,66 +203,13 @@ def template_problem(template, executor=None) -> Problem:
     return problem
 
 
-def describe(value) -> object:
-    """A description of a learner's setting that is the same in every process.
-
-    Functions by qualified name, partials by function and arguments, objects by their ``repr``
-    (``vars`` for plain ones), so that the description does not hold memory addresses.
-    """
-    import functools
-
-    if isinstance(value, functools.partial):
-        return ["partial", describe(value.func), [describe(a) for a in value.args],
-                {k: describe(v) for k, v in value.keywords.items()}]  # fmt: skip
-    if callable(value) and hasattr(value, "__qualname__"):
-        return f"{getattr(value, '__module__', '')}.{value.__qualname__}"
-    if isinstance(value, (int, float, str, bool, type(None), np.ndarray)):
-        return value
-    if isinstance(value, (list, tuple)):
-        return [describe(v) for v in value]
+def json_values(value):
+    """``value`` (dicts, lists, numbers) with non-finite floats as None: JSON has no NaN or
+    infinity."""
     if isinstance(value, dict):
-        return {k: describe(v) for k, v in value.items()}
-    if type(value).__repr__ is object.__repr__:
-        return [type(value).__name__, describe(vars(value))]
-    return repr(value)
-
-
-def _template_identity(template) -> object:
-    if isinstance(template, Problem):
-        bounds = None if template.u_bounds is None else list(template.u_bounds)
-        dynamics = template.dynamics
-        return ["problem", list(template.cost.names), template.cost.weights, template.x0,
-                template.horizon, dynamics.dt, repr(dynamics), bounds]  # fmt: skip
-    return ["spec", getattr(template, "key", repr(template))]
-
-
-def open_journal(checkpoint, resume: bool, learner, template, demos, weights) -> Journal | None:
-    """The checkpoint journal of a fit, identified by everything its result depends on.
-
-    Args:
-        checkpoint: A folder, or None for no checkpoint.
-        resume: Continue the checkpoint in the folder.
-        learner: The learner (its settings).
-        template: The template problem or spec.
-        demos: The demonstrations as trajectories.
-        weights: The initial weights.
-
-    Raises:
-        CheckpointError: See :class:`ioc.checkpoint.Journal`.
-    """
-    if checkpoint is None:
+        return {k: json_values(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [json_values(v) for v in value]
+    if isinstance(value, float) and not np.isfinite(value):
         return None
-    identity = fingerprint(
-        type(learner).__name__, describe(vars(learner)), _template_identity(template),
-        [(d.xs, d.us) for d in demos], np.asarray(weights, dtype=float),
-    )  # fmt: skip
-    return Journal(checkpoint, identity, resume=resume)
-
-
-def record_iteration(journal: Journal | None, info: LearnIterationInfo) -> None:
-    """Writes an outer iteration's weights and loss into the checkpoint's state."""
-    if journal is not None:
-        journal.update(
-            iteration=info.iteration, weights=[float(v) for v in info.weights],
-            loss=float(info.loss),
-        )  # fmt: skip
+    return value

@@ -11,12 +11,15 @@ Comparing their plans from held-out starts with those of a learned cost shows wh
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from ioc.learn.base import demo_problems
+from ioc.costs.imitation import TrajectoryLoss
+from ioc.learn.base import LearnIterationInfo, json_values, demo_problems, template_problem
 from ioc.solvers import Problem
+from ioc.status import Outcome, Status
 from ioc.types import Array, Trajectory
 
 RIDGE = 1e-1
@@ -46,6 +49,46 @@ class AffinePolicy:
         return Trajectory(np.array(xs), np.array(us))
 
 
+@dataclass(frozen=True)
+class PolicyResult(Outcome):
+    """A policy learned from demonstrations, with its rollouts from their starts."""
+
+    policy: AffinePolicy
+    demo_losses: Array
+    """Imitation loss of the policy's rollout from each demonstration's start (M,); infinite
+    where the rollout diverged."""
+    status: Status
+    message: str
+    iterations: int
+    """Aggregation rounds (DAgger), 0 for behavioural cloning."""
+    plans: tuple[Trajectory, ...]
+    """The rollouts from each demonstration's start."""
+    timing: dict = field(default_factory=dict)
+    """Wall time in seconds: ``total``."""
+    method: str = ""
+    history: tuple[LearnIterationInfo, ...] = ()
+    weights = None
+    """A policy has no cost weights."""
+
+    @property
+    def loss(self) -> float:
+        """Total imitation loss of the rollouts."""
+        return float(np.sum(self.demo_losses))
+
+    def to_dict(self) -> dict:
+        """The fit as JSON values (``fit.json``): no weights, the rollouts' losses."""
+        return json_values({
+            "method": self.method, "weights": None, "status": self.status.name.lower(),
+            "message": self.message, "doubts": [], "iterations": self.iterations,
+            "loss": self.loss, "demo_losses": [float(v) for v in self.demo_losses],
+            "history": [], "timing": {k: float(v) for k, v in self.timing.items()},
+            "inner_solves": 0,
+        })  # fmt: skip
+
+    def __repr__(self) -> str:
+        return f"PolicyResult({self.status.name}, {self.method}, loss={self.loss:.4g})"
+
+
 def fit_affine_policy(space, samples: list[list[tuple[Array, Array]]], ridge: float = RIDGE):
     """Ridge regression of ``u`` on ``x (-) x_bar`` at each knot; ``samples[t]`` = [(x, u), ...]."""
     T = len(samples)
@@ -73,15 +116,27 @@ class BehaviouralCloning:
         ridge: Relative ridge on the gains.
     """
 
+    name = "bc"
+
     def __init__(self, *, ridge: float = RIDGE) -> None:
         self.ridge = float(ridge)
 
-    def fit(self, demos, template: Problem) -> AffinePolicy:
-        """Fits the policy; the demos must share one horizon."""
+    def fit(self, demos, template, *, weights_init=None, callback=None, runner=None):
+        """Fits the policy; the demos must share one horizon.
+
+        Arguments as the weight learners' ``fit``; ``weights_init``, ``callback`` and
+        ``runner`` do not apply (no weights, no iterations, no inner solves).
+
+        Returns:
+            The :class:`PolicyResult`.
+        """
+        start = time.perf_counter()
+        template = template_problem(template)
         pairs = demo_problems(template, demos)
         T = _common_horizon(pairs)
         samples = [[(d.xs[t], d.us[t]) for _, d in pairs] for t in range(T)]
-        return fit_affine_policy(template.dynamics.space, samples, self.ridge)
+        policy = fit_affine_policy(template.dynamics.space, samples, self.ridge)
+        return _policy_result(self.name, policy, template, pairs, 0, start)
 
 
 class DAgger:
@@ -89,25 +144,36 @@ class DAgger:
 
     Args:
         solver: Planner for the expert's labels.
-        expert_weights: The true weights (n_features,) of the template's cost.
+        expert_weights: The true weights (n_features,) of the template's cost; the template's
+            own weights when None.
         iterations: Aggregation rounds after the initial behavioural cloning.
         ridge: Relative ridge on the gains.
     """
 
+    name = "dagger"
+
     def __init__(
-        self, solver, expert_weights, *, iterations: int = 4, ridge: float = RIDGE
+        self, solver, expert_weights=None, *, iterations: int = 4, ridge: float = RIDGE
     ) -> None:
         self.solver, self.iterations, self.ridge = solver, int(iterations), float(ridge)
-        self.expert_weights = np.asarray(expert_weights, dtype=float)
+        self.expert_weights = (
+            None if expert_weights is None else np.asarray(expert_weights, dtype=float)
+        )
 
-    def fit(self, demos, template: Problem) -> AffinePolicy:
-        """Behavioural cloning, then ``iterations`` rounds of expert relabelling."""
+    def fit(self, demos, template, *, weights_init=None, callback=None, runner=None):
+        """Behavioural cloning, then ``iterations`` rounds of expert relabelling.
+
+        Arguments as :meth:`BehaviouralCloning.fit`.
+        """
+        start = time.perf_counter()
+        template = template_problem(template)
         pairs = demo_problems(template, demos)
         T = _common_horizon(pairs)
         space = template.dynamics.space
         samples = [[(d.xs[t], d.us[t]) for _, d in pairs] for t in range(T)]
         policy = fit_affine_policy(space, samples, self.ridge)
-        expert = template.cost.with_weights(self.expert_weights)
+        weights = template.cost.weights if self.expert_weights is None else self.expert_weights
+        expert = template.cost.with_weights(weights)
         for _ in range(self.iterations):
             for problem, _ in pairs:
                 visited = policy.rollout(template.dynamics, problem.x0)
@@ -120,7 +186,7 @@ class DAgger:
                     )
                     samples[t].append((x, plan.us[0]))
             policy = fit_affine_policy(space, samples, self.ridge)
-        return policy
+        return _policy_result(self.name, policy, template, pairs, self.iterations, start)
 
 
 def _common_horizon(pairs) -> int:
@@ -128,3 +194,22 @@ def _common_horizon(pairs) -> int:
     if len(horizons) != 1:
         raise ValueError(f"demos have horizons {sorted(horizons)}; the policy needs one horizon")
     return horizons.pop()
+
+
+def _policy_result(name, policy, template, pairs, iterations, start) -> PolicyResult:
+    plans, losses = [], []
+    for _, demo in pairs:
+        rollout = policy.rollout(template.dynamics, demo.xs[0])
+        plans.append(rollout)
+        finite = np.all(np.isfinite(rollout.xs))
+        space = template.dynamics.space
+        losses.append(TrajectoryLoss(space, demo.xs).value(rollout.xs, rollout.us) if finite
+                      else np.inf)  # fmt: skip
+    diverged = int(np.sum(np.isinf(losses)))
+    message = f"{name}: affine policy over {len(policy.u_bar)} steps"
+    status = Status.CONVERGED
+    if diverged:
+        status = Status.NUMERICAL_ERROR
+        message += f"; the rollout diverges from {diverged} of {len(pairs)} demonstration starts"
+    return PolicyResult(policy, np.array(losses, dtype=float), status, message, iterations,
+                        tuple(plans), {"total": time.perf_counter() - start}, name)  # fmt: skip

@@ -59,23 +59,15 @@ margin or game value) as ``loss``; ``grad_norm`` is NaN. An iteration is one bes
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import numpy as np
 
-from ioc.learn.base import (
-    FitStopped,
-    LearnIterationInfo,
-    LearnResult,
-    Status,
-    demo_problems,
-    notify,
-    split_weights,
-)
-from ioc.learn.losses import TrajectoryLoss
+from ioc.learn.base import FitStopped, LearnResult, Status
+from ioc.learn.fit import BaseLearner, Fit, trajectory_loss
+from ioc.learn.inner import PlanRecord
 from ioc.solvers import Problem
-from ioc.types import Array, Trajectory, as_vector
+from ioc.types import Array
 
 FLOOR = 1e-3
 """Smallest planner weight relative to the largest: keeps every plan well posed."""
@@ -114,10 +106,86 @@ class MixtureResult:
         )
 
 
-class _Apprenticeship:
-    """Shared machinery: expert features, best responses, results."""
+class _Run(Fit):
+    """One apprenticeship fit: expert features, the collected policies."""
 
-    name = "apprenticeship"
+    def __init__(self, *args) -> None:
+        super().__init__(*args)
+        cost = self.template.cost
+        self.expert = np.mean([cost.features.counts(d.xs, d.us) for d in self.demos], axis=0)
+        self.scale = np.maximum(self.expert, SCALE_FLOOR * max(self.expert.max(), 1e-300))
+        self.warm = [d.us for d in self.demos]
+        self.weights: list[Array] = []
+        self.nus: list[Array] = []
+        self.records: list[list[PlanRecord]] = []
+        self.coefficients = np.zeros(0)
+        self.objective: list[float] = []
+
+    def learn(self) -> tuple[Array, Status, str]:
+        status, message = self.learner._loop(self)
+        return self.best_weights(), status, self._best_message(message)
+
+    def stopped(self, stop: FitStopped) -> tuple[Array, Status, str]:
+        return self.best_weights(), stop.status, self._best_message(stop.message)
+
+    def respond(self, c: Array) -> Array:
+        """Plans with normalised cost direction ``c``; stores and returns the policy's ``nu``."""
+        w = _planner_weights(c, self.learner.floor) / self.scale
+        w *= np.linalg.norm(self.w0) / np.linalg.norm(w)
+        return self.plan(w)
+
+    def plan(self, w: Array) -> Array:
+        records = self.solve_plans(w, loss=trajectory_loss, us_init=list(self.warm))
+        self.warm = [r.us for r in records]
+        nu = np.mean([r.counts for r in records], axis=0) / self.scale
+        self.weights.append(w)
+        self.nus.append(nu)
+        self.records.append(records)
+        return nu
+
+    def record_objective(self, objective: float) -> None:
+        self.objective.append(float(objective))
+        self.record(self._reported(self.weights[-1]), float(objective), np.nan)
+
+    def _reported(self, w: Array) -> Array:
+        w0f, wf = self.w0[self.fixed], w[self.fixed]
+        return w * (w0f / wf) if w0f > 0 and wf > 0 else w.copy()
+
+    def _best(self) -> int:
+        if not self.nus:
+            raise ValueError("the initial policy could not be planned")
+        return int(np.argmin(np.linalg.norm(np.array(self.nus) - 1.0, axis=1)))
+
+    def best_weights(self) -> Array:
+        return self._reported(self.weights[self._best()])
+
+    def _best_message(self, message: str) -> str:
+        return f"{message}; best single policy {self._best()} of {len(self.nus)}"
+
+    def final_plans(self, w: Array) -> list[PlanRecord]:
+        return self.records[self._best()]
+
+    def mixture(self, learn: LearnResult) -> MixtureResult:
+        """The :class:`MixtureResult` around the best single policy's result."""
+        nus = np.array(self.nus)
+        coefficients = np.zeros(len(nus))
+        coefficients[: len(self.coefficients)] = self.coefficients
+        if coefficients.sum() <= 0:
+            coefficients[-1] = 1.0
+        return MixtureResult(
+            learn=learn,
+            weights=np.array([self._reported(w) for w in self.weights]),
+            feature_expectations=nus * self.scale,
+            coefficients=coefficients,
+            expert=self.expert.copy(),
+            objective=np.array(self.objective),
+        )
+
+
+class _Apprenticeship(BaseLearner):
+    """Shared options and the mixture result; the algorithms implement ``_loop``."""
+
+    Run = _Run
 
     def __init__(
         self,
@@ -132,133 +200,21 @@ class _Apprenticeship:
         self.solver, self.epsilon, self.max_iter = solver, float(epsilon), int(max_iter)
         self.fixed, self.floor, self.verbose = fixed, float(floor), int(verbose)
 
-    def fit(self, demos, template: Problem, *, weights_init=None, callback=None) -> LearnResult:
-        """Fits and returns the best single policy; arguments as ``DLM.fit``.
+    def fit_mixture(self, demos, template: Problem, *, weights_init=None, callback=None,
+                    runner=None) -> MixtureResult:  # fmt: skip
+        """Fits and returns the :class:`MixtureResult`; arguments as :meth:`fit`.
 
         ``weights_init`` defines the first policy (the template's weights when omitted).
         """
-        return self.fit_mixture(demos, template, weights_init=weights_init, callback=callback).learn
-
-    def fit_mixture(self, demos, template: Problem, *, weights_init=None, callback=None):
-        """Fits and returns the :class:`MixtureResult`; arguments as :meth:`fit`."""
-        run = _Run(self, demos, template, weights_init, callback)
-        try:
-            status, message = self._loop(run)
-        except FitStopped as stop:
-            status, message = stop.status, stop.message
-        result = run.result(status, message)
-        if self.verbose >= 1:
-            print(f"{type(self).__name__}: {result!r}")
-        return result
+        run, result = self.run(demos, template, weights_init=weights_init, callback=callback,
+                               runner=runner)  # fmt: skip
+        return run.mixture(result)
 
     def _loop(self, run: _Run) -> tuple[Status, str]:
         raise NotImplementedError
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(epsilon={self.epsilon:g}, max_iter={self.max_iter})"
-
-
-class _Run:
-    """One fit: demos, expert features, collected policies."""
-
-    def __init__(self, learner, demos, template, weights_init, callback) -> None:
-        self.start = time.perf_counter()
-        self.learner, self.template, self.callback = learner, template, callback
-        cost = template.cost
-        n = len(cost.weights)
-        w0 = as_vector(cost.weights if weights_init is None else weights_init, n, "weights_init")
-        if np.any(w0 < 0) or not np.any(w0):
-            raise ValueError(f"weights_init must be non-negative and not all zero; got {w0}")
-        self.fixed, _ = split_weights(cost, learner.fixed)
-        self.w0 = w0
-        self.pairs = demo_problems(template, demos)
-        self.expert = np.mean([cost.features.counts(d.xs, d.us) for _, d in self.pairs], axis=0)
-        self.scale = np.maximum(self.expert, SCALE_FLOOR * max(self.expert.max(), 1e-300))
-        self.warm = [d.us for _, d in self.pairs]
-        self.weights: list[Array] = []
-        self.nus: list[Array] = []
-        self.plans: list[tuple] = []
-        self.coefficients = np.zeros(0)
-        self.objective: list[float] = []
-        self.history: list[LearnIterationInfo] = []
-        self.inner_solves, self.inner_time = 0, 0.0
-
-    def respond(self, c: Array) -> Array:
-        """Plans with normalised cost direction ``c``; stores and returns the policy's ``nu``."""
-        w = _planner_weights(c, self.learner.floor) / self.scale
-        w *= np.linalg.norm(self.w0) / np.linalg.norm(w)
-        return self.plan(w)
-
-    def plan(self, w: Array) -> Array:
-        cost = self.template.cost.with_weights(w)
-        counts, plans = [], []
-        for i, (problem, _) in enumerate(self.pairs):
-            t0 = time.perf_counter()
-            r = self.learner.solver.solve(problem.with_cost(cost), us_init=self.warm[i])
-            self.inner_time += time.perf_counter() - t0
-            self.inner_solves += 1
-            if not np.all(np.isfinite(r.xs)):
-                raise FitStopped(Status.NUMERICAL_ERROR, f"inner solve {i} diverged: {r.message}")
-            self.warm[i] = r.us
-            counts.append(cost.counts(r.xs, r.us))
-            plans.append(Trajectory(r.xs, r.us))
-        nu = np.mean(counts, axis=0) / self.scale
-        self.weights.append(w)
-        self.nus.append(nu)
-        self.plans.append(tuple(plans))
-        return nu
-
-    def record(self, objective: float) -> None:
-        self.objective.append(float(objective))
-        info = LearnIterationInfo(
-            len(self.history) + 1, self._reported(self.weights[-1]), float(objective), np.nan
-        )
-        self.history.append(info)
-        if self.learner.verbose >= 2:
-            print(f"{info.iteration:4d} objective {objective:.6e} w {info.weights}")
-        notify(self.callback, info)
-
-    def _reported(self, w: Array) -> Array:
-        w0f, wf = self.w0[self.fixed], w[self.fixed]
-        return w * (w0f / wf) if w0f > 0 and wf > 0 else w.copy()
-
-    def result(self, status: Status, message: str) -> MixtureResult:
-        if not self.nus:
-            raise ValueError(f"the initial policy could not be planned: {message}")
-        nus = np.array(self.nus)
-        coefficients = np.zeros(len(nus))
-        coefficients[: len(self.coefficients)] = self.coefficients
-        if coefficients.sum() <= 0:
-            coefficients[-1] = 1.0
-        best = int(np.argmin(np.linalg.norm(nus - 1.0, axis=1)))
-        w = self._reported(self.weights[best])
-        space = self.template.dynamics.space
-        losses = np.array(
-            [
-                TrajectoryLoss(space, d.xs).value(p.xs, p.us)
-                for (_, d), p in zip(self.pairs, self.plans[best], strict=True)
-            ]
-        )
-        learn = LearnResult(
-            weights=w,
-            cost=self.template.cost.with_weights(w),
-            demo_losses=losses,
-            status=status,
-            message=f"{message}; best single policy {best} of {len(nus)}",
-            iterations=len(self.history),
-            history=tuple(self.history),
-            inner_solves=self.inner_solves,
-            timing={"total": time.perf_counter() - self.start, "inner": self.inner_time},
-            plans=self.plans[best],
-        )
-        return MixtureResult(
-            learn=learn,
-            weights=np.array([self._reported(w) for w in self.weights]),
-            feature_expectations=nus * self.scale,
-            coefficients=coefficients,
-            expert=self.expert.copy(),
-            objective=np.array(self.objective),
-        )
 
 
 class AbbeelNgProjection(_Apprenticeship):
@@ -273,12 +229,14 @@ class AbbeelNgProjection(_Apprenticeship):
         verbose: 0 silent, 1 a summary line, 2 a line per iteration.
     """
 
+    name = "projection"
+
     def _loop(self, run: _Run) -> tuple[Status, str]:
         bar = run.plan(run.w0)
         run.coefficients = np.ones(1)
         for _ in range(self.max_iter):
             t = float(np.linalg.norm(1.0 - bar))
-            run.record(t)
+            run.record_objective(t)
             if t <= self.epsilon:
                 return Status.CONVERGED, f"projection: t = {t:.3e} <= epsilon"
             nu = run.respond(bar - 1.0)  # cost c = mu_bar - mu_E: maximises (mu_E - mu_bar) . mu
@@ -287,7 +245,7 @@ class AbbeelNgProjection(_Apprenticeship):
             bar = bar + alpha * d
             run.coefficients = np.append((1 - alpha) * run.coefficients, alpha)
         t = float(np.linalg.norm(1.0 - bar))
-        run.record(t)
+        run.record_objective(t)
         if t <= self.epsilon:
             return Status.CONVERGED, f"projection: t = {t:.3e} <= epsilon"
         return Status.MAX_ITER, f"projection: t = {t:.3e} after {self.max_iter} best responses"
@@ -303,6 +261,8 @@ class FrankWolfeApprenticeship(_Apprenticeship):
         max_iter, fixed, floor, verbose: As :class:`AbbeelNgProjection`.
     """
 
+    name = "frank_wolfe"
+
     def __init__(self, solver, *, away_steps: bool = True, **options) -> None:
         super().__init__(solver, **options)
         self.away_steps = bool(away_steps)
@@ -314,7 +274,7 @@ class FrankWolfeApprenticeship(_Apprenticeship):
         for _ in range(self.max_iter):
             t = float(np.linalg.norm(x - 1.0))
             run.coefficients = alpha
-            run.record(t)
+            run.record_objective(t)
             if t <= self.epsilon:
                 return Status.CONVERGED, f"Frank-Wolfe: t = {t:.3e} <= epsilon; {away} away steps"
             grad = x - 1.0
@@ -341,7 +301,7 @@ class FrankWolfeApprenticeship(_Apprenticeship):
             x = alpha @ vertices
         t = float(np.linalg.norm(x - 1.0))
         run.coefficients = alpha
-        run.record(t)
+        run.record_objective(t)
         if t <= self.epsilon:
             return Status.CONVERGED, f"Frank-Wolfe: t = {t:.3e} <= epsilon; {away} away steps"
         return Status.MAX_ITER, f"Frank-Wolfe: t = {t:.3e} after {self.max_iter} oracle calls"
@@ -353,6 +313,8 @@ class AbbeelNgMaxMargin(_Apprenticeship):
     Args: as :class:`AbbeelNgProjection`; ``epsilon`` bounds the margin ``t``.
     """
 
+    name = "feature_max_margin"
+
     def _loop(self, run: _Run) -> tuple[Status, str]:
         run.plan(run.w0)
         for _ in range(self.max_iter):
@@ -360,7 +322,7 @@ class AbbeelNgMaxMargin(_Apprenticeship):
             w = _margin_qp(D)
             t = 0.0 if w is None else 1.0 / float(np.linalg.norm(w))
             run.coefficients = _closest_mixture(np.array(run.nus))
-            run.record(t)
+            run.record_objective(t)
             if t <= self.epsilon:
                 return Status.CONVERGED, f"max-margin: t = {t:.3e} <= epsilon"
             run.respond(w * t)
@@ -379,6 +341,8 @@ class MWAL(_Apprenticeship):
         solver, epsilon, max_iter, fixed, floor, verbose: As :class:`AbbeelNgProjection`.
     """
 
+    name = "mwal"
+
     def __init__(self, solver, *, bound: float = 1.0, **options) -> None:
         super().__init__(solver, **options)
         self.bound = float(bound)
@@ -395,7 +359,7 @@ class MWAL(_Apprenticeship):
             W /= W.sum()
             run.coefficients = np.full(i + 1, 1.0 / (i + 1))
             value = float(np.max(np.mean(run.nus, axis=0) - 1.0))
-            run.record(value)
+            run.record_objective(value)
         status = Status.CONVERGED if value <= self.epsilon else Status.MAX_ITER
         return status, f"MWAL: game value {value:.3e} after {N} rounds (beta = {beta:.4f})"
 

@@ -1,32 +1,139 @@
-"""The learners' inner solves as small tasks, run in order on any executor.
+"""The learners' inner work as small tasks with typed outputs, for any executor and checkpoint.
 
 A learner's work per demonstration at given weights -- the plan, plain or loss-augmented, and
 the plan's derivatives with respect to the weights -- is an :class:`InnerTask`: the template
 (a ``Problem``, or a picklable spec whose ``build()`` returns it, e.g.
 :class:`ioc.app.specs.ProblemSpec`), the solver, the demonstration, the weights and the warm start.
 A worker rebuilds the demonstration's problem and loss from it (the spec caches the model per
-process), so nothing large travels per task, and returns plain arrays. :class:`Runner` maps the
-task functions over a batch, serially or on a ``concurrent.futures.Executor`` (a process pool,
-``dask.distributed.Client(...).get_executor()``), keeps the order, and records or replays every
-batch in an optional checkpoint :class:`ioc.checkpoint.Journal`. The serial run goes through the
-same functions, so the outputs do not depend on where they ran.
+process), so nothing large travels per task. The task functions (:func:`plan`,
+:func:`residual_jacobian`, :func:`loss_gradient`) return frozen records (:class:`PlanRecord`,
+:class:`JacobianRecord`, :class:`GradientRecord`) that convert to and from plain arrays, which
+is how checkpoints store them and how their inputs are compared by value on resume
+(:class:`ioc.learn.runner.Runner`).
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
+from typing import ClassVar
 
 import numpy as np
 
-from ioc.checkpoint import Journal, fingerprint
 from ioc.costs import FeatureSet, LinearCost
-from ioc.learn.base import FitStopped, LearnResult
 from ioc.solvers import Problem, SolutionSensitivity, SolveResult, Status
 from ioc.types import Array, Trajectory
 
-Record = dict[str, np.ndarray]
+
+class Record:
+    """Base of the typed task outputs: frozen dataclasses of arrays and a few scalars.
+
+    ``SCALARS`` maps the scalar fields to their type (``float``, ``int``, ``str`` or
+    ``Status``); every other field is an array or None.
+    """
+
+    SCALARS: ClassVar[dict[str, type]] = {}
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """The record as named arrays (None fields left out): canonical, so equal records give
+        equal arrays whether computed or read back from a checkpoint."""
+        out = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if value is None:
+                continue
+            out[f.name] = np.asarray(value.name if isinstance(value, Status) else value)
+        return out
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, np.ndarray]):
+        """The record of :meth:`to_arrays`' output."""
+        values = {}
+        for f in fields(cls):
+            if f.name not in arrays:
+                values[f.name] = None
+                continue
+            value, kind = arrays[f.name], cls.SCALARS.get(f.name)
+            if kind is Status:
+                value = Status[str(value)]
+            elif kind is not None:
+                value = kind(value[()])
+            values[f.name] = value
+        return cls(**values)
+
+
+@dataclass(frozen=True)
+class PlanRecord(Record):
+    """One inner solve: the solution, its feature counts and, with a loss, the loss."""
+
+    xs: Array
+    """States (T + 1, nx)."""
+    us: Array
+    """Controls (T, nu)."""
+    K: Array
+    """Feedback gains (T, nu, ndx)."""
+    k: Array
+    """Feedforward terms (T, nu)."""
+    gaps: Array
+    """Dynamics gaps (T + 1, ndx)."""
+    cost: float
+    status: Status
+    message: str
+    iterations: int
+    time: float
+    """Wall time of the solve where it ran (s)."""
+    counts: Array
+    """Feature counts of the solved cost (n_features,), NaN when the plan diverged."""
+    loss: float
+    """The learner's loss of the plan; NaN without a loss or when the plan diverged."""
+    residual: Array | None = None
+    """The loss residual (n_r,), for losses in residual form."""
+
+    SCALARS: ClassVar[dict[str, type]] = {
+        "cost": float, "status": Status, "message": str, "iterations": int, "time": float,
+        "loss": float,
+    }  # fmt: skip
+
+    @property
+    def finite(self) -> bool:
+        """Whether the plan's states and controls are finite."""
+        return bool(np.all(np.isfinite(self.xs)) and np.all(np.isfinite(self.us)))
+
+    @property
+    def converged(self) -> bool:
+        """Whether the solve converged."""
+        return self.status is Status.CONVERGED
+
+    @property
+    def trajectory(self) -> Trajectory:
+        """The plan as a trajectory."""
+        return Trajectory(self.xs, self.us)
+
+    def solve_result(self) -> SolveResult:
+        """The :class:`SolveResult` of the plan (without the iteration history)."""
+        return SolveResult(
+            trajectory=self.trajectory, K=self.K, k=self.k, cost=self.cost, status=self.status,
+            message=self.message, iterations=self.iterations, history=(), gaps=self.gaps,
+        )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class JacobianRecord(Record):
+    """The loss residual's Jacobian at a converged plan."""
+
+    weights: Array
+    """d residual / d w, (n_r, K)."""
+    start: Array | None = None
+    """d residual / d x0 in the start's tangent space, (n_r, ndx), when asked for."""
+
+
+@dataclass(frozen=True)
+class GradientRecord(Record):
+    """The loss gradient at a converged plan."""
+
+    gradient: Array
+    """dL/dw (K,)."""
 
 
 @dataclass(frozen=True)
@@ -72,8 +179,8 @@ class InnerTask:
 
     def digest(self) -> tuple:
         """What the outputs depend on, beyond the template, solver and factories."""
-        return (self.demo.xs, self.demo.us, self.weights, self.us_init, self.augment_weight,
-                self.x0)  # fmt: skip
+        return (self.demo.xs, self.demo.us, self.weights, self.us_init,
+                float(self.augment_weight), self.x0)  # fmt: skip
 
 
 def as_feature(loss):
@@ -81,123 +188,59 @@ def as_feature(loss):
     return loss
 
 
-def plan(task: InnerTask) -> Record:
-    """Solves the task's problem (with the appended feature, if any).
-
-    Returns:
-        The solution (``xs``, ``us``, ``K``, ``k``, ``gaps``, ``cost``, ``status``, ``message``,
-        ``iterations``), ``counts`` of the solved cost's features, ``time`` of the solve and,
-        with a loss, its ``loss`` value and, in residual form, its ``residual``.
-    """
+def plan(task: InnerTask) -> PlanRecord:
+    """Solves the task's problem (with the appended feature, if any)."""
     problem, loss, cost = task.build()
     start = time.perf_counter()
     result = task.solver.solve(problem.with_cost(cost), us_init=task.us_init)
     elapsed = time.perf_counter() - start
-    record = {
-        "xs": result.xs, "us": result.us, "K": result.K, "k": result.k, "gaps": result.gaps,
-        "cost": np.float64(result.cost), "status": np.str_(result.status.name),
-        "message": np.str_(result.message), "iterations": np.int64(result.iterations),
-        "time": np.float64(elapsed),
-    }  # fmt: skip
-    ok = finite(record)
-    record["counts"] = (
-        cost.features.counts(result.xs, result.us) if ok else np.full(len(cost.weights), np.nan)
-    )
+    ok = bool(np.all(np.isfinite(result.xs)) and np.all(np.isfinite(result.us)))
+    counts = cost.features.counts(result.xs, result.us) if ok else np.full(len(cost.weights), np.nan)
+    value, residual = np.nan, None
     if loss is not None:
-        record["loss"] = np.float64(loss.value(result.xs, result.us) if ok else np.nan)
+        value = float(loss.value(result.xs, result.us)) if ok else np.nan
         if hasattr(loss, "residual_jacobian"):
-            record["residual"] = loss.residual(result.xs)
-    return record
-
-
-def solve_result(record: Record) -> SolveResult:
-    """The :class:`SolveResult` of a :func:`plan` record (without the iteration history)."""
-    return SolveResult(
-        trajectory=Trajectory(record["xs"], record["us"]), K=record["K"], k=record["k"],
-        cost=float(record["cost"]), status=Status[str(record["status"])],
-        message=str(record["message"]), iterations=int(record["iterations"]), history=(),
-        gaps=record["gaps"],
+            residual = loss.residual(result.xs, result.us)
+    return PlanRecord(
+        xs=result.xs, us=result.us, K=result.K, k=result.k, gaps=result.gaps,
+        cost=float(result.cost), status=result.status, message=result.message,
+        iterations=int(result.iterations), time=float(elapsed), counts=counts, loss=value,
+        residual=residual,
     )  # fmt: skip
 
 
-def succeeded(record: Record) -> bool:
-    """Whether the plan's solve converged."""
-    return str(record["status"]) == Status.CONVERGED.name
+plan.record = PlanRecord
 
 
-def finite(record: Record) -> bool:
-    """Whether the plan's states and controls are finite."""
-    return bool(np.all(np.isfinite(record["xs"])) and np.all(np.isfinite(record["us"])))
+def residual_jacobian(task: InnerTask, record: PlanRecord, starts: bool = False) -> JacobianRecord:
+    """The loss residual's Jacobian at a converged plan (one sensitivity sweep per weight).
 
-
-def residual_jacobian(task: InnerTask, record: Record, starts: bool = False) -> Record:
-    """The loss residual's Jacobian at a converged plan.
-
-    Returns:
-        ``weights``: d residual / d w, ((T + 1) * r, K); with ``starts``, also ``start``:
-        d residual / d x0 in the start's tangent space, ((T + 1) * r, ndx).
+    With ``starts``, also its Jacobian with respect to the start state.
     """
     problem, loss, _ = task.build()
-    sensitivity = SolutionSensitivity(problem, solve_result(record))
-    xs = record["xs"]
-    J = loss.residual_jacobian(xs)  # (T + 1, r, ndx)
-    dxs, _ = sensitivity.jacobian()  # (K, T + 1, ndx)
-    out = {"weights": np.einsum("tij,ktj->tik", J, dxs).reshape(-1, dxs.shape[0])}
+    sensitivity = SolutionSensitivity(problem, record.solve_result())
+    dxs, dus = sensitivity.jacobian()  # (K, T + 1, ndx), (K, T, nu)
+    weights = loss.residual_jacobian(record.xs, record.us).apply(dxs, dus)
+    start = None
     if starts:
-        dx0, _ = sensitivity.start_jacobian()  # (T + 1, ndx, ndx)
-        out["start"] = np.einsum("tij,tjk->tik", J, dx0).reshape(-1, dx0.shape[-1])
-    return out
+        dx0, du0 = sensitivity.start_jacobian()  # (T + 1, ndx, ndx), (T, nu, ndx)
+        start = loss.residual_jacobian(record.xs, record.us).apply(
+            np.moveaxis(dx0, -1, 0), np.moveaxis(du0, -1, 0)
+        )
+    return JacobianRecord(weights=weights, start=start)
 
 
-def loss_gradient(task: InnerTask, record: Record) -> Record:
+residual_jacobian.record = JacobianRecord
+
+
+def loss_gradient(task: InnerTask, record: PlanRecord) -> GradientRecord:
     """``dL/dw`` (K,) of the task's loss at a converged plan (one adjoint sweep)."""
     problem, loss, _ = task.build()
-    lx, lu = loss.gradient(record["xs"], record["us"])
-    return {"gradient": SolutionSensitivity(problem, solve_result(record)).gradient(lx, lu)}
+    lx, lu = loss.gradient(record.xs, record.us)
+    return GradientRecord(SolutionSensitivity(problem, record.solve_result()).gradient(lx, lu))
 
 
-class Runner:
-    """Runs batches of task functions, serially or on an executor, through an optional journal.
-
-    Args:
-        executor: A ``concurrent.futures.Executor`` (or anything with ``submit``), or None.
-        journal: A checkpoint :class:`~ioc.checkpoint.Journal`, or None.
-    """
-
-    def __init__(self, executor=None, journal: Journal | None = None) -> None:
-        self.executor, self.journal = executor, journal
-        self.solves = 0
-        """Number of :func:`plan` tasks run or replayed."""
-        self.solve_time = 0.0
-        """Their summed solve times (as measured where they ran)."""
-
-    def map(self, function: Callable, *columns) -> list[Record]:
-        """``[function(*args) for args in zip(*columns)]``, in order."""
-        calls = list(zip(*columns, strict=True))
-
-        def compute() -> list[Record]:
-            if self.executor is None:
-                return [function(*args) for args in calls]
-            futures = [self.executor.submit(function, *args) for args in calls]
-            return [future.result() for future in futures]
-
-        if self.journal is None:
-            out = compute()
-        else:
-            inputs = fingerprint([[_digest(a) for a in args] for args in calls])
-            out = self.journal.batch(function.__name__, inputs, compute)
-        if function is plan:
-            self.solves += len(out)
-            self.solve_time += float(sum(r["time"] for r in out))
-        return out
-
-
-def _digest(value) -> object:
-    if isinstance(value, InnerTask):
-        return value.digest()
-    if isinstance(value, dict):
-        return {k: v for k, v in value.items() if k != "time"}
-    return value
+loss_gradient.record = GradientRecord
 
 
 def tasks_for(template, solver, demos, weights, **fields) -> list[InnerTask]:
@@ -208,29 +251,3 @@ def tasks_for(template, solver, demos, weights, **fields) -> list[InnerTask]:
         values = {k: (v[i] if isinstance(v, list) else v) for k, v in fields.items()}
         out.append(replace(base, demo=demo, **values))
     return out
-
-
-def learn_result(fit, w: Array, status, message: str, plans: Callable[[], list[Record]],
-                 start: float) -> LearnResult:  # fmt: skip
-    """The :class:`LearnResult` of a fit at ``w``, with the plans that ``plans()`` returns.
-
-    ``fit`` has ``template``, ``demos``, ``history`` and ``runner``. A failing final solve ends
-    the result with its status, NaN losses and no plans.
-    """
-    try:
-        records = plans()
-    except FitStopped as stop:
-        status, message, records = stop.status, f"{message}; {stop.message}", []
-    losses = [float(r["loss"]) for r in records] if records else [np.nan] * len(fit.demos)
-    return LearnResult(
-        weights=w.copy(),
-        cost=fit.template.cost.with_weights(w),
-        demo_losses=np.array(losses),
-        status=status,
-        message=message,
-        iterations=len(fit.history),
-        history=tuple(fit.history),
-        inner_solves=fit.runner.solves,
-        timing={"total": time.perf_counter() - start, "inner": fit.runner.solve_time},
-        plans=tuple(Trajectory(r["xs"], r["us"]) for r in records),
-    )

@@ -17,9 +17,9 @@ that the augmented problem stays bounded below. The solver finds a local minimum
 is the violation of the most violated constraint it reaches, and the margin is enforced
 against the plans near the demonstrations, not globally.
 
-The two methods (option ``method``):
+The two methods (option ``method``, a strategy object):
 
-- ``"subgradient"``: projected subgradient descent with the step schedule ``r / sqrt(t)`` of
+- :class:`Subgradient`: projected subgradient descent with the step schedule ``r / sqrt(t)`` of
   Ratliff et al., on ``g = lambda w + (1 / M) sum_{i: zeta_i > 0} (Phi_i - Phi(xi~_i))``.
   Two changes of coordinates make ``r`` (option ``step``) scale-free: (a) the first
   ``SCALE_SEARCH`` iterations search the best multiple ``s w_init`` (``c`` is convex along the
@@ -33,7 +33,7 @@ The two methods (option ``method``):
   is 100x a joint-error count on the two-link arm) make the raw subgradient bounce the small
   weights between 0 and many times their value. The best iterate (lowest ``c``) is returned;
   there is no optimality certificate, so the run ends with ``Status.MAX_ITER``.
-- ``"constraint_generation"``: cutting planes. The augmented plans collected so far (their
+- :class:`ConstraintGeneration`: cutting planes. The augmented plans collected so far (their
   feature counts and losses) define the quadratic program
 
       min_{w >= 0, zeta >= 0}  (lambda / 2) |w|^2 + (1 / M) sum_i zeta_i
@@ -41,7 +41,7 @@ The two methods (option ``method``):
 
   solved with CasADi's ``conic`` interface (:data:`QP_PLUGINS`); each iteration re-plans at the
   QP's solution and adds every plan that violates its demonstration's constraint by more than
-  ``tol`` beyond the QP's slack. When none does, the QP value is within ``tol`` of ``c(w)``:
+  its ``tol`` beyond the QP's slack. When none does, the QP value is within ``tol`` of ``c(w)``:
   ``Status.CONVERGED``. The first iteration plans at ``weights_init``.
 
 An iteration is one evaluation of ``c`` (one augmented solve per demonstration); ``history``
@@ -56,29 +56,19 @@ otherwise keeps free of it.
 from __future__ import annotations
 
 import functools
-import time
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
 from ioc.costs import CostDerivatives
-from ioc.learn.base import (
-    FitStopped,
-    LearnIterationInfo,
-    LearnResult,
-    Status,
-    demo_problems,
-    notify,
-    open_journal,
-    record_iteration,
-    template_problem,
-)
-from ioc.learn.inner import Runner, finite, learn_result, plan, tasks_for
-from ioc.learn.losses import BoundedLoss, TrajectoryLoss
+from ioc.costs.imitation import BoundedLoss, TrajectoryLoss
+from ioc.learn.base import FitStopped, Status
+from ioc.learn.fit import BaseLearner, Fit
+from ioc.learn.inner import PlanRecord
 from ioc.solvers import Problem
-from ioc.types import Array, as_vector
+from ioc.types import Array
 
-METHODS = ("subgradient", "constraint_generation")
 QP_PLUGINS = ("proxqp", "ipqp", "qpoases", "osqp", "qrqp")
 """CasADi ``conic`` plugins tried in this order (the next after a failure) by default.
 
@@ -146,231 +136,157 @@ class _Gain:
         return out
 
 
-class MaxMarginPlanning:
-    """Learns cost weights by maximum margin planning (Ratliff, Bagnell & Zinkevich 2006).
+@dataclass(frozen=True)
+class Subgradient:
+    """Projected subgradient descent with Ratliff et al.'s ``r / sqrt(t)`` steps, scale-free
+    (module docstring).
 
     Args:
-        solver: Inner optimal-control solver (e.g. ``ILQR(max_iter=200)``) for the
-            loss-augmented and the final plans.
-        loss: ``loss(problem, demo_trajectory) -> loss feature`` (see :mod:`ioc.learn.losses`),
-            a function of its arguments (called for every inner task, maybe on a worker); it
-            must be bounded per step; :func:`bounded_trajectory_loss` by default.
-        margin: Multiplier of the loss in the margin constraints (> 0).
-        reg: ``lambda``, the weight of ``|w|^2 / 2`` (> 0).
-        max_iter: Outer iterations, each one evaluation of the objective (one augmented solve
-            per demonstration): the scale search and the subgradient steps, or the QP rounds.
-        method: ``"subgradient"`` or ``"constraint_generation"`` (see the module docstring).
-        step: ``r`` of the subgradient steps ``alpha_t = r |c w_s| / sqrt(t)``, a fraction of
-            the scaled weights (see the module docstring).
-        tol: Constraint generation stops when no augmented plan violates its constraint by
-            more than this (objective units).
-        qp_plugin: CasADi ``conic`` plugin for constraint generation; by default the available
-            plugins of :data:`QP_PLUGINS`, each tried after the previous one fails.
-        verbose: 0 silent, 1 a summary line, 2 a line per iteration (never reaches the solver).
-
-    Raises:
-        ValueError: On an unknown method or QP plugin, or a non-positive option.
+        step: ``r`` of the steps ``alpha_t = r |c w_s| / sqrt(t)``, a fraction of the scaled
+            weights.
     """
 
-    def __init__(
-        self,
-        solver,
-        *,
-        loss: Callable = bounded_trajectory_loss,
-        margin: float = 1.0,
-        reg: float = 1e-3,
-        max_iter: int = 100,
-        method: str = "subgradient",
-        step: float = 0.1,
-        tol: float = 1e-6,
-        qp_plugin: str | None = None,
-        verbose: int = 0,
-    ) -> None:
-        if method not in METHODS:
-            raise ValueError(f"method must be one of {METHODS}; got {method!r}")
-        for name, value in (("margin", margin), ("reg", reg), ("step", step)):
-            if not value > 0:
-                raise ValueError(f"{name} must be positive; got {value}")
-        if max_iter < 1:
-            raise ValueError(f"max_iter must be >= 1; got {max_iter}")
-        if tol < 0:
-            raise ValueError(f"tol must be >= 0; got {tol}")
-        self.solver, self.loss, self.method = solver, loss, method
-        self.margin, self.reg, self.step = float(margin), float(reg), float(step)
-        self.max_iter, self.tol, self.verbose = int(max_iter), float(tol), int(verbose)
-        self.qp_plugin = qp_plugin
-        self._qp_plugins = _qp_plugins(qp_plugin) if method == "constraint_generation" else ()
+    step: float = 0.1
 
-    def fit(
-        self, demos, template: Problem, *, weights_init=None, callback=None, executor=None,
-        checkpoint=None, resume: bool = False,
-    ) -> LearnResult:  # fmt: skip
-        """Fits the weights of ``template.cost`` to the demonstrations.
+    def __post_init__(self) -> None:
+        if not self.step > 0:
+            raise ValueError(f"step must be positive; got {self.step}")
 
-        Args:
-            demos: Demonstrations on the template's time grid (``Trajectory`` objects, or
-                objects with ``to_trajectory``), each from its own start.
-            template: A problem with a ``LinearCost``, or a spec that builds one
-                (:class:`ioc.app.specs.ProblemSpec`); each demonstration sets ``x0`` and the horizon.
-            weights_init: Initial weights (n_features,), non-negative and not all zero; the
-                template's when omitted.
-            callback: Called with a :class:`LearnIterationInfo` (``loss`` is ``c(w)``) after
-                each outer iteration; raising ``StopIteration`` ends the fit.
-            executor: A ``concurrent.futures.Executor`` for the per-demonstration solves
-                (``template`` must then be a spec); serial when None. The result does not
-                depend on it.
-            checkpoint: Folder of a checkpoint (:mod:`ioc.checkpoint`) written as the fit goes.
-            resume: Continue the checkpoint in ``checkpoint``: the result equals the
-                uninterrupted fit's.
+    def minimise(self, run: _Run) -> tuple[Status, str]:
+        """The scale search, then the subgradient steps; the best iterate is kept."""
+        learner = run.learner
+        # Steps are taken in the coordinates w_k c_k, c_k the mean demonstrated count of feature
+        # k (each feature's share of the demonstrations' cost): the raw subgradient is dominated
+        # by the features with the largest counts (the control effort, here).
+        c = np.abs(run.demo_counts).mean(axis=0)
+        c = np.where(c > 0, c, c[c > 0].mean() if np.any(c > 0) else 1.0)
+        ev = run.scale_search(run.w0)
+        scale = self.step * np.linalg.norm(c * ev.w)
+        for t in range(1, learner.max_iter - len(run.history) + 1):
+            direction = ev.gradient / c
+            w = np.maximum(ev.w - scale / np.sqrt(t) * direction / np.linalg.norm(direction) / c, 0)
+            if not np.any(w):
+                raise FitStopped(
+                    Status.NUMERICAL_ERROR,
+                    f"the projected step made every weight zero at iteration {t}; reduce step",
+                )
+            ev = run.evaluate_iteration(w)
+        best = 1 + min(range(len(run.history)), key=lambda k: run.history[k].loss)
+        return Status.MAX_ITER, (
+            f"subgradient: best objective {run.best.objective:.6e} at iteration {best} of "
+            f"{learner.max_iter}"
+        )
 
-        Returns:
-            The :class:`LearnResult` at the best iterate; its ``demo_losses`` and ``plans`` come
-            from plans with the learned cost (not loss-augmented).
 
-        Raises:
-            ShapeError: If a demonstration does not match the problem, or the weights' size.
-            ValueError: If the weights are all zero or have a negative entry.
-        """
-        run = _Fit(self, demos, template, weights_init, callback, executor=executor,
-                   checkpoint=checkpoint, resume=resume)  # fmt: skip
-        result = run.run()
-        if self.verbose >= 1:
-            print(f"MaxMarginPlanning[{self.method}]: {result!r}")
-        return result
+@dataclass(frozen=True)
+class ConstraintGeneration:
+    """Cutting planes: a QP over the augmented plans collected so far (module docstring).
 
-    def slacks(self, demos, template: Problem, weights) -> Array:
-        """The slacks ``zeta_i(w)`` at given weights: one loss-augmented solve per demonstration.
+    Args:
+        tol: Stop when no augmented plan violates its constraint by more than this
+            (objective units).
+        qp_plugin: CasADi ``conic`` plugin; by default the available plugins of
+            :data:`QP_PLUGINS`, each tried after the previous one fails.
 
-        Each augmented solve starts from the demonstration's controls.
+    Raises:
+        ValueError: If ``tol`` is negative or the plugin is not available.
+    """
 
-        Args:
-            demos: Demonstrations, as for :meth:`fit`.
-            template: The template problem, as for :meth:`fit`.
-            weights: Weights (n_features,).
+    tol: float = 1e-6
+    qp_plugin: str | None = None
 
-        Returns:
-            ``max(0, w . Phi_i - [w . Phi(xi~_i) - margin L_i(xi~_i)])`` per demonstration, (M,).
-        """
-        run = _Fit(self, demos, template, weights, None)
-        return run.evaluate(run.w0).zeta
+    def __post_init__(self) -> None:
+        if not self.tol >= 0:
+            raise ValueError(f"tol must be >= 0; got {self.tol}")
+        _qp_plugins(self.qp_plugin)
 
-    def __repr__(self) -> str:
-        return (
-            f"MaxMarginPlanning(method={self.method!r}, margin={self.margin}, reg={self.reg}, "
-            f"max_iter={self.max_iter})"
+    def minimise(self, run: _Run) -> tuple[Status, str]:
+        """QP rounds until no new plan violates its constraint."""
+        learner, plugins = run.learner, _qp_plugins(self.qp_plugin)
+        M = len(run.demos)
+        ev = run.evaluate_iteration(run.w0)
+        # The collected plans: counts Phi(xi_ij) (J, K), losses L_i(xi_ij) (J,), demo i (J,).
+        counts, losses, demo = ev.counts, ev.losses, np.arange(M)
+        while len(run.history) < learner.max_iter:
+            w, zeta_qp, value = _solve_qp(
+                counts - run.demo_counts[demo], learner.margin * losses, demo, M, learner.reg,
+                plugins,
+            )  # fmt: skip
+            if not np.any(w > 0):
+                raise FitStopped(
+                    Status.NUMERICAL_ERROR,
+                    "the QP gave all-zero weights; increase margin or decrease reg",
+                )
+            ev = run.evaluate_iteration(w)
+            new = np.flatnonzero(ev.violation > zeta_qp + self.tol)
+            if new.size == 0:
+                return Status.CONVERGED, (
+                    f"constraint generation: no plan violates its constraint by more than "
+                    f"tol = {self.tol:g}; QP value {value:.6e}, objective {ev.objective:.6e}"
+                )
+            counts = np.concatenate((counts, ev.counts[new]))
+            losses = np.concatenate((losses, ev.losses[new]))
+            demo = np.concatenate((demo, new))
+        return Status.MAX_ITER, (
+            f"constraint generation: {len(demo)} constraints after {learner.max_iter} "
+            f"iterations; objective {ev.objective:.6e}"
         )
 
 
 class _Evaluation:
     """The loss-augmented plans at one ``w``: counts (M, K), losses (M,), slacks, c, g."""
 
-    def __init__(self, fit: _Fit, w: Array, counts: Array, losses: Array) -> None:
+    def __init__(self, run: _Run, w: Array, counts: Array, losses: Array) -> None:
         self.w, self.counts, self.losses = w, counts, losses
-        margin, reg = fit.learner.margin, fit.learner.reg
+        margin, reg = run.learner.margin, run.learner.reg
         # w . Phi_i - (w . Phi(xi~_i) - margin L_i(xi~_i)): the most violated constraint found
-        self.violation = (fit.demo_counts - counts) @ w + margin * losses
+        self.violation = (run.demo_counts - counts) @ w + margin * losses
         self.zeta = np.maximum(self.violation, 0.0)
         self.objective = float(0.5 * reg * w @ w + self.zeta.mean())
         active = self.zeta > 0
-        hinge = (fit.demo_counts[active] - counts[active]).sum(axis=0)
+        hinge = (run.demo_counts[active] - counts[active]).sum(axis=0)
         self.gradient = reg * w + hinge / len(losses)
 
 
-class _Fit:
-    """State of one fit: per-demo problems and losses, warm starts, counters."""
+class _Run(Fit):
+    """One max-margin fit: demonstrated counts, warm starts, the best evaluation."""
 
-    def __init__(self, learner, demos, template, weights_init, callback, *, executor=None,
-                 checkpoint=None, resume=False) -> None:  # fmt: skip
-        self.learner, self.callback = learner, callback
-        self.source, self.template = template, template_problem(template, executor)
+    def __init__(self, *args) -> None:
+        super().__init__(*args)
         features = self.template.cost.features
-        K = len(self.template.cost.weights)
-        w0 = self.template.cost.weights if weights_init is None else weights_init
-        w0 = as_vector(w0, K, "weights_init")
-        if not np.any(w0):
-            raise ValueError("weights_init is all zeros; the cost would not define a plan")
-        if np.any(w0 < 0):
-            raise ValueError(f"weights_init has negative entries {w0}; expected w >= 0")
-        self.w0 = w0
-        self.demos = [d for _, d in demo_problems(self.template, demos)]
         self.demo_counts = np.array([features.counts(d.xs, d.us) for d in self.demos])
         self.warm = [d.us for d in self.demos]
-        journal = open_journal(checkpoint, resume, learner, template, self.demos, w0)
-        self.runner = Runner(executor, journal)
-        self.history: list[LearnIterationInfo] = []
-
-    def _plans(self, w: Array, us_init: list, **fields) -> list[dict]:
-        tasks = tasks_for(self.source, self.learner.solver, self.demos, w,
-                          loss=self.learner.loss, us_init=us_init, **fields)  # fmt: skip
-        records = self.runner.map(plan, tasks)
-        for i, record in enumerate(records):
-            if not finite(record):
-                raise FitStopped(
-                    Status.NUMERICAL_ERROR, f"inner solve {i} diverged: {record['message']}"
-                )
-        return records
+        self.best: _Evaluation | None = None
 
     def evaluate(self, w: Array) -> _Evaluation:
         """Loss-augmented plans at ``w`` (the most violated constraints)."""
         K = len(w)
-        records = self._plans(w, list(self.warm), augment=_Gain,
-                              augment_weight=self.learner.margin)  # fmt: skip
-        self.warm = [r["us"] for r in records]
-        counts = np.array([r["counts"] for r in records])
+        records = self.solve_plans(w, loss=self.learner.loss, us_init=list(self.warm),
+                                   augment=_Gain, augment_weight=self.learner.margin)  # fmt: skip
+        self.warm = [r.us for r in records]
+        counts = np.array([r.counts for r in records])
         return _Evaluation(self, w, counts[:, :K], -counts[:, K])
 
-    def record(self, ev: _Evaluation) -> None:
-        info = LearnIterationInfo(
-            len(self.history) + 1, ev.w.copy(), ev.objective, float(np.linalg.norm(ev.gradient))
-        )
-        self.history.append(info)
-        if self.learner.verbose >= 2:
-            print(
-                f"{info.iteration:4d} objective {info.loss:.6e} |g| {info.grad_norm:.3e} "
-                f"max slack {ev.zeta.max():.3e} w {ev.w}"
-            )
-        record_iteration(self.runner.journal, info)
-        notify(self.callback, info)
-
-    def run(self) -> LearnResult:
-        start = time.perf_counter()
-        self.best = None
-        try:
-            if self.learner.method == "subgradient":
-                status, message = self._subgradient()
-            else:
-                status, message = self._constraint_generation()
-        except FitStopped as stop:
-            status, message = stop.status, stop.message
-        if self.best is None:  # stopped before any evaluation finished
-            w, zeta = self.w0, np.full(len(self.demos), np.nan)
-        else:
-            w, zeta = self.best.w, self.best.zeta
-        message = f"{message}; slacks at the returned weights: max {zeta.max():.3e}"
-        return learn_result(
-            self, w, status, message, lambda: self._plans(w, [d.us for d in self.demos]), start
-        )
-
-    def _evaluate_iteration(self, w: Array) -> _Evaluation:
+    def evaluate_iteration(self, w: Array) -> _Evaluation:
         """One outer iteration: the augmented plans at ``w``, recorded, and the best kept."""
         ev = self.evaluate(w)
         if self.best is None or ev.objective < self.best.objective:
             self.best = ev
-        self.record(ev)
+        self.record(ev.w.copy(), ev.objective, float(np.linalg.norm(ev.gradient)))
         return ev
 
-    def _scale_search(self, w: Array) -> _Evaluation:
+    def scale_search(self, w: Array) -> _Evaluation:
         """The best multiple ``s w`` (``c(s w)`` is convex in ``s``), each trial an iteration.
 
         Brackets the minimum by factors of ``SCALE_FACTOR`` from ``s = 1``, then narrows the
         bracket by golden sections in ``log s``; uses at most ``SCALE_SEARCH`` evaluations.
         """
         budget = min(SCALE_SEARCH, self.learner.max_iter)
-        log_s = {0.0: self._evaluate_iteration(w)}
+        log_s = {0.0: self.evaluate_iteration(w)}
 
         def value(x: float) -> float:
             if x not in log_s:
-                log_s[x] = self._evaluate_iteration(np.exp(x) * w)
+                log_s[x] = self.evaluate_iteration(np.exp(x) * w)
             return log_s[x].objective
 
         step = np.log(SCALE_FACTOR)
@@ -389,63 +305,93 @@ class _Fit:
                 lo = a
         return min(log_s.values(), key=lambda ev: ev.objective)
 
-    def _subgradient(self) -> tuple[Status, str]:
-        learner = self.learner
-        # Steps are taken in the coordinates w_k c_k, c_k the mean demonstrated count of feature
-        # k (each feature's share of the demonstrations' cost): the raw subgradient is dominated
-        # by the features with the largest counts (the control effort, here).
-        c = np.abs(self.demo_counts).mean(axis=0)
-        c = np.where(c > 0, c, c[c > 0].mean() if np.any(c > 0) else 1.0)
-        ev = self._scale_search(self.w0)
-        scale = learner.step * np.linalg.norm(c * ev.w)
-        for t in range(1, learner.max_iter - len(self.history) + 1):
-            direction = ev.gradient / c
-            w = np.maximum(ev.w - scale / np.sqrt(t) * direction / np.linalg.norm(direction) / c, 0)
-            if not np.any(w):
-                raise FitStopped(
-                    Status.NUMERICAL_ERROR,
-                    f"the projected step made every weight zero at iteration {t}; reduce step",
-                )
-            ev = self._evaluate_iteration(w)
-        best = 1 + min(range(len(self.history)), key=lambda k: self.history[k].loss)
-        return Status.MAX_ITER, (
-            f"subgradient: best objective {self.best.objective:.6e} at iteration {best} of "
-            f"{learner.max_iter}"
-        )
+    def learn(self) -> tuple[Array, Status, str]:
+        status, message = self.learner.method.minimise(self)
+        return self._best_weights(), status, self._with_slacks(message)
 
-    def _constraint_generation(self) -> tuple[Status, str]:
-        learner = self.learner
-        M = len(self.demos)
-        ev = self._evaluate_iteration(self.w0)
-        # The collected plans: counts Phi(xi_ij) (J, K), losses L_i(xi_ij) (J,), demo i (J,).
-        counts, losses, demo = ev.counts, ev.losses, np.arange(M)
-        while len(self.history) < learner.max_iter:
-            w, zeta_qp, value = _solve_qp(
-                counts - self.demo_counts[demo],
-                learner.margin * losses,
-                demo,
-                M,
-                learner.reg,
-                learner._qp_plugins,
+    def stopped(self, stop: FitStopped) -> tuple[Array, Status, str]:
+        return self._best_weights(), stop.status, self._with_slacks(stop.message)
+
+    def _best_weights(self) -> Array:
+        return self.w0 if self.best is None else self.best.w
+
+    def _with_slacks(self, message: str) -> str:
+        zeta = np.full(len(self.demos), np.nan) if self.best is None else self.best.zeta
+        return f"{message}; slacks at the returned weights: max {zeta.max():.3e}"
+
+    def final_plans(self, w: Array) -> list[PlanRecord]:
+        return self.solve_plans(w, loss=self.learner.loss, us_init=[d.us for d in self.demos])
+
+
+class MaxMarginPlanning(BaseLearner):
+    """Learns cost weights by maximum margin planning (Ratliff, Bagnell & Zinkevich 2006).
+
+    Args:
+        solver: Inner optimal-control solver (e.g. ``ILQR(max_iter=200)``) for the
+            loss-augmented and the final plans.
+        loss: ``loss(problem, demo_trajectory) -> loss feature`` (see :mod:`ioc.costs.imitation`),
+            a function of its arguments (called for every inner task, maybe on a worker); it
+            must be bounded per step; :func:`bounded_trajectory_loss` by default.
+        margin: Multiplier of the loss in the margin constraints (> 0).
+        reg: ``lambda``, the weight of ``|w|^2 / 2`` (> 0).
+        max_iter: Outer iterations, each one evaluation of the objective (one augmented solve
+            per demonstration): the scale search and the subgradient steps, or the QP rounds.
+        method: :class:`Subgradient` (default) or :class:`ConstraintGeneration` (see the module
+            docstring).
+        verbose: 0 silent, 1 a summary line, 2 a line per iteration (never reaches the solver).
+
+    Raises:
+        ValueError: On a non-positive option.
+    """
+
+    name = "max_margin"
+    Run = _Run
+
+    def __init__(
+        self,
+        solver,
+        *,
+        loss: Callable = bounded_trajectory_loss,
+        margin: float = 1.0,
+        reg: float = 1e-3,
+        max_iter: int = 100,
+        method=None,
+        verbose: int = 0,
+    ) -> None:
+        self.method = Subgradient() if method is None else method
+        if not callable(getattr(self.method, "minimise", None)):
+            raise TypeError(
+                f"method must be Subgradient() or ConstraintGeneration(); got {method!r}"
             )
-            if not np.any(w > 0):
-                raise FitStopped(
-                    Status.NUMERICAL_ERROR,
-                    "the QP gave all-zero weights; increase margin or decrease reg",
-                )
-            ev = self._evaluate_iteration(w)
-            new = np.flatnonzero(ev.violation > zeta_qp + learner.tol)
-            if new.size == 0:
-                return Status.CONVERGED, (
-                    f"constraint generation: no plan violates its constraint by more than "
-                    f"tol = {learner.tol:g}; QP value {value:.6e}, objective {ev.objective:.6e}"
-                )
-            counts = np.concatenate((counts, ev.counts[new]))
-            losses = np.concatenate((losses, ev.losses[new]))
-            demo = np.concatenate((demo, new))
-        return Status.MAX_ITER, (
-            f"constraint generation: {len(demo)} constraints after {learner.max_iter} "
-            f"iterations; objective {ev.objective:.6e}"
+        for name, value in (("margin", margin), ("reg", reg)):
+            if not value > 0:
+                raise ValueError(f"{name} must be positive; got {value}")
+        if max_iter < 1:
+            raise ValueError(f"max_iter must be >= 1; got {max_iter}")
+        self.solver, self.loss = solver, loss
+        self.margin, self.reg = float(margin), float(reg)
+        self.max_iter, self.verbose = int(max_iter), int(verbose)
+
+    def slacks(self, demos, template: Problem, weights) -> Array:
+        """The slacks ``zeta_i(w)`` at given weights: one loss-augmented solve per demonstration.
+
+        Each augmented solve starts from the demonstration's controls.
+
+        Args:
+            demos: Demonstrations, as for :meth:`fit`.
+            template: The template problem, as for :meth:`fit`.
+            weights: Weights (n_features,).
+
+        Returns:
+            ``max(0, w . Phi_i - [w . Phi(xi~_i) - margin L_i(xi~_i)])`` per demonstration, (M,).
+        """
+        run = self.Run(self, demos, template, weights, None, None)
+        return run.evaluate(run.w0).zeta
+
+    def __repr__(self) -> str:
+        return (
+            f"MaxMarginPlanning(method={self.method!r}, margin={self.margin}, reg={self.reg}, "
+            f"max_iter={self.max_iter})"
         )
 
 

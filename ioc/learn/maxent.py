@@ -65,22 +65,13 @@ weights (inverse Hessian of the objective, by central differences of its exact g
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.optimize
 
-from ioc.learn.base import (
-    FitStopped,
-    LearnIterationInfo,
-    LearnResult,
-    Status,
-    demo_problems,
-    notify,
-    split_weights,
-)
-from ioc.learn.losses import TrajectoryLoss
+from ioc.learn.base import FitStopped, Status, demo_problems, split_weights
+from ioc.learn.fit import BaseLearner, Fit
 from ioc.solvers import Problem
 from ioc.solvers.riccati import backward_pass
 from ioc.types import Array, Trajectory, as_vector
@@ -89,7 +80,6 @@ REG_MIN = 1e-9
 """First Hessian regularisation tried after a failed Cholesky, relative to max |luu|."""
 REG_MAX_TRIES = 20
 """Tenfold increases of the regularisation before giving up (1e-9 .. 1e11 relative)."""
-TEMPERATURES = ("fit", "fixed")
 QUAD_FLOOR = 1e-12
 """``floor`` of the fitted temperature relative to ``Q`` at the initial weights, ``beta* = n /
 (2 (Q + floor))``: exact demonstrations make ``Q`` vanish at the true weights, where the profile
@@ -199,7 +189,93 @@ class _Demo:
         return out
 
 
-class MaxEntIOC:
+@dataclass(frozen=True)
+class FittedTemperature:
+    """The likelihood's scale (inverse temperature) fitted in closed form: the profile objective
+    ``P(w)``, a function of the direction of ``w`` only (module docstring).
+
+    Args:
+        floor: Added to ``Q`` in ``beta* = n / (2 (Q + floor))``, relative to ``Q`` at the
+            initial weights (:data:`QUAD_FLOOR`).
+    """
+
+    floor: float = QUAD_FLOOR
+
+    def combine(self, quad, dquad, logdet, dlogdet, n, floor) -> tuple[float, Array, float]:
+        """The objective, its gradient (K,) and the scale ``beta*`` it implies."""
+        constant = 0.5 * n * np.log(2 * np.pi)
+        beta = 0.5 * n / (quad + floor)
+        value = 0.5 * n - 0.5 * n * np.log(beta) - 0.5 * logdet + constant
+        return value, beta * dquad - 0.5 * dlogdet, beta
+
+
+@dataclass(frozen=True)
+class FixedTemperature:
+    """The weights enter the likelihood as they are: the fixed weight sets the temperature (the
+    paper's formulation; biased towards large weights unless that scale matches the noise)."""
+
+    floor: float = 0.0
+
+    def combine(self, quad, dquad, logdet, dlogdet, n, floor) -> tuple[float, Array, float]:
+        """The negative log-likelihood at ``w``, its gradient (K,) and ``beta = 1``."""
+        constant = 0.5 * n * np.log(2 * np.pi)
+        return quad - 0.5 * logdet + constant, dquad - 0.5 * dlogdet, 1.0
+
+
+class _Run(Fit):
+    """One MaxEnt fit: the demonstrations' weight-independent terms, counters."""
+
+    def __init__(self, *args) -> None:
+        super().__init__(*args)
+        if self.w0[self.fixed] <= 0:
+            raise ValueError(
+                f"the fixed weight {self.fixed} must be positive; got {self.w0[self.fixed]}"
+            )
+        self.demo_terms = [_Demo(self.template.for_demonstration(d), d) for d in self.demos]
+        self.floor = self.learner.temperature.floor * sum(
+            d.terms(self.w0).quad for d in self.demo_terms
+        )
+        self.regularised = 0
+
+    def weights(self, theta: Array) -> Array:
+        w = self.w0.copy()
+        w[self.free] = theta
+        return w
+
+    def objective(self, theta: Array) -> tuple[float, Array]:
+        value, grad, mus, _ = _total(self.demo_terms, self.weights(theta),
+                                     self.learner.temperature, self.floor)  # fmt: skip
+        self.regularised += int(any(m > 0 for m in mus))
+        return value, grad[self.free]
+
+    def learn(self) -> tuple[Array, Status, str]:
+        def record(theta):
+            value, grad = self.objective(theta)
+            self.record(self.weights(theta), value, _pg_norm(theta, grad))
+
+        learner = self.learner
+        out = scipy.optimize.minimize(
+            self.objective, self.w0[self.free], jac=True, method="L-BFGS-B",
+            bounds=[(0.0, None)] * self.free.size, callback=record,
+            options={"maxiter": learner.max_iter, "ftol": learner.tol, "gtol": learner.tol},
+        )  # fmt: skip
+        status = Status.CONVERGED if out.success else Status.MAX_ITER
+        w = self.weights(out.x)
+        return w, status, self._summary(w, f"L-BFGS-B: {out.message}")
+
+    def stopped(self, stop: FitStopped) -> tuple[Array, Status, str]:
+        w, status, message = super().stopped(stop)
+        return w, status, self._summary(w, message)
+
+    def _summary(self, w: Array, message: str) -> str:
+        message += f"; {self.regularised} evaluations with a regularised Hessian"
+        if isinstance(self.learner.temperature, FittedTemperature):
+            beta = _total(self.demo_terms, w, self.learner.temperature, self.floor)[3]
+            message += f"; maximum-likelihood scale {beta:.4g} x the weights"
+        return message
+
+
+class MaxEntIOC(BaseLearner):
     """Learns weights maximising the Laplace-approximated likelihood of the demonstrations.
 
     Levine & Koltun (ICML 2012), linearized-dynamics variant (see the module docstring).
@@ -209,30 +285,34 @@ class MaxEntIOC:
             (``None`` skips them: no inner solve is needed to learn).
         fixed: Index or name of the weight held at its initial value (it fixes the scale of
             the reported weights); the last feature by default.
-        temperature: ``"fit"`` (default): the scale of the weights in the likelihood, its
-            inverse temperature, is fitted too, in closed form (module docstring), so the
-            fixed weight only sets the reported scale; ``"fixed"``: the weights enter the
-            likelihood as they are, the fixed weight setting the temperature (the paper's
-            formulation; biased towards large weights unless that scale matches the
-            demonstrations' noise).
+        temperature: :class:`FittedTemperature` (default): the scale of the weights in the
+            likelihood, its inverse temperature, is fitted too, in closed form (module
+            docstring), so the fixed weight only sets the reported scale;
+            :class:`FixedTemperature`: the weights enter the likelihood as they are.
         max_iter: L-BFGS-B iterations.
         tol: L-BFGS-B tolerance on the objective and the projected gradient.
         verbose: 0 silent, 1 a summary line, 2 a line per iteration.
     """
+
+    name = "maxent"
+    Run = _Run
 
     def __init__(
         self,
         solver=None,
         *,
         fixed: int | str = -1,
-        temperature: str = "fit",
+        temperature=None,
         max_iter: int = 200,
         tol: float = 1e-12,
         verbose: int = 0,
     ) -> None:
-        if temperature not in TEMPERATURES:
-            raise ValueError(f"temperature must be one of {TEMPERATURES}; got {temperature!r}")
-        self.solver, self.fixed, self.temperature = solver, fixed, temperature
+        self.temperature = FittedTemperature() if temperature is None else temperature
+        if not callable(getattr(self.temperature, "combine", None)):
+            raise TypeError(
+                f"temperature must be FittedTemperature() or FixedTemperature(); got {temperature!r}"
+            )
+        self.solver, self.fixed = solver, fixed
         self.max_iter, self.tol, self.verbose = int(max_iter), float(tol), int(verbose)
 
     def evaluate(self, demos, template: Problem, weights) -> tuple[float, Array]:
@@ -280,90 +360,6 @@ class MaxEntIOC:
             hessian[:, a] /= 2 * h
         return np.linalg.inv(0.5 * (hessian + hessian.T))
 
-    def fit(self, demos, template: Problem, *, weights_init=None, callback=None) -> LearnResult:
-        """Maximises the likelihood over the free weights; arguments as ``DLM.fit``.
-
-        Returns:
-            The :class:`LearnResult`; ``history`` holds the negative log-likelihood as ``loss``;
-            the message states how many evaluations needed a regularised Hessian.
-        """
-        start = time.perf_counter()
-        cost = template.cost
-        n = len(cost.weights)
-        w0 = as_vector(cost.weights if weights_init is None else weights_init, n, "weights_init")
-        if np.any(w0 < 0) or not np.any(w0):
-            raise ValueError(f"weights_init must be non-negative and not all zero; got {w0}")
-        fixed, free = split_weights(cost, self.fixed)
-        if w0[fixed] <= 0:
-            raise ValueError(f"the fixed weight {fixed} must be positive; got {w0[fixed]}")
-        demo_terms = _prepare(demos, template)
-        floor = QUAD_FLOOR * sum(d.terms(w0).quad for d in demo_terms)
-        history: list[LearnIterationInfo] = []
-        regularised, beta = [0], [1.0]
-
-        def weights(theta):
-            w = w0.copy()
-            w[free] = theta
-            return w
-
-        def fun(theta):
-            value, grad, mus, beta[0] = _total(demo_terms, weights(theta), self.temperature, floor)
-            regularised[0] += int(any(m > 0 for m in mus))
-            return value, grad[free]
-
-        def record(theta):
-            value, grad = fun(theta)
-            info = LearnIterationInfo(
-                len(history) + 1, weights(theta), value, _pg_norm(theta, grad)
-            )
-            history.append(info)
-            if self.verbose >= 2:
-                print(f"{info.iteration:4d} nll {value:.6e} |g| {info.grad_norm:.3e}")
-            notify(callback, info)
-
-        try:
-            out = scipy.optimize.minimize(
-                fun, w0[free], jac=True, method="L-BFGS-B", bounds=[(0.0, None)] * free.size,
-                callback=record,
-                options={"maxiter": self.max_iter, "ftol": self.tol, "gtol": self.tol},
-            )  # fmt: skip
-            theta = out.x
-            status = Status.CONVERGED if out.success else Status.MAX_ITER
-            message = f"L-BFGS-B: {out.message}"
-        except FitStopped as stop:
-            theta = history[-1].weights[free] if history else w0[free]
-            status, message = stop.status, stop.message
-        message += f"; {regularised[0]} evaluations with a regularised Hessian"
-        w = weights(theta)
-        if self.temperature == "fit":
-            beta[0] = _total(demo_terms, w, "fit", floor)[3]
-            message += f"; maximum-likelihood scale {beta[0]:.4g} x the weights"
-        learned = cost.with_weights(w)
-        plans, losses, inner = [], [], 0.0
-        if self.solver is not None:
-            for d in demo_terms:
-                t0 = time.perf_counter()
-                r = self.solver.solve(d.problem.with_cost(learned), us_init=d.demo.us)
-                inner += time.perf_counter() - t0
-                plans.append(Trajectory(r.xs, r.us))
-                space = d.problem.dynamics.space
-                losses.append(TrajectoryLoss(space, d.demo.xs).value(r.xs, r.us))
-        result = LearnResult(
-            weights=w,
-            cost=learned,
-            demo_losses=np.array(losses),
-            status=status,
-            message=message,
-            iterations=len(history),
-            history=tuple(history),
-            inner_solves=len(plans),
-            timing={"total": time.perf_counter() - start, "inner": inner},
-            plans=tuple(plans),
-        )
-        if self.verbose >= 1:
-            print(f"MaxEntIOC: {result!r}")
-        return result
-
     def __repr__(self) -> str:
         return (
             f"MaxEntIOC(fixed={self.fixed!r}, temperature={self.temperature!r}, "
@@ -376,13 +372,14 @@ def _prepare(demos, template: Problem) -> list[_Demo]:
 
 
 def _total(
-    demo_terms: list[_Demo], w: Array, temperature: str = "fixed", floor: float = 0.0
+    demo_terms: list[_Demo], w: Array, temperature, floor: float = 0.0
 ) -> tuple[float, Array, list[float], float]:
     """Objective, gradient (K,), regularisations and the temperature ``beta`` it implies.
 
-    ``"fixed"``: the negative log-likelihood at ``w`` (``beta = 1``). ``"fit"``: the negative
-    log-likelihood at ``beta* w``, ``beta* = n / (2 (Q + floor))`` maximising it in closed form
-    (module docstring); the gradient is that of this profile objective.
+    :class:`FixedTemperature`: the negative log-likelihood at ``w`` (``beta = 1``).
+    :class:`FittedTemperature`: the negative log-likelihood at ``beta* w``, ``beta* = n / (2 (Q
+    + floor))`` maximising it in closed form (module docstring); the gradient is that of this
+    profile objective.
     """
     parts = [d.terms(w) for d in demo_terms]
     n = sum(p.n for p in parts)
@@ -390,13 +387,8 @@ def _total(
     logdet = sum(p.logdet for p in parts)
     dquad = np.sum([p.dquad for p in parts], axis=0)
     dlogdet = np.sum([p.dlogdet for p in parts], axis=0)
-    mus = [p.mu for p in parts]
-    constant = 0.5 * n * np.log(2 * np.pi)
-    if temperature == "fixed":
-        return quad - 0.5 * logdet + constant, dquad - 0.5 * dlogdet, mus, 1.0
-    beta = 0.5 * n / (quad + floor)
-    value = 0.5 * n - 0.5 * n * np.log(beta) - 0.5 * logdet + constant
-    return value, beta * dquad - 0.5 * dlogdet, mus, beta
+    value, grad, beta = temperature.combine(quad, dquad, logdet, dlogdet, n, floor)
+    return value, grad, [p.mu for p in parts], beta
 
 
 def _pg_norm(theta: Array, grad: Array) -> float:

@@ -4,25 +4,86 @@ A loss ``L(xs, us) = sum_t l_t(x_t, u_t)`` compares a plan with a demonstration 
 time grid. Every loss here is also a cost feature (``values``, ``derivatives`` over the whole
 horizon, with Gauss-Newton Hessians), so that it can be added to a ``LinearCost`` for
 loss-augmented planning (max-margin's most violated constraint, the direct-loss perturbation),
-and exposes ``value`` and ``gradient`` for the learners' outer loops.
+and exposes ``value`` and ``gradient`` for the learners' outer loops. Each is a least-squares
+loss, ``L = 0.5 ||rho(xs, us)||^2``, with the residual ``rho`` (:meth:`residual`, a flat
+vector: the per-knot state part, then the per-step control part) and its Jacobian
+(:meth:`residual_jacobian`, a :class:`ResidualJacobian`).
 
 - :class:`TrajectoryLoss`: ``0.5 sum_t m_t ||x_t (-) xd_t||^2_W + 0.5 c sum_t m_t ||u_t - ud_t||^2``
   in the tangent space, with a per-knot mask ``m`` (all ones, or keyframes only);
 - :class:`TaskSpaceLoss`: ``0.5 sum_t m_t ||p(q_t) - pd_t||^2`` on a frame's positions, for
   demonstrations recorded in task space only;
 - :class:`BoundedLoss`: ``sum_t m_t (1 - exp(-d_t^2 / sigma^2))`` of either, bounded per step
-  so that ``cost - loss`` stays bounded below (Ratliff et al. 2006 use such losses).
+  so that ``cost - loss`` stays bounded below (Ratliff et al. 2006 use such losses); its
+  residual is the inner one rescaled per knot, ``rho_t = g(d_t^2) r_t`` with
+  ``0.5 g^2 d^2 = m (1 - exp(-d^2 / (m sigma^2)))`` (``g`` is smooth, ``sqrt(2) / sigma`` at 0).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import numpy.typing as npt
-import pinocchio as pin
 
-from ioc.costs import CostDerivatives, EvaluationCache, FramePosition
+from ioc.costs.base import CostDerivatives, EvaluationCache
+from ioc.costs.multibody import FramePosition
 from ioc.errors import ShapeError
 from ioc.types import Array, as_matrix
+
+__all__ = ["BoundedLoss", "ResidualJacobian", "TaskSpaceLoss", "TrajectoryLoss"]
+
+SERIES_BELOW = 1e-4
+"""Below this ``a = d^2 / (m sigma^2)`` the bounded loss's scale uses its Taylor series
+(``(1 - exp(-a)) / a`` loses digits to cancellation; three terms are exact to 1e-16 there)."""
+
+
+@dataclass(frozen=True)
+class ResidualJacobian:
+    """The Jacobian of a loss residual whose knot ``t`` depends on ``x_t`` and ``u_t`` only.
+
+    The residual's state part is ``(T + 1, r)`` (one block per knot), its control part
+    ``(T, s)`` (one per step); the blocks absent (None) are zero.
+    """
+
+    x: Array
+    """d rho_state_t / d x_t, (T + 1, r, ndx)."""
+    u: Array | None = None
+    """d rho_control_t / d u_t, (T, s, nu)."""
+    x_u: Array | None = None
+    """d rho_state_t / d u_t for t < T, (T, r, nu)."""
+    u_x: Array | None = None
+    """d rho_control_t / d x_t, (T, s, ndx)."""
+
+    def apply(self, dxs: Array, dus: Array) -> Array:
+        """``d rho / d p`` from ``dxs = d xs / d p`` (P, T + 1, ndx), ``dus`` (P, T, nu): (n_r, P)."""
+        P = dxs.shape[0]
+        state = np.einsum("tij,ktj->tik", self.x, dxs)
+        if self.x_u is not None:
+            state[:-1] += np.einsum("tij,ktj->tik", self.x_u, dus)
+        if self.u is None:
+            return state.reshape(-1, P)
+        control = np.einsum("tij,ktj->tik", self.u, dus)
+        if self.u_x is not None:
+            control += np.einsum("tij,ktj->tik", self.u_x, dxs[:, :-1])
+        return np.concatenate((state.reshape(-1, P), control.reshape(-1, P)))
+
+    def apply_start(self, dx0: Array, du0: Array) -> Array:
+        """``d rho / d x0`` from ``dxs / dx0`` (T + 1, ndx, ndx) and ``dus / dx0`` (T, nu, ndx)."""
+        ndx = dx0.shape[-1]
+        state = np.einsum("tij,tjk->tik", self.x, dx0)
+        if self.x_u is not None:
+            state[:-1] += np.einsum("tij,tjk->tik", self.x_u, du0)
+        if self.u is None:
+            return state.reshape(-1, ndx)
+        control = np.einsum("tij,tjk->tik", self.u, du0)
+        if self.u_x is not None:
+            control += np.einsum("tij,tjk->tik", self.u_x, dx0[:-1])
+        return np.concatenate((state.reshape(-1, ndx), control.reshape(-1, ndx)))
+
+
+def _flat(state: Array, control: Array | None) -> Array:
+    return state.ravel() if control is None else np.concatenate((state.ravel(), control.ravel()))
 
 
 class TrajectoryLoss:
@@ -57,6 +118,8 @@ class TrajectoryLoss:
         self.xs = as_matrix(xs, xs.shape, "xs")
         self.nx, self.ndx = space.nx, space.ndx
         self.control_weight = float(control_weight)
+        if not self.control_weight >= 0:
+            raise ValueError(f"control_weight must be >= 0; got {control_weight}")
         if self.control_weight > 0:
             if us is None:
                 raise ValueError("control_weight > 0 needs demonstrated controls us")
@@ -69,16 +132,26 @@ class TrajectoryLoss:
         self.state_weights = w
         self.mask = _mask(knots, self.T + 1)
 
-    def residual(self, xs: Array) -> Array:
-        """``sqrt(m W) (x_t (-) xd_t)`` per knot, (T + 1, ndx)."""
-        diff = self._difference(xs)
-        return np.sqrt(self.mask[:, None] * self.state_weights) * diff
+    def residual(self, xs: Array, us: Array) -> Array:
+        """``sqrt(m W) (x_t (-) xd_t)`` per knot, then ``sqrt(c m) (u_t - ud_t)`` per step, flat."""
+        return _flat(*self.residual_parts(xs, us))
 
-    def residual_jacobian(self, xs: Array) -> Array:
-        """Jacobian of :meth:`residual` per knot, (T + 1, ndx, ndx)."""
-        return np.sqrt(self.mask[:, None] * self.state_weights)[:, :, None] * (
+    def residual_parts(self, xs: Array, us: Array) -> tuple[Array, Array | None]:
+        """The residual's state part (T + 1, ndx) and control part (T, nu) or None."""
+        state = np.sqrt(self.mask[:, None] * self.state_weights) * self._difference(xs)
+        if self.us is None:
+            return state, None
+        return state, self._control_scale()[:, None] * (us - self.us)
+
+    def residual_jacobian(self, xs: Array, us: Array) -> ResidualJacobian:
+        """Jacobian of :meth:`residual`."""
+        x = np.sqrt(self.mask[:, None] * self.state_weights)[:, :, None] * (
             self._difference_jacobians(xs)
         )
+        if self.us is None:
+            return ResidualJacobian(x)
+        nu = self.us.shape[1]
+        return ResidualJacobian(x, self._control_scale()[:, None, None] * np.eye(nu))
 
     def value(self, xs: Array, us: Array) -> float:
         """The loss."""
@@ -113,6 +186,9 @@ class TrajectoryLoss:
             out.luu[:] = c[:, :, None] * np.eye(nu)
         return out
 
+    def _control_scale(self) -> Array:
+        return np.sqrt(self.control_weight * self.mask[:-1])
+
     def _difference(self, xs: Array) -> Array:
         if getattr(self.space, "euclidean", False):
             return xs - self.xs
@@ -138,14 +214,9 @@ class TaskSpaceLoss:
     """
 
     def __init__(
-        self,
-        model: pin.Model,
-        frame: str,
-        positions: npt.ArrayLike,
-        *,
-        knots: npt.ArrayLike | None = None,
+        self, model, frame: str, positions: npt.ArrayLike, *, knots: npt.ArrayLike | None = None,
         name: str = "loss",
-    ) -> None:
+    ) -> None:  # fmt: skip
         positions = np.asarray(positions, dtype=float)
         if positions.ndim != 2 or positions.shape[1] != 3:
             raise ShapeError(f"positions has shape {positions.shape}; expected (T + 1, 3)")
@@ -178,9 +249,18 @@ class TaskSpaceLoss:
         return running.r + terminal.r, running.rx + terminal.rx
 
     def residual(self, xs: Array, us: Array) -> Array:
-        """``sqrt(m) (p_t - pd_t)``, (T + 1, 3)."""
+        """``sqrt(m) (p_t - pd_t)`` per knot, flat ((T + 1) 3,)."""
+        return self.residual_parts(xs, us)[0].ravel()
+
+    def residual_parts(self, xs: Array, us: Array) -> tuple[Array, None]:
+        """The residual per knot (T + 1, 3), and no control part."""
         p, _ = self._positions(xs, us, None, False)
-        return np.sqrt(self.mask)[:, None] * (p - self.positions)
+        return np.sqrt(self.mask)[:, None] * (p - self.positions), None
+
+    def residual_jacobian(self, xs: Array, us: Array) -> ResidualJacobian:
+        """Jacobian of :meth:`residual`."""
+        _, J = self._positions(xs, us, None, True)
+        return ResidualJacobian(np.sqrt(self.mask)[:, None, None] * J)
 
     def value(self, xs: Array, us: Array) -> float:
         """The loss."""
@@ -229,6 +309,11 @@ class BoundedLoss:
         self.name = f"bounded_{loss.name}"
         self.requirements = getattr(loss, "requirements", ())
 
+    @property
+    def mask(self) -> Array:
+        """The inner loss's per-knot mask (T + 1,)."""
+        return self.loss.mask
+
     def value(self, xs: Array, us: Array) -> float:
         """The loss."""
         return float(self.values(xs, us).sum())
@@ -241,6 +326,35 @@ class BoundedLoss:
         m = self.loss.mask[active]
         out[active] = m * (1.0 - np.exp(-s[active] / (m * self.sigma**2)))
         return out
+
+    def residual(self, xs: Array, us: Array) -> Array:
+        """``g(s_t) r_t``: the inner residual rescaled per knot (see the module docstring)."""
+        return _flat(*self.residual_parts(xs, us))
+
+    def residual_parts(self, xs: Array, us: Array) -> tuple[Array, Array | None]:
+        """The rescaled state part (T + 1, r) and control part (T, s) or None."""
+        g, _ = self._scale(xs, us)
+        state, control = self.loss.residual_parts(xs, us)
+        return g[:, None] * state, None if control is None else g[:-1, None] * control
+
+    def residual_jacobian(self, xs: Array, us: Array) -> ResidualJacobian:
+        """Jacobian of :meth:`residual`: ``g J + 2 g'(s) r (r'J)`` per knot, where ``s_t`` sums
+        both parts of knot ``t``, so that each part also moves with the other's variable."""
+        g, dg = self._scale(xs, us)
+        state, control = self.loss.residual_parts(xs, us)
+        inner = self.loss.residual_jacobian(xs, us)
+        ds_dx = 2.0 * np.einsum("ti,tij->tj", state, inner.x)  # d s_t / d x_t from the state part
+        x = g[:, None, None] * inner.x + dg[:, None, None] * state[:, :, None] * ds_dx[:, None, :]
+        if control is None:
+            return ResidualJacobian(x)
+        ds_du = 2.0 * np.einsum("ti,tij->tj", control, inner.u)
+        G, dG = g[:-1, None, None], dg[:-1, None, None]
+        return ResidualJacobian(
+            x=x,
+            u=G * inner.u + dG * control[:, :, None] * ds_du[:, None, :],
+            x_u=dG * state[:-1, :, None] * ds_du[:, None, :],
+            u_x=dG * control[:, :, None] * ds_dx[:-1, None, :],
+        )
 
     def gradient(self, xs: Array, us: Array) -> tuple[Array, Array]:
         """``(dL/dxs, dL/dus)``."""
@@ -262,6 +376,27 @@ class BoundedLoss:
             lux=scale[:-1, None, None] * inner.lux,
             luu=scale[:-1, None, None] * inner.luu[:T],
         )
+
+    def _scale(self, xs: Array, us: Array) -> tuple[Array, Array]:
+        """``g(s_t)`` and ``g'(s_t)`` per knot (T + 1,), ``s_t = m_t |r_t|^2`` of the inner loss.
+
+        With ``a = s / (m sigma^2)`` and ``phi(a) = (1 - exp(-a)) / a``,
+        ``g = sqrt(2 phi(a)) / sigma`` and ``g' = phi'(a) / (sigma sqrt(2 phi(a)) m sigma^2)``.
+        """
+        m = self.loss.mask
+        s = 2.0 * self.loss.values(xs, us)
+        g, dg = np.zeros_like(s), np.zeros_like(s)
+        active = m > 0
+        c = m[active] * self.sigma**2
+        a = s[active] / c
+        small = a < SERIES_BELOW
+        b = np.where(small, 1.0, a)  # the closed forms, evaluated away from a = 0 only
+        phi = np.where(small, 1 - a / 2 + a * a / 6, -np.expm1(-b) / b)
+        dphi = np.where(small, -0.5 + a / 3 - a * a / 8, (np.exp(-b) * (b + 1) - 1) / (b * b))
+        root = np.sqrt(2.0 * phi) / self.sigma
+        g[active] = root
+        dg[active] = dphi / (self.sigma**2 * root) / c
+        return g, dg
 
 
 def _mask(knots, n: int) -> Array:

@@ -1,0 +1,350 @@
+"""The run every learner shares: checked inputs, history, notifications, logging and the result.
+
+A learner subclasses :class:`BaseLearner` and its run :class:`Fit`, and writes only its
+algorithm, ``Fit.learn() -> (weights, status, message)``:
+
+    class MyLearner(BaseLearner):
+        class Run(Fit):
+            def learn(self):
+                w = ...                                   # from self.w0, self.demos, ...
+                self.record(w, loss, grad_norm)           # an outer iteration
+                return w, Status.CONVERGED, "my learner: done"
+
+:meth:`BaseLearner.fit` validates the inputs once (:class:`Fit`), opens the runner's session
+(its checkpoint), runs ``learn``, turns a :class:`~ioc.learn.base.FitStopped` (a callback's
+``StopIteration``, a numerical failure) into the result's status, plans from every
+demonstration's start under the learned weights (timed apart from the learning) and returns the
+:class:`~ioc.learn.base.LearnResult`. ``verbose`` only installs :class:`PrintLearnIterations`;
+debug detail goes to ``logging.getLogger("ioc.learn.fit")``.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import sys
+import time
+from typing import ClassVar, TextIO
+
+import numpy as np
+
+from ioc.checkpoint import fingerprint
+from ioc.costs.imitation import TrajectoryLoss
+from ioc.learn.base import (
+    FitStopped,
+    LearnIterationInfo,
+    LearnResult,
+    Status,
+    demo_problems,
+    split_weights,
+    template_problem,
+)
+from ioc.learn.inner import PlanRecord, plan, tasks_for
+from ioc.learn.runner import Runner
+from ioc.solvers import Problem
+from ioc.types import Array, as_vector
+
+__all__ = ["BaseLearner", "Fit", "PrintLearnIterations", "trajectory_loss"]
+
+logger = logging.getLogger(__name__)
+
+
+def trajectory_loss(problem: Problem, demo) -> TrajectoryLoss:
+    """The default loss: squared tangent-space distance to every demonstrated state."""
+    return TrajectoryLoss(problem.dynamics.space, demo.xs)
+
+
+class PrintLearnIterations:
+    """Prints a learner's iterations (``verbose=2``) and its result (``verbose >= 1``).
+
+    Args:
+        rows: Print one row per outer iteration (the header every 20 rows).
+        stream: Where to print; standard output by default.
+    """
+
+    HEADER = f"{'iter':>5} {'loss':>13} {'|g|':>10}  weights"
+
+    def __init__(self, rows: bool = True, stream: TextIO | None = None) -> None:
+        self.rows, self._stream, self._count = rows, stream, 0
+
+    def __call__(self, info: LearnIterationInfo) -> None:
+        """Prints one row."""
+        if not self.rows:
+            return
+        stream = self._stream or sys.stdout
+        if self._count % 20 == 0:
+            print(self.HEADER, file=stream)
+        self._count += 1
+        weights = " ".join(f"{v:.4e}" for v in info.weights)
+        print(f"{info.iteration:5d} {info.loss:13.6e} {info.grad_norm:10.3e}  {weights}",
+              file=stream)  # fmt: skip
+
+    def finish(self, result: LearnResult) -> None:
+        """Prints the result's summary line."""
+        print(f"{result.method}: {result!r}", file=self._stream or sys.stdout)
+
+
+class Fit:
+    """One run of a learner: inputs validated once, history, notifications and the result.
+
+    Args:
+        learner: The learner (its ``fixed`` weight, ``solver`` and options).
+        demos: Demonstrations on the template's grid.
+        template: A ``Problem`` or a spec that builds one.
+        weights_init: Initial weights (n_features,); the template's when None.
+        callback: Called after each outer iteration with a :class:`LearnIterationInfo`.
+        runner: Where the inner work runs and is checkpointed; serial when None.
+
+    Raises:
+        ShapeError: If a demonstration does not match the problem, or the weights' size.
+        ValueError: If the weights are not finite, all zero, negative where the learner keeps
+            them non-negative, or ``fixed`` names no feature.
+        TypeError: If ``template`` is a problem and the runner has an executor.
+    """
+
+    def __init__(self, learner, demos, template, weights_init, callback, runner) -> None:
+        self.learner = learner
+        self.runner = Runner() if runner is None else runner
+        if self.runner.executor is not None and isinstance(template, Problem):
+            raise TypeError(
+                "template must be a ProblemSpec (ioc.app.specs) when an executor is given: problems "
+                "travel to workers as small specifications; got a Problem"
+            )
+        self.source, self.template = template, template_problem(template)
+        cost = self.template.cost
+        self.fixed, self.free = split_weights(cost, getattr(learner, "fixed", -1))
+        self.w0 = _checked_weights(
+            cost.weights if weights_init is None else weights_init, len(cost.weights),
+            getattr(learner, "nonnegative", True),
+        )  # fmt: skip
+        self.demos = [d for _, d in demo_problems(self.template, demos)]
+        self.history: list[LearnIterationInfo] = []
+        printing = _printing(getattr(learner, "verbose", 0))
+        self.callbacks = [c for c in (callback, printing) if c is not None]
+        self.start = time.perf_counter()
+        self._solves0, self._solve_time0 = self.runner.solves, self.runner.solve_time
+
+    # -- what the learners call ---------------------------------------------------------------
+
+    def learn(self) -> tuple[Array, Status, str]:
+        """The learner's algorithm: returns the weights, the status and the message."""
+        raise NotImplementedError
+
+    def record(self, w: Array, loss: float, grad_norm: float) -> LearnIterationInfo:
+        """One outer iteration: kept in the history, logged, checkpointed, then notified.
+
+        Raises:
+            FitStopped: If a callback raises ``StopIteration``.
+        """
+        info = LearnIterationInfo(len(self.history) + 1, np.array(w, dtype=float), float(loss),
+                                  float(grad_norm))  # fmt: skip
+        self.history.append(info)
+        logger.debug("%s iteration %d: loss %.6e, |g| %.3e, w %s", self.method, info.iteration,
+                     info.loss, info.grad_norm, info.weights)  # fmt: skip
+        if self.runner.journal is not None:
+            self.runner.journal.update(
+                iteration=info.iteration, weights=[float(v) for v in info.weights],
+                loss=float(info.loss),
+            )  # fmt: skip
+        for callback in self.callbacks:
+            try:
+                callback(info)
+            except StopIteration:
+                raise FitStopped(Status.STOPPED_BY_CALLBACK, "stopped by callback") from None
+        return info
+
+    def tasks(self, w: Array, **fields) -> list:
+        """One inner task per demonstration at ``w`` with the learner's solver."""
+        return tasks_for(self.source, self.learner.solver, self.demos, w, **fields)
+
+    def solve_plans(self, w: Array, **fields) -> list[PlanRecord]:
+        """Plans at ``w`` from every demonstration's start, through the runner.
+
+        Raises:
+            FitStopped: With ``NUMERICAL_ERROR`` if a plan diverged.
+        """
+        records = self.runner.map(plan, self.tasks(w, **fields))
+        for i, record in enumerate(records):
+            if not record.finite:
+                raise FitStopped(
+                    Status.NUMERICAL_ERROR, f"inner solve {i} diverged: {record.message}"
+                )
+        return records
+
+    # -- what the learners may override --------------------------------------------------------
+
+    def stopped(self, stop: FitStopped) -> tuple[Array, Status, str]:
+        """What a stopped fit returns: the last iteration's weights (or the initial ones) and
+        the reason it stopped."""
+        w = self.history[-1].weights.copy() if self.history else self.w0.copy()
+        return w, stop.status, stop.message
+
+    def final_plans(self, w: Array) -> list[PlanRecord]:
+        """The plans under the learned weights (from the demonstrations' controls, with the
+        default loss); none without a solver."""
+        if getattr(self.learner, "solver", None) is None:
+            return []
+        return self.solve_plans(w, loss=trajectory_loss, us_init=[d.us for d in self.demos])
+
+    def doubts(self, w: Array, records: list[PlanRecord]) -> list[str]:
+        """Why the result may not be trustworthy; none by default."""
+        return []
+
+    # -- the result ----------------------------------------------------------------------------
+
+    @property
+    def method(self) -> str:
+        """The learner's name in results."""
+        return getattr(self.learner, "name", "") or type(self.learner).__name__
+
+    def identity(self) -> str:
+        """The fit's checkpoint fingerprint: everything the result depends on, by value."""
+        return fingerprint(
+            type(self.learner).__name__, describe(self.learner),
+            problem_identity(self.template, self.demos), [(d.xs, d.us) for d in self.demos],
+            self.w0,
+        )  # fmt: skip
+
+    def finish(self, w: Array, status: Status, message: str) -> LearnResult:
+        """Plans under ``w`` and assembles the result; a failing plan ends it with its status."""
+        learned = time.perf_counter()
+        try:
+            records = self.final_plans(w)
+        except FitStopped as stop:
+            status, message, records = stop.status, f"{message}; {stop.message}", []
+        plans_time = time.perf_counter() - learned
+        doubts = tuple(self.doubts(w, records)) if records else ()
+        if doubts:
+            message = f"{message}; doubtful: {'; '.join(doubts)}"
+        end = time.perf_counter()
+        losses = [float(r.loss) for r in records] if records else [np.nan] * len(self.demos)
+        result = LearnResult(
+            weights=np.array(w, dtype=float), cost=self.template.cost.with_weights(w),
+            demo_losses=np.array(losses), status=status, message=message,
+            iterations=len(self.history), history=tuple(self.history),
+            inner_solves=self.runner.solves - self._solves0,
+            timing={"total": end - self.start, "learn": learned - self.start,
+                    "plans": plans_time, "inner": self.runner.solve_time - self._solve_time0},
+            plans=tuple(r.trajectory for r in records), method=self.method, doubts=doubts,
+        )  # fmt: skip
+        logger.info("%s: %r", self.method, result)
+        for callback in self.callbacks:
+            if callable(getattr(callback, "finish", None)):
+                callback.finish(result)
+        return result
+
+
+class BaseLearner:
+    """Base of the learners: the shared :meth:`fit` around the learner's :class:`Fit` subclass.
+
+    Subclasses set ``Run`` (their :class:`Fit`) and ``name`` (the name in results).
+    """
+
+    Run: ClassVar[type[Fit]] = Fit
+    name: ClassVar[str] = ""
+
+    def fit(
+        self, demos, template, *, weights_init=None, callback=None, runner: Runner | None = None
+    ) -> LearnResult:
+        """Fits the weights of ``template.cost`` to the demonstrations.
+
+        Args:
+            demos: Demonstrations on the template's time grid (``Trajectory`` objects, or
+                ``ioc.data.Demonstration`` / a ``DemoSet`` with ``to_trajectory``).
+            template: A problem with a ``LinearCost``, or a spec that builds one
+                (:class:`ioc.app.specs.ProblemSpec`); each demonstration sets ``x0`` and the
+                horizon.
+            weights_init: Initial weights (n_features,); the template's when omitted.
+            callback: Called with a :class:`LearnIterationInfo` after each outer iteration;
+                raising ``StopIteration`` ends the fit with ``Status.STOPPED_BY_CALLBACK``.
+            runner: A :class:`~ioc.learn.runner.Runner`: an executor for the inner solves
+                (``template`` must then be a spec) and a checkpoint to write or resume; serial
+                and without a checkpoint when None. The result does not depend on it.
+
+        Returns:
+            The :class:`LearnResult`; not converging is a status, never an exception.
+
+        Raises:
+            ShapeError: If a demonstration does not match the problem, or the weights' size.
+            ValueError: If the initial weights are invalid or ``fixed`` names no feature.
+            CheckpointError: If the checkpoint folder holds another run's checkpoint, or one
+                when not resuming, or a corrupt one.
+        """
+        return self.run(demos, template, weights_init=weights_init, callback=callback,
+                        runner=runner)[1]  # fmt: skip
+
+    def run(self, demos, template, *, weights_init=None, callback=None, runner=None):
+        """Like :meth:`fit`, also returning the finished run (for results beyond the weights).
+
+        Returns:
+            The learner's :class:`Fit` and the :class:`LearnResult`.
+        """
+        run = self.Run(self, demos, template, weights_init, callback, runner)
+        with run.runner.session(run.identity()):
+            try:
+                w, status, message = run.learn()
+            except FitStopped as stop:
+                w, status, message = run.stopped(stop)
+            return run, run.finish(w, status, message)
+
+
+def problem_identity(problem: Problem, demos) -> list:
+    """A problem by value: its cost and grid, and what its features and dynamics give on the
+    demonstrations (the same whether it was built here or from a spec on a worker)."""
+    cost, dynamics = problem.cost, problem.dynamics
+    bounds = None if problem.u_bounds is None else list(problem.u_bounds)
+    return [
+        list(cost.names), cost.weights, problem.x0, problem.horizon, float(dynamics.dt), bounds,
+        [cost.features.counts(d.xs, d.us) for d in demos],
+        [dynamics.step(d.xs[0], d.us[0]) for d in demos],
+    ]  # fmt: skip
+
+
+DESCRIBE_DEPTH = 6
+"""Nesting depth :func:`describe` follows (a learner, its initialisation, their solvers)."""
+IGNORED_SETTINGS = frozenset({"verbose"})
+"""Settings that do not change a result (left out of a fit's identity)."""
+
+
+def describe(value, depth: int = 0) -> object:
+    """A description of a learner's setting that is the same in every process.
+
+    Functions by qualified name, partials by function and arguments, plain objects by their
+    class and attributes (``verbose`` left out), so that the description holds no memory
+    address.
+    """
+    if depth > DESCRIBE_DEPTH:
+        return repr(type(value))
+    if isinstance(value, functools.partial):
+        return ["partial", describe(value.func, depth + 1),
+                [describe(a, depth + 1) for a in value.args],
+                {k: describe(v, depth + 1) for k, v in value.keywords.items()}]  # fmt: skip
+    if isinstance(value, (int, float, str, bool, type(None), np.ndarray, np.generic)):
+        return value
+    if isinstance(value, type) or (callable(value) and hasattr(value, "__qualname__")):
+        return f"{getattr(value, '__module__', '')}.{value.__qualname__}"
+    if isinstance(value, (list, tuple)):
+        return [describe(v, depth + 1) for v in value]
+    if isinstance(value, dict):
+        return {str(k): describe(v, depth + 1) for k, v in value.items()
+                if k not in IGNORED_SETTINGS}  # fmt: skip
+    if hasattr(value, "__dict__"):
+        return [type(value).__name__, describe(vars(value), depth + 1)]
+    return repr(value)
+
+
+def _checked_weights(weights, size: int, nonnegative: bool) -> Array:
+    """The initial weights, checked once for every learner."""
+    w0 = as_vector(weights, size, "weights_init")
+    if not np.all(np.isfinite(w0)):
+        raise ValueError(f"weights_init holds non-finite values: {w0}")
+    if not np.any(w0):
+        raise ValueError("weights_init is all zeros; the cost would not define a plan")
+    if nonnegative and np.any(w0 < 0):
+        raise ValueError(f"weights_init has negative entries {w0}; expected w >= 0")
+    return w0
+
+
+def _printing(verbose: int) -> PrintLearnIterations | None:
+    return PrintLearnIterations(rows=verbose >= 2) if verbose >= 1 else None
+
