@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 import robots
-from ioc.learn import DirectLossMinimization, MaxMarginPlanning
+from ioc.learn import registry
 from ioc.solvers import ILQR
 from ioc.app.tasks import (
     OBSTACLE_REACHING_WEIGHTS,
@@ -59,18 +59,20 @@ def ur5_task():
 
 
 LEARNERS = {
-    "dlm-exact": lambda fixed: DirectLossMinimization(SOLVER, fixed=fixed),
-    "dlm-exact-starts": lambda fixed: DirectLossMinimization(
-        SOLVER, fixed=fixed, refine_starts=True
-    ),
-    "dlm-perturbation": lambda fixed: DirectLossMinimization(
-        SOLVER, gradient="perturbation", epsilon=1e-4, fixed=fixed
-    ),
-    "dlm-blackbox": lambda fixed: DirectLossMinimization(
-        SOLVER, gradient="blackbox", max_iter=40, fixed=fixed
-    ),
-    "max-margin": lambda fixed: MaxMarginPlanning(SOLVER),
+    "dlm-exact": ("dlm", {}),
+    "dlm-exact-starts": ("dlm", {"refine_starts": True}),
+    "dlm-perturbation": ("dlm", {"gradient": "perturbation", "epsilon": 1e-4}),
+    "dlm-blackbox": ("dlm", {"gradient": "blackbox", "max_iter": 40}),
+    "max-margin": ("max_margin", {}),
 }
+"""Rows of the benchmark: a learner of ``ioc.learn.registry`` and its options."""
+
+
+def make_learner(label: str, fixed: int):
+    name, options = LEARNERS[label]
+    if "fixed" in registry.options(name):
+        options = {**options, "fixed": fixed}
+    return registry.create(name, SOLVER, options)
 
 
 def run(task_name, learners, noises, seeds):
@@ -93,7 +95,7 @@ def run(task_name, learners, noises, seeds):
                 w0 = w_true * (1 + rng.uniform(-0.45, 0.45, w_true.size))
                 w0[fixed] = w_true[fixed]
                 start = time.perf_counter()
-                fit = LEARNERS[name](fixed).fit(demos, template, weights_init=w0)
+                fit = make_learner(name, fixed).fit(demos, template, weights_init=w0)
                 stats["time"].append(time.perf_counter() - start)
                 stats["solves"].append(fit.inner_solves)
                 w = fit.weights

@@ -28,7 +28,7 @@ import numpy as np
 from bench_solvers import build as reaching  # the Crocoddyl reaching problem, quasi-static start
 
 import robots
-from ioc.learn import DirectLossMinimization
+from ioc.learn import DirectLossMinimization, Runner
 from ioc.solvers import ILQR
 from ioc.app.specs import ProblemSpec
 from ioc.app.tasks import OBSTACLE_REACHING_WEIGHTS
@@ -66,13 +66,13 @@ def fits(repeats: int) -> None:
     pools = {"pool 1": ProcessPoolExecutor(1), "pool 2": ProcessPoolExecutor(2)}
     try:
         for pool in pools.values():  # start the workers and build their models before timing
-            learner.fit(data[1][0], SPEC, weights_init=data[1][1], executor=pool)
+            learner.fit(data[1][0], SPEC, weights_init=data[1][1], runner=Runner(pool))
         for _ in range(repeats):
             for m in sizes:
                 demos, w0 = data[m]
                 for mode in modes:
                     start = time.perf_counter()
-                    fit = learner.fit(demos, SPEC, weights_init=w0, executor=pools.get(mode))
+                    fit = learner.fit(demos, SPEC, weights_init=w0, runner=Runner(pools.get(mode)))
                     times[m, mode].append(time.perf_counter() - start)
                     weights.setdefault(m, fit.weights)
                     assert np.allclose(fit.weights, weights[m], rtol=0, atol=1e-10), mode

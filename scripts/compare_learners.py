@@ -44,18 +44,7 @@ import robots
 from ioc.app.generate import generate
 from ioc.errors import NotConvergedError
 from ioc.files import write_atomic, write_json, write_text
-from ioc.learn import (
-    MWAL,
-    AbbeelNgMaxMargin,
-    AbbeelNgProjection,
-    BehaviouralCloning,
-    DAgger,
-    DirectLossMinimization,
-    FrankWolfeApprenticeship,
-    InverseKKT,
-    MaxEntIOC,
-    MaxMarginPlanning,
-)
+from ioc.learn import registry
 from ioc.learn.base import split_weights
 from ioc.solvers import ILQR, Problem
 from ioc.app.tasks import obstacle_reaching_benchmark, reaching_problem, two_link_arm_problem
@@ -63,7 +52,6 @@ from ioc.app.tasks import obstacle_reaching_benchmark, reaching_problem, two_lin
 SOLVER = ILQR(max_iter=300, tol=1e-12)
 HELD_OUT = 3
 PERTURBATION = 0.45
-POLICIES = ("bc", "dagger")
 
 
 @dataclass(frozen=True)
@@ -98,29 +86,21 @@ def ur5_obstacle_task() -> Task:
 TASKS = {"arm": arm_task, "ur5_reach": ur5_reach_task, "ur5_obstacle": ur5_obstacle_task}
 
 
-def _options(quick: bool, full: int, cheap: int) -> int:
-    return cheap if quick else full
+QUICK = {"dlm": 30, "max_margin": 30, "maxent": 100, "projection": 15,
+         "feature_max_margin": 15, "mwal": 15, "frank_wolfe": 15}  # fmt: skip
+"""Outer iterations of the cheap settings (``--quick``); ``dagger`` runs 2 rounds instead of 4."""
 
 
-LEARNERS = {
-    "dlm": lambda s, t, q: DirectLossMinimization(s, fixed=t.fixed, max_iter=_options(q, 100, 30)),
-    "max_margin": lambda s, t, q: MaxMarginPlanning(s, max_iter=_options(q, 100, 30)),
-    "inverse_kkt": lambda s, t, q: InverseKKT(s, fixed=t.fixed),
-    "maxent": lambda s, t, q: MaxEntIOC(s, fixed=t.fixed, max_iter=_options(q, 200, 100)),
-    "projection": lambda s, t, q: AbbeelNgProjection(
-        s, fixed=t.fixed, max_iter=_options(q, 50, 15)
-    ),
-    "feature_max_margin": lambda s, t, q: AbbeelNgMaxMargin(
-        s, fixed=t.fixed, max_iter=_options(q, 50, 15)
-    ),
-    "mwal": lambda s, t, q: MWAL(s, fixed=t.fixed, max_iter=_options(q, 50, 15)),
-    "frank_wolfe": lambda s, t, q: FrankWolfeApprenticeship(
-        s, fixed=t.fixed, max_iter=_options(q, 50, 15)
-    ),
-    "bc": lambda s, t, q: BehaviouralCloning(),
-    "dagger": lambda s, t, q: DAgger(s, t.template.cost.weights, iterations=_options(q, 4, 2)),
-}
-"""Learner factories ``(solver, task, quick) -> learner``; names as in ``ioc.app.experiment``."""
+def make_learner(name: str, solver, task: Task, quick: bool):
+    """Learner ``name`` of ``ioc.learn.registry`` with the task's fixed weight (where it takes
+    one) and, with ``quick``, fewer iterations."""
+    accepted = registry.options(name)
+    options = {"fixed": task.fixed} if "fixed" in accepted else {}
+    if quick and name in QUICK:
+        options["max_iter"] = QUICK[name]
+    if quick and name == "dagger":
+        options["iterations"] = 2
+    return registry.create(name, solver, options)
 
 
 class CountingSolver:
@@ -166,9 +146,9 @@ def run_one(task, name, demos, w0, held_out, truth, quick) -> dict:
     row = {**_blank("error", ""), "status": "converged"}
     start = time.perf_counter()
     try:
-        learner = LEARNERS[name](solver, task, quick)
-        if name in POLICIES:
-            policy = learner.fit(demos, template)
+        learner = make_learner(name, solver, task, quick)
+        if registry.entry(name).policy:
+            policy = learner.fit(demos, template).policy
             row["time"] = time.perf_counter() - start
             plans = [policy.rollout(template.dynamics, x0) for x0 in held_out]
             diverged = sum(not np.all(np.isfinite(p.xs)) for p in plans)
@@ -388,14 +368,14 @@ def main(argv=None) -> list[dict]:
     quick = "arm only, noise 0 and 0.01, 1 and 3 demos, cheap learner settings"
     parser.add_argument("--quick", action="store_true", help=quick)
     parser.add_argument("--tasks", nargs="+", choices=list(TASKS))
-    parser.add_argument("--learners", nargs="+", choices=list(LEARNERS))
+    parser.add_argument("--learners", nargs="+", choices=registry.names())
     parser.add_argument("--noise", nargs="+", type=float)
     parser.add_argument("--demos", nargs="+", type=int)
     parser.add_argument("--seeds", type=int, default=1, help="seeds 0 .. N-1 (default 1)")
     parser.add_argument("--out", type=Path, default=Path("results/compare_learners"))
     args = parser.parse_args(argv)
     tasks = args.tasks or (["arm"] if args.quick else list(TASKS))
-    learners = args.learners or list(LEARNERS)
+    learners = args.learners or list(registry.names())
     noises = args.noise or ([0.0, 0.01] if args.quick else [0.0, 0.01, 0.03])
     n_demos = sorted(set(args.demos or ([1, 3] if args.quick else [1, 3, 10])))
     if min(n_demos) < 1 or args.seeds < 1 or min(noises) < 0:

@@ -18,7 +18,7 @@ import pytest
 from ioc.app import config as config_module
 from ioc.checkpoint import CheckpointError
 from ioc.app.experiment import run_experiment
-from ioc.learn import DirectLossMinimization
+from ioc.learn import BlackBox, DirectLossMinimization, Runner
 from tests.learn.arm import SOLVER, noisy_demos, perturbed_weights, template
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -26,7 +26,7 @@ ARM = ROOT / "demos" / "configs" / "arm_fit.toml"
 
 
 def _blackbox():
-    return DirectLossMinimization(SOLVER, gradient="blackbox", max_iter=6, seed=4)
+    return DirectLossMinimization(SOLVER, gradient=BlackBox(seed=4), max_iter=6)
 
 
 @cache
@@ -52,12 +52,12 @@ def test_a_stopped_fit_resumes_to_the_uninterrupted_result(tmp_path):
     full, w0 = _uninterrupted()
     folder = tmp_path / "checkpoint"
     stopped = _blackbox().fit(
-        _demos(), template(), weights_init=w0, checkpoint=folder, callback=_stop_after(2)
+        _demos(), template(), weights_init=w0, runner=Runner(checkpoint=folder), callback=_stop_after(2)
     )
     assert stopped.iterations == 2
     manifest = json.loads((folder / "manifest.json").read_text())
     assert manifest["state"]["iteration"] == 2
-    resumed = _blackbox().fit(_demos(), template(), weights_init=w0, checkpoint=folder, resume=True)
+    resumed = _blackbox().fit(_demos(), template(), weights_init=w0, runner=Runner(checkpoint=folder, resume=True))
     np.testing.assert_array_equal(resumed.weights, full.weights)  # CMA-ES's random state too
     assert resumed.iterations == full.iterations
     assert resumed.inner_solves == full.inner_solves  # replayed solves are counted
@@ -67,25 +67,25 @@ def test_checkpoints_are_refused_unless_they_are_this_fits_and_intact(tmp_path):
     _, w0 = _uninterrupted()
     folder = tmp_path / "checkpoint"
     learner = DirectLossMinimization(SOLVER, max_iter=3)
-    learner.fit(_demos(), template(), weights_init=w0, checkpoint=folder)
+    learner.fit(_demos(), template(), weights_init=w0, runner=Runner(checkpoint=folder))
     with pytest.raises(CheckpointError, match="already holds a checkpoint; resume it"):
-        learner.fit(_demos(), template(), weights_init=w0, checkpoint=folder)
+        learner.fit(_demos(), template(), weights_init=w0, runner=Runner(checkpoint=folder))
     with pytest.raises(CheckpointError, match="checkpoint of another run"):
-        learner.fit(_demos(), template(), weights_init=1.1 * w0, checkpoint=folder, resume=True)
+        learner.fit(_demos(), template(), weights_init=1.1 * w0, runner=Runner(checkpoint=folder, resume=True))
     with pytest.raises(CheckpointError, match="checkpoint of another run"):
         DirectLossMinimization(SOLVER, max_iter=4).fit(
-            _demos(), template(), weights_init=w0, checkpoint=folder, resume=True
+            _demos(), template(), weights_init=w0, runner=Runner(checkpoint=folder, resume=True)
         )
     entry = sorted(folder.glob("entry-*.npz"))[1]
     content = entry.read_bytes()
     entry.write_bytes(content[: len(content) // 2])
     with pytest.raises(CheckpointError, match=f"{entry.name} is missing, truncated or altered"):
-        learner.fit(_demos(), template(), weights_init=w0, checkpoint=folder, resume=True)
+        learner.fit(_demos(), template(), weights_init=w0, runner=Runner(checkpoint=folder, resume=True))
     entry.write_bytes(content)
     manifest = folder / "manifest.json"
     manifest.write_bytes(manifest.read_bytes()[:100])
     with pytest.raises(CheckpointError, match="corrupt or truncated"):
-        learner.fit(_demos(), template(), weights_init=w0, checkpoint=folder, resume=True)
+        learner.fit(_demos(), template(), weights_init=w0, runner=Runner(checkpoint=folder, resume=True))
 
 
 def _ioc(*args, **kwargs):
@@ -157,7 +157,7 @@ def _experiment_config(tmp_path):
 
 
 def _without_time(rows):
-    return [{k: v for k, v in r.items() if k != "time"} for r in rows]
+    return [{k: v for k, v in r.items() if not k.endswith("time")} for r in rows]
 
 
 def test_experiment_resumes_from_its_finished_cells_and_runs_on_a_pool(tmp_path):

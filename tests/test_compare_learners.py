@@ -24,9 +24,16 @@ class _Broken:
         raise RuntimeError("broken on purpose")
 
 
+def _breaking(make):
+    def make_learner(name, solver, task, quick):
+        return _Broken() if name == "inverse_kkt" else make(name, solver, task, quick)
+
+    return make_learner
+
+
 def test_compare_learners_quick_subset(tmp_path, capsys, monkeypatch):
     module = _load(monkeypatch)
-    monkeypatch.setitem(module.LEARNERS, "inverse_kkt", lambda solver, task, quick: _Broken())
+    monkeypatch.setattr(module, "make_learner", _breaking(module.make_learner))
     argv = ["--quick", "--learners", "dlm", "bc", "inverse_kkt", "--out", str(tmp_path)]
     rows = module.main(argv)
     assert "| task | learner |" in capsys.readouterr().out

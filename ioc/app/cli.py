@@ -2,7 +2,7 @@
 
     ioc solve CONFIG --out traj.npz
     ioc generate CONFIG --starts N --noise SIGMA --seed S --out demos.npz
-    ioc fit CONFIG --demos demos.npz [--method dlm|max_margin] --out fit.json
+    ioc fit CONFIG --demos demos.npz [--method NAME] [--option KEY=VALUE] --out fit.json
     ioc align --demos demos.npz --robot NAME --out intended.npz
     ioc view FILE... [--html out.html]
     ioc experiment CONFIG [--out FOLDER]
@@ -19,6 +19,7 @@ import contextlib
 import json
 import sys
 import time
+import warnings
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -29,7 +30,7 @@ from ioc.app.generate import generate
 from ioc.data import DemoSet
 from ioc.errors import IOCError
 from ioc.files import write_json
-from ioc.learn import DirectLossMinimization
+from ioc.learn import Runner, registry
 from ioc.app.specs import ProblemSpec
 
 EXAMPLES = {
@@ -96,7 +97,14 @@ def _parser() -> argparse.ArgumentParser:
     p = command("fit", "Learn the cost weights from demonstrations.", _fit)
     p.add_argument("config")
     p.add_argument("--demos", required=True, help="input .npz demo set")
-    p.add_argument("--method", choices=config_module.LEARNERS, help="overrides [learner] method")
+    p.add_argument(
+        "--method", choices=registry.names(), metavar="NAME",
+        help=f"overrides [learner] method: one of {', '.join(registry.names())}",
+    )  # fmt: skip
+    p.add_argument(
+        "--option", action="append", default=[], metavar="KEY=VALUE",
+        help="an option of the chosen learner (repeatable; an error if it does not apply)",
+    )  # fmt: skip
     p.add_argument("--out", required=True, help="output fit.json")
     p.add_argument(
         "--checkpoint", metavar="DIR", help="write a checkpoint to DIR after every inner batch"
@@ -233,22 +241,15 @@ def _generate(args) -> None:
     _say(args, f"wrote {len(demos)} demonstrations to {args.out}")
 
 
-def _learner(cfg, method: str | None, verbose: bool):
-    options = dict(cfg.learner)
-    method = method or options.pop("method", "dlm")
-    options.pop("method", None)
-    options.pop("loss", None)
-    if method == "dlm":
-        allowed = {"gradient", "fixed", "max_iter", "tol"}
-        return "dlm", DirectLossMinimization(
-            cfg.solver, verbose=2 * verbose, **_only(options, allowed)
-        )
-    from ioc.learn import MaxMarginPlanning
-
-    allowed = {"margin", "reg", "max_iter", "tol"}
-    return "max_margin", MaxMarginPlanning(
-        cfg.solver, verbose=2 * verbose, **_only(options, allowed)
-    )
+def _learner(cfg, method: str | None, options: dict, verbose: bool):
+    """The learner of the config (or ``--method``); options of ``[learner]`` that do not apply
+    to it are ignored with one warning line each."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", UserWarning)
+        name, learner = config_module.build_learner(cfg, method, options, verbose=2 * verbose)
+    for warning in caught:
+        print(f"ioc: warning: {warning.message}", file=sys.stderr)
+    return name, learner
 
 
 def _progress(args, description: str, total: int):
@@ -269,15 +270,6 @@ def _progress(args, description: str, total: int):
     return update
 
 
-def _only(options: dict, allowed: set[str]) -> dict:
-    unknown = sorted(set(options) - allowed)
-    if unknown:
-        raise CLIError(
-            f"[learner] option {unknown[0]!r} does not apply; allowed: {sorted(allowed)}"
-        )
-    return options
-
-
 def _fit(args) -> None:
     cfg = config_module.load(args.config)
     if not Path(args.demos).exists():
@@ -288,27 +280,17 @@ def _fit(args) -> None:
         demos = DemoSet([d.resample(dt, cfg.robot.model) for d in demos], robot=demos.robot)
     if args.resume and args.checkpoint is None:
         raise CLIError("--resume needs --checkpoint DIR")
-    name, learner = _learner(cfg, args.method, args.verbose)
+    options = dict(_option(o, "--option") for o in args.option)
+    name, learner = _learner(cfg, args.method, options, args.verbose)
     start = time.perf_counter()
     with _executor(args) as executor:
         template = cfg.problem if executor is None else ProblemSpec.from_config(cfg.raw)
-        fit = learner.fit(
-            demos, template, callback=_progress(args, "fit", learner.max_iter),
-            executor=executor, checkpoint=args.checkpoint, resume=args.resume,
-        )  # fmt: skip
-    elapsed = time.perf_counter() - start
-    report = {
-        "method": name,
-        "weights": dict(zip(cfg.problem.cost.names, map(float, fit.weights), strict=True)),
-        "status": fit.status.name.lower(),
-        "iterations": fit.iterations,
-        "loss": float(np.sum(fit.demo_losses)),
-        "history": [
-            {"iteration": h.iteration, "loss": h.loss, "weights": list(map(float, h.weights))}
-            for h in fit.history
-        ],
-        "timing": {**fit.timing, "wall": elapsed, "inner_solves": fit.inner_solves},
-    }
+        runner = Runner(executor, args.checkpoint, resume=args.resume)
+        fit = learner.fit(demos, template, runner=runner,
+                          callback=_progress(args, "fit", getattr(learner, "max_iter", 1)))  # fmt: skip
+    report = fit.to_dict()
+    report["method"] = name
+    report["timing"]["wall"] = time.perf_counter() - start
     write_json(args.out, report)
     _say(args, f"{fit!r}", f"wrote {args.out}")
     if args.plot:
@@ -318,6 +300,8 @@ def _fit(args) -> None:
 def _learning_curve(args, fit) -> None:
     from ioc.app import plots
 
+    if fit.weights is None:
+        raise CLIError(f"--plot: {fit.method} learns a policy; it has no learning curve")
     try:
         plots.learning_curve(fit, args.plot)
     except ImportError as error:
@@ -411,7 +395,7 @@ def _view(args) -> None:
     names = {s.robot for s in sets}
     if len(names) != 1:
         raise CLIError(f"the files come from different robots {sorted(names)}; view one at a time")
-    options = dict(_option(o) for o in args.robot_option)
+    options = dict(_option(o, "--robot-option") for o in args.robot_option)
     robot = robots.load(names.pop(), **options)
     demos = [d.check_robot(robot) for d in sets]
     trajectories = [d.q for s in demos for d in s]
@@ -429,10 +413,10 @@ def _view(args) -> None:
             pass
 
 
-def _option(text: str) -> tuple[str, object]:
+def _option(text: str, flag: str) -> tuple[str, object]:
     key, sep, value = text.partition("=")
     if not sep:
-        raise CLIError(f"--robot-option expects KEY=VALUE; got {text!r}")
+        raise CLIError(f"{flag} expects KEY=VALUE; got {text!r}")
     try:
         return key, json.loads(value)
     except json.JSONDecodeError:
@@ -465,58 +449,40 @@ def _experiment(args) -> None:
     _say(args, f"wrote {folder}/results.json, results.csv, config.json and errors.png")
 
 
+DEMO_SETTINGS = {"starts": 4, "held_out": 2, "spread": 0.7, "perturbation": 0.45, "demos": None}
+"""The quickstart's cell: four demonstrations and two held-out starts around the arm's start."""
+
+
 def _demo(args) -> None:
     import robots
+    from ioc.app.config import Config
+    from ioc.app.experiment import cell_data, fit_cell
+    from ioc.app.tasks import two_link_arm_problem
     from ioc.solvers import ILQR
-    from ioc.app.tasks import TWO_LINK_ARM_WEIGHTS, two_link_arm_problem
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     robot = robots.load("planar_arm", n_links=2)
     template = two_link_arm_problem(robot, [0.2, -0.5, 0, 0])
-    solver = ILQR(max_iter=200, tol=1e-12)
-    w_true = np.array(TWO_LINK_ARM_WEIGHTS)
-    rng = np.random.default_rng(args.seed)
-    starts = [[0.2, -0.5, 0, 0], [-0.4, 0.8, 0, 0], [1.0, 1.2, 0, 0], [-1.0, -0.3, 0, 0]]
-    demos = generate(
-        template, np.array(starts), w_true, solver=solver, robot="planar_arm", noise=0.01, rng=rng
-    )
+    cfg = Config(None, {}, robot, template, ILQR(max_iter=200, tol=1e-12), {"fixed": "control"})
+    data = cell_data(cfg, DEMO_SETTINGS, 0.01, args.seed)
+    fit, row = fit_cell(cfg, data, "dlm", template.cost.names.index("control"))
+    demos = DemoSet(data.demos, robot="planar_arm", dt=template.dynamics.dt)
     demos.save(out / "demos.npz")
-    w0 = w_true * (1 + rng.uniform(-0.45, 0.45, w_true.size))
-    w0[-1] = w_true[-1]
-    start = time.perf_counter()
-    fit = DirectLossMinimization(solver).fit(demos, template, weights_init=w0)
-    elapsed = time.perf_counter() - start
-    held_out = np.array([[0.6, -1.0, 0, 0], [-0.8, 0.4, 0, 0]])
-    errors = []
-    for x0 in held_out:
-        learned = solver.solve(template.with_x0(x0).with_cost(fit.cost))
-        true = solver.solve(template.with_x0(x0))
-        errors.append(float(np.sqrt(np.mean((learned.xs - true.xs) ** 2))))
-    error = np.linalg.norm(fit.weights - w_true) / np.linalg.norm(w_true)
-    names = template.cost.names
-    write_json(
-        out / "fit.json",
-        {
-            "method": "dlm",
-            "weights": dict(zip(names, map(float, fit.weights), strict=True)),
-            "true_weights": dict(zip(names, map(float, w_true), strict=True)),
-            "relative_error": float(error),
-            "held_out_rmse": errors,
-            "wall_time": elapsed,
-        },
-    )
-    rows = [
-        f"  {n:<8} {t:8.4f} {v:10.4f}" for n, t, v in zip(names, w_true, fit.weights, strict=True)
-    ]
+    w_true, names = cfg.weights, template.cost.names
+    report = fit.to_dict()
+    report.update(true_weights=dict(zip(names, map(float, w_true), strict=True)),
+                  relative_error=row["relative_error"], held_out_rmse=row["held_out_rmse"])  # fmt: skip
+    write_json(out / "fit.json", report)
+    rows = [f"  {n:<8} {t:8.4f} {v:10.4f}" for n, t, v in zip(names, w_true, fit.weights, strict=True)]
     _say(
         args,
         "two-link arm, 4 demonstrations with noise 0.01, DLM (exact gradients)",
         f"  {'feature':<8} {'true':>8} {'learned':>10}",
         *rows,
-        f"  relative weight error {100 * error:.3f}% in {elapsed:.2f} s "
-        f"({fit.inner_solves} inner solves)",
-        f"  held-out plans: RMSE to the true-weight plans {max(errors):.2e}",
+        f"  relative weight error {100 * row['relative_error']:.3f}% in {row['time']:.2f} s "
+        f"(+ {row['plan_time']:.2f} s of final plans; {fit.inner_solves} inner solves)",
+        f"  held-out plans: RMSE to the true-weight plans {row['held_out_rmse']:.2e}",
         f"  wrote {out / 'demos.npz'} and {out / 'fit.json'}",
     )
     try:
@@ -528,11 +494,11 @@ def _demo(args) -> None:
         _say(args, f"  wrote {out / 'learning.png'}, weights.png and plans.png")
     except ImportError:
         _say(args, '  (no plots: pip install "ioc[plot]")')
-    learned_plans = [p.xs for p in fit.plans]
     try:
         from ioc.viz import replay
 
-        replay(robot, [d.q for d in demos] + learned_plans, dt=0.1, html=out / "replay.html")
+        trajectories = [d.q for d in demos] + [p.xs for p in fit.plans]
+        replay(robot, trajectories, dt=template.dynamics.dt, html=out / "replay.html")
         _say(args, f"  wrote {out / 'replay.html'} (demonstrations and learned plans)")
     except ImportError:
         _say(args, '  (no 3-D replay: pip install "ioc[viz]")')

@@ -17,7 +17,8 @@
 
     [solver]                             # method ilqr | ddp | fddp, warm_start static | zero,
                                          # and the solver's options
-    [learner]                            # method dlm | max_margin, gradient, fixed, ...
+    [learner]                            # method (ioc.learn.registry: dlm, max_margin, maxent,
+                                         # ...) and options of any learner (fixed, max_iter, ...)
     [align]                              # options of the alignment
     [output]                             # folder = "results"
 
@@ -38,6 +39,7 @@ import robots
 from ioc.costs import LinearCost, registry
 from ioc.dynamics import RK4, ExplicitEuler, MultibodyDynamics, SemiImplicitEuler
 from ioc.errors import IOCError
+from ioc.learn import registry as learners
 from ioc.solvers import DDP, FDDP, ILQR, Problem, quasi_static, zero_controls
 
 
@@ -57,8 +59,6 @@ INTEGRATORS = {
 SOLVERS = {"ilqr": ILQR, "ddp": DDP, "fddp": FDDP}
 WARM_STARTS = {"static": quasi_static, "zero": zero_controls}
 FEATURE_KEYS = {"name", "label", "params", "weight"}
-LEARNER_KEYS = {"method", "gradient", "fixed", "max_iter", "tol", "margin", "reg", "loss"}
-LEARNERS = ("dlm", "max_margin")
 MAX_ROBOT_OPTION = 1000
 """Largest integer robot option (such as ``n_links``): a size typed by mistake (10**9) would
 otherwise build for hours or exhaust memory before any check could run."""
@@ -255,25 +255,49 @@ def parse(raw: dict, *, path: Path | None = None) -> Config:
 
 
 def _learner(spec: dict) -> dict:
-    _check_keys(spec, LEARNER_KEYS, "[learner]")
+    """The ``[learner]`` table: ``method`` (a registry name) and options of any learner, the
+    chosen learner's checked here (the others when a learner that takes them is chosen)."""
+    _check_keys(spec, {"method"} | learners.all_options(), "[learner]")
     learner = dict(spec)
     method = _string(learner.get("method", "dlm"), "[learner] method")
-    if method not in LEARNERS:
-        raise ConfigError(f"[learner] method: unknown {method!r}; allowed: {list(LEARNERS)}")
-    if "gradient" in learner:
-        _string(learner["gradient"], "[learner] gradient")
-    if "fixed" in learner and (
-        isinstance(learner["fixed"], bool) or not isinstance(learner["fixed"], str | int)
-    ):
+    if method not in learners.names():
         raise ConfigError(
-            f"[learner] fixed: expected a feature label or index; got {learner['fixed']!r}"
+            f"[learner] method: unknown {method!r}; allowed: {list(learners.names())}"
         )
-    if "max_iter" in learner:
-        _integer(learner["max_iter"], "[learner] max_iter", minimum=0)
-    for key in ("tol", "margin", "reg"):
-        if key in learner and not _number(learner[key], f"[learner] {key}") >= 0:
-            raise ConfigError(f"[learner] {key}: expected a number >= 0; got {learner[key]!r}")
+    accepted = learners.options(method)
+    for key, value in learner.items():
+        if key in accepted:
+            try:
+                accepted[key].check(value, f"[learner] {key}")
+            except learners.LearnerOptionError as error:
+                raise ConfigError(str(error)) from None
     return learner
+
+
+def build_learner(cfg: Config, method: str | None = None, options: dict | None = None, *,
+                  verbose: int = 0):  # fmt: skip
+    """The configured learner, or learner ``method`` with the ``[learner]`` options that apply.
+
+    Args:
+        cfg: The configuration.
+        method: A registry name overriding ``[learner] method``.
+        options: Options given explicitly for this learner (each must apply to it).
+        verbose: The learner's verbosity.
+
+    Returns:
+        ``(name, learner)``. Options of the ``[learner]`` table that do not apply to the chosen
+        learner are ignored with a ``UserWarning`` naming them.
+
+    Raises:
+        ConfigError: On an unknown learner or an explicit option it does not take.
+    """
+    shared = dict(cfg.learner)
+    name = method or shared.get("method", "dlm")
+    shared.pop("method", None)
+    try:
+        return name, learners.create(name, cfg.solver, options, shared=shared, verbose=verbose)
+    except learners.LearnerOptionError as error:
+        raise ConfigError(str(error)) from None
 
 
 def _start(spec: dict, robot) -> np.ndarray:

@@ -3,7 +3,7 @@
 The ``[experiment]`` table of a configuration (``ioc.app.config``) sets the grid:
 
     [experiment]
-    learners = ["dlm", "dlm_starts", "max_margin", "inverse_kkt"]
+    learners = ["dlm", "dlm_starts", "max_margin", "inverse_kkt"]   # ioc.learn.registry names
     noise = [0.0, 0.01]
     seeds = 3
     starts = 4            # demonstrations per fit
@@ -13,51 +13,49 @@ The ``[experiment]`` table of a configuration (``ioc.app.config``) sets the grid
 
 For every cell the demonstrations are generated from the configuration's (true) weights, each
 learner fits from perturbed weights, and the cell records the relative weight error (after
-matching the scale of the fixed weight), the cosine to the truth, the held-out RMSE of the plans
-and the wall time. ``run_experiment`` writes ``results.json``, ``results.csv``, the resolved
-configuration and, with matplotlib, ``errors.png`` (error against noise per learner) into the
-output folder; every file is written atomically. Finished cells go to ``cells.json`` as they
-finish: ``resume=True`` (``ioc experiment --resume``) continues a killed run, and the cells can
-run on any executor (``--workers N``, ``--scheduler ADDRESS``).
+matching the scale of the fixed weight), the cosine to the truth, the held-out RMSE of the plans,
+the learning time and, apart, the time of the final plans. With ``demos = "recorded.npz"`` (a
+path relative to the configuration) the cells use a recorded demonstration set instead: each
+seed splits it at random into ``starts`` training and ``held_out`` held-out demonstrations (no
+noise levels: the recordings have their own), the fits start from the configuration's weights,
+and the held-out RMSE compares the plans from the held-out starts with the held-out recordings
+(there are no true weights to compare with). Every learner is built by the learner registry
+from the ``[learner]`` options that apply to it (the others are ignored with a warning).
+
+``run_experiment`` writes ``results.json``, ``results.csv``, the resolved configuration and, with
+matplotlib, ``errors.png`` (error against noise per learner) into the output folder; every file
+is written atomically. Finished cells go to ``cells.json`` as they finish: ``resume=True``
+(``ioc experiment --resume``) continues a killed run, with any executor (``--workers N``,
+``--scheduler ADDRESS``) or none: the cells do not depend on where they ran.
 """
 
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import sys
 import threading
-import time
+import warnings
 from concurrent.futures import as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ioc.checkpoint import CheckpointError, fingerprint, read_manifest
-from ioc.app.config import Config, ConfigError, parse
+from ioc.app.config import Config, ConfigError, build_learner, parse
 from ioc.app.generate import generate
+from ioc.checkpoint import CheckpointError, fingerprint, read_manifest
 from ioc.files import write_atomic, write_json
-from ioc.learn import (
-    MWAL,
-    AbbeelNgMaxMargin,
-    AbbeelNgProjection,
-    DirectLossMinimization,
-    FrankWolfeApprenticeship,
-    InverseKKT,
-    MaxEntIOC,
-    MaxMarginPlanning,
-)
+from ioc.learn import registry
 from ioc.learn.base import split_weights
 
 CELLS = "cells.json"
 CELLS_FORMAT = "ioc-experiment-cells"
-EXPERIMENT_KEYS = {"learners", "noise", "seeds", "starts", "held_out", "spread", "perturbation"}
-LEARNER_NAMES = (
-    "dlm", "dlm_starts", "dlm_blackbox", "max_margin", "inverse_kkt", "maxent", "projection",
-    "feature_max_margin", "mwal", "frank_wolfe",
-)  # fmt: skip
+EXPERIMENT_KEYS = {
+    "learners", "noise", "seeds", "starts", "held_out", "spread", "perturbation", "demos",
+}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -69,6 +67,22 @@ class ExperimentResult:
 
     def __repr__(self) -> str:
         return f"ExperimentResult(cells={len(self.rows)}, folder={str(self.folder)!r})"
+
+
+@dataclass(frozen=True)
+class CellData:
+    """What a cell's learners fit and are scored on."""
+
+    demos: list
+    """Training demonstrations (``Demonstration`` objects)."""
+    held_out: np.ndarray
+    """Held-out starts (H, nx)."""
+    truth: list
+    """The trajectories to compare the held-out plans with (true plans or recordings)."""
+    weights_init: np.ndarray
+    """Initial weights of the fits."""
+    true_weights: np.ndarray | None
+    """The weights the demonstrations were generated with (None for recordings)."""
 
 
 def _settings(cfg: Config) -> dict:
@@ -86,13 +100,41 @@ def _settings(cfg: Config) -> dict:
         "held_out": int(spec.get("held_out", 2)),
         "spread": float(spec.get("spread", 0.3)),
         "perturbation": float(spec.get("perturbation", 0.45)),
+        "demos": None,
     }
     for name in settings["learners"]:
-        if name not in LEARNER_NAMES:
+        if name not in registry.names():
             raise ConfigError(
-                f"[experiment] learners: unknown {name!r}; allowed: {list(LEARNER_NAMES)}"
+                f"[experiment] learners: unknown {name!r}; allowed: {list(registry.names())}"
             )
+    if "demos" in spec:
+        settings.update(_recorded(cfg, spec))
     return settings
+
+
+def _recorded(cfg: Config, spec: dict) -> dict:
+    """The settings of a recorded demonstration set: its path, digest and split sizes."""
+    if not isinstance(spec["demos"], str):
+        raise ConfigError(f"[experiment] demos: expected a path to an .npz demo set; got "
+                          f"{spec['demos']!r}")  # fmt: skip
+    if "noise" in spec:
+        raise ConfigError("[experiment] noise does not apply to recorded demos (demos = ...)")
+    path = Path(spec["demos"])
+    if not path.is_absolute() and cfg.path is not None:
+        path = Path(cfg.path).parent / path
+    if not path.is_file():
+        raise ConfigError(f"[experiment] demos: {str(path)!r} is not a file")
+    count = len(_load_demos(cfg, str(path)))
+    held_out = int(spec.get("held_out", 2))
+    starts = int(spec.get("starts", count - held_out))
+    if starts < 1 or held_out < 0 or starts + held_out > count:
+        raise ConfigError(
+            f"[experiment] starts = {starts} and held_out = {held_out} need {starts + held_out} "
+            f"of the {count} demonstrations in {path}"
+        )
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    return {"demos": str(path.resolve()), "demos_sha256": digest, "noise": [None],
+            "starts": starts, "held_out": held_out}  # fmt: skip
 
 
 def _fixed_index(cfg: Config) -> int:
@@ -102,35 +144,15 @@ def _fixed_index(cfg: Config) -> int:
         raise ConfigError(f"[learner] {error}") from None
 
 
-def _learner(name: str, cfg: Config, fixed: int):
-    if name == "dlm":
-        return DirectLossMinimization(cfg.solver, fixed=fixed)
-    if name == "dlm_starts":
-        return DirectLossMinimization(cfg.solver, fixed=fixed, refine_starts=True)
-    if name == "dlm_blackbox":
-        return DirectLossMinimization(cfg.solver, fixed=fixed, gradient="blackbox", max_iter=40)
-    if name == "max_margin":
-        return MaxMarginPlanning(cfg.solver)
-    if name == "maxent":
-        return MaxEntIOC(cfg.solver, fixed=fixed)
-    feature_matching = {
-        "projection": AbbeelNgProjection,
-        "feature_max_margin": AbbeelNgMaxMargin,
-        "mwal": MWAL,
-        "frank_wolfe": FrankWolfeApprenticeship,
-    }
-    if name in feature_matching:
-        return feature_matching[name](cfg.solver, fixed=fixed)
-    return InverseKKT(cfg.solver, fixed=fixed)
-
-
-def _starts(cfg: Config, n: int, spread: float, rng: np.random.Generator) -> np.ndarray:
-    space = cfg.problem.dynamics.space
+def random_starts(problem, n: int, spread: float, rng: np.random.Generator) -> np.ndarray:
+    """``n`` starts around the problem's: configurations perturbed by ``spread`` (std), the
+    velocities kept."""
+    space = problem.dynamics.space
     out = []
     for _ in range(n):
         d = np.zeros(space.ndx)
         d[: space.nv] = spread * rng.standard_normal(space.nv)
-        out.append(space.integrate(cfg.problem.x0, d))
+        out.append(space.integrate(problem.x0, d))
     return np.array(out)
 
 
@@ -146,58 +168,107 @@ def _config(raw: dict) -> Config:
     return cache[key]
 
 
-def _demos(cfg: Config, settings: dict, noise: float, seed: int):
-    """The demonstrations, held-out starts and plans, and initial weights of a grid cell."""
+def _load_demos(cfg: Config, path: str):
+    from ioc.data import DemoSet
+
+    demos = DemoSet.load(path).check_robot(cfg.robot)
+    dt = cfg.problem.dynamics.dt
+    if demos.dt is not None and not np.isclose(demos.dt, dt):
+        demos = DemoSet([d.resample(dt, cfg.robot.model) for d in demos], robot=demos.robot)
+    return list(demos)
+
+
+def cell_data(cfg: Config, settings: dict, noise: float | None, seed: int) -> CellData:
+    """The demonstrations, held-out starts and trajectories, and initial weights of a cell."""
     cache = _LOCAL.__dict__.setdefault("demos", {})
     key = (id(cfg), noise, seed)
     if key not in cache:
         rng = np.random.default_rng(seed)
-        w_true, fixed = cfg.weights, _fixed_index(cfg)
-        starts = _starts(cfg, settings["starts"] + settings["held_out"], settings["spread"], rng)
-        demos = generate(cfg.problem, starts[: settings["starts"]], w_true, solver=cfg.solver,
-                         robot=cfg.robot.name, noise=noise, rng=rng)  # fmt: skip
-        held_out = starts[settings["starts"] :]
-        truth = [cfg.solver.solve(cfg.problem.with_x0(x0)) for x0 in held_out]
-        p = settings["perturbation"]
-        w0 = w_true * (1 + rng.uniform(-p, p, w_true.size))
-        w0[fixed] = w_true[fixed]
-        cache[key] = (demos, held_out, truth, w0)
+        if settings["demos"] is not None:
+            cache[key] = _recorded_cell(cfg, settings, rng)
+        else:
+            cache[key] = _synthetic_cell(cfg, settings, noise, rng)
     return cache[key]
 
 
-def run_cell(raw: dict, settings: dict, noise: float, seed: int, name: str) -> dict:
-    """One cell of the grid: generate the demonstrations, fit, score. Runs on any worker.
+def _synthetic_cell(cfg: Config, settings: dict, noise: float, rng) -> CellData:
+    w_true, fixed = cfg.weights, _fixed_index(cfg)
+    starts = random_starts(cfg.problem, settings["starts"] + settings["held_out"],
+                           settings["spread"], rng)  # fmt: skip
+    demos = generate(cfg.problem, starts[: settings["starts"]], w_true, solver=cfg.solver,
+                     robot=cfg.robot.name, noise=noise, rng=rng)  # fmt: skip
+    held_out = starts[settings["starts"] :]
+    truth = [cfg.solver.solve(cfg.problem.with_x0(x0)).trajectory for x0 in held_out]
+    p = settings["perturbation"]
+    w0 = w_true * (1 + rng.uniform(-p, p, w_true.size))
+    w0[fixed] = w_true[fixed]
+    return CellData(list(demos), held_out, truth, w0, w_true)
+
+
+def _recorded_cell(cfg: Config, settings: dict, rng) -> CellData:
+    recorded = _load_demos(cfg, settings["demos"])
+    order = rng.permutation(len(recorded))
+    train = [recorded[i] for i in order[: settings["starts"]]]
+    held = [recorded[i].to_trajectory() for i in order[settings["starts"] :][: settings["held_out"]]]
+    held_out = np.array([t.xs[0] for t in held]).reshape(len(held), -1)
+    return CellData(train, held_out, held, cfg.weights.copy(), None)
+
+
+def fit_cell(cfg: Config, data: CellData, name: str, fixed: int) -> tuple[object, dict]:
+    """Fits learner ``name`` on a cell's demonstrations and scores it.
+
+    Returns:
+        The learner's result and the row's measurements (see the module docstring).
+    """
+    with warnings.catch_warnings():  # options written for other learners: said once, in run
+        warnings.simplefilter("ignore", UserWarning)
+        _, learner = build_learner(cfg, name)
+    fit = learner.fit(data.demos, cfg.problem, weights_init=data.weights_init)
+    rmse = []
+    for x0, truth in zip(data.held_out, data.truth, strict=True):
+        problem = cfg.problem.with_x0(x0)
+        if len(truth) != problem.horizon:
+            problem = problem.for_demonstration(truth)
+        if fit.weights is None:  # a policy
+            plan = fit.policy.rollout(problem.dynamics, x0)
+        else:
+            plan = cfg.solver.solve(problem.with_cost(fit.cost)).trajectory
+        rmse.append(float(np.sqrt(np.mean((plan.xs - truth.xs) ** 2))))
+    row = {
+        "status": fit.status.name.lower(),
+        "relative_error": None, "cosine": None,
+        "held_out_rmse": float(np.mean(rmse)) if rmse else float("nan"),
+        "time": float(fit.timing.get("learn", fit.timing.get("total", np.nan))),
+        "plan_time": float(fit.timing.get("plans", 0.0)),
+        "inner_solves": int(getattr(fit, "inner_solves", 0)),
+    }  # fmt: skip
+    if fit.weights is not None:
+        w, w_true = fit.weights, data.true_weights
+        if w_true is not None:
+            scaled = w * (w_true[fixed] / w[fixed]) if w[fixed] > 0 else w
+            row["relative_error"] = float(np.linalg.norm(scaled - w_true) / np.linalg.norm(w_true))
+            row["cosine"] = float(w @ w_true / (np.linalg.norm(w) * np.linalg.norm(w_true)))
+        row.update({f"w_{n}": float(v) for n, v in zip(cfg.problem.cost.names, w, strict=True)})
+    return fit, row
+
+
+def run_cell(raw: dict, settings: dict, noise: float | None, seed: int, name: str) -> dict:
+    """One cell of the grid: generate (or split) the demonstrations, fit, score. Runs anywhere.
 
     Args:
         raw: The configuration as read (the worker parses and caches it).
         settings: The resolved ``[experiment]`` settings.
-        noise: Demonstration noise (std).
-        seed: Seed of the demonstrations and initial weights.
-        name: Learner name (:data:`LEARNER_NAMES`).
+        noise: Demonstration noise (std); None for a recorded set.
+        seed: Seed of the demonstrations (or the split) and initial weights.
+        name: Learner name (``ioc.learn.registry``).
 
     Returns:
         The cell's row (see the module docstring).
     """
     cfg = _config(raw)
-    fixed, w_true = _fixed_index(cfg), cfg.weights
-    demos, held_out, truth, w0 = _demos(cfg, settings, noise, seed)
-    start = time.perf_counter()
-    fit = _learner(name, cfg, fixed).fit(demos, cfg.problem, weights_init=w0)
-    elapsed = time.perf_counter() - start
-    w = fit.weights
-    scaled = w * (w_true[fixed] / w[fixed]) if w[fixed] > 0 else w
-    rmse = []
-    for x0, t in zip(held_out, truth, strict=True):
-        plan = cfg.solver.solve(cfg.problem.with_x0(x0).with_cost(fit.cost))
-        rmse.append(float(np.sqrt(np.mean((plan.xs - t.xs) ** 2))))
-    return {
-        "learner": name, "noise": noise, "seed": seed, "status": fit.status.name.lower(),
-        "relative_error": float(np.linalg.norm(scaled - w_true) / np.linalg.norm(w_true)),
-        "cosine": float(w @ w_true / (np.linalg.norm(w) * np.linalg.norm(w_true))),
-        "held_out_rmse": float(np.mean(rmse)) if rmse else float("nan"),
-        "time": elapsed, "inner_solves": fit.inner_solves,
-        **{f"w_{n}": float(v) for n, v in zip(cfg.problem.cost.names, w, strict=True)},
-    }  # fmt: skip
+    data = cell_data(cfg, settings, noise, seed)
+    _, row = fit_cell(cfg, data, name, _fixed_index(cfg))
+    return {"learner": name, "noise": noise, "seed": seed, **row}
 
 
 def run_experiment(
@@ -232,6 +303,8 @@ def run_experiment(
 
     settings = _settings(cfg)
     _fixed_index(cfg)  # validates [learner] fixed before any cell runs
+    for name in settings["learners"]:
+        build_learner(cfg, name)  # validates the options; warns once about those ignored
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     cells = [(n, s, name) for n in settings["noise"] for s in range(settings["seeds"])
@@ -257,17 +330,23 @@ def run_experiment(
     bar.close()
     _LOCAL.__dict__.pop("demos", None)
     rows = [done[str(i)] for i in range(len(cells))]
-    w_true = cfg.weights
-    write_json(folder / "results.json", {"settings": settings, "true_weights": dict(
-        zip(cfg.problem.cost.names, map(float, w_true), strict=True)), "rows": rows})  # fmt: skip
+    _write_results(cfg, settings, rows, folder)
+    return ExperimentResult(tuple(rows), folder)
+
+
+def _write_results(cfg: Config, settings: dict, rows: list[dict], folder: Path) -> None:
+    names = cfg.problem.cost.names
+    truth = None if settings["demos"] else dict(zip(names, map(float, cfg.weights), strict=True))
+    write_json(folder / "results.json", {"settings": settings, "true_weights": truth,
+                                         "rows": rows})  # fmt: skip
+    fields = list(dict.fromkeys(k for row in rows for k in row))
     buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=list(rows[0]))
+    writer = csv.DictWriter(buffer, fieldnames=fields)
     writer.writeheader()
     writer.writerows(rows)
     write_atomic(folder / "results.csv", lambda f: f.write(buffer.getvalue().encode()))
     write_json(folder / "config.json", cfg.raw)
     _plot(rows, settings, folder)
-    return ExperimentResult(tuple(rows), folder)
 
 
 def _finished_cells(path: Path, identity: str, resume: bool) -> dict:
@@ -288,6 +367,8 @@ def _finished_cells(path: Path, identity: str, resume: bool) -> dict:
 def _plot(rows, settings, folder: Path) -> None:
     from ioc.app import plots
 
+    if settings["demos"] is not None:  # one "noise level": the recordings'
+        return
     try:
         plots.experiment_errors(
             rows, folder / "errors.png", learners=settings["learners"], noise=settings["noise"]

@@ -38,7 +38,8 @@ def test_generate_fit_solve_end_to_end(tmp_path, capsys):
     truth = {"q1": 2.0, "q2": 2.0, "velocity": 1.0, "final_state": 2.0, "control": 0.02}
     for name, value in truth.items():
         assert report["weights"][name] == pytest.approx(value, rel=1e-3)
-    assert report["history"] and report["timing"]["inner_solves"] > 0
+    assert report["history"] and report["inner_solves"] > 0
+    assert report["timing"]["plans"] >= 0 and report["timing"]["learn"] > 0
 
     status, _, _ = run(capsys, "solve", str(CONFIG), "--out", str(plan))
     assert status == 0
@@ -51,7 +52,9 @@ def test_quickstart_demo(tmp_path, capsys):
     status, out, _ = run(capsys, "demo", "--out", str(tmp_path / "q"))
     assert status == 0
     report = json.loads((tmp_path / "q" / "fit.json").read_text())
-    assert report["relative_error"] < 0.02 and max(report["held_out_rmse"]) < 5e-3
+    assert report["relative_error"] < 0.02 and report["held_out_rmse"] < 5e-3
+    assert report["status"] == "converged" and report["history"] and report["iterations"] > 0
+    assert report["loss"] > 0  # fit.json as ioc fit writes it, plus the truth
     assert "relative weight error" in out
     for name in ("learning.png", "weights.png", "plans.png"):  # dev installs matplotlib
         data = (tmp_path / "q" / name).read_bytes()

@@ -169,7 +169,7 @@ def test_mistyped_configurations_are_refused_naming_the_key(raw):
         ({"solver": {"tol": "tight"}}, r"\[solver\]: "),
         ({"solver": "ilqr"}, r"\[solver\]: expected a table, got str"),
         ({"solver": {"method": 1}}, r"\[solver\] method: expected a string, got int"),
-        ({"learner": {"max_iter": "many"}}, r"\[learner\] max_iter: expected an integer >= 0"),
+        ({"learner": {"max_iter": "many"}}, r"\[learner\] max_iter: expected an integer >= 1"),
         ({"learner": {"tol": -1}}, r"\[learner\] tol: expected a number >= 0"),
         ({"learner": {"fixed": True}}, r"\[learner\] fixed: expected a feature label or index"),
         ({"learner": {"method": ["dlm"]}}, r"\[learner\] method: expected a string, got list"),

@@ -32,8 +32,8 @@ def test_dagger_beats_cloning_and_a_learned_cost_beats_both():
     problem = template()
     bc = BehaviouralCloning().fit(clean_demos(), problem)
     dagger = DAgger(SOLVER, W_TRUE, iterations=3).fit(clean_demos(), problem)
-    bc_error = _held_out_rmse([bc.rollout(problem.dynamics, x0) for x0 in HELD_OUT])
-    dagger_error = _held_out_rmse([dagger.rollout(problem.dynamics, x0) for x0 in HELD_OUT])
+    bc_error = _held_out_rmse([bc.policy.rollout(problem.dynamics, x0) for x0 in HELD_OUT])
+    dagger_error = _held_out_rmse([dagger.policy.rollout(problem.dynamics, x0) for x0 in HELD_OUT])
     fit = DirectLossMinimization(SOLVER).fit(
         clean_demos(), problem, weights_init=perturbed_weights(np.random.default_rng(0))
     )

@@ -4,7 +4,13 @@ import numpy as np
 import pytest
 
 from ioc.errors import ShapeError
-from ioc.learn import DirectLossMinimization, TaskSpaceLoss, TrajectoryLoss
+from ioc.learn import (
+    BlackBox,
+    DirectLossMinimization,
+    PerturbationGradient,
+    TaskSpaceLoss,
+    TrajectoryLoss,
+)
 from ioc.types import Trajectory
 from tests.helpers import central_gradient
 from tests.learn.arm import (
@@ -43,7 +49,7 @@ def test_perturbation_estimate_converges_to_the_exact_gradient(rng):
     _, exact = DirectLossMinimization(SOLVER).evaluate(clean_demos(), template(), w)
     errors = []
     for epsilon in (1e-2, 1e-3, 1e-4, 1e-5):
-        learner = DirectLossMinimization(SOLVER, gradient="perturbation", epsilon=epsilon)
+        learner = DirectLossMinimization(SOLVER, gradient=PerturbationGradient(epsilon))
         _, estimate = learner.evaluate(clean_demos(), template(), w)
         errors.append(np.linalg.norm(estimate - exact) / np.linalg.norm(exact))
     # First order in epsilon: each tenfold decrease divides the error by about ten.
@@ -89,11 +95,11 @@ def test_plans_from_held_out_starts_match_true_plans():
 def test_perturbation_and_blackbox_routes_recover_weights():
     rng = np.random.default_rng(4)
     w0 = perturbed_weights(rng)
-    perturbation = DirectLossMinimization(SOLVER, gradient="perturbation", epsilon=1e-4).fit(
+    perturbation = DirectLossMinimization(SOLVER, gradient=PerturbationGradient(1e-4)).fit(
         clean_demos(), template(), weights_init=w0
     )
     assert _relative_error(perturbation.weights) < 1e-3
-    blackbox = DirectLossMinimization(SOLVER, gradient="blackbox", max_iter=40).fit(
+    blackbox = DirectLossMinimization(SOLVER, gradient=BlackBox(), max_iter=40).fit(
         clean_demos(), template(), weights_init=w0
     )
     assert _relative_error(blackbox.weights) < 2e-2
@@ -141,7 +147,7 @@ def test_bad_inputs_raise_clear_errors():
         learner.fit([demo], template(), weights_init=np.zeros(5))
     with pytest.raises(ValueError, match="fixed names no feature"):
         DirectLossMinimization(SOLVER, fixed="nope").fit([demo], template())
-    with pytest.raises(ValueError, match="gradient must be one of"):
+    with pytest.raises(TypeError, match="gradient must be ExactGradient"):
         DirectLossMinimization(SOLVER, gradient="magic")
     with pytest.raises(ShapeError, match="weights_init has shape"):
         learner.fit([demo], template(), weights_init=np.ones(3))
@@ -190,6 +196,6 @@ def test_refining_the_starts_removes_the_bias_of_noisy_recorded_starts():
 
 def test_refine_starts_needs_the_exact_residual_route():
     with pytest.raises(ValueError, match="refine_starts needs"):
-        DirectLossMinimization(SOLVER, gradient="perturbation", refine_starts=True).fit(
+        DirectLossMinimization(SOLVER, gradient=PerturbationGradient(), refine_starts=True).fit(
             clean_demos(), template()
         )

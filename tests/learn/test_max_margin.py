@@ -7,8 +7,14 @@ import robots
 from ioc.costs import LinearCost
 from ioc.errors import ShapeError
 from ioc.learn.base import Status
-from ioc.learn.losses import BoundedLoss, TrajectoryLoss
-from ioc.learn.max_margin import MaxMarginPlanning, _Gain, bounded_trajectory_loss
+from ioc.costs.imitation import BoundedLoss, TrajectoryLoss
+from ioc.learn.max_margin import (
+    ConstraintGeneration,
+    MaxMarginPlanning,
+    Subgradient,
+    _Gain,
+    bounded_trajectory_loss,
+)
 from ioc.numdiff import jacobian
 from ioc.solvers import ILQR
 from ioc.app.tasks import TWO_LINK_ARM_WEIGHTS, two_link_arm_problem
@@ -60,8 +66,11 @@ def inconsistent_demos(template, demos):
     return out
 
 
+METHODS = {"subgradient": Subgradient, "constraint_generation": ConstraintGeneration}
+
+
 def learner(method):
-    return MaxMarginPlanning(ILQR(max_iter=100, tol=1e-8), method=method)
+    return MaxMarginPlanning(ILQR(max_iter=100, tol=1e-8), method=METHODS[method]())
 
 
 @pytest.fixture(scope="module")
@@ -180,8 +189,10 @@ def test_max_margin_result_fields(fitted, demos):
     assert result.demo_losses.shape == (M,)
     assert len(result.plans) == M and result.iterations == len(result.history)
     assert result.inner_solves > M
-    assert set(result.timing) == {"total", "inner"}
+    assert set(result.timing) == {"total", "learn", "plans", "inner"}
     assert 0 < result.timing["inner"] <= result.timing["total"]
+    assert 0 < result.timing["plans"] < result.timing["total"]  # the final plans, timed apart
+    assert result.timing["learn"] + result.timing["plans"] <= result.timing["total"]
     np.testing.assert_array_equal(result.cost.weights, result.weights)
     assert result.history[-1].grad_norm >= 0
     assert "slack" in result.message and result.status.name in repr(result)
@@ -210,9 +221,9 @@ def test_max_margin_validates_inputs(template, demos):
     bad = Trajectory(demos[0].xs[:, :2], demos[0].us)
     with pytest.raises(ShapeError, match="expected"):
         mmp.fit([bad], template)
-    with pytest.raises(ValueError, match="method"):
+    with pytest.raises(TypeError, match="method must be Subgradient"):
         MaxMarginPlanning(ILQR(), method="newton")
     with pytest.raises(ValueError, match="margin"):
         MaxMarginPlanning(ILQR(), margin=0.0)
     with pytest.raises(ValueError, match="qp_plugin"):
-        MaxMarginPlanning(ILQR(), method="constraint_generation", qp_plugin="no_such_plugin")
+        ConstraintGeneration(qp_plugin="no_such_plugin")

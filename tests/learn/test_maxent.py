@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ioc.learn.maxent import MaxEntIOC, _prepare
+from ioc.learn.maxent import FittedTemperature, FixedTemperature, MaxEntIOC, _prepare
 from ioc.types import Trajectory
 from tests.helpers import central_gradient
 from tests.learn.arm import (
@@ -52,7 +52,7 @@ def test_riccati_evaluation_equals_dense_laplace_formula(rng):
         np.testing.assert_allclose(value, _dense_nll(terms, w), rtol=1e-10)
 
 
-@pytest.mark.parametrize("temperature", ["fit", "fixed"])
+@pytest.mark.parametrize("temperature", [FittedTemperature(), FixedTemperature()])
 def test_gradient_matches_finite_differences(rng, temperature):
     learner = MaxEntIOC(temperature=temperature)
     w = perturbed_weights(rng)
@@ -98,7 +98,7 @@ def test_fixed_temperature_is_biased_unless_the_scale_matches(scale, bound):
     Measured (seed 1): cosine 0.795 at the benchmark's scale, 0.9999997 at 1e4 times it.
     """
     w0 = scale * perturbed_weights(np.random.default_rng(1))
-    fit = MaxEntIOC(SOLVER, temperature="fixed").fit(clean_demos(), template(), weights_init=w0)
+    fit = MaxEntIOC(SOLVER, temperature=FixedTemperature()).fit(clean_demos(), template(), weights_init=w0)
     assert fit.success, fit.message
     if bound is None:
         assert _cosine(fit.weights) < 0.9

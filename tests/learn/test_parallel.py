@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ioc.learn import DirectLossMinimization, MaxMarginPlanning
+from ioc.learn import DirectLossMinimization, MaxMarginPlanning, Runner
 from ioc.app.specs import ProblemSpec, SpecError
 from ioc.app.tasks import two_link_arm_problem
 from ioc.types import Trajectory
@@ -80,7 +80,7 @@ def test_spec_errors_name_the_problem():
 def test_executor_needs_a_spec():
     with pytest.raises(TypeError, match="ProblemSpec"):
         with ProcessPoolExecutor(1) as pool:
-            _learner().fit(six_demos(), SPEC.build(), executor=pool)
+            _learner().fit(six_demos(), SPEC.build(), runner=Runner(pool))
 
 
 def test_spec_and_problem_templates_give_the_same_fit():
@@ -94,7 +94,7 @@ def test_spec_and_problem_templates_give_the_same_fit():
 def test_process_pool_gives_the_serial_fit():
     fit, w0 = serial_fit()
     with ProcessPoolExecutor(2) as pool:
-        parallel = _learner().fit(six_demos(), SPEC, weights_init=w0, executor=pool)
+        parallel = _learner().fit(six_demos(), SPEC, weights_init=w0, runner=Runner(pool))
     np.testing.assert_allclose(parallel.weights, fit.weights, rtol=0, atol=1e-10)
     assert parallel.inner_solves == fit.inner_solves
     assert parallel.iterations == fit.iterations
@@ -105,7 +105,7 @@ def test_max_margin_on_a_process_pool_gives_the_serial_fit():
     demos = six_demos()[:3]
     serial = learner.fit(demos, SPEC)
     with ProcessPoolExecutor(2) as pool:
-        parallel = learner.fit(demos, SPEC, executor=pool)
+        parallel = learner.fit(demos, SPEC, runner=Runner(pool))
     np.testing.assert_allclose(parallel.weights, serial.weights, rtol=0, atol=1e-10)
 
 
@@ -158,6 +158,6 @@ def test_dask_cluster_gives_the_serial_fit(dask_cluster):
     fit, w0 = serial_fit()
     assert len(dask_cluster.scheduler_info()["workers"]) == 2
     executor = dask_cluster.get_executor()
-    parallel = _learner().fit(six_demos(), SPEC, weights_init=w0, executor=executor)
+    parallel = _learner().fit(six_demos(), SPEC, weights_init=w0, runner=Runner(executor))
     np.testing.assert_allclose(parallel.weights, fit.weights, rtol=0, atol=1e-10)
     assert parallel.inner_solves == fit.inner_solves
