@@ -21,6 +21,7 @@ vector: the per-knot state part, then the per-step control part) and its Jacobia
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,9 +34,12 @@ from ioc.types import Array, as_matrix
 
 __all__ = ["BoundedLoss", "ResidualJacobian", "TaskSpaceLoss", "TrajectoryLoss"]
 
-SERIES_BELOW = 1e-4
-"""Below this ``a = d^2 / (m sigma^2)`` the bounded loss's scale uses its Taylor series
-(``(1 - exp(-a)) / a`` loses digits to cancellation; three terms are exact to 1e-16 there)."""
+SERIES_BELOW = 1.0
+"""Below this ``a = d^2 / (m sigma^2)`` the bounded loss's residual scale uses the Taylor series
+of ``phi(a) = (1 - exp(-a)) / a`` and ``phi'``: the closed forms lose digits to cancellation
+near 0 (``phi'`` as ``eps / a^2``), and 18 terms are exact to 1e-16 for ``a < 1``."""
+_PHI = np.array([(-1.0) ** k / math.factorial(k + 1) for k in range(18)])
+"""Taylor coefficients of ``phi``: ``sum_k (-a)^k / (k + 1)!``."""
 
 
 @dataclass(frozen=True)
@@ -324,7 +328,7 @@ class BoundedLoss:
         active = self.loss.mask > 0
         out = np.zeros_like(s)
         m = self.loss.mask[active]
-        out[active] = m * (1.0 - np.exp(-s[active] / (m * self.sigma**2)))
+        out[active] = -m * np.expm1(-s[active] / (m * self.sigma**2))  # exact for small s
         return out
 
     def residual(self, xs: Array, us: Array) -> Array:
@@ -391,8 +395,11 @@ class BoundedLoss:
         a = s[active] / c
         small = a < SERIES_BELOW
         b = np.where(small, 1.0, a)  # the closed forms, evaluated away from a = 0 only
-        phi = np.where(small, 1 - a / 2 + a * a / 6, -np.expm1(-b) / b)
-        dphi = np.where(small, -0.5 + a / 3 - a * a / 8, (np.exp(-b) * (b + 1) - 1) / (b * b))
+        phi = np.where(small, np.polynomial.polynomial.polyval(a, _PHI), -np.expm1(-b) / b)
+        dphi = np.where(
+            small, np.polynomial.polynomial.polyval(a, _PHI[1:] * np.arange(1, _PHI.size)),
+            (np.exp(-b) * (b + 1) - 1) / (b * b),
+        )  # fmt: skip
         root = np.sqrt(2.0 * phi) / self.sigma
         g[active] = root
         dg[active] = dphi / (self.sigma**2 * root) / c
