@@ -37,6 +37,9 @@ HESSIAN_STEP = 1e-5
 """Central-difference step for the second derivatives (truncation h^2 vs rounding eps / h)."""
 FEASIBILITY_TOL = 1e-8
 """Largest dynamics gap accepted at the solution: the IFT holds on the feasible manifold."""
+BOUND_TOL = 1e-9
+"""A control within this of a bound (relative to max(1, |bound|)) is clamped: the box solvers
+clip to the bound exactly, so a free control is this close only by coincidence."""
 
 
 class SolutionSensitivity:
@@ -47,8 +50,14 @@ class SolutionSensitivity:
         result: A converged, feasible solution of it.
         exact: Use exact second derivatives (see the module docstring).
 
+    Controls at a bound of ``problem.u_bounds`` (within :data:`BOUND_TOL`) stay there under
+    small changes of the weights (strict complementarity): their sensitivity is zero, and the
+    free controls' sensitivity is that of the reduced LQR, the clamped controls removed (their
+    columns of ``fu``, rows of ``lux``, rows and columns of ``luu``). A control at its bound
+    with a vanishing multiplier (weakly active) is treated as clamped: the one-sided derivative.
+
     Raises:
-        ValueError: If the result has not converged, has gaps, or has controls at active bounds.
+        ValueError: If the result has not converged or has gaps.
     """
 
     def __init__(self, problem: Problem, result: SolveResult, *, exact: bool = True) -> None:
@@ -62,17 +71,9 @@ class SolutionSensitivity:
                 "feasible trajectory"
             )
         xs, us = result.xs, result.us
-        if problem.u_bounds is not None:
-            lower, upper = problem.u_bounds
-            active = np.isclose(us, lower, rtol=0, atol=1e-9) | np.isclose(
-                us, upper, rtol=0, atol=1e-9
-            )
-            if active.any():
-                raise ValueError(
-                    f"{int(active.sum())} controls are at their bounds; sensitivities at active "
-                    "bounds are not supported"
-                )
         self.problem, self.xs, self.us = problem, xs, us
+        self.clamped = _clamped(problem, us)
+        """(T, nu) booleans: the controls at a bound, whose sensitivity is zero."""
         dynamics, cost = problem.dynamics, problem.cost
         d = dynamics.linearize(xs, us, check=False)
         self._fx, self._fu = d.fx, d.fu
@@ -87,6 +88,8 @@ class SolutionSensitivity:
             luu += np.einsum("ti,tiab->tab", lam[1:], fuu)
         else:
             lxx, lux, luu = total.lxx, total.lux, total.luu
+        if self.clamped.any():  # the reduced LQR: clamped controls enter nothing
+            self._fu, lux, luu = _without_clamped(self.clamped, self._fu, lux, luu)
         self._lxx, self._lux, self._luu = lxx, lux, luu
 
     @property
@@ -142,6 +145,7 @@ class SolutionSensitivity:
         Vx, Vxx = np.zeros((T + 1, ndx)), np.zeros((T + 1, ndx, ndx))
         Qu, Quuk = np.zeros((T, nu)), np.zeros((T, nu))
         none = np.zeros((1, 1, 1, 1))
+        lu = np.where(self.clamped, 0.0, lu)
         failed = backward_pass(
             self._fx, self._fu, np.ascontiguousarray(lx), np.ascontiguousarray(lu),
             self._lxx, self._lux, self._luu, np.zeros((T + 1, ndx)), 0.0, True, False, Qu, Qu,
@@ -181,6 +185,31 @@ class SolutionSensitivity:
         """
         pairs = [self.direction(f.lx, f.lu) for f in self._features]
         return np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
+
+
+def _clamped(problem: Problem, us: Array) -> Array:
+    """(T, nu) booleans: the controls at a bound of the problem."""
+    if problem.u_bounds is None:
+        return np.zeros(us.shape, dtype=bool)
+    out = np.zeros(us.shape, dtype=bool)
+    for bound in problem.u_bounds:
+        finite = np.isfinite(bound)
+        tol = BOUND_TOL * np.maximum(1.0, np.abs(np.where(finite, bound, 0.0)))
+        out |= finite & (np.abs(us - np.where(finite, bound, 0.0)) <= tol)
+    return out
+
+
+def _without_clamped(clamped: Array, fu: Array, lux: Array, luu: Array):
+    """The LQR data with the clamped controls removed: ``fu`` columns and ``lux`` rows zero,
+    ``luu`` rows and columns those of the identity (so ``k`` and ``K`` vanish on them)."""
+    fu, lux, luu = fu.copy(), lux.copy(), luu.copy()
+    t, j = np.nonzero(clamped)
+    fu[t, :, j] = 0.0
+    lux[t, j, :] = 0.0
+    luu[t, j, :] = 0.0
+    luu[t, :, j] = 0.0
+    luu[t, j, j] = 1.0
+    return np.ascontiguousarray(fu), lux, luu
 
 
 def _costates(fx: Array, lx: Array) -> Array:
