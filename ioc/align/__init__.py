@@ -2,23 +2,18 @@
 
 from ioc.align import dynamic, synthetic  # noqa: F401  (submodules, for ioc.align.<name>)
 from ioc.align.dtw import Alignment, dtw, dtw_barycenter
-from ioc.align.em import (
-    AlignPriors,
-    AlignResult,
-    AlignStatus,
-    EMIterationInfo,
-    NoiseLevels,
-    align_demonstrations,
-)
+from ioc.align.em import AlignModel, align_demonstrations, em_loop
+from ioc.align.results import AlignPriors, AlignResult, EMIterationInfo, NoiseLevels
 
 __all__ = [
+    "AlignModel",
     "AlignPriors",
     "AlignResult",
-    "AlignStatus",
     "Alignment",
     "EMIterationInfo",
     "NoiseLevels",
     "align_demonstrations",
     "dtw",
     "dtw_barycenter",
+    "em_loop",
 ]

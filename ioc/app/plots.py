@@ -30,7 +30,7 @@ import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
-from ioc.align.em import AlignResult
+from ioc.align.results import AlignResult
 from ioc.data.base import Demonstration, DemoSet
 from ioc.errors import ShapeError
 from ioc.files import write_atomic

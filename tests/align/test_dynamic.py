@@ -8,7 +8,8 @@ import pytest
 import robots
 from ioc import MultibodyDynamics
 from ioc.align import AlignPriors, align_demonstrations, dynamic
-from ioc.align.em import _check_demos
+from ioc.align.checks import check_demos
+from ioc.align.dynamic import DynamicNoise, DynamicParams
 from ioc.align.kalman import Observations, smooth
 from ioc.align.synthetic import airshow_maneuver, warped_demonstrations
 from ioc.errors import ShapeError, ValidationError
@@ -79,17 +80,16 @@ def test_extended_smoother_with_linear_dynamics_equals_the_linear_smoother():
         s = np.linspace(0, 1, N)
         q = np.column_stack([np.sin(3 * s), s**2]) + 0.01 * rng.standard_normal((N, n))
         demos.append(SimpleNamespace(q=q, v=np.gradient(q, s, axis=0), t=0.02 * np.arange(N)))
-    data = _check_demos(demos, None, n)
-    data.x = [np.hstack([d.q, d.v]) for d in demos]
-    model = dynamic.DynamicsModel(dynamics, K=K, H=H, use_v=True)
+    data = check_demos(demos, None, n)
+    model = dynamic.DynamicsModel(dynamics, data, H=H, W=10)
     tau = [np.rint(np.arange(len(d.q)) * (H - 1) / (len(d.q) - 1)).astype(np.int64) for d in demos]
-    theta = {
-        "q_v": np.array([1e-3, 2e-3]),
-        "q_u": np.array([0.5, 0.3]),
-        "drift2": np.array([1e-6, 1e-6]),
-        "r_q": np.array([1e-4, 2e-4]),
-        "r_v": np.array([1e-2, 1e-2]),
-    }
+    theta = DynamicNoise(
+        q_v=np.array([1e-3, 2e-3]),
+        q_u=np.array([0.5, 0.3]),
+        drift2=np.array([1e-6, 1e-6]),
+        r_q=np.array([1e-4, 2e-4]),
+        r_v=np.array([1e-2, 1e-2]),
+    )
     d = model.d
     x_start, u_start = np.array([0.1, 0.0, 3.0, 0.0]), np.zeros(n)
     P0 = np.diag(rng.uniform(0.5, 2.0, d))
@@ -99,9 +99,9 @@ def test_extended_smoother_with_linear_dynamics_equals_the_linear_smoother():
         ubar = scale * rng.standard_normal((H, n))
         m0 = np.zeros(d)
         m0[:4], m0[4:6] = x_start - xbar[0], u_start - ubar[0]
-        sm = dynamic.smooth_about(model, xbar, ubar, data, tau, theta, {}, m0, P0)
-        xs, us = model.moved(sm, xbar, ubar)
-        results.append((xs, us, sm.loglik))
+        fit = model.smooth_about(DynamicParams(theta, xbar, ubar), tau, m0, P0)
+        xs, us = model.moved(fit.smoothed, xbar, ubar)
+        results.append((xs, us, fit.loglik))
     # the linear smoother built by hand: z = (q, v, u, c), x' = F x + G u
     h, mass = dynamics.dt, 1.0
     eye, zero = np.eye(n), np.zeros((n, n))
@@ -109,7 +109,7 @@ def test_extended_smoother_with_linear_dynamics_equals_the_linear_smoother():
     A[:4, :4] = np.block([[eye, h * eye], [zero, eye]])
     A[:4, 4:6] = np.vstack([h * h / mass * eye, h / mass * eye])
     C = [np.vstack([model.Cq[k], model.Cv]) for k in range(K)]
-    r = np.concatenate([theta["r_q"], theta["r_v"]])
+    r = np.concatenate([theta.r_q, theta.r_v])
     observations = Observations.stack(
         [
             Observations.repeated(tk, C[k], np.hstack([demos[k].q, demos[k].v]), r)

@@ -5,8 +5,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from ioc.align import AlignPriors, AlignStatus, align_demonstrations, dtw, dtw_barycenter
-from ioc.errors import NonFiniteError, ShapeError
+from ioc import Status
+from ioc.align import AlignPriors, align_demonstrations, dtw, dtw_barycenter
+from ioc.errors import NonFiniteError, NotConvergedError, ShapeError
 
 
 def loop(s):
@@ -84,7 +85,7 @@ def test_objective_history_is_non_decreasing():
     assert [info.iteration for info in result.history] == sorted(
         {info.iteration for info in result.history}
     )
-    assert result.status in (AlignStatus.CONVERGED, AlignStatus.MAX_ITER)
+    assert result.status in (Status.CONVERGED, Status.MAX_ITER)
     assert "AlignResult(status=" in repr(result)
 
 
@@ -162,3 +163,19 @@ def test_callback_sees_every_accepted_iteration():
     result = align_demonstrations(demos, max_iter=4, callback=seen.append)
     assert seen == list(result.history[1:])
     assert [info.iteration for info in seen] == list(range(1, len(seen) + 1))
+
+
+def test_callback_raising_stop_iteration_stops_the_run():
+    demos, _ = make_demos(np.random.default_rng(7), K=3, noise=0.01)
+    seen = []
+
+    def stop_after_two(info):
+        seen.append(info)
+        if len(seen) == 2:
+            raise StopIteration
+
+    result = align_demonstrations(demos, max_iter=10, callback=stop_after_two)
+    assert result.status is Status.STOPPED_BY_CALLBACK and not result.success
+    assert result.iterations == 2 and seen == list(result.history[1:])
+    with pytest.raises(NotConvergedError, match="stopped by callback"):
+        result.raise_for_status()

@@ -1,0 +1,305 @@
+"""The kinematic model of the alignment: a white-jerk chain seen through drifting biases.
+
+Notation as in :mod:`ioc.align.em`: ``z_t = (p_t, s_t, a_t)`` (3n), ``z_{t+1} = F z_t + w_t``
+with ``w_t ~ N(0, Q0 (x) diag(q_a))``, and the zero-sum bias coordinates ``c_t`` ((K - 1) n),
+``b_t = B c_t``. The augmented Kalman state is ``x_t = (z_t, c_t)`` of size ``d = n (K + 2)``.
+:class:`KinematicModel` implements :class:`ioc.align.em.AlignModel`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+import numpy.typing as npt
+import scipy.linalg
+
+from ioc.align import checks, timing
+from ioc.align.checks import DemoData
+from ioc.align.kalman import Observations, Smoothed, smooth, transition_second_moment
+from ioc.align.results import AlignPriors, AlignResult, NoiseLevels
+from ioc.errors import NonFiniteError, ShapeError, ValidationError
+from ioc.types import Array
+
+_ORDER = 3
+"""Derivatives in the hidden kinematic state: position, velocity and acceleration (white jerk)."""
+RELATIVE_FLOOR = 1e-4
+"""Noise standard deviations are floored at this fraction of the data's spread (per dimension),
+so that noise-free data cannot drive a variance to zero and the covariances stay factorizable."""
+
+
+@dataclass(frozen=True)
+class KinematicNoise:
+    """The learned variances of the kinematic model (and the fixed drift)."""
+
+    q_a: Array
+    """Jerk spectral density per dimension (n,)."""
+    r_q: Array
+    """Position observation variance (n,)."""
+    r_v: Array | None
+    """Velocity observation variance (n,), or None without velocities."""
+    drift2: Array
+    """Variance of the bias random-walk increment per hidden step (n,)."""
+
+
+@dataclass(frozen=True)
+class _Floors:
+    q_a: Array
+    r_q: Array
+    r_v: Array
+
+
+class KinematicModel:
+    """Matrices of the augmented linear-Gaussian model (module docstring), bound to the data."""
+
+    def __init__(
+        self, data: DemoData, *, H: int, h: float, W: int, spread: Array, bias_std: Array,
+        priors: AlignPriors,
+    ) -> None:  # fmt: skip
+        self.data = data
+        self.K, self.n = K, n = len(data.q), data.q[0].shape[1]
+        self.H, self.h, self.W, self.use_v = H, h, W, data.v is not None
+        # z = (p, s, a): position, velocity, acceleration, driven by white jerk (module docstring)
+        self.order = m = _ORDER
+        self.d = d = n * (m + K - 1)
+        self.basis = scipy.linalg.null_space(np.ones((1, K)))  # B (K, K - 1)
+        eye = np.eye(n)
+        chain = np.array(
+            [
+                [h ** (j - i) / math.factorial(j - i) if j >= i else 0.0 for j in range(m)]
+                for i in range(m)
+            ]
+        )
+        self.Az = np.kron(chain, eye)
+        # Covariance of the m-chain per unit jerk spectral density over one step (exact)
+        self.Q0 = np.array(
+            [
+                [
+                    h ** (2 * m - 1 - i - j)
+                    / ((2 * m - 1 - i - j) * math.factorial(m - 1 - i) * math.factorial(m - 1 - j))
+                    for j in range(m)
+                ]
+                for i in range(m)
+            ]
+        )
+        self.Q0_inv = np.linalg.inv(self.Q0)
+        A = np.eye(d)
+        A[: m * n, : m * n] = self.Az
+        self.A = np.broadcast_to(A, (H - 1, d, d))
+        # the smoother's transitions: Az on z, the biases are random walks
+        self.A_z = np.broadcast_to(self.Az, (H - 1, m * n, m * n))
+        self.c = np.zeros((H - 1, d))
+        self.Cq = []
+        for k in range(K):
+            C = np.zeros((n, d))
+            C[:, :n] = eye
+            C[:, m * n :] = np.kron(self.basis[k], eye)
+            self.Cq.append(C)
+        self.Cv = np.zeros((n, d))
+        self.Cv[:, n : 2 * n] = eye
+        self.spread = spread
+        self.prior_obs = self._prior_observations(priors)
+        self.m0, self.P0 = self._initial_prior(bias_std)
+        floor = (RELATIVE_FLOOR * spread) ** 2
+        self.floors = _Floors(q_a=1e-4 * floor / h ** (2 * m - 1), r_q=floor, r_v=floor / h**2)
+
+    @classmethod
+    def build(cls, data: DemoData, *, window, drift, priors: AlignPriors, horizon):
+        """The model, its initial parameters and time indices (see ``align_demonstrations``)."""
+        n = data.q[0].shape[1]
+        lengths = data.lengths
+        H = checks.horizon(lengths, horizon, data.names)
+        W = checks.window(window, max(10, H // 8))
+        h = data.period * float(np.mean(lengths - 1)) / (H - 1)
+        allq = np.concatenate(data.q)
+        spread = allq.std(axis=0)
+        spread = np.where(spread > 1e-12, spread, max(float(np.abs(allq).max()), 1.0))
+        drift_std = checks.per_dim(drift, 1e-4 * spread, n, "drift")
+        if priors.bias_std is None:
+            bias_std = spread
+        else:
+            bias_std = checks.per_dim(priors.bias_std, None, n, "bias")
+        model = cls(data, H=H, h=h, W=W, spread=spread, bias_std=bias_std, priors=priors)
+        tau = timing.linear_time_indices(lengths, H)
+        return model, model._initial_noise(drift_std), tau
+
+    def _initial_noise(self, drift_std: Array) -> KinematicNoise:
+        """Noise variances from the naive resample-and-average of the demos."""
+        data, H, h = self.data, self.H, self.h
+        resampled = np.stack([resample(q, H) for q in data.q])
+        mean = resampled.mean(axis=0)
+        velocity = np.gradient(mean, h, axis=0)
+        floors = self.floors
+        # q_a h is the variance of the increment of the highest derivative over one step
+        highest = mean
+        for _ in range(_ORDER - 1):
+            highest = np.gradient(highest, h, axis=0)
+        q_a = np.maximum(np.mean(np.diff(highest, axis=0) ** 2, axis=0) / h, floors.q_a)
+        r_v = None
+        if self.use_v:
+            rv = np.stack([resample(v, H) for v in data.v])
+            r_v = np.maximum(((rv - velocity) ** 2).mean(axis=(0, 1)), floors.r_v)
+        return KinematicNoise(
+            q_a=q_a,
+            r_q=np.maximum(((resampled - mean) ** 2).mean(axis=(0, 1)), floors.r_q),
+            r_v=r_v,
+            drift2=drift_std**2,
+        )
+
+    def _initial_prior(self, bias_std: Array) -> tuple[Array, Array]:
+        n, K, H, h, spread = self.n, self.K, self.H, self.h, self.spread
+        mean = np.stack([resample(q, H) for q in self.data.q]).mean(axis=0)
+        velocity = np.gradient(mean, h, axis=0)
+        acceleration = np.gradient(velocity, h, axis=0)
+        m0 = np.zeros(self.d)
+        m0[:n] = mean[0]
+        m0[n : 2 * n] = velocity[0]
+        m0[2 * n : 3 * n] = acceleration[0]
+        scale = spread / (h * H)
+        speed = np.sqrt((velocity**2).mean(axis=0)) + scale
+        accel = np.sqrt((acceleration**2).mean(axis=0)) + scale / (h * H)
+        P0 = np.diag(
+            np.concatenate(
+                [spread**2, (2.0 * speed) ** 2, (2.0 * accel) ** 2, np.tile(bias_std**2, K - 1)]
+            )
+        )
+        return m0, P0
+
+    def _prior_observations(self, priors: AlignPriors) -> dict[int, list]:
+        n, out = self.n, {}
+        r = float(priors.std) ** 2
+        if not r > 0:
+            raise ValidationError(f"priors.std must be positive; got {priors.std!r}")
+        for name, value, t in (("start", priors.start, 0), ("end", priors.end, self.H - 1)):
+            if value is None:
+                continue
+            y = np.array(value, dtype=float)
+            if y.shape not in ((n,), (2 * n,)):
+                raise ShapeError(
+                    f"priors.{name} has shape {y.shape}; expected (n,) or (2n,) = ({n},) or "
+                    f"({2 * n},)"
+                )
+            if not np.all(np.isfinite(y)):
+                raise NonFiniteError(f"priors.{name} has non-finite entries")
+            C = np.zeros((y.shape[0], self.d))
+            C[:, : y.shape[0]] = np.eye(y.shape[0])
+            out[t] = [(C, y, np.full(y.shape[0], r))]
+        return out
+
+    def _Q(self, theta: KinematicNoise) -> Array:
+        """Process noise: ``q_a (x) Q0`` on (p, s) (exact discretization), drift on the biases."""
+        n, m = self.n, self.order
+        Q = np.zeros((self.d, self.d))
+        Q[: m * n, : m * n] = np.kron(self.Q0, np.diag(theta.q_a))
+        Q[m * n :, m * n :] = np.diag(np.tile(theta.drift2, self.K - 1))
+        return Q
+
+    def _rows(self, k: int, theta: KinematicNoise) -> tuple[Array, Array, Array]:
+        """Observation rows C, data y and variances r of demo k."""
+        data = self.data
+        if self.use_v:
+            C = np.vstack([self.Cq[k], self.Cv])
+            y = np.hstack([data.q[k], data.v[k]])
+            r = np.concatenate([theta.r_q, theta.r_v])
+            return C, y, r
+        return self.Cq[k], data.q[k], theta.r_q
+
+    def _observations(self, tau, theta: KinematicNoise) -> Observations:
+        """Rows ``Cq[k]`` (and ``Cv``) of every sample at its step tau^k_j, then the priors."""
+        parts = []
+        for k, tk in enumerate(tau):
+            C, y, r = self._rows(k, theta)
+            parts.append(Observations.repeated(tk, C, y, r))
+        for t, items in self.prior_obs.items():
+            parts += [Observations.repeated(np.array([t]), C, y[None], r) for C, y, r in items]
+        return Observations.stack(parts)
+
+    def evaluate(self, theta: KinematicNoise, tau) -> Smoothed:
+        """The smoothed posterior given the noise levels and the time indices."""
+        obs = self._observations(tau, theta)
+        return smooth(self.A_z, self.c, self._Q(theta), self.m0, self.P0, obs)
+
+    def m_step(self, sm: Smoothed, theta: KinematicNoise, tau) -> KinematicNoise:
+        """EM update of the noise levels (Shumway & Stoffer 1982, eqs. 12-14).
+
+        With ``Q = q_a (x) Q0`` per dimension the update of the scale is
+        ``q_a,i = tr(Q0^-1 M_i) / 2``, ``M_i`` the 2x2 block of (p_i, s_i) in
+        ``mean_t E[(z_{t+1} - A z_t)(z_{t+1} - A z_t)^T]``.
+        """
+        n, m, data, floors = self.n, self.order, self.data, self.floors
+        M = transition_second_moment(sm, self.A, self.c, slice(0, m * n))
+        blocks = M.reshape(m, n, m, n)[:, np.arange(n), :, np.arange(n)]  # (n, m, m)
+        q_a = np.einsum("ij,kji->k", self.Q0_inv, blocks) / m
+        r_v = theta.r_v
+        if self.use_v:
+            r_v = np.maximum(self._residual(sm, data.v, tau, [self.Cv] * self.K), floors.r_v)
+        return replace(
+            theta,
+            q_a=np.maximum(q_a, floors.q_a),
+            r_q=np.maximum(self._residual(sm, data.q, tau, self.Cq), floors.r_q),
+            r_v=r_v,
+        )
+
+    def _residual(self, sm: Smoothed, ys, tau, Cs) -> Array:
+        total, count = np.zeros(self.n), 0
+        for y, tk, C in zip(ys, tau, Cs, strict=True):
+            res = y - sm.means[tk] @ C.T
+            var = np.einsum("tid,id->ti", C @ sm.covs[tk], C)
+            total += (res**2 + var).sum(axis=0)
+            count += y.shape[0]
+        return total / count
+
+    def band(self, iteration: int, last_shift: int) -> int:
+        """Half-width of the time-index band (fixed)."""
+        return self.W
+
+    def band_log_likelihoods(
+        self, sm: Smoothed, theta: KinematicNoise, k: int, tau_k, W: int
+    ) -> tuple[Array, npt.NDArray[np.int64]]:
+        """``ll`` (N_k, 2W + 1) of demo k's samples at the steps ``tau_k - W + c``, and ``lo``."""
+        C, y, var = self._rows(k, theta)
+        lo = tau_k - W
+        return timing.band_log_likelihoods(y, sm.means @ C.T, var, lo, 2 * W + 1), lo
+
+    def result(self, sm: Smoothed, theta: KinematicNoise, tau, steps, status, message, history):
+        """The :class:`AlignResult` of the final state."""
+        n, K, H, data = self.n, self.K, self.H, self.data
+        biases = np.einsum(
+            "kl,tln->ktn", self.basis, sm.means[:, self.order * n :].reshape(H, K - 1, n)
+        )
+        drifts = tuple(biases[k][tau[k]].copy() for k in range(K))
+        grid = np.arange(H, dtype=float)
+        aligned = tuple(
+            np.column_stack(
+                [np.interp(grid, tau[k], data.q[k][:, i] - drifts[k][:, i]) for i in range(n)]
+            )
+            for k in range(K)
+        )
+        noise = NoiseLevels(
+            process_position=np.sqrt(theta.q_a * self.Q0[0, 0]),
+            process_velocity=np.sqrt(theta.q_a * self.Q0[1, 1]),
+            observation=np.sqrt(theta.r_q),
+            velocity_observation=np.sqrt(theta.r_v) if self.use_v else None,
+            drift=np.sqrt(theta.drift2),
+            step_probabilities=np.array(steps),
+        )
+        return AlignResult(
+            intended=sm.means[:, :n].copy(),
+            velocities=sm.means[:, n : 2 * n].copy(),
+            times=self.h * grid,
+            alignments=tuple(t.copy() for t in tau),
+            drift=drifts,
+            aligned=aligned,
+            noise=noise,
+            status=status,
+            message=message,
+            history=tuple(history),
+        )
+
+
+def resample(y: Array, H: int) -> Array:
+    """Linear interpolation of the rows of y onto H uniformly spaced points."""
+    source = np.linspace(0.0, 1.0, y.shape[0])
+    target = np.linspace(0.0, 1.0, H)
+    return np.column_stack([np.interp(target, source, y[:, i]) for i in range(y.shape[1])])

@@ -1,0 +1,106 @@
+"""The time-index model of the alignment and its banded dynamic program (Coates et al. 2008, 3.2).
+
+Sample ``j`` of demo ``k`` sits at the hidden step ``tau^k_j``, with ``tau^k_0 = 0``,
+``tau^k_{N_k - 1} = H - 1`` and steps ``tau^k_{j+1} - tau^k_j`` in {1, 2, 3} drawn with
+per-demo probabilities ``d^k`` under a Dirichlet prior. Given the observation log-likelihood of
+every sample at every hidden step of a band around the previous indices, :func:`time_index_dp`
+finds the best monotone indices in O(N_k * band).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+import numpy.typing as npt
+
+from ioc.types import Array
+
+STEPS = 3
+"""Time-index steps are 1, 2 or 3 hidden steps (paper, section 3.2)."""
+_DIRICHLET_PSEUDO_COUNT = 1.0
+"""Pseudo-count per step of the Dirichlet prior on d^k: keeps every step possible (log d > -inf)."""
+
+
+def linear_time_indices(lengths: npt.NDArray[np.int64], H: int) -> list[npt.NDArray[np.int64]]:
+    """The initial indices: every demo at its own constant pace from step 0 to H - 1."""
+    return [np.rint(np.arange(N) * (H - 1) / (N - 1)).astype(np.int64) for N in lengths]
+
+
+def step_probabilities(tau: list[npt.NDArray[np.int64]]) -> Array:
+    """MAP d^k under Dirichlet(1 + pseudo-count) from the step counts of each demo, (K, 3)."""
+    out = np.empty((len(tau), STEPS))
+    for k, tk in enumerate(tau):
+        counts = np.bincount(np.diff(tk) - 1, minlength=STEPS)[:STEPS].astype(float)
+        out[k] = (counts + _DIRICHLET_PSEUDO_COUNT) / (
+            counts.sum() + STEPS * _DIRICHLET_PSEUDO_COUNT
+        )
+    return out
+
+
+def log_prior(tau: list[npt.NDArray[np.int64]], steps: Array) -> float:
+    """Returns log p(tau | d) + log p(d) (the Dirichlet prior up to a constant)."""
+    total = 0.0
+    for tk, dk in zip(tau, steps, strict=True):
+        counts = np.bincount(np.diff(tk) - 1, minlength=STEPS)[:STEPS]
+        total += float(((counts + _DIRICHLET_PSEUDO_COUNT) * np.log(dk)).sum())
+    return total
+
+
+@numba.njit(cache=True)
+def band_log_likelihoods(y, pred, var, lo, B):
+    """Gaussian log-likelihoods, up to a constant, of the samples in the band of the DP.
+
+    ``ll[j, c] = -0.5 sum_i (y[j, i] - pred[t, i])^2 / var[i]`` at the hidden step ``t = lo[j] +
+    c``, for ``y`` (N, m), ``pred`` (H, m) and ``var`` (m,); -inf at steps outside [0, H) and,
+    for the first and last sample, at steps other than 0 and H - 1. Returns ``ll`` (N, B).
+    """
+    N, m = y.shape
+    H = pred.shape[0]
+    ll = np.full((N, B), -np.inf)
+    for j in range(N):
+        for c in range(B):
+            t = lo[j] + c
+            if t < 0 or t >= H or (j == 0 and t != 0) or (j == N - 1 and t != H - 1):
+                continue
+            total = 0.0
+            for i in range(m):
+                e = y[j, i] - pred[t, i]
+                total += e * e / var[i]
+            ll[j, c] = -0.5 * total
+    return ll
+
+
+@numba.njit(cache=True)
+def time_index_dp(ll, lo, logd):
+    """Maximises sum_j ll[j, tau_j - lo[j]] + logd[tau_j - tau_{j-1} - 1] over monotone tau.
+
+    ``ll`` (N, B) is the observation log-likelihood of sample j at hidden step ``lo[j] + c``
+    (-inf outside the band or the end constraints); O(N B) time. A compiled kernel: its loops
+    over samples, band cells and steps are the alignment's inner loop (complexity is inherent).
+    """
+    N, B = ll.shape
+    V = np.full((N, B), -np.inf)
+    back = np.zeros((N, B), dtype=np.int64)
+    V[0] = ll[0]
+    for j in range(1, N):
+        for c in range(B):
+            if ll[j, c] == -np.inf:
+                continue
+            t = lo[j] + c
+            best, best_s = -np.inf, 0
+            for s in range(1, logd.shape[0] + 1):
+                cp = t - s - lo[j - 1]
+                if 0 <= cp < B and V[j - 1, cp] > -np.inf:
+                    value = V[j - 1, cp] + logd[s - 1]
+                    if value > best:
+                        best, best_s = value, s
+            if best_s > 0:
+                V[j, c] = best + ll[j, c]
+                back[j, c] = best_s
+    tau = np.empty(N, dtype=np.int64)
+    c = int(np.argmax(V[N - 1]))
+    tau[N - 1] = lo[N - 1] + c
+    for j in range(N - 1, 0, -1):
+        tau[j - 1] = tau[j] - back[j, c]
+        c = tau[j - 1] - lo[j - 1]
+    return tau
