@@ -57,7 +57,7 @@ from ioc.costs.base import (
     default_name,
     feature_weights,
 )
-from ioc.dynamics.multibody import MultibodySpace
+from ioc.spaces.multibody import MultibodySpace
 from ioc.spaces import EuclideanSpace, StateSpace
 from ioc.types import Array, as_matrix, as_vector
 

@@ -32,7 +32,7 @@ from ioc.costs.multibody import (
     SphereObstacle,
     StateRegularization,
 )
-from ioc.dynamics.multibody import MultibodySpace
+from ioc.spaces.multibody import MultibodySpace
 
 Vector = npt.ArrayLike | None
 

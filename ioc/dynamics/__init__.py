@@ -10,8 +10,9 @@ from ioc.dynamics.integrators import (
     SecondOrderDynamics,
     SemiImplicitEuler,
 )
-from ioc.dynamics.multibody import MultibodyDynamics, MultibodySpace
+from ioc.dynamics.multibody import MultibodyData, MultibodyDynamics
 from ioc.dynamics.symbolic import SymbolicDynamics, cartpole, point_mass
+from ioc.spaces.multibody import MultibodySpace  # re-exported: its home moved to ioc.spaces
 
 __all__ = [
     "RK4",
@@ -22,6 +23,7 @@ __all__ = [
     "FiniteDifferenceDynamics",
     "Integrator",
     "LinearActuation",
+    "MultibodyData",
     "MultibodyDynamics",
     "MultibodySpace",
     "SecondOrderDynamics",

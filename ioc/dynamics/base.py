@@ -6,19 +6,24 @@ taken in the tangent space of the state space (see :mod:`ioc.spaces`).
 
 Public methods validate their inputs (shapes, finiteness) unless called with ``check=False``,
 which solvers use inside their loops after validating once at their own boundary.
+
+Models are immutable and hold no workspace: the buffers a model writes (``pinocchio.Data``) live
+in the object its ``create_data()`` returns (None for models that need none), which every
+method takes as ``data=``; without it, the model's default data of the calling thread is used
+(:mod:`ioc.workspace`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
-import numba
 import numpy as np
 
 from ioc.errors import ShapeError
 from ioc.spaces import StateSpace
 from ioc.types import Array, as_matrix, as_vector
+from ioc.workspace import ThreadDefaultData
 
 
 @dataclass(frozen=True)
@@ -39,55 +44,55 @@ class Dynamics(Protocol):
     nu: int
     dt: float
 
-    def step(self, x: Array, u: Array, *, check: bool = True) -> Array:
+    def create_data(self) -> Any:
+        """Returns a workspace for the other methods' ``data=`` (None if none is needed)."""
+        ...
+
+    def step(self, x: Array, u: Array, *, check: bool = True, data: Any = None) -> Array:
         """Returns the next state, shape (nx,)."""
         ...
 
-    def derivatives(self, x: Array, u: Array, *, check: bool = True) -> DynamicsDerivatives:
+    def derivatives(
+        self, x: Array, u: Array, *, check: bool = True, data: Any = None
+    ) -> DynamicsDerivatives:
         """Returns ``fx`` (ndx, ndx) and ``fu`` (ndx, nu) at one knot."""
         ...
 
-    def linearize(self, xs: Array, us: Array, *, check: bool = True) -> DynamicsDerivatives:
+    def linearize(
+        self, xs: Array, us: Array, *, check: bool = True, data: Any = None
+    ) -> DynamicsDerivatives:
         """Returns ``fx`` (T, ndx, ndx) and ``fu`` (T, ndx, nu) at the knots ``(xs[t], us[t])``."""
         ...
 
-    def rollout(self, x0: Array, us: Array) -> Array:
+    def rollout(self, x0: Array, us: Array, *, data: Any = None) -> Array:
         """Returns the states (T + 1, nx) reached from ``x0`` under the controls ``us``."""
         ...
 
-    def rollout_policy(
-        self,
-        x0: Array,
-        xs_ref: Array,
-        us_ref: Array,
-        K: Array,
-        k: Array,
-        alpha: float = 1.0,
-        *,
-        u_bounds: tuple[Array, Array] | None = None,
-    ) -> tuple[Array, Array]:
-        """Simulates ``u_t = us_ref[t] - alpha k[t] - K[t] (x_t (-) xs_ref[t])`` from ``x0``."""
-        ...
 
-
-class DynamicsBase:
+class DynamicsBase(ThreadDefaultData):
     """Validation, rollout and a knot-by-knot ``linearize`` shared by the implementations.
 
-    Subclasses set ``space``, ``nu`` and ``dt`` and implement ``_step(x, u)`` and
-    ``_derivatives(x, u) -> (fx, fu)``; they may override ``_linearize`` with a faster batch.
+    Subclasses set ``space``, ``nu`` and ``dt`` and implement ``_step(x, u, data)`` and
+    ``_derivatives(x, u, data) -> (fx, fu)``; they may override ``_linearize`` with a faster batch
+    and ``create_data`` when they need a workspace (``data`` is then never None in the hooks).
     """
 
     space: StateSpace
     nu: int
     dt: float
 
-    def step(self, x: Array, u: Array, *, check: bool = True) -> Array:
+    def create_data(self) -> Any:
+        """Returns None: these dynamics need no workspace."""
+        return None
+
+    def step(self, x: Array, u: Array, *, check: bool = True, data: Any = None) -> Array:
         """Returns the next state ``f(x, u)``.
 
         Args:
             x: State, shape (nx,).
             u: Control, shape (nu,).
             check: Validate shapes and finiteness (solvers pass False after validating once).
+            data: A workspace from :meth:`create_data`; this thread's default when omitted.
 
         Returns:
             The next state, shape (nx,).
@@ -98,22 +103,27 @@ class DynamicsBase:
         """
         if check:
             x, u = self._check_knot(x, u)
-        return self._step(x, u)
+        return self._step(x, u, self._data(data))
 
-    def derivatives(self, x: Array, u: Array, *, check: bool = True) -> DynamicsDerivatives:
+    def derivatives(
+        self, x: Array, u: Array, *, check: bool = True, data: Any = None
+    ) -> DynamicsDerivatives:
         """Returns ``fx`` (ndx, ndx) and ``fu`` (ndx, nu) at ``(x, u)``; arguments as ``step``."""
         if check:
             x, u = self._check_knot(x, u)
-        fx, fu = self._derivatives(x, u)
+        fx, fu = self._derivatives(x, u, self._data(data))
         return DynamicsDerivatives(fx, fu)
 
-    def linearize(self, xs: Array, us: Array, *, check: bool = True) -> DynamicsDerivatives:
+    def linearize(
+        self, xs: Array, us: Array, *, check: bool = True, data: Any = None
+    ) -> DynamicsDerivatives:
         """Linearizes the dynamics at every knot ``(xs[t], us[t])`` of a horizon.
 
         Args:
             xs: States, shape (T + 1, nx) or (T, nx); only the first T are used.
             us: Controls, shape (T, nu).
             check: Validate shapes and finiteness.
+            data: As in :meth:`step`.
 
         Returns:
             Stacked ``fx`` (T, ndx, ndx) and ``fu`` (T, ndx, nu).
@@ -121,69 +131,36 @@ class DynamicsBase:
         if check:
             xs, us = self._check_horizon(xs, us)
         T = us.shape[0]
-        fx, fu = self._linearize(xs[:T], us)
+        fx, fu = self._linearize(xs[:T], us, self._data(data))
         return DynamicsDerivatives(fx, fu)
 
-    def rollout(self, x0: Array, us: Array) -> Array:
+    def rollout(self, x0: Array, us: Array, *, data: Any = None) -> Array:
         """Simulates the controls ``us`` (T, nu) from ``x0`` (nx,); returns xs (T + 1, nx)."""
         x0 = as_vector(x0, self.space.nx, "x0")
         us = np.asarray(us, dtype=float)
         if us.ndim != 2 or us.shape[1] != self.nu:
             raise ShapeError(f"us has shape {us.shape}; expected (horizon, nu) = (T, {self.nu})")
+        data = self._data(data)
         xs = np.empty((us.shape[0] + 1, self.space.nx))
         xs[0] = x0
         for t, u in enumerate(us):
-            xs[t + 1] = self._step(xs[t], u)
+            xs[t + 1] = self._step(xs[t], u, data)
         return xs
 
-    def rollout_policy(
-        self,
-        x0: Array,
-        xs_ref: Array,
-        us_ref: Array,
-        K: Array,
-        k: Array,
-        alpha: float = 1.0,
-        *,
-        u_bounds: tuple[Array, Array] | None = None,
-    ) -> tuple[Array, Array]:
-        """Simulates a time-varying affine feedback policy (the solvers' forward pass).
+    def _data(self, data: Any) -> Any:
+        return self._default_data() if data is None else data
 
-        ``u_t = us_ref[t] - alpha k[t] - K[t] (x_t (-) xs_ref[t])``, clamped to ``u_bounds``.
-        Inputs are trusted (no validation): this is the solvers' inner loop.
+    def _step(self, x: Array, u: Array, data: Any) -> Array:
+        raise NotImplementedError
 
-        Args:
-            x0: Initial state (nx,).
-            xs_ref: Reference states (T + 1, nx).
-            us_ref: Reference controls (T, nu).
-            K: Feedback gains (T, nu, ndx).
-            k: Feedforward terms (T, nu).
-            alpha: Step length scaling ``k``.
-            u_bounds: Optional ``(lower, upper)`` control bounds, each (nu,).
+    def _derivatives(self, x: Array, u: Array, data: Any) -> tuple[Array, Array]:
+        raise NotImplementedError
 
-        Returns:
-            States (T + 1, nx) and controls (T, nu); non-finite values propagate, never raise.
-        """
-        T = us_ref.shape[0]
-        xs = np.empty((T + 1, self.space.nx))
-        us = np.empty((T, self.nu))
-        bounded = u_bounds is not None
-        lb, ub = u_bounds if bounded else (us_ref[0], us_ref[0])
-        x = xs[0] = x0
-        difference, step = self.space.difference, self._step
-        with np.errstate(all="ignore"):
-            for t in range(T):
-                u = us[t] = feedback_control(
-                    us_ref[t], k[t], K[t], difference(xs_ref[t], x), alpha, bounded, lb, ub
-                )
-                x = xs[t + 1] = step(x, u)
-        return xs, us
-
-    def _linearize(self, xs: Array, us: Array) -> tuple[Array, Array]:
+    def _linearize(self, xs: Array, us: Array, data: Any) -> tuple[Array, Array]:
         T, ndx = us.shape[0], self.space.ndx
         fx, fu = np.empty((T, ndx, ndx)), np.empty((T, ndx, self.nu))
         for t in range(T):
-            fx[t], fu[t] = self._derivatives(xs[t], us[t])
+            fx[t], fu[t] = self._derivatives(xs[t], us[t], data)
         return fx, fu
 
     def _check_knot(self, x: Array, u: Array) -> tuple[Array, Array]:
@@ -201,18 +178,3 @@ class DynamicsBase:
             xs, (rows, self.space.nx), "xs", f"(horizon + 1, nx) or (horizon, nx), T={T}"
         )
         return xs, us
-
-
-@numba.njit(cache=True)
-def feedback_control(u_ref, k, K, dx, alpha, bounded, lb, ub):
-    """The control ``u_ref - alpha k - K dx``, clamped to ``[lb, ub]`` when ``bounded``."""
-    nu, ndx = K.shape
-    u = np.empty(nu)
-    for i in range(nu):
-        s = u_ref[i] - alpha * k[i]
-        for j in range(ndx):
-            s -= K[i, j] * dx[j]
-        if bounded:
-            s = min(max(s, lb[i]), ub[i])
-        u[i] = s
-    return u

@@ -23,7 +23,7 @@ batched array arithmetic around one batched call of the acceleration derivatives
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import Any, Protocol
 
 import numba
 import numpy as np
@@ -43,12 +43,12 @@ class SecondOrderDynamics(DynamicsBase):
     nv: int
     integrator: Integrator
 
-    def acceleration(self, x: Array, u: Array) -> Array:
-        """Returns ``a(x, u)``, shape (nv,), without validation."""
+    def acceleration(self, x: Array, u: Array, data: Any = None) -> Array:
+        """Returns ``a(x, u)``, shape (nv,), without validation (``data`` as in ``step``)."""
         raise NotImplementedError
 
     def acceleration_derivatives(
-        self, xs: Array, us: Array, *, with_acceleration: bool = True
+        self, xs: Array, us: Array, *, with_acceleration: bool = True, data: Any = None
     ) -> tuple[Array | None, Array, Array]:
         """Accelerations and their derivatives at N knots, without validation.
 
@@ -56,6 +56,7 @@ class SecondOrderDynamics(DynamicsBase):
             xs: States, shape (N, nx).
             us: Controls, shape (N, nu).
             with_acceleration: Also return the accelerations (else ``None`` in their place).
+            data: A workspace from ``create_data``; this thread's default when omitted.
 
         Returns:
             ``a`` (N, nv) or None, ``da_dx`` (N, nv, ndx) and ``da_du`` (N, nv, nu).
@@ -80,25 +81,31 @@ class SecondOrderDynamics(DynamicsBase):
         """Whether the configuration space is a vector space (``integrate`` is addition)."""
         raise NotImplementedError
 
-    def _step(self, x: Array, u: Array) -> Array:
-        return self.integrator.step(self, x, u)
+    def _step(self, x: Array, u: Array, data: Any) -> Array:
+        return self.integrator.step(self, x, u, data)
 
-    def _derivatives(self, x: Array, u: Array) -> tuple[Array, Array]:
-        fx, fu = self.integrator.linearize(self, x[None], u[None])
+    def _derivatives(self, x: Array, u: Array, data: Any) -> tuple[Array, Array]:
+        fx, fu = self._linearize(x[None], u[None], data)
         return fx[0], fu[0]
 
-    def _linearize(self, xs: Array, us: Array) -> tuple[Array, Array]:
-        return self.integrator.linearize(self, xs, us)
+    def _linearize(self, xs: Array, us: Array, data: Any) -> tuple[Array, Array]:
+        return self.integrator.linearize(self, xs, us, data)
 
 
 class Integrator(Protocol):
     """Discretizes a :class:`SecondOrderDynamics` system over its time step."""
 
-    def step(self, system: SecondOrderDynamics, x: Array, u: Array) -> Array:
-        """Returns the next state."""
+    semi_implicit: bool | None
+    """For the two Euler steps, whether the configuration moves by the new velocity (True) or
+    the old one (False), which compiled per-knot paths specialise on; None for other schemes."""
+
+    def step(self, system: SecondOrderDynamics, x: Array, u: Array, data: Any) -> Array:
+        """Returns the next state (``data``: the system's workspace)."""
         ...
 
-    def linearize(self, system: SecondOrderDynamics, xs: Array, us: Array) -> tuple[Array, Array]:
+    def linearize(
+        self, system: SecondOrderDynamics, xs: Array, us: Array, data: Any
+    ) -> tuple[Array, Array]:
         """Returns ``fx`` (N, ndx, ndx) and ``fu`` (N, ndx, nu) at N knots."""
         ...
 
@@ -126,20 +133,24 @@ def _compose(
 class SemiImplicitEuler:
     """Symplectic Euler: ``v' = v + dt a(q, v, u)``, ``q' = q (+) dt v'`` (Crocoddyl's Euler)."""
 
-    def step(self, system: SecondOrderDynamics, x: Array, u: Array) -> Array:
+    semi_implicit = True
+
+    def step(self, system: SecondOrderDynamics, x: Array, u: Array, data: Any) -> Array:
         """Returns the next state."""
         dt, nq = system.dt, system.nq
-        a = system.acceleration(x, u)
+        a = system.acceleration(x, u, data)
         if system.euclidean:  # the rollout hot path: one compiled update, no integrate call
             return _symplectic_euclidean(x, a, dt, nq)
         v_next = x[nq:] + dt * a
         return system.space.integrate(x, np.concatenate((dt * v_next, dt * a)))
 
-    def linearize(self, system: SecondOrderDynamics, xs: Array, us: Array) -> tuple[Array, Array]:
+    def linearize(
+        self, system: SecondOrderDynamics, xs: Array, us: Array, data: Any
+    ) -> tuple[Array, Array]:
         """Returns ``fx`` (N, ndx, ndx) and ``fu`` (N, ndx, nu)."""
         dt, nv = system.dt, system.nv
         a, da_dx, da_du = system.acceleration_derivatives(
-            xs, us, with_acceleration=not system.euclidean
+            xs, us, with_acceleration=not system.euclidean, data=data
         )
         N = xs.shape[0]
         ddx = np.empty((N, 2 * nv, 2 * nv))
@@ -173,16 +184,21 @@ def _symplectic_euclidean(x, a, dt, nq):
 class ExplicitEuler:
     """Forward Euler: ``q' = q (+) dt v``, ``v' = v + dt a(q, v, u)``."""
 
-    def step(self, system: SecondOrderDynamics, x: Array, u: Array) -> Array:
+    semi_implicit = False
+
+    def step(self, system: SecondOrderDynamics, x: Array, u: Array, data: Any) -> Array:
         """Returns the next state."""
         dt, v = system.dt, x[system.nq :]
-        return system.space.integrate(x, np.concatenate((dt * v, dt * system.acceleration(x, u))))
+        a = system.acceleration(x, u, data)
+        return system.space.integrate(x, np.concatenate((dt * v, dt * a)))
 
-    def linearize(self, system: SecondOrderDynamics, xs: Array, us: Array) -> tuple[Array, Array]:
+    def linearize(
+        self, system: SecondOrderDynamics, xs: Array, us: Array, data: Any
+    ) -> tuple[Array, Array]:
         """Returns ``fx`` (N, ndx, ndx) and ``fu`` (N, ndx, nu)."""
         dt, nv = system.dt, system.nv
         a, da_dx, da_du = system.acceleration_derivatives(
-            xs, us, with_acceleration=not system.euclidean
+            xs, us, with_acceleration=not system.euclidean, data=data
         )
         N = xs.shape[0]
         ddx = np.zeros((N, 2 * nv, 2 * nv))
@@ -206,21 +222,24 @@ class RK4:
     ``x_next = x (+) dt/6 (k1 + 2 k2 + 2 k3 + k4)``; on a vector space this is the textbook RK4.
     """
 
+    semi_implicit = None
     _c = (0.0, 0.5, 0.5, 1.0)
     _b = (1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0)
 
-    def step(self, system: SecondOrderDynamics, x: Array, u: Array) -> Array:
+    def step(self, system: SecondOrderDynamics, x: Array, u: Array, data: Any) -> Array:
         """Returns the next state."""
         nq, dt = system.nq, system.dt
         total = np.zeros(system.space.ndx)
         k = None
         for c, b in zip(self._c, self._b, strict=True):
             xi = x if k is None else system.space.integrate(x, c * dt * k)
-            k = np.concatenate((xi[nq:], system.acceleration(xi, u)))
+            k = np.concatenate((xi[nq:], system.acceleration(xi, u, data)))
             total += b * k
         return system.space.integrate(x, dt * total)
 
-    def linearize(self, system: SecondOrderDynamics, xs: Array, us: Array) -> tuple[Array, Array]:
+    def linearize(
+        self, system: SecondOrderDynamics, xs: Array, us: Array, data: Any
+    ) -> tuple[Array, Array]:
         """Returns ``fx`` (N, ndx, ndx) and ``fu`` (N, ndx, nu)."""
         nq, nv, dt = system.nq, system.nv, system.dt
         N, ndx, nu = xs.shape[0], 2 * nv, us.shape[1]
@@ -236,7 +255,7 @@ class RK4:
                 delta = c * dt * k
                 xi = system.integrate_many(xs, delta)
                 dxi_dx, dxi_du = _compose(system, xs, delta, c * dt * dk_dx, c * dt * dk_du)
-            a, da_dx, da_du = system.acceleration_derivatives(xi, us)
+            a, da_dx, da_du = system.acceleration_derivatives(xi, us, data=data)
             # k_i = f(x_i) = (v_i, a_i), Df(x_i) = [[0, I], [da_dx]] in the tangent space at x_i.
             k = np.concatenate((xi[:, nq:], a), axis=1)
             if dxi_dx is None:
@@ -254,3 +273,33 @@ class RK4:
 
     def __repr__(self) -> str:
         return "RK4()"
+
+
+@numba.njit(cache=True)
+def euler_knot_jacobians(t, fx, fu, da_dq, da_dv, Minv, B, damping, dt, semi_implicit):
+    """Writes ``fx[t]``, ``fu[t]`` of an Euler step on a vector space from ABA's derivatives.
+
+    With ``A = [da_dq, da_dv - Minv diag(damping)]`` and ``Bu = Minv B``: the velocity rows are
+    ``[0, I] + dt A`` and ``dt Bu``; the configuration rows are ``[I, dt I] + dt (dt A)`` and
+    ``dt (dt Bu)`` (semi-implicit) or ``[I, dt I]`` and 0 (explicit), rounded as the batched
+    integrators round them.
+    """
+    nv, nu = B.shape
+    for i in range(nv):
+        for j in range(nv):
+            a_q = dt * da_dq[i, j]
+            a_v = dt * (da_dv[i, j] - Minv[i, j] * damping[j])
+            fx[t, nv + i, j] = a_q
+            fx[t, nv + i, nv + j] = a_v
+            fx[t, i, j] = dt * a_q if semi_implicit else 0.0
+            fx[t, i, nv + j] = dt * a_v if semi_implicit else 0.0
+        fx[t, i, nv + i] += dt
+        fx[t, i, i] += 1.0
+        fx[t, nv + i, nv + i] += 1.0
+        for j in range(nu):
+            s = 0.0
+            for p in range(nv):
+                s += Minv[i, p] * B[p, j]
+            s *= dt
+            fu[t, nv + i, j] = s
+            fu[t, i, j] = dt * s if semi_implicit else 0.0

@@ -67,12 +67,12 @@ class SymbolicDynamics(SecondOrderDynamics):
         """Always True."""
         return True
 
-    def acceleration(self, x: Array, u: Array) -> Array:
+    def acceleration(self, x: Array, u: Array, data: None = None) -> Array:
         """Returns ``a(x, u)``, shape (n,)."""
         return np.asarray(self._a(x, u)).reshape(self.nv)
 
     def acceleration_derivatives(
-        self, xs: Array, us: Array, *, with_acceleration: bool = True
+        self, xs: Array, us: Array, *, with_acceleration: bool = True, data: None = None
     ) -> tuple[Array | None, Array, Array]:
         """Accelerations and derivatives at N knots in one mapped CasADi call."""
         N, nv, nu = xs.shape[0], self.nv, self.nu

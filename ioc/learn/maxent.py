@@ -21,7 +21,7 @@ effort), so the likelihood is defined on the whole feasible set.
 
 Evaluation in O(T): ``H`` and ``g`` are the Hessian and gradient of the time-varying LQR with the
 demonstration's linearization and the cost's derivatives as stage terms (``dx_0 = 0``, no gaps).
-One Riccati sweep (:func:`ioc.solvers.riccati.backward_pass`) gives per knot ``Qu_t``, ``k_t =
+One Riccati sweep (:func:`ioc.solvers.lq.riccati`) gives per knot ``Qu_t``, ``k_t =
 Quu_t^-1 Qu_t`` and ``Quu_t``, and
 
     0.5 g' H^-1 g = 0.5 sum_t Qu_t' Quu_t^-1 Qu_t     (minus the LQR's expected improvement),
@@ -82,7 +82,7 @@ from ioc.learn.base import (
 )
 from ioc.learn.losses import TrajectoryLoss
 from ioc.solvers import Problem
-from ioc.solvers.riccati import backward_pass
+from ioc.solvers.lq import LQProblem, RiccatiSolution, riccati
 from ioc.types import Array, Trajectory, as_vector
 
 REG_MIN = 1e-9
@@ -142,18 +142,12 @@ class _Demo:
         lxx = np.ascontiguousarray(np.tensordot(w, self.lxx, 1))
         lux = np.ascontiguousarray(np.tensordot(w, self.lux, 1))
         luu0 = np.tensordot(w, self.luu, 1)
-        K, k = np.zeros((T, nu, ndx)), np.zeros((T, nu))
-        Vx, Vxx = np.zeros((T + 1, ndx)), np.zeros((T + 1, ndx, ndx))
-        Qu, Quuk = np.zeros((T, nu)), np.zeros((T, nu))
-        none = np.zeros((1, 1, 1, 1))
-        fs = np.zeros((T + 1, ndx))
+        sweep = RiccatiSolution.zeros(T, ndx, nu)
+        K, k, Vxx, Qu = sweep.K, sweep.k, sweep.Vxx, sweep.Qu
         mu, scale = 0.0, max(float(np.abs(luu0).max()), 1e-300)
         for attempt in range(REG_MAX_TRIES + 1):
             luu = np.ascontiguousarray(luu0 + mu * np.eye(nu))
-            failed = backward_pass(
-                self.fx, self.fu, lx, lu, lxx, lux, luu, fs, 0.0, True, False, Qu, Qu,
-                False, none, none, none, K, k, Vx, Vxx, Qu, Quuk,
-            )  # fmt: skip
+            failed = riccati(LQProblem(self.fx, self.fu, lx, lu, lxx, lux, luu), 0.0, sweep)
             if failed < 0:
                 break
             mu = REG_MIN * scale * 10.0**attempt

@@ -5,6 +5,10 @@
 
 over ``T = horizon`` control steps, where ``cost`` is a ``LinearCost`` (running and terminal
 features, see :mod:`ioc.costs`) or anything with its ``value`` and ``derivatives`` methods.
+
+A problem is immutable and picklable (it can be sent to a process pool as it is); the buffers a
+solve writes live in the :class:`ProblemData` that :meth:`Problem.create_data` returns, one per
+run (Crocoddyl's ``ShootingProblem`` / ``createData``).
 """
 
 from __future__ import annotations
@@ -17,6 +21,16 @@ import numpy as np
 from ioc.dynamics.base import Dynamics
 from ioc.errors import ShapeError
 from ioc.types import Array, as_vector
+
+
+@dataclass(frozen=True)
+class ProblemData:
+    """The workspaces of one solve: the dynamics' and the cost's (None where none is needed)."""
+
+    dynamics: Any
+    """From ``dynamics.create_data()``."""
+    cost: Any
+    """From ``cost.create_data()``, or None for costs without one."""
 
 
 @dataclass(frozen=True)
@@ -62,6 +76,13 @@ class Problem:
     def nu(self) -> int:
         """Number of controls."""
         return self.dynamics.nu
+
+    def create_data(self) -> ProblemData:
+        """Returns fresh workspaces for one solve of this problem."""
+        create_cost_data = getattr(self.cost, "create_data", None)
+        return ProblemData(
+            self.dynamics.create_data(), None if create_cost_data is None else create_cost_data()
+        )
 
     def with_x0(self, x0: Array) -> Problem:
         """Returns the same problem from another initial state."""

@@ -13,7 +13,7 @@ and for a smooth function ``L(xs, us)`` of the trajectory (a learning loss)
 ``H^-1 g`` is the solution of a time-varying LQR whose stage Hessians are those of the
 Lagrangian, ``lxx + sum_i lambda_{t+1,i} fxx_i`` (and ``lux``, ``luu`` alike, ``lambda`` the
 costates) and whose linear terms come from ``g``; one Riccati sweep
-(:func:`ioc.solvers.riccati.backward_pass`) and one linear rollout give ``z`` and the matching
+(:func:`ioc.solvers.lq.riccati`) and one linear rollout give ``z`` and the matching
 state perturbation ``dxs``, after which every ``dL/dw_k`` is a dot product with the features'
 gradients. The full Jacobian ``d(xs, us)/dw`` costs one sweep per weight.
 
@@ -27,10 +27,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ioc.solvers.ddp import dynamics_second_derivatives
+from ioc.dynamics.finite_difference import second_derivatives
+from ioc.solvers.lq import LQProblem, RiccatiSolution, riccati
 from ioc.solvers.problem import Problem
 from ioc.solvers.results import SolveResult
-from ioc.solvers.riccati import backward_pass
 from ioc.types import Array, as_matrix
 
 HESSIAN_STEP = 1e-5
@@ -81,7 +81,7 @@ class SolutionSensitivity:
         if exact:
             lxx, lux, luu = _cost_hessians(cost, dynamics.space, xs, us)
             lam = _costates(self._fx, total.lx)
-            fxx, fux, fuu = dynamics_second_derivatives(dynamics, xs, us, step=HESSIAN_STEP)
+            fxx, fux, fuu = second_derivatives(dynamics, xs, us, step=HESSIAN_STEP)
             lxx[:-1] += np.einsum("ti,tiab->tab", lam[1:], fxx)
             lux += np.einsum("ti,tiab->tab", lam[1:], fux)
             luu += np.einsum("ti,tiab->tab", lam[1:], fuu)
@@ -138,21 +138,18 @@ class SolutionSensitivity:
         """Gains ``K`` (T, nu, ndx) and ``k`` (T, nu) of the sensitivity LQR."""
         T, nu = self.us.shape
         ndx = self._fx.shape[1]
-        K, k = np.zeros((T, nu, ndx)), np.zeros((T, nu))
-        Vx, Vxx = np.zeros((T + 1, ndx)), np.zeros((T + 1, ndx, ndx))
-        Qu, Quuk = np.zeros((T, nu)), np.zeros((T, nu))
-        none = np.zeros((1, 1, 1, 1))
-        failed = backward_pass(
+        lq = LQProblem(
             self._fx, self._fu, np.ascontiguousarray(lx), np.ascontiguousarray(lu),
-            self._lxx, self._lux, self._luu, np.zeros((T + 1, ndx)), 0.0, True, False, Qu, Qu,
-            False, none, none, none, K, k, Vx, Vxx, Qu, Quuk,
+            self._lxx, self._lux, self._luu,
         )  # fmt: skip
+        out = RiccatiSolution.zeros(T, ndx, nu)
+        failed = riccati(lq, 0.0, out)
         if failed >= 0:
             raise ValueError(
                 f"the reduced Hessian is not positive definite (knot {failed}): the solution is "
                 "not a strict local minimum"
             )
-        return K, k
+        return out.K, out.k
 
     def gradient(self, loss_x: Array, loss_u: Array) -> Array:
         """``dL/dw`` for a loss with partial derivatives ``loss_x``, ``loss_u`` at the solution.

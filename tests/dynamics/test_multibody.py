@@ -187,12 +187,23 @@ def test_bad_inputs_raise_clear_errors(arm):
         MultibodyDynamics(arm.model, 0.01, actuation=LinearActuation(np.eye(2)))
 
 
-def test_copy_has_independent_data(arm, rng):
+def test_dynamics_pickle_and_threads_share_one_model(arm, rng):
+    import pickle
+    from concurrent.futures import ThreadPoolExecutor
+
     dynamics = MultibodyDynamics(arm.model, 0.01)
-    twin = dynamics.copy()
-    assert twin._data is not dynamics._data
-    x, u = dynamics.space.random(rng), rng.standard_normal(6)
-    np.testing.assert_array_equal(twin.step(x, u), dynamics.step(x, u))
+    xs = np.array([dynamics.space.random(rng) for _ in range(8)])
+    us = rng.standard_normal((8, 6))
+    expected = [dynamics.step(x, u) for x, u in zip(xs, us, strict=True)]
+    twin = pickle.loads(pickle.dumps(dynamics))
+    np.testing.assert_array_equal(twin.step(xs[0], us[0]), expected[0])
+    # One instance from several threads: each thread writes its own default data.
+    with ThreadPoolExecutor(4) as pool:
+        steps = list(pool.map(lambda i: dynamics.step(xs[i], us[i]), range(8)))
+    np.testing.assert_array_equal(np.array(steps), np.array(expected))
+    # Explicit workspaces give the same results as the default one.
+    data = dynamics.create_data()
+    np.testing.assert_array_equal(dynamics.step(xs[1], us[1], data=data), expected[1])
 
 
 @pytest.mark.parametrize("name", robots.names())

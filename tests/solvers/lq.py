@@ -18,10 +18,10 @@ class LinearDynamics(DynamicsBase):
         self.nu = self.B.shape[1]
         self.dt = 0.1
 
-    def _step(self, x, u):
+    def _step(self, x, u, data):
         return self.A @ x + self.B @ u + self.c
 
-    def _derivatives(self, x, u):
+    def _derivatives(self, x, u, data):
         return self.A.copy(), self.B.copy()
 
 

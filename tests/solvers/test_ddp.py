@@ -98,32 +98,6 @@ def test_callback_stop_iteration(rng):
     assert result.status is Status.STOPPED_BY_CALLBACK and result.iterations == 1
 
 
-def test_ddp_second_derivatives_are_second_order_accurate(double_pendulum, rng):
-    """f(x + d) - f(x) - fx d - 0.5 d'fxx d shrinks as |d|^3 (halving d divides it by ~8)."""
-    from ioc.dynamics import MultibodyDynamics
-
-    dynamics = MultibodyDynamics(double_pendulum.model, 0.05)
-    x, u = dynamics.space.random(rng), rng.standard_normal(2)
-    fxx, fux, fuu = DDP()._second_derivatives(dynamics, x[None], u[None])
-    d = dynamics.derivatives(x, u)
-    direction_x, direction_u = rng.standard_normal(4), rng.standard_normal(2)
-
-    def remainder(scale):
-        dx, du = scale * direction_x, scale * direction_u
-        taylor = (
-            d.fx @ dx
-            + d.fu @ du
-            + 0.5 * np.einsum("iab,a,b->i", fxx[0], dx, dx)
-            + np.einsum("icb,c,b->i", fux[0], du, dx)
-            + 0.5 * np.einsum("icd,c,d->i", fuu[0], du, du)
-        )
-        actual = dynamics.step(x + dx, u + du) - dynamics.step(x, u)
-        return np.linalg.norm(actual - taylor)
-
-    r1, r2 = remainder(0.1), remainder(0.05)
-    assert 6.0 < r1 / r2 < 10.0
-
-
 def test_ddp_reaches_a_stationary_point_on_ur5_reaching():
     from tests.solvers.adjoint import control_gradient
     from tests.solvers.reaching import reaching_problem
@@ -142,9 +116,9 @@ def test_non_finite_derivatives_end_with_numerical_error_status(rng):
     calls = []
     original = dynamics._linearize
 
-    def poisoned(xs, us):
+    def poisoned(xs, us, data):
         calls.append(1)
-        fx, fu = original(xs, us)
+        fx, fu = original(xs, us, data)
         if len(calls) > 1:
             fx = fx.copy()
             fx[3, 0, 0] = np.nan

@@ -8,7 +8,7 @@ to tangent perturbations of their arguments, in Pinocchio's convention (``J @ d`
 change of the result when the argument ``x`` becomes ``x (+) d``).
 
 This module provides the :class:`StateSpace` protocol and :class:`EuclideanSpace`; the space of a
-Pinocchio model, ``MultibodySpace``, lives in :mod:`ioc.dynamics.multibody`.
+Pinocchio model, ``MultibodySpace``, lives in :mod:`ioc.spaces.multibody` (it imports Pinocchio).
 """
 
 from __future__ import annotations
