@@ -1,0 +1,844 @@
+"""The zoo: seeded random IOC problems that nobody tuned a learner for, fitted as a user would.
+
+Issue 13, item 8 (DESIGN.md section 6, "IOC on unseen problems"). Every problem is a
+configuration (the dictionary a TOML file gives) written to ``truth.toml``; its demonstrations
+come from ``ioc generate truth.toml``; every fit is ``ioc fit fit.toml --method M``, where
+``fit.toml`` is the same configuration with neutral weights (1, except the fixed weight at its
+true value), with ``ioc``'s default solver and learner settings. So the zoo measures what a user
+gets, and every problem can be rerun by hand from its folder.
+
+**Problems.** Problem ``i`` of a split belongs to the family ``FAMILIES[i % 6]``: ``ur5``,
+``panda``, ``kinova``, ``planar_arm`` without gravity and with g = 9.81 (2 to 4 links) and
+``cartpole``. Drawn from ``numpy.random.default_rng([salt, seed, attempt])`` with
+``seed = SPLITS[split] + i``:
+
+- the start at rest near the robot's reference posture, the time step and horizon;
+- a target in the reachable workspace: the frame position (and orientation) of a random
+  configuration;
+- 3 to 8 features of ``ioc.costs.registry`` (see ``FEATURES``): always the terminal frame
+  position and ``control_effort``, the fixed weight (last, so that every learner's default
+  ``fixed = -1`` is it); a ``sphere_obstacle`` in 60 % of the problems, placed on the
+  obstacle-free optimal path (solved once without it) at a random knot, its centre off the path
+  by half its radius;
+- true weights ``importance / magnitude``: the importance log-uniform over four decades
+  (``IMPORTANCE``), the magnitude the feature's count on a nominal motion (a minimum-jerk motion
+  from the start to the target configuration, or holding the start, whichever is larger), so that
+  every feature can matter;
+- 3 to 8 demonstrations from starts spread by 0.05 to 0.4 rad (``ioc generate --spread``),
+  with the noise levels 0, 0.01 and 0.03 drawn from the same seed (same starts).
+
+A draw whose solves do not converge, or whose clean demonstrations do not identify the weights
+(``ioc.identifiability``: a feature without effect, or a separation below ``SEPARATION_MIN``),
+is redrawn with the next ``attempt``; every rejection and its reason is recorded. The problems
+depend only on (split, salt, index): not on ``--learners``, ``--noise``, ``--problems`` or any
+learner setting. ``zoo_fingerprint`` (the true configurations) and ``demos_fingerprint`` (the
+demonstrations) in ``results.json`` tell whether two runs saw the same zoo.
+
+**Splits.** ``dev`` (seeds 0 ..) is for tuning learners; ``test`` (seeds 1,000,000 ..) is what
+the lead reports; ``--salt S`` draws a fresh zoo of the same distribution nobody has seen.
+``--quick`` draws a few small problems from a third range (two-link arms, short horizons).
+
+**Scores.** A fit recovers the weights when the relative error ``|s w - w*| / |w*| <= 2 %``,
+``s = w*_fixed / w_fixed`` (weights are defined up to scale). For each learner and noise level:
+the recovery rate, the median error, the median and total wall time of ``ioc fit``, and the
+statuses (``silent`` counts the fits that report ``converged`` but did not recover the weights).
+A fit that raises is a row with status ``exception`` and the one-line message; with
+``--timeout`` a fit still running is stopped and counted as ``timeout``.
+
+    python scripts/bench_zoo.py --split dev --workers 2 --out results/zoo-dev
+    python scripts/bench_zoo.py --split test --learners dlm maxent --noise 0.01
+    python scripts/bench_zoo.py --quick --out /tmp/zoo
+    ioc fit results/zoo-dev/problems/dev-0007/fit.toml \\
+        --demos results/zoo-dev/problems/dev-0007/demos_0.01.npz --method dlm --out fit.json
+
+Outputs in ``--out``: ``results.json`` (settings, fingerprints, problems with their
+identifiability reports and rejections, every fit, the summary), ``results.csv`` (one row per
+fit), ``results.md`` (the tables), ``problems/<name>/`` (configurations, demonstrations),
+``fits/<name>/`` (every ``fit.json``) and ``cells/`` (finished fits, for ``--resume``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import csv
+import hashlib
+import io
+import json
+import math
+import multiprocessing
+import os
+import signal
+import sys
+import time
+import tomllib
+from collections import Counter
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from ioc.app import cli
+from ioc.app import config as config_module
+from ioc.costs import registry
+from ioc.data import DemoSet
+from ioc.files import write_json, write_text
+from ioc.learn import InverseKKT, MaxEntIOC, identifiability
+from ioc.solvers import quasi_static
+from ioc.types import Trajectory
+
+SPLITS = {"dev": 0, "test": 1_000_000, "quick": 2_000_000}
+"""First seed of each split; a split holds at most ``SPLIT_SIZE`` problems."""
+SPLIT_SIZE = 1_000_000
+NOISES = (0.0, 0.01, 0.03)
+LEARNERS = ("dlm", "maxent", "max_margin", "inverse_kkt")
+RECOVERY_TOL = 0.02
+"""Relative weight error at or below which a fit recovers the weights."""
+IMPORTANCE = (-2.0, 2.0)
+"""log10 range of the true weights relative to each feature's magnitude: four decades."""
+SEPARATION_MIN = 1e-6
+"""Smallest identifiability separation of a kept problem (the library's own threshold, frozen
+here so that the zoo does not move with it)."""
+ATTEMPTS = 30
+"""Draws per problem before it is given up (and reported as unbuilt)."""
+OBSTACLE_PROBABILITY = 0.6
+FIXED = "control"
+"""Label of the fixed weight, always the last feature."""
+
+ARM = {"dt": (0.03, 0.04, 0.05), "horizon": (20, 40), "start": 0.3, "target": 0.6}
+PLANAR = {"dt": (0.05,), "horizon": (20, 40), "start": 0.4, "target": 0.8}
+FAMILIES = {
+    "ur5": {"robot": "ur5", **ARM},
+    "panda": {"robot": "panda", **ARM},
+    "kinova": {"robot": "kinova", **ARM},
+    "planar_arm": {"robot": "planar_arm", "links": (2, 4), "gravity": 0.0, **PLANAR},
+    "planar_arm_gravity": {"robot": "planar_arm", "links": (2, 4), "gravity": 9.81, **PLANAR},
+    "cartpole": {"robot": "cartpole", "dt": (0.05,), "horizon": (30, 50)},
+}
+QUICK_FAMILIES = {
+    "planar_arm": {**FAMILIES["planar_arm"], "links": (2, 2), "horizon": (10, 15)},
+    "planar_arm_gravity": {**FAMILIES["planar_arm_gravity"], "links": (2, 2), "horizon": (10, 15)},
+}
+
+FEATURES = {
+    # label: (registry name, terminal)
+    "goal_terminal": ("frame_position", True),
+    "goal": ("frame_position", False),
+    "orientation_terminal": ("frame_orientation", True),
+    "velocity": ("joint_velocity", False),
+    "velocity_terminal": ("joint_velocity", True),
+    "posture": ("posture", False),
+    "state": ("state_regularization", False),
+    "acceleration": ("joint_acceleration", False),
+}
+"""The optional features drawn from (besides the obstacle): ``state`` regularises towards the
+start, ``posture`` towards the robot's reference configuration."""
+
+
+class Rejected(Exception):
+    """A draw that does not make a fair problem; the message says why."""
+
+
+class FitTimeout(BaseException):
+    """Raised by the alarm in a fit that runs past ``--timeout`` (no learner catches it)."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Problems
+
+
+def problem_seed(split: str, index: int) -> int:
+    if not 0 <= index < SPLIT_SIZE:
+        raise ValueError(f"problem index {index} out of range [0, {SPLIT_SIZE})")
+    return SPLITS[split] + index
+
+
+def build_problem(split: str, index: int, salt: int, noises, folder: Path) -> dict:
+    """Draws problem ``index`` of ``split`` (redrawing unfair draws), writes its files.
+
+    Returns:
+        The problem's record: its draw, files, identifiability report and rejected draws; with
+        ``"built": False`` when every attempt was rejected.
+    """
+    seed = problem_seed(split, index)
+    families = QUICK_FAMILIES if split == "quick" else FAMILIES
+    family = list(families)[index % len(families)]
+    name = f"{split}-{index:04d}" + (f"-s{salt}" if salt else "")
+    folder = folder / name
+    folder.mkdir(parents=True, exist_ok=True)
+    rejected = []
+    for attempt in range(ATTEMPTS):
+        rng = np.random.default_rng([salt, seed, attempt])
+        try:
+            record = _draw(families[family], rng, folder, quick=split == "quick")
+        except Rejected as why:
+            rejected.append({"attempt": attempt, "reason": str(why)})
+            continue
+        except Exception as error:  # a bug in a draw must not stop the zoo: report it
+            rejected.append({"attempt": attempt, "reason": f"{type(error).__name__}: {error}"})
+            continue
+        for noise in noises:
+            if noise:
+                record["files"]["demos"][_key(noise)] = _generate(folder, record, noise)
+        return {"name": name, "split": split, "index": index, "seed": seed, "salt": salt,
+                "family": family, "attempt": attempt, "built": True, "rejected": rejected,
+                **record}  # fmt: skip
+    return {"name": name, "split": split, "index": index, "seed": seed, "salt": salt,
+            "family": family, "built": False, "rejected": rejected}  # fmt: skip
+
+
+def _draw(family: dict, rng: np.random.Generator, folder: Path, *, quick: bool) -> dict:
+    """One draw of a problem of ``family``; raises :class:`Rejected` if it is not fair."""
+    robot_options = {}
+    if family["robot"] == "planar_arm":
+        low, high = family["links"]
+        robot_options = {"n_links": int(rng.integers(low, high + 1)),
+                         "gravity": family["gravity"]}  # fmt: skip
+    robot = _robot(family["robot"], robot_options)
+    dt = float(rng.choice(family["dt"]))
+    horizon = int(rng.integers(family["horizon"][0], family["horizon"][1] + 1))
+    q_start, q_target = _configurations(robot, family, rng)
+    target = _placement(robot, q_target)
+    n_features = int(rng.integers(3, 6 if quick else 9))  # 3 .. 8 (3 .. 5 quick)
+    obstacle = n_features >= 3 and rng.uniform() < OBSTACLE_PROBABILITY
+    optional = [k for k in FEATURES if k != "goal_terminal"]
+    chosen = list(rng.choice(optional, size=n_features - 2 - obstacle, replace=False))
+    labels = ["goal_terminal", *chosen]
+    labels = [labels[i] for i in rng.permutation(len(labels))]
+    raw = {
+        "robot": robot.name,
+        **({"robot_options": robot_options} if robot_options else {}),
+        "dt": dt,
+        "horizon": horizon,
+        "x0": {"q": _list(q_start)},
+        "features": [_feature(label, robot, target, q_start) for label in labels]
+        + [{"name": "control_effort", "label": FIXED, "weight": 1.0}],
+    }
+    importance = 10.0 ** rng.uniform(*IMPORTANCE, size=len(raw["features"]) + 1)
+    magnitudes = _magnitudes(raw, robot, q_start, q_target)
+    for spec, scale, size in zip(raw["features"], importance[:-1], magnitudes, strict=True):
+        spec["weight"] = _round(scale / size)
+    obstacle_record = None
+    if obstacle:
+        spec, obstacle_record = _obstacle(raw, robot, rng)
+        spec["weight"] = _round(importance[-1] / obstacle_record["magnitude"])
+        raw["features"].insert(int(rng.integers(0, len(raw["features"]))), spec)
+    fit_raw = json.loads(json.dumps(raw))
+    for spec in fit_raw["features"]:
+        if spec["label"] != FIXED:
+            spec["weight"] = 1.0
+    files = {"truth": str(folder / "truth.toml"), "fit": str(folder / "fit.toml")}
+    write_text(files["truth"], toml(raw))
+    write_text(files["fit"], toml(fit_raw))
+    record = {
+        "robot": robot.name, "robot_options": robot_options, "dt": dt, "horizon": horizon,
+        "features": [s["label"] for s in raw["features"]],
+        "weights_true": {s["label"]: s["weight"] for s in raw["features"]},
+        "weights_init": {s["label"]: s["weight"] for s in fit_raw["features"]},
+        "demos": int(rng.integers(3, 9)) if not quick else 3,
+        "spread": _round(float(rng.uniform(0.05, 0.4))),
+        "demo_seed": int(rng.integers(2**31)),
+        "obstacle": obstacle_record, "files": files,
+    }  # fmt: skip
+    record["files"]["demos"] = {"0": _generate(folder, record, 0.0)}
+    cfg = config_module.load(files["truth"])
+    clean = DemoSet.load(record["files"]["demos"]["0"])
+    counts = sum(cfg.problem.cost.counts(d.to_trajectory()) for d in clean)
+    record["counts"] = dict(zip(record["features"], map(float, counts), strict=True))
+    report = identifiability(clean, cfg.problem)
+    record["identifiability"] = {
+        "identifiable": not report.inactive and report.separation > SEPARATION_MIN,
+        "separation": report.separation,
+        "consistency": report.consistency,
+        "inactive": list(report.inactive),
+        "singular_values": [float(s) for s in report.singular_values],
+    }
+    if report.inactive:
+        raise Rejected(f"features without effect on the demonstrations: {list(report.inactive)}")
+    if not report.separation > SEPARATION_MIN:
+        raise Rejected(f"separation {report.separation:.2e} <= {SEPARATION_MIN:g}")
+    return record
+
+
+def _robot(name: str, options: dict):
+    import robots
+
+    return robots.load(name, **options)
+
+
+def _configurations(robot, family: dict, rng) -> tuple[np.ndarray, np.ndarray]:
+    """A start and a target configuration (q of size nq) for the family."""
+    model = robot.model
+    if robot.name == "cartpole":  # the pole hanging, the cart near the middle of the rail
+        start = np.array([rng.uniform(-0.3, 0.3), np.pi + rng.uniform(-0.4, 0.4)])
+        target = np.array([rng.uniform(-1.0, 1.0), np.pi + rng.uniform(-0.8, 0.8)])
+        return start, target
+    start = pin.integrate(model, robot.q0, family["start"] * rng.standard_normal(model.nv))
+    target = pin.integrate(model, robot.q0, family["target"] * rng.standard_normal(model.nv))
+    return start, target
+
+
+def _placement(robot, q: np.ndarray) -> pin.SE3:
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, q)
+    return data.oMf[robot.model.getFrameId(robot.frame)].copy()
+
+
+def _feature(label: str, robot, target: pin.SE3, q_start: np.ndarray) -> dict:
+    name, terminal = FEATURES[label]
+    params: dict = {"terminal": True} if terminal else {}
+    if name == "frame_position":
+        params["target"] = _list(target.translation)
+    elif name == "frame_orientation":
+        params["target"] = [_list(row) for row in target.rotation]
+    elif name == "state_regularization":
+        params["reference"] = _list(np.concatenate((q_start, np.zeros(robot.nv))))
+    return {"name": name, "label": label, "params": params, "weight": 1.0}
+
+
+def _magnitudes(raw: dict, robot, q_start: np.ndarray, q_target: np.ndarray) -> np.ndarray:
+    """Each feature's count on a nominal motion: the larger of holding the start and of a
+    minimum-jerk motion to the target configuration (controls by inverse dynamics); terminal
+    features that vanish on both take the per-knot mean of their running twin on the motion."""
+    cfg = config_module.parse(raw)
+    problem, model = cfg.problem, robot.model
+    T, dt = problem.horizon, problem.dynamics.dt
+    rest = Trajectory(np.tile(problem.x0, (T + 1, 1)), quasi_static(problem))
+    tau = np.linspace(0.0, 1.0, T + 1)
+    s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+    ds = (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / (T * dt)
+    dds = (60 * tau - 180 * tau**2 + 120 * tau**3) / (T * dt) ** 2
+    dq = pin.difference(model, q_start, q_target)
+    data = model.createData()
+    xs, us = [], []
+    for t in range(T + 1):
+        q = pin.integrate(model, q_start, s[t] * dq)
+        v, a = ds[t] * dq, dds[t] * dq
+        xs.append(np.concatenate((q, v)))
+        torque = pin.rnea(model, data, q, v, a) + robot.damping * v
+        us.append(np.linalg.lstsq(robot.actuation, torque, rcond=None)[0])
+    motion = Trajectory(np.array(xs), np.array(us[:-1]))
+    features = problem.cost.features
+    sizes = np.maximum(features.counts(rest), features.counts(motion))
+    for k, spec in enumerate(raw["features"]):
+        params = spec.get("params", {})
+        if sizes[k] < 1e-9 and params.get("terminal"):
+            twin = registry.build(spec["name"], robot=cfg.robot, dynamics=problem.dynamics,
+                                  **{**params, "terminal": False})  # fmt: skip
+            sizes[k] = twin.values(motion.xs, motion.us).sum() / T
+    return np.maximum(sizes, 1e-9)
+
+
+def _obstacle(raw: dict, robot, rng) -> tuple[dict, dict]:
+    """A sphere on the optimal path of the problem without it, off the path by half its radius.
+
+    Raises:
+        Rejected: If the obstacle-free solve fails or the frame hardly moves.
+    """
+    cfg = config_module.parse(raw)
+    result = cfg.solver.solve(cfg.problem)
+    if not result.success:
+        raise Rejected(f"the obstacle-free solve did not converge: {result.message}")
+    model, data = robot.model, robot.model.createData()
+    frame = model.getFrameId(robot.frame)
+    path = []
+    for x in result.xs:
+        pin.framesForwardKinematics(model, data, x[: model.nq])
+        path.append(data.oMf[frame].translation.copy())
+    path = np.array(path)
+    length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+    if length < 1e-2:
+        raise Rejected(f"the frame moves {length:.1e} m without the obstacle: nothing to block")
+    T = len(path) - 1
+    t = int(rng.integers(int(0.3 * T), int(0.7 * T) + 1))
+    radius = float(np.clip(rng.uniform(0.15, 0.3) * length, 0.02, 0.25))
+    tangent = path[min(t + 1, T)] - path[max(t - 1, 0)]
+    plane = np.ptp(path, axis=0) > 1e-9  # planar robots keep the obstacle in their plane
+    normal = rng.standard_normal(3) * plane
+    if np.linalg.norm(tangent) > 1e-12:
+        tangent /= np.linalg.norm(tangent)
+        normal -= (normal @ tangent) * tangent
+    normal /= max(np.linalg.norm(normal), 1e-12)
+    center = path[t] + 0.5 * radius * normal
+    radius = _round(radius)
+    spec = {"name": "sphere_obstacle", "label": "obstacle",
+            "params": {"center": _list(center), "radius": radius}}  # fmt: skip
+    magnitude = 0.5 * (0.5 * radius) ** 2 * (T / 5)  # half the radius deep for a fifth of T
+    record = {"center": _list(center), "radius": radius, "knot": t, "magnitude": magnitude}
+    return spec, record
+
+
+def _generate(folder: Path, record: dict, noise: float) -> str:
+    """``ioc generate truth.toml --starts M --spread S --noise N --seed D``; returns the file.
+
+    Raises:
+        Rejected: If ``ioc generate`` fails (a solve did not converge).
+    """
+    out = folder / f"demos_{_key(noise)}.npz"
+    argv = ["generate", record["files"]["truth"], "--starts", str(record["demos"]),
+            "--spread", repr(record["spread"]), "--noise", repr(noise),
+            "--seed", str(record["demo_seed"]), "--out", str(out), "--quiet"]  # fmt: skip
+    status, message = _run_cli(argv)
+    if status != 0:
+        raise Rejected(f"ioc generate (noise {noise:g}): {message}")
+    return str(out)
+
+
+def _round(value: float) -> float:
+    """Four significant digits: configurations a reader can copy."""
+    return float(f"{value:.4g}")
+
+
+def _list(values) -> list[float]:
+    return [float(v) for v in np.asarray(values, dtype=float)]
+
+
+def _key(noise: float) -> str:
+    return f"{noise:g}"
+
+
+# ---------------------------------------------------------------------------------------------
+# Fits
+
+
+def fit_command(method: str, fit_toml: str, demos: str, out: str) -> None:
+    """One fit as a user runs it; the one place that names learners.
+
+    The methods of ``ioc fit --method`` go through the command line itself. The others (not yet
+    methods of ``ioc fit`` on this branch) are built here with their default options, fitted on
+    the same configuration and demonstrations, and reported as ``ioc fit`` reports.
+
+    Raises:
+        RuntimeError: If ``ioc fit`` exits with an error (the message is its one line).
+    """
+    if method in config_module.LEARNERS:
+        argv = ["fit", fit_toml, "--demos", demos, "--method", method, "--out", out, "--quiet"]
+        status, message = _run_cli(argv)
+        if status != 0:
+            raise RuntimeError(message)
+        return
+    cfg = config_module.load(fit_toml)
+    learner = {"maxent": MaxEntIOC, "inverse_kkt": InverseKKT}[method](cfg.solver)
+    start = time.perf_counter()
+    fit = learner.fit(DemoSet.load(demos).check_robot(cfg.robot), cfg.problem)
+    report = {
+        "method": method,
+        "weights": dict(zip(cfg.problem.cost.names, map(float, fit.weights), strict=True)),
+        "status": fit.status.name.lower(),
+        "message": fit.message,
+        "iterations": fit.iterations,
+        "loss": float(np.sum(fit.demo_losses)),
+        "timing": {**fit.timing, "wall": time.perf_counter() - start,
+                   "inner_solves": fit.inner_solves},
+    }  # fmt: skip
+    write_json(out, report)
+
+
+def _run_cli(argv: list[str]) -> tuple[int, str]:
+    """Runs the ``ioc`` command line in this process; returns its exit status and last line."""
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        status = cli.main(argv)
+    lines = [line for line in err.getvalue().splitlines() if line.strip()]
+    return status, (lines[-1] if lines else "")
+
+
+def run_cell(problem: dict, noise: float, method: str, folder: str, timeout: float | None):
+    """Fits one problem at one noise level with one learner; never raises.
+
+    Returns:
+        The fit's row without scores: problem, learner, noise, ``status``, one-line ``message``,
+        wall ``time`` and the ``report`` (``fit.json`` without its history), or None.
+    """
+    out = Path(folder) / "fits" / problem["name"] / f"{method}_{_key(noise)}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.unlink(missing_ok=True)
+    row = {"problem": problem["name"], "learner": method, "noise": noise,
+           "status": "exception", "message": "", "time": None, "report": None}  # fmt: skip
+    start = time.perf_counter()
+    try:
+        with _alarm(timeout):
+            fit_command(method, problem["files"]["fit"], problem["files"]["demos"][_key(noise)],
+                        str(out))  # fmt: skip
+        row["time"] = time.perf_counter() - start
+        report = json.loads(out.read_text())
+        report.pop("history", None)
+        row.update(status=report["status"], message=_one_line(report.get("message", "")),
+                   report=report)  # fmt: skip
+    except FitTimeout:
+        row["time"] = time.perf_counter() - start
+        row["status"], row["message"] = "timeout", f"stopped after {timeout:g} s"
+    except Exception as error:  # a failing fit is a result of the zoo
+        row["time"] = time.perf_counter() - start
+        row["message"] = _one_line(f"{type(error).__name__}: {error}")
+    return row
+
+
+def score(row: dict, problem: dict) -> dict:
+    """The row with the problem's description and the scores of its weights.
+
+    ``rel_error`` is ``|s w - w*| / |w*|`` with ``s = w*_fixed / w_fixed``; ``cost_error`` the
+    same difference weighted by each feature's count on the clean demonstrations,
+    ``sum_k |s w_k - w*_k| phi_k / sum_k w*_k phi_k``: the share of the demonstrations' cost that
+    the learned weights misattribute, in no feature's units.
+    """
+    names = problem["features"]
+    truth = np.array([problem["weights_true"][k] for k in names])
+    counts = np.array([problem["counts"][k] for k in names])
+    out = {"problem": row["problem"], "family": problem["family"], "robot": problem["robot"],
+           "features": len(names), "demos": problem["demos"], "noise": row["noise"],
+           "learner": row["learner"], "status": row["status"], "message": row["message"],
+           "recovered": False, "rel_error": None, "cost_error": None, "cosine": None,
+           "time": row["time"], "learn_time": None, "iterations": None, "inner_solves": None,
+           "weights": None}  # fmt: skip
+    report = row.get("report")
+    if report is None:
+        return out
+    w = np.array([report["weights"][k] for k in names], dtype=float)
+    fixed = names.index(FIXED)
+    error, cost_error, cosine = math.inf, math.inf, math.nan
+    if np.all(np.isfinite(w)) and w[fixed] > 0:
+        scaled = w * (truth[fixed] / w[fixed])
+        error = float(np.linalg.norm(scaled - truth) / np.linalg.norm(truth))
+        cost_error = float(np.abs(scaled - truth) @ counts / (truth @ counts))
+    if np.all(np.isfinite(w)) and np.linalg.norm(w) > 0:
+        cosine = float(w @ truth / (np.linalg.norm(w) * np.linalg.norm(truth)))
+    timing = report.get("timing", {})
+    out.update(
+        recovered=bool(error <= RECOVERY_TOL), rel_error=error, cost_error=cost_error,
+        cosine=cosine, learn_time=timing.get("learn", timing.get("total")),
+        iterations=report.get("iterations"), inner_solves=timing.get("inner_solves"),
+        weights=dict(zip(names, map(float, w), strict=True)),
+    )  # fmt: skip
+    return out
+
+
+@contextlib.contextmanager
+def _alarm(timeout: float | None):
+    """Raises :class:`FitTimeout` in the block after ``timeout`` seconds (main thread only)."""
+    if not timeout:
+        yield
+        return
+
+    def ring(signum, frame):
+        raise FitTimeout
+
+    previous = signal.signal(signal.SIGALRM, ring)
+    signal.setitimer(signal.ITIMER_REAL, timeout)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+# ---------------------------------------------------------------------------------------------
+# Tables
+
+
+def summarize(rows: list[dict], learners, noises) -> list[dict]:
+    """One row per (learner, noise): recovery, median error, times and statuses."""
+    out = []
+    for method in learners:
+        for noise in noises:
+            cell = [r for r in rows if r["learner"] == method and r["noise"] == noise]
+            if not cell:
+                continue
+            errors = [_inf(r["rel_error"]) for r in cell]
+            cost_errors = [_inf(r["cost_error"]) for r in cell]
+            times = [r["time"] for r in cell if r["time"] is not None]
+            statuses = Counter(r["status"] for r in cell)
+            out.append({
+                "learner": method, "noise": noise, "fits": len(cell),
+                "recovered": sum(r["recovered"] for r in cell),
+                "rate": sum(r["recovered"] for r in cell) / len(cell),
+                "median_error": float(np.median(errors)),
+                "median_cost_error": float(np.median(cost_errors)),
+                "median_time": float(np.median(times)) if times else None,
+                "total_time": float(np.sum(times)) if times else None,
+                "silent": sum(r["status"] == "converged" and not r["recovered"] for r in cell),
+                "statuses": dict(sorted(statuses.items())),
+            })  # fmt: skip
+    return out
+
+
+def markdown(summary: list[dict], rows: list[dict], problems: list[dict], settings: dict) -> str:
+    lines = [
+        f"Zoo `{settings['split']}` (salt {settings['salt']}): {settings['built']} problems, "
+        f"zoo {settings['zoo_fingerprint'][:12]}, demos {settings['demos_fingerprint'][:12]}, "
+        f"recovery: relative weight error <= {RECOVERY_TOL:.0%}.",
+        "",
+        "| learner | noise | fits | recovered | rate | median error | median cost error | "
+        "median time (s) | total time (s) | silent | statuses |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
+    ]
+    for s in summary:
+        statuses = ", ".join(f"{k} {v}" for k, v in s["statuses"].items())
+        lines.append(
+            f"| {s['learner']} | {s['noise']:g} | {s['fits']} | {s['recovered']} | "
+            f"{s['rate']:.0%} | {s['median_error']:.2e} | {s['median_cost_error']:.2e} | "
+            f"{_number(s['median_time'], '.3g')} | "
+            f"{_number(s['total_time'], '.4g')} | {s['silent']} | {statuses} |"
+        )
+    families = list(dict.fromkeys(p["family"] for p in problems if p["built"]))
+    cells = list(dict.fromkeys((s["learner"], s["noise"]) for s in summary))
+    lines += ["", "Recovered per family:", "",
+              "| family | " + " | ".join(f"{m} {n:g}" for m, n in cells) + " |",
+              "|---|" + "---:|" * len(cells)]  # fmt: skip
+    for family in families:
+        entries = []
+        for method, noise in cells:
+            group = [r for r in rows if r["family"] == family and r["learner"] == method
+                     and r["noise"] == noise]  # fmt: skip
+            entries.append(f"{sum(r['recovered'] for r in group)}/{len(group)}")
+        lines.append(f"| {family} | " + " | ".join(entries) + " |")
+    lines += ["", "Relative error per problem (status when not converged):", "",
+              "| problem | robot | features | demos | separation | "
+              + " | ".join(f"{m} {n:g}" for m, n in cells) + " |",
+              "|---|---|---:|---:|---:|" + "---:|" * len(cells)]  # fmt: skip
+    by_key = {(r["problem"], r["learner"], r["noise"]): r for r in rows}
+    for p in problems:
+        if not p["built"]:
+            continue
+        entries = []
+        for method, noise in cells:
+            r = by_key.get((p["name"], method, noise))
+            if r is None:
+                entries.append("")
+                continue
+            text = _number(r["rel_error"], ".1e")
+            entries.append(text if r["status"] == "converged" else f"{text} {r['status']}")
+        robot = p["robot"] + "".join(f" {k}={v}" for k, v in p["robot_options"].items())
+        separation = p["identifiability"]["separation"]
+        lines.append(f"| {p['name']} | {robot} | {len(p['features'])} | {p['demos']} | "
+                     f"{separation:.1e} | " + " | ".join(entries) + " |")  # fmt: skip
+    messages = Counter(
+        (r["learner"], r["status"], r["message"]) for r in rows if r["status"] != "converged"
+    )
+    if messages:
+        lines += ["", "Messages of the fits that did not converge:", ""]
+        for (method, status, message), count in sorted(messages.items()):
+            lines.append(f"- {method}, {status} ({count}x): {message or '-'}")
+    unbuilt = [p for p in problems if not p["built"]]
+    redrawn = sum(len(p["rejected"]) for p in problems)
+    lines += ["", f"{redrawn} draws rejected and redrawn; {len(unbuilt)} problems unbuilt."]
+    return "\n".join(lines) + "\n"
+
+
+def _inf(value) -> float:
+    return math.inf if value is None else value
+
+
+def _number(value, fmt: str) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "-"
+    return format(value, fmt)
+
+
+def write_csv(path: Path, rows: list[dict]) -> None:
+    buffer = io.StringIO()
+    fields = [k for k in rows[0] if k != "weights"] + ["weights"]
+    writer = csv.DictWriter(buffer, fieldnames=fields)
+    writer.writeheader()
+    for r in rows:
+        weights = r["weights"] or {}
+        writer.writerow({**r, "weights": " ".join(f"{k}={v:.6g}" for k, v in weights.items())})
+    write_text(path, buffer.getvalue())
+
+
+def _finite(data):
+    """``data`` with non-finite floats as None (JSON has no NaN or infinity)."""
+    if isinstance(data, dict):
+        return {k: _finite(v) for k, v in data.items()}
+    if isinstance(data, list | tuple):
+        return [_finite(v) for v in data]
+    if isinstance(data, float) and not math.isfinite(data):
+        return None
+    return data
+
+
+def fingerprints(problems: list[dict]) -> tuple[str, str]:
+    """SHA-256 of the true configurations, and of the demonstrations, of the built problems."""
+    zoo, demos = hashlib.sha256(), hashlib.sha256()
+    for p in problems:
+        if not p["built"]:
+            continue
+        zoo.update(Path(p["files"]["truth"]).read_bytes())
+        for key in sorted(p["files"]["demos"]):
+            for demo in DemoSet.load(p["files"]["demos"][key]):
+                for array in (demo.q, demo.v, demo.u):
+                    demos.update(np.ascontiguousarray(array).tobytes())
+    return zoo.hexdigest(), demos.hexdigest()
+
+
+def toml(raw: dict) -> str:
+    """``raw`` as TOML text (tables, arrays of tables, inline tables, numbers, strings).
+
+    Raises:
+        AssertionError: If the text does not read back as ``raw``.
+    """
+
+    def value(v) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, int | float):
+            return repr(v)
+        if isinstance(v, str):
+            return json.dumps(v)
+        if isinstance(v, list):
+            return "[" + ", ".join(value(item) for item in v) + "]"
+        if isinstance(v, dict):
+            return "{ " + ", ".join(f"{k} = {value(item)}" for k, item in v.items()) + " }"
+        raise TypeError(f"no TOML for {type(v).__name__}")
+
+    def pairs(table: dict) -> list[str]:
+        return [f"{k} = {value(v)}" for k, v in table.items()]
+
+    lines = pairs({k: v for k, v in raw.items() if not _section(v)})
+    for key, v in raw.items():
+        if isinstance(v, dict):
+            lines += ["", f"[{key}]", *pairs(v)]
+        elif _section(v):
+            for table in v:
+                lines += ["", f"[[{key}]]", *pairs(table)]
+    text = "\n".join(lines) + "\n"
+    assert tomllib.loads(text) == raw, "the TOML text does not read back as the configuration"
+    return text
+
+
+def _section(v) -> bool:
+    """Whether a top-level value is written as a [table] or an [[array of tables]]."""
+    if isinstance(v, dict):
+        return True
+    return isinstance(v, list) and bool(v) and all(isinstance(x, dict) for x in v)
+
+
+# ---------------------------------------------------------------------------------------------
+# Driver
+
+
+def _pool(workers: int):
+    if workers <= 1:
+        return contextlib.nullcontext(None)
+    for variable in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(variable, "1")  # the workers inherit it: one thread each
+    return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+
+
+def _map(executor, function, tasks, log, describe):
+    """``function(*task)`` for every task, on the executor or here; results in task order."""
+    results = [None] * len(tasks)
+    if executor is None:
+        for i, task in enumerate(tasks):
+            results[i] = function(*task)
+            log(describe(results[i]))
+        return results
+    futures = {executor.submit(function, *task): i for i, task in enumerate(tasks)}
+    for future in as_completed(futures):
+        results[futures[future]] = future.result()
+        log(describe(results[futures[future]]))
+    return results
+
+
+def _describe_problem(p: dict) -> str:
+    if not p["built"]:
+        return f"{p['name']}: unbuilt after {len(p['rejected'])} draws"
+    report = p["identifiability"]
+    return (f"{p['name']}: {p['robot']} {p['robot_options'] or ''} {len(p['features'])} features, "
+            f"{p['demos']} demos, separation {report['separation']:.1e}, "
+            f"{len(p['rejected'])} redraws")  # fmt: skip
+
+
+def _describe_row(r: dict) -> str:
+    return (f"{r['problem']} {r['learner']:<12} noise {r['noise']:<5g} {r['status']:<18} "
+            f"error {_number(r['rel_error'], '.2e'):>9}  {r['time']:8.2f} s")  # fmt: skip
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--split", choices=("dev", "test"), default="dev")
+    parser.add_argument("--problems", type=int, help="problems 0 .. N-1 of the split (30)")
+    parser.add_argument("--noise", nargs="+", type=float, help="noise levels (0 0.01 0.03)")
+    parser.add_argument("--learners", nargs="+", help=f"learner names ({' '.join(LEARNERS)})")
+    parser.add_argument("--workers", type=int, default=1, help="processes (default 1: serial)")
+    parser.add_argument("--timeout", type=float, help="stop a fit after this many seconds")
+    parser.add_argument("--salt", type=int, default=0, help="draw a fresh zoo (default 0)")
+    parser.add_argument("--out", type=Path, help="results folder (results/zoo-<split>)")
+    parser.add_argument("--resume", action="store_true", help="keep the finished fits in --out")
+    parser.add_argument("--quick", action="store_true",
+                        help="3 small problems of the quick split, noise 0 and 0.01")  # fmt: skip
+    args = parser.parse_args(argv)
+    split = "quick" if args.quick else args.split
+    n_problems = args.problems or (3 if args.quick else 30)
+    noises = args.noise or ([0.0, 0.01] if args.quick else list(NOISES))
+    learners = args.learners or list(LEARNERS)
+    known = set(config_module.LEARNERS) | {"maxent", "inverse_kkt"}
+    unknown = [m for m in learners if m not in known]
+    if unknown:
+        parser.error(f"unknown learner {unknown[0]!r}; known: {sorted(known)}")
+    if n_problems < 1 or min(noises) < 0 or args.workers < 1:
+        parser.error("--problems and --workers must be >= 1 and --noise >= 0")
+    out = args.out or Path(f"results/zoo-{split}")
+    out.mkdir(parents=True, exist_ok=True)
+
+    def log(line):
+        print(line, file=sys.stderr, flush=True)
+
+    start = time.perf_counter()
+    with _pool(args.workers) as executor:
+        tasks = [(split, i, args.salt, noises, out / "problems") for i in range(n_problems)]
+        problems = _map(executor, build_problem, tasks, log, _describe_problem)
+        zoo, demos = fingerprints(problems)
+        built = [p for p in problems if p["built"]]
+        by_name = {p["name"]: p for p in built}
+        cells = [(p, noise, m) for p in built for noise in noises for m in learners]
+        # Largest problems first: the pool's last fits are short ones.
+        cells.sort(key=lambda c: -c[0]["demos"] * c[0]["horizon"] * len(c[0]["features"]))
+        (out / "cells").mkdir(exist_ok=True)
+        done, todo = {}, {}
+        for p, noise, method in cells:
+            key = (p["name"], method, noise)
+            path = out / "cells" / f"{p['name']}_{method}_{_key(noise)}.json"
+            saved = json.loads(path.read_text()) if args.resume and path.exists() else {}
+            if saved.get("zoo") == zoo and saved.get("demos") == demos:
+                done[key] = saved["row"]
+            else:
+                todo[key] = path
+
+        def finish(row):
+            key = (row["problem"], row["learner"], row["noise"])
+            write_json(todo[key], {"zoo": zoo, "demos": demos, "row": row})
+            done[key] = row
+            return _describe_row(score(row, by_name[row["problem"]]))
+
+        tasks = [(by_name[name], noise, method, str(out), args.timeout)
+                 for name, method, noise in todo]  # fmt: skip
+        _map(executor, run_cell, tasks, log, finish)
+    rows = [score(done[p["name"], m, n], p) for p in built for m in learners for n in noises]
+    summary = summarize(rows, learners, noises)
+    settings = {"split": split, "salt": args.salt, "problems": n_problems, "built": len(built),
+                "noise": noises, "learners": learners, "timeout": args.timeout,
+                "workers": args.workers, "recovery_tol": RECOVERY_TOL,
+                "zoo_fingerprint": zoo, "demos_fingerprint": demos,
+                "wall": time.perf_counter() - start}  # fmt: skip
+    table = markdown(summary, rows, problems, settings)
+    write_text(out / "results.md", table)
+    if rows:
+        write_csv(out / "results.csv", rows)
+    write_json(out / "results.json", _finite({"settings": settings, "summary": summary,
+               "problems": problems, "fits": rows}))  # fmt: skip
+    print(table)
+    print(f"{len(built)} problems, {len(rows)} fits in {settings['wall']:.0f} s; wrote "
+          f"results.{{md,csv,json}} to {out}")  # fmt: skip
+    return {"settings": settings, "summary": summary, "problems": problems, "fits": rows}
+
+
+if __name__ == "__main__":
+    main()
