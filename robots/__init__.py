@@ -4,6 +4,7 @@
     robot = robots.load("ur5")               # RobotModel
     arm = robots.load("planar_arm", n_links=3)
     robots.names()                           # every registry name, sorted
+    robot = robots.from_urdf("arm.urdf", package_dirs=["~/ws/src"])  # any robot (robots.urdf)
 
 Each robot (or family) has its own module with a `load(...)` taking keyword-only options; the
 module docstrings document every parameter (masses, gains, bounds, frames). This package imports
@@ -29,8 +30,9 @@ from robots import (
     ur5,
 )
 from robots.base import RobotModel
+from robots.urdf import URDFError, from_urdf
 
-__all__ = ["RobotModel", "load", "names"]
+__all__ = ["RobotModel", "URDFError", "from_urdf", "load", "names"]
 
 _LOADERS: MappingProxyType[str, Callable[..., RobotModel]] = MappingProxyType(
     {
