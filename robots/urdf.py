@@ -213,9 +213,8 @@ def _check_tree(text: str, path: Path) -> tuple[str, str]:
         name = joint.get("name") or f"number {i + 1}"
         kind = joint.get("type")
         if kind not in JOINT_TYPES:
-            raise URDFError(
-                f"{path}: joint {name!r} has type {kind!r}; expected one of {', '.join(JOINT_TYPES)}"
-            )
+            expected = ", ".join(JOINT_TYPES)
+            raise URDFError(f"{path}: joint {name!r} has type {kind!r}; expected one of {expected}")
         for end in ("parent", "child"):
             element = joint.find(end)
             link = None if element is None else element.get("link")

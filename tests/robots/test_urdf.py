@@ -1,4 +1,4 @@
-"""robots.from_urdf on the hand-written test arm, on example-robot-data's own URDFs, and on bad files."""
+"""robots.from_urdf on the hand-written test arm, example-robot-data's own URDFs and bad files."""
 
 from __future__ import annotations
 
@@ -87,7 +87,8 @@ def test_example_robot_data_urdfs_match_the_registry_robots(name, registry, rng)
     assert robot.visual_model is not None and robot.visual_model.ngeoms > 0  # meshes found
     for _ in range(3):
         q = pin.randomConfiguration(reference.model)
-        np.testing.assert_allclose(frame_position(robot, q), frame_position(reference, q), atol=1e-12)
+        p, p_ref = frame_position(robot, q), frame_position(reference, q)
+        np.testing.assert_allclose(p, p_ref, atol=1e-12)
         v = rng.standard_normal(robot.nv)
         tau = rng.standard_normal(robot.nv)
         np.testing.assert_allclose(
@@ -121,7 +122,8 @@ def test_missing_meshes_warn_and_kinematics_still_work(tmp_path):
     path, _ = erd_urdf("ur5")
     copy = tmp_path / "ur5.urdf"
     shutil.copy(path, copy)
-    with pytest.warns(UserWarning, match=r"no visual model: Mesh .* not be found; no collision model: .*searched"):
+    missing = r"no visual model: Mesh .* not be found; no collision model: .*searched"
+    with pytest.warns(UserWarning, match=missing):
         robot = robots.from_urdf(copy, frame="tool0")  # no package_dirs: meshes not found
     assert robot.visual_model is None and robot.collision_model is None
     reference = robots.load("ur5")
