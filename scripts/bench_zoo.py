@@ -84,7 +84,8 @@ from ioc.app import config as config_module
 from ioc.costs import registry
 from ioc.data import DemoSet
 from ioc.files import write_json, write_text
-from ioc.learn import InverseKKT, MaxEntIOC, identifiability
+from ioc.learn import identifiability
+from ioc.learn import registry as learner_registry
 from ioc.solvers import quasi_static
 from ioc.types import Trajectory
 
@@ -403,36 +404,15 @@ def _key(noise: float) -> str:
 
 
 def fit_command(method: str, fit_toml: str, demos: str, out: str) -> None:
-    """One fit as a user runs it; the one place that names learners.
-
-    The methods of ``ioc fit --method`` go through the command line itself. The others (not yet
-    methods of ``ioc fit`` on this branch) are built here with their default options, fitted on
-    the same configuration and demonstrations, and reported as ``ioc fit`` reports.
+    """One fit as a user runs it: ``ioc fit fit.toml --demos ... --method M``.
 
     Raises:
         RuntimeError: If ``ioc fit`` exits with an error (the message is its one line).
     """
-    if method in config_module.LEARNERS:
-        argv = ["fit", fit_toml, "--demos", demos, "--method", method, "--out", out, "--quiet"]
-        status, message = _run_cli(argv)
-        if status != 0:
-            raise RuntimeError(message)
-        return
-    cfg = config_module.load(fit_toml)
-    learner = {"maxent": MaxEntIOC, "inverse_kkt": InverseKKT}[method](cfg.solver)
-    start = time.perf_counter()
-    fit = learner.fit(DemoSet.load(demos).check_robot(cfg.robot), cfg.problem)
-    report = {
-        "method": method,
-        "weights": dict(zip(cfg.problem.cost.names, map(float, fit.weights), strict=True)),
-        "status": fit.status.name.lower(),
-        "message": fit.message,
-        "iterations": fit.iterations,
-        "loss": float(np.sum(fit.demo_losses)),
-        "timing": {**fit.timing, "wall": time.perf_counter() - start,
-                   "inner_solves": fit.inner_solves},
-    }  # fmt: skip
-    write_json(out, report)
+    argv = ["fit", fit_toml, "--demos", demos, "--method", method, "--out", out, "--quiet"]
+    status, message = _run_cli(argv)
+    if status != 0:
+        raise RuntimeError(message)
 
 
 def _run_cli(argv: list[str]) -> tuple[int, str]:
@@ -508,7 +488,8 @@ def score(row: dict, problem: dict) -> dict:
     out.update(
         recovered=bool(error <= RECOVERY_TOL), rel_error=error, cost_error=cost_error,
         cosine=cosine, learn_time=timing.get("learn", timing.get("total")),
-        iterations=report.get("iterations"), inner_solves=timing.get("inner_solves"),
+        iterations=report.get("iterations"),
+        inner_solves=report.get("inner_solves", timing.get("inner_solves")),
         weights=dict(zip(names, map(float, w), strict=True)),
     )  # fmt: skip
     return out
@@ -779,7 +760,7 @@ def main(argv=None) -> dict:
     n_problems = args.problems or (3 if args.quick else 30)
     noises = args.noise or ([0.0, 0.01] if args.quick else list(NOISES))
     learners = args.learners or list(LEARNERS)
-    known = set(config_module.LEARNERS) | {"maxent", "inverse_kkt"}
+    known = set(learner_registry.names())
     unknown = [m for m in learners if m not in known]
     if unknown:
         parser.error(f"unknown learner {unknown[0]!r}; known: {sorted(known)}")
