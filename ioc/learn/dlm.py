@@ -37,10 +37,28 @@ import numpy as np
 import scipy.optimize
 
 from ioc.learn.base import FitStopped, Status
-from ioc.learn.fit import BaseLearner, Fit, trajectory_loss
+from ioc.learn.fit import BaseLearner, Fit, dynamics_defects, lbfgs_status, trajectory_loss
+from ioc.learn.inverse_kkt import InverseKKT
 from ioc.learn.inner import InnerTask, PlanRecord, as_feature, loss_gradient, plan, residual_jacobian
 from ioc.solvers import Problem
 from ioc.types import Array
+
+WEIGHT_RANGE = 1e12
+"""The free weights stay within this factor of the fixed weight, either way (their logarithms
+are bounded): no weight collapses to 1e-200, and one at an end of the range is reported."""
+EDGE = 10.0
+"""A weight within this factor of an end of :data:`WEIGHT_RANGE` is reported as at the end."""
+REFINE_ABOVE = 1e-6
+"""With ``refine_starts=None`` the starts are refined when the demonstrations are off their
+dynamics by more than this (RMS per tangent coordinate): exact rollouts are off by round-off,
+recordings and noisy demonstrations by their noise."""
+DOUBT_RATIO = 5.0
+"""A fit whose plans miss the demonstrations by more than this many times the noise the
+demonstrations show (their dynamics defects / sqrt 2) is reported as doubtful."""
+DOUBT_FLOOR = 1e-5
+"""Noise level below which misses are not doubtful (rad, rad/s): the inner solves' accuracy."""
+DEFAULT_INIT = InverseKKT()
+"""The default initialisation: inverse KKT, no inner solve (Englert et al. 2017)."""
 
 __all__ = [
     "BlackBox",
@@ -112,7 +130,7 @@ class PerturbationGradient:
 
 @dataclass(frozen=True)
 class BlackBox:
-    """CMA-ES (``cmaes``) on the logarithms of the free weights.
+    """CMA-ES (``cmaes``) on the free parameters (the logarithms of the free weights).
 
     Args:
         sigma: Initial step on the log-weights.
@@ -132,25 +150,24 @@ class BlackBox:
         """CMA-ES generations, each one an outer iteration (the best sample recorded)."""
         import cmaes
 
-        positive = np.maximum(theta0, 1e-12)
         optimizer = cmaes.CMA(
-            mean=np.log(positive), sigma=self.sigma, seed=self.seed,
-            population_size=self.population,
+            mean=theta0, sigma=self.sigma, seed=self.seed, population_size=self.population,
+            bounds=run.theta_bounds(len(theta0)),
         )  # fmt: skip
-        best, best_value = np.log(positive), run.objective(run.weights(positive))
+        best, best_value = theta0, run.objective(run.weights(theta0))
         for _ in range(run.learner.max_iter):
             samples = []
             for _ in range(optimizer.population_size):
                 z = optimizer.ask()
-                value = run.objective(run.weights(np.exp(z)))
+                value = run.objective(run.weights(z))
                 samples.append((z, value))
                 if value < best_value:
                     best, best_value = z, value
             optimizer.tell(samples)
-            run.record_theta(np.exp(best), float("nan"))
+            run.record_theta(best, float("nan"))
             if optimizer.should_stop():
-                return np.exp(best), Status.CONVERGED, "CMA-ES: converged"
-        return np.exp(best), Status.MAX_ITER, "CMA-ES: maximum number of generations"
+                return best, Status.CONVERGED, "CMA-ES: converged"
+        return best, Status.MAX_ITER, "CMA-ES: maximum number of generations"
 
 
 class _Run(Fit):
@@ -163,15 +180,23 @@ class _Run(Fit):
             hasattr(learner.loss(self.template.for_demonstration(d), d), "residual_jacobian")
             for d in self.demos
         )
-        self.refine = learner.refine_starts
         self.space = self.template.dynamics.space
         self.deltas = np.zeros((len(self.demos), self.space.ndx))
-        if self.refine and not (
-            isinstance(learner.gradient, ExactGradient) and self.residual_form
-        ):
+        refinable = isinstance(learner.gradient, ExactGradient) and self.residual_form
+        if learner.refine_starts and not refinable:
             raise ValueError(
                 "refine_starts needs the exact gradient (ExactGradient) and losses in "
                 "residual form (ioc.costs.imitation)"
+            )
+        self.defects = dynamics_defects(self.template, self.demos)
+        self.refine = learner.refine_starts
+        if self.refine is None:  # from the data: noisy demonstrations have noisy starts
+            self.refine = refinable and self.defects > REFINE_ABOVE
+        self.log = learner.nonnegative
+        if self.log and np.any(self.w0[self.free] <= 0):
+            raise ValueError(
+                f"weights_init has zero entries {self.w0}; the weights are kept positive "
+                "by their logarithms (nonnegative=True): start them positive"
             )
         self.warm = [None] * len(self.demos)
         self._cache_key, self._cache = None, None
@@ -179,9 +204,29 @@ class _Run(Fit):
     # -- evaluation -------------------------------------------------------------------------
 
     def weights(self, theta: Array) -> Array:
+        """The weights of the parameters: ``log w`` of the free weights (or ``w`` itself
+        without ``nonnegative``), then the start corrections."""
         w = self.w0.copy()
-        w[self.free] = theta[: len(self.free)]
+        theta = theta[: len(self.free)]
+        w[self.free] = np.exp(theta) if self.log else theta
         return w
+
+    def parameters(self, w: Array) -> Array:
+        """The inverse of :meth:`weights` on the free weights."""
+        return np.log(w[self.free]) if self.log else w[self.free].copy()
+
+    def theta_bounds(self, n: int) -> Array | None:
+        """Bounds (n, 2) of the free parameters: :data:`WEIGHT_RANGE` around the fixed
+        weight (None without ``nonnegative``)."""
+        if not self.log:
+            return None
+        center, width = np.log(self.w0[self.fixed]), np.log(WEIGHT_RANGE)
+        return np.tile([center - width, center + width], (n, 1))
+
+    def chain(self, w: Array, g: Array) -> Array:
+        """A derivative with respect to the free weights (last axis) as one with respect to
+        the parameters."""
+        return g * w[self.free] if self.log else g
 
     def tasks(self, w: Array, **fields) -> list[InnerTask]:
         if self.refine:
@@ -266,17 +311,50 @@ class _Run(Fit):
         self.record(w, self.objective(w), grad_norm)
 
     def learn(self) -> tuple[Array, Status, str]:
-        theta, status, message = self.learner.gradient.minimise(self, self.w0[self.free])
-        return self.weights(theta), status, message
+        start, note = self.start_weights()
+        theta, status, message = self.learner.gradient.minimise(self, self.parameters(start))
+        notes = [message, note, self._starts_note()]
+        return self.weights(theta), status, "; ".join(n for n in notes if n)
+
+    def _starts_note(self) -> str:
+        if self.refine:
+            return (f"starts refined (the demonstrations are off their dynamics by "
+                    f"{self.defects:.1e} RMS)")  # fmt: skip
+        return f"starts taken as exact (dynamics defects {self.defects:.1e} RMS)"
+
+    def doubts(self, w: Array, records: list[PlanRecord]) -> list[str]:
+        out = []
+        names = self.template.cost.names
+        if self.log:
+            for k in self.free:
+                r = w[k] / w[self.fixed]
+                if not EDGE / WEIGHT_RANGE < r < WEIGHT_RANGE / EDGE:
+                    edge = "floor" if r < 1 else "ceiling"
+                    out.append(f"weight {names[k]!r} at the {edge} of its range "
+                               f"({r:.1e} x the fixed weight): the demonstrations do not "
+                               "determine it")  # fmt: skip
+        unconverged = sum(not r.converged for r in records)
+        if unconverged:
+            out.append(f"{unconverged} of {len(records)} final plans did not converge")
+        if self.residual_form:
+            n = sum(r.residual.size for r in records)
+            rms = float(np.sqrt(sum(r.residual @ r.residual for r in records) / n))
+            noise = self.defects / np.sqrt(2.0)
+            if rms > DOUBT_RATIO * max(noise, DOUBT_FLOOR):
+                out.append(f"the plans miss the demonstrations by {rms:.1e} RMS, "
+                           f"{rms / max(noise, DOUBT_FLOOR):.0f}x the noise they show "
+                           f"({noise:.1e}): a local optimum, or features that cannot "
+                           "explain them")  # fmt: skip
+        return out
 
     def final_plans(self, w: Array) -> list[PlanRecord]:
         return [record for _, record in self.plans(w)]
 
     def _bounds(self):
-        n = len(self.free)
-        if self.learner.nonnegative:
-            return np.zeros(n), np.full(n, np.inf)
-        return -np.inf, np.inf
+        bounds = self.theta_bounds(len(self.free))
+        if bounds is None:
+            return -np.inf, np.inf
+        return bounds[:, 0], bounds[:, 1]
 
     def least_squares(self, theta0: Array) -> tuple[Array, Status, str]:
         def fun(theta):
@@ -285,7 +363,9 @@ class _Run(Fit):
 
         def jac(theta):
             self._set_starts(theta)
-            J = self.residual_jacobian(self.weights(theta))
+            w = self.weights(theta)
+            J = self.residual_jacobian(w)
+            J[:, : len(self.free)] = self.chain(w, J[:, : len(self.free)])
             self.record_theta(theta, float(np.linalg.norm(J.T @ fun(theta))))
             return J
 
@@ -314,7 +394,7 @@ class _Run(Fit):
     def lbfgs(self, theta0: Array, route) -> tuple[Array, Status, str]:
         def fun(theta):
             w = self.weights(theta)
-            return self.objective(w), route.gradient(self, w)[self.free]
+            return self.objective(w), self.chain(w, route.gradient(self, w)[self.free])
 
         def record(theta):
             self.record_theta(theta, float(np.linalg.norm(fun(theta)[1])))
@@ -327,8 +407,7 @@ class _Run(Fit):
             fun, theta0, jac=True, method="L-BFGS-B", bounds=bounds, callback=record,
             options={"maxiter": learner.max_iter, "ftol": learner.tol, "gtol": learner.tol},
         )  # fmt: skip
-        status = Status.CONVERGED if out.success else Status.MAX_ITER
-        return out.x, status, f"L-BFGS-B: {out.message}"
+        return out.x, lbfgs_status(out), f"L-BFGS-B: {out.message}"
 
 
 class DirectLossMinimization(BaseLearner):
@@ -344,16 +423,25 @@ class DirectLossMinimization(BaseLearner):
             :class:`BlackBox` (see the module docstring).
         fixed: Index or name of the weight held at its initial value (fixes the scale); the last
             feature by default.
-        nonnegative: Keep the weights >= 0.
+        nonnegative: Keep the weights positive, through their logarithms, within
+            :data:`WEIGHT_RANGE` of the fixed weight (without it the weights are free).
         max_iter: Outer iterations (least-squares/L-BFGS iterations, CMA-ES generations).
         tol: Relative tolerance of the outer optimiser on the loss and the weights.
         refine_starts: Also estimate each demonstration's start state (errors in variables): a
             noisy recorded start otherwise biases the weights, since every plan starts from it.
             Needs the exact gradient and a residual-form loss; the plans in the result start
-            from the refined states.
+            from the refined states. None (default): refine when the demonstrations are off
+            their dynamics (:data:`REFINE_ABOVE`); the message says which.
         warm_start: Initial controls of the inner solves: :class:`DemoControls` (default) or
             :class:`PreviousPlan` (see the module docstring).
+        init: A learner whose estimate may start the fit (:meth:`ioc.learn.fit.Fit.start_weights`):
+            :class:`~ioc.learn.inverse_kkt.InverseKKT` by default; None starts from
+            ``weights_init``.
         verbose: 0 silent, 1 a summary line, 2 a line per iteration (never reaches the solver).
+
+    The result's ``doubts`` (and message) say when it is not to be trusted: the plans miss the
+    demonstrations by far more than their noise (:data:`DOUBT_RATIO`), a weight at an end of
+    its range, final plans that did not converge.
     """
 
     name = "dlm"
@@ -369,8 +457,9 @@ class DirectLossMinimization(BaseLearner):
         nonnegative: bool = True,
         max_iter: int = 100,
         tol: float = 1e-10,
-        refine_starts: bool = False,
+        refine_starts: bool | None = None,
         warm_start=None,
+        init=DEFAULT_INIT,
         verbose: int = 0,
     ) -> None:
         self.solver, self.loss = solver, loss
@@ -385,8 +474,8 @@ class DirectLossMinimization(BaseLearner):
             raise TypeError(f"warm_start must be DemoControls() or PreviousPlan(); got {warm_start!r}")
         self.fixed, self.nonnegative = fixed, bool(nonnegative)
         self.max_iter, self.tol = int(max_iter), float(tol)
-        self.refine_starts = bool(refine_starts)
-        self.verbose = int(verbose)
+        self.refine_starts = None if refine_starts is None else bool(refine_starts)
+        self.init, self.verbose = init, int(verbose)
 
     def evaluate(self, demos, template: Problem, weights) -> tuple[float, Array]:
         """The objective ``F(w)`` and its gradient with respect to all weights, by this route.

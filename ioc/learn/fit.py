@@ -16,10 +16,17 @@ algorithm, ``Fit.learn() -> (weights, status, message)``:
 demonstration's start under the learned weights (timed apart from the learning) and returns the
 :class:`~ioc.learn.base.LearnResult`. ``verbose`` only installs :class:`PrintLearnIterations`;
 debug detail goes to ``logging.getLogger("ioc.learn.fit")``.
+
+Initialisation. A learner with an ``init`` learner (``DirectLossMinimization(solver,
+init=InverseKKT())``) starts from whichever explains the demonstrations better by its own
+objective: ``weights_init``, or the ``init`` learner's estimate made positive (entries below
+:data:`INIT_FLOOR` of the estimate's typical ratio to ``weights_init`` are raised to it) and
+rescaled so that the fixed weight keeps its value (:meth:`Fit.start_weights`).
 """
 
 from __future__ import annotations
 
+import copy
 import functools
 import logging
 import sys
@@ -47,6 +54,11 @@ from ioc.types import Array, as_vector
 __all__ = ["BaseLearner", "Fit", "PrintLearnIterations", "trajectory_loss"]
 
 logger = logging.getLogger(__name__)
+
+INIT_FLOOR = 1e-3
+"""An initial estimate's weights are raised to at least this fraction of their typical ratio to
+``weights_init`` (the median over the positive ones): a zero weight would leave a learner that
+keeps the weights positive by their logarithms no way back."""
 
 
 def trajectory_loss(problem: Problem, demo) -> TrajectoryLoss:
@@ -172,6 +184,45 @@ class Fit:
         return records
 
     # -- what the learners may override --------------------------------------------------------
+
+    def objective(self, w: Array) -> float:
+        """The learner's objective at ``w`` (for choosing among starting weights)."""
+        raise NotImplementedError
+
+    def start_weights(self) -> tuple[Array, str]:
+        """The starting weights: ``w0`` or the ``init`` learner's estimate, whichever has the
+        lower objective (the module docstring), and a sentence saying which.
+
+        Raises:
+            FitStopped: If an evaluation fails (a diverging plan) at both.
+        """
+        init = getattr(self.learner, "init", None)
+        if init is None:
+            return self.w0, ""
+        if hasattr(init, "fixed"):  # the chain shares the weight that fixes the scale
+            init = copy.copy(init)
+            init.fixed = self.fixed
+        estimate = init.fit(self.demos, self.source, weights_init=self.w0, runner=self.runner)
+        candidate = positive_estimate(estimate.weights, self.w0, self.fixed)
+        if candidate is None:
+            return self.w0, f"the {estimate.method} estimate is unusable; started from weights_init"
+        values = []
+        for w in (self.w0, candidate):
+            try:
+                values.append(self.objective(w))
+            except FitStopped:
+                values.append(np.inf)
+        if not np.isfinite(min(values)):
+            raise FitStopped(Status.NUMERICAL_ERROR, "the plans diverge from both starting weights")
+        if values[1] < values[0]:
+            return candidate, (
+                f"started from the {estimate.method} estimate (objective {values[1]:.3e} "
+                f"against {values[0]:.3e} at weights_init)"
+            )
+        return self.w0, (
+            f"started from weights_init (objective {values[0]:.3e}; the {estimate.method} "
+            f"estimate gives {values[1]:.3e})"
+        )
 
     def stopped(self, stop: FitStopped) -> tuple[Array, Status, str]:
         """What a stopped fit returns: the last iteration's weights (or the initial ones) and
@@ -331,6 +382,48 @@ def describe(value, depth: int = 0) -> object:
     if hasattr(value, "__dict__"):
         return [type(value).__name__, describe(vars(value), depth + 1)]
     return repr(value)
+
+
+def positive_estimate(estimate, w0: Array, fixed: int) -> Array | None:
+    """An estimate of the weights as a start: positive, its small entries raised to
+    :data:`INIT_FLOOR` of its typical ratio to ``w0``, rescaled to ``w0``'s fixed weight; None if
+    it has no positive entry or a non-positive fixed weight."""
+    w = np.array(estimate, dtype=float)
+    if not np.all(np.isfinite(w)) or not w[fixed] > 0:
+        return None
+    w *= w0[fixed] / w[fixed]
+    positive = (w > 0) & (w0 > 0)
+    if not positive.any():
+        return None
+    ratio = float(np.median(w[positive] / w0[positive]))
+    return np.where(w0 > 0, np.maximum(w, INIT_FLOOR * ratio * w0), np.maximum(w, 0.0))
+
+
+def lbfgs_status(out) -> Status:
+    """The status of a ``scipy.optimize.minimize(method="L-BFGS-B")`` result: an abnormal line
+    search is reported as such, not as an iteration limit."""
+    if out.success:
+        return Status.CONVERGED
+    message = str(out.message).upper()
+    if "ABNORMAL" in message or "LINE SEARCH" in message or "LNSRCH" in message:
+        return Status.LINE_SEARCH_FAILED
+    if not np.isfinite(out.fun):
+        return Status.NUMERICAL_ERROR
+    return Status.MAX_ITER
+
+
+def dynamics_defects(problem: Problem, demos) -> float:
+    """How far the demonstrations are off the dynamics: the RMS per tangent coordinate of
+    ``f(x_t, u_t) (-) x_{t+1}`` over every step (0 for exact rollouts; about ``sqrt(2)`` times
+    the noise for states with white noise)."""
+    dynamics, space = problem.dynamics, problem.dynamics.space
+    squares, count = 0.0, 0
+    for demo in demos:
+        for t in range(len(demo.us)):
+            d = space.difference(demo.xs[t + 1], dynamics.step(demo.xs[t], demo.us[t], check=False))
+            squares += float(d @ d)
+            count += d.size
+    return float(np.sqrt(squares / max(count, 1)))
 
 
 def _checked_weights(weights, size: int, nonnegative: bool) -> Array:
