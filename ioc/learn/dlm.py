@@ -43,11 +43,6 @@ from ioc.learn.inner import InnerTask, PlanRecord, as_feature, loss_gradient, pl
 from ioc.solvers import Problem
 from ioc.types import Array
 
-WEIGHT_RANGE = 1e12
-"""The free weights stay within this factor of the fixed weight, either way (their logarithms
-are bounded): no weight collapses to 1e-200, and one at an end of the range is reported."""
-EDGE = 10.0
-"""A weight within this factor of an end of :data:`WEIGHT_RANGE` is reported as at the end."""
 REFINE_ABOVE = 1e-6
 """With ``refine_starts=None`` the starts are refined when the demonstrations are off their
 dynamics by more than this (RMS per tangent coordinate): exact rollouts are off by round-off,
@@ -192,41 +187,10 @@ class _Run(Fit):
         self.refine = learner.refine_starts
         if self.refine is None:  # from the data: noisy demonstrations have noisy starts
             self.refine = refinable and self.defects > REFINE_ABOVE
-        self.log = learner.nonnegative
-        if self.log and np.any(self.w0[self.free] <= 0):
-            raise ValueError(
-                f"weights_init has zero entries {self.w0}; the weights are kept positive "
-                "by their logarithms (nonnegative=True): start them positive"
-            )
         self.warm = [None] * len(self.demos)
         self._cache_key, self._cache = None, None
 
     # -- evaluation -------------------------------------------------------------------------
-
-    def weights(self, theta: Array) -> Array:
-        """The weights of the parameters: ``log w`` of the free weights (or ``w`` itself
-        without ``nonnegative``), then the start corrections."""
-        w = self.w0.copy()
-        theta = theta[: len(self.free)]
-        w[self.free] = np.exp(theta) if self.log else theta
-        return w
-
-    def parameters(self, w: Array) -> Array:
-        """The inverse of :meth:`weights` on the free weights."""
-        return np.log(w[self.free]) if self.log else w[self.free].copy()
-
-    def theta_bounds(self, n: int) -> Array | None:
-        """Bounds (n, 2) of the free parameters: :data:`WEIGHT_RANGE` around the fixed
-        weight (None without ``nonnegative``)."""
-        if not self.log:
-            return None
-        center, width = np.log(self.w0[self.fixed]), np.log(WEIGHT_RANGE)
-        return np.tile([center - width, center + width], (n, 1))
-
-    def chain(self, w: Array, g: Array) -> Array:
-        """A derivative with respect to the free weights (last axis) as one with respect to
-        the parameters."""
-        return g * w[self.free] if self.log else g
 
     def tasks(self, w: Array, **fields) -> list[InnerTask]:
         if self.refine:
@@ -323,20 +287,11 @@ class _Run(Fit):
         return f"starts taken as exact (dynamics defects {self.defects:.1e} RMS)"
 
     def doubts(self, w: Array, records: list[PlanRecord]) -> list[str]:
-        out = []
-        names = self.template.cost.names
-        if self.log:
-            for k in self.free:
-                r = w[k] / w[self.fixed]
-                if not EDGE / WEIGHT_RANGE < r < WEIGHT_RANGE / EDGE:
-                    edge = "floor" if r < 1 else "ceiling"
-                    out.append(f"weight {names[k]!r} at the {edge} of its range "
-                               f"({r:.1e} x the fixed weight): the demonstrations do not "
-                               "determine it")  # fmt: skip
+        out = super().doubts(w, records)
         unconverged = sum(not r.converged for r in records)
         if unconverged:
             out.append(f"{unconverged} of {len(records)} final plans did not converge")
-        if self.residual_form:
+        if self.residual_form and records:
             n = sum(r.residual.size for r in records)
             rms = float(np.sqrt(sum(r.residual @ r.residual for r in records) / n))
             noise = self.defects / np.sqrt(2.0)
@@ -424,7 +379,8 @@ class DirectLossMinimization(BaseLearner):
         fixed: Index or name of the weight held at its initial value (fixes the scale); the last
             feature by default.
         nonnegative: Keep the weights positive, through their logarithms, within
-            :data:`WEIGHT_RANGE` of the fixed weight (without it the weights are free).
+            :data:`ioc.learn.fit.WEIGHT_RANGE` of the fixed weight (without it the weights are
+            free).
         max_iter: Outer iterations (least-squares/L-BFGS iterations, CMA-ES generations).
         tol: Relative tolerance of the outer optimiser on the loss and the weights.
         refine_starts: Also estimate each demonstration's start state (errors in variables): a

@@ -55,6 +55,15 @@ __all__ = ["BaseLearner", "Fit", "PrintLearnIterations", "trajectory_loss"]
 
 logger = logging.getLogger(__name__)
 
+WEIGHT_RANGE = 1e12
+"""Learners that keep the weights positive (``nonnegative=True``) do it through their
+logarithms, bounded within this factor of the fixed weight either way: no weight collapses to
+1e-200, and one at an end of the range is reported."""
+EDGE = 10.0
+"""A weight within this factor of an end of :data:`WEIGHT_RANGE` is reported as at the end."""
+STATIONARY = 1e-8
+"""An abnormal L-BFGS-B line search at a gradient below this, relative to the objective, is
+convergence: the objective cannot decrease by more than its rounding there."""
 INIT_FLOOR = 1e-3
 """An initial estimate's weights are raised to at least this fraction of their typical ratio to
 ``weights_init`` (the median over the positive ones): a zero weight would leave a learner that
@@ -130,6 +139,7 @@ class Fit:
             getattr(learner, "nonnegative", True),
         )  # fmt: skip
         self.demos = [d for _, d in demo_problems(self.template, demos)]
+        self.log = bool(getattr(learner, "nonnegative", True))
         self.history: list[LearnIterationInfo] = []
         printing = _printing(getattr(learner, "verbose", 0))
         self.callbacks = [c for c in (callback, printing) if c is not None]
@@ -164,6 +174,42 @@ class Fit:
             except StopIteration:
                 raise FitStopped(Status.STOPPED_BY_CALLBACK, "stopped by callback") from None
         return info
+
+    def weights(self, theta: Array) -> Array:
+        """The weights of the parameters ``theta``: the logarithms of the free weights (their
+        values without ``nonnegative``); entries past the free weights are the learner's own."""
+        w = self.w0.copy()
+        theta = theta[: len(self.free)]
+        w[self.free] = np.exp(theta) if self.log else theta
+        return w
+
+    def parameters(self, w: Array) -> Array:
+        """The inverse of :meth:`weights` on the free weights.
+
+        Raises:
+            ValueError: If a free weight is not positive while the weights are kept positive.
+        """
+        if not self.log:
+            return w[self.free].copy()
+        if np.any(w[self.free] <= 0):
+            raise ValueError(
+                f"weights_init has zero entries {w}; the weights are kept positive by their "
+                "logarithms (nonnegative=True): start them positive"
+            )
+        return np.log(w[self.free])
+
+    def theta_bounds(self, n: int) -> Array | None:
+        """Bounds (n, 2) of ``n`` free parameters: :data:`WEIGHT_RANGE` around the fixed weight
+        (None without ``nonnegative``)."""
+        if not self.log:
+            return None
+        center, width = np.log(self.w0[self.fixed]), np.log(WEIGHT_RANGE)
+        return np.tile([center - width, center + width], (n, 1))
+
+    def chain(self, w: Array, g: Array) -> Array:
+        """A derivative with respect to the free weights (last axis) as one with respect to the
+        parameters."""
+        return g * w[self.free] if self.log else g
 
     def tasks(self, w: Array, **fields) -> list:
         """One inner task per demonstration at ``w`` with the learner's solver."""
@@ -238,8 +284,18 @@ class Fit:
         return self.solve_plans(w, loss=trajectory_loss, us_init=[d.us for d in self.demos])
 
     def doubts(self, w: Array, records: list[PlanRecord]) -> list[str]:
-        """Why the result may not be trustworthy; none by default."""
-        return []
+        """Why the result may not be trustworthy: weights at an end of their range."""
+        out = []
+        if not self.log or not w[self.fixed] > 0:
+            return out
+        names = self.template.cost.names
+        for k in self.free:
+            r = w[k] / w[self.fixed]
+            if not EDGE / WEIGHT_RANGE < r < WEIGHT_RANGE / EDGE:
+                edge = "floor" if r < 1 else "ceiling"
+                out.append(f"weight {names[k]!r} at the {edge} of its range ({r:.1e} x the fixed "
+                           "weight): the demonstrations do not determine it")  # fmt: skip
+        return out
 
     # -- the result ----------------------------------------------------------------------------
 
@@ -264,7 +320,7 @@ class Fit:
         except FitStopped as stop:
             status, message, records = stop.status, f"{message}; {stop.message}", []
         plans_time = time.perf_counter() - learned
-        doubts = tuple(self.doubts(w, records)) if records else ()
+        doubts = tuple(self.doubts(w, records))
         if doubts:
             message = f"{message}; doubtful: {'; '.join(doubts)}"
         end = time.perf_counter()
@@ -401,11 +457,16 @@ def positive_estimate(estimate, w0: Array, fixed: int) -> Array | None:
 
 def lbfgs_status(out) -> Status:
     """The status of a ``scipy.optimize.minimize(method="L-BFGS-B")`` result: an abnormal line
-    search is reported as such, not as an iteration limit."""
+    search is reported as such, not as an iteration limit, unless it happened at a stationary
+    point (gradient below :data:`STATIONARY` of the objective), where rounding alone stops
+    the descent."""
     if out.success:
         return Status.CONVERGED
     message = str(out.message).upper()
     if "ABNORMAL" in message or "LINE SEARCH" in message or "LNSRCH" in message:
+        gradient = np.asarray(getattr(out, "jac", np.inf), dtype=float)
+        if np.max(np.abs(gradient), initial=0.0) <= STATIONARY * max(1.0, abs(float(out.fun))):
+            return Status.CONVERGED
         return Status.LINE_SEARCH_FAILED
     if not np.isfinite(out.fun):
         return Status.NUMERICAL_ERROR

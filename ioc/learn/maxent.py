@@ -46,10 +46,10 @@ Temperature. Scaling the weights by ``beta`` scales ``0.5 g' H^-1 g`` by ``beta`
 ``-(n / 2) log beta`` to ``-0.5 log det H`` (``n = sum T nu``): the scale of the weights is the
 likelihood's inverse temperature, and its maximum-likelihood value is ``beta* = n / (2 Q)``,
 ``Q = sum_i 0.5 g_i' H_i^-1 g_i``, which grows like the inverse square of the demonstrations'
-noise. With the scale pinned by a fixed weight (``temperature="fixed"``) far from ``beta*``, the
+noise. With the scale pinned by a fixed weight (:class:`FixedTemperature`) far from ``beta*``, the
 ``log det`` term pushes every free weight up (on the two-link arm with the control weight at
 0.02, ``beta*`` is 2e3-2e4 and the cosine to the true weights 0.78). The default
-``temperature="fit"`` minimises the profile objective instead, the negative log-likelihood at
+:class:`FittedTemperature` minimises the profile objective instead, the negative log-likelihood at
 ``beta* w``,
 
     P(w) = n / 2 - (n / 2) log beta*(w) - 0.5 sum_i log det H_i(w) + const,
@@ -58,8 +58,10 @@ noise. With the scale pinned by a fixed weight (``temperature="fixed"``) far fro
 a function of the direction of ``w`` only; ``fixed`` then sets the reported scale alone, and the
 message gives ``beta*``.
 
-One weight (``fixed``) keeps its initial value, the others are optimised over ``w >= 0`` with
-L-BFGS-B. :meth:`MaxEntIOC.weight_covariance` gives the Laplace posterior covariance of the free
+One weight (``fixed``) keeps its initial value, the others are optimised with L-BFGS-B over
+their logarithms, bounded within :data:`ioc.learn.fit.WEIGHT_RANGE` of the fixed weight (every
+weight stays positive and on scale), from the better of ``weights_init`` and the ``init``
+learner's estimate. An abnormal line search ends the fit with ``Status.LINE_SEARCH_FAILED``. :meth:`MaxEntIOC.weight_covariance` gives the Laplace posterior covariance of the free
 weights (inverse Hessian of the objective, by central differences of its exact gradient).
 """
 
@@ -71,13 +73,18 @@ import numpy as np
 import scipy.optimize
 
 from ioc.learn.base import FitStopped, Status, demo_problems, split_weights
-from ioc.learn.fit import BaseLearner, Fit
+from ioc.learn.fit import BaseLearner, Fit, lbfgs_status
+from ioc.learn.inverse_kkt import InverseKKT
 from ioc.solvers import Problem
 from ioc.solvers.lq import LQProblem, RiccatiSolution, riccati
 from ioc.types import Array, Trajectory, as_vector
 
 REG_MIN = 1e-9
-"""First Hessian regularisation tried after a failed Cholesky, relative to max |luu|."""
+"""First Hessian regularisation tried after a failed Cholesky, relative to the size of the
+Hessian's entries (the larger of max |luu| and max |lxx| max |fu|^2)."""
+REG_SCALE_FLOOR = 1e-12
+"""Smallest size of the Hessian's entries the regularisation is relative to: with every weight
+near zero, a scale of max |luu| alone once started the schedule at 1e-289."""
 REG_MAX_TRIES = 20
 """Tenfold increases of the regularisation before giving up (1e-9 .. 1e11 relative)."""
 QUAD_FLOOR = 1e-12
@@ -86,6 +93,8 @@ QUAD_FLOOR = 1e-12
 objective would tend to minus infinity; the floor bounds the precision they are credited with
 (1e12 times that of the initial weights), which keeps the objective smooth and bounded below
 and moves its minimiser by a relative 1e-12."""
+DEFAULT_INIT = InverseKKT()
+"""The default initialisation: inverse KKT, no inner solve (Englert et al. 2017)."""
 COVARIANCE_STEP = 1e-6
 """Relative central-difference step on the weights for the covariance (gradient is exact)."""
 
@@ -134,7 +143,7 @@ class _Demo:
         luu0 = np.tensordot(w, self.luu, 1)
         sweep = RiccatiSolution.zeros(T, ndx, nu)
         K, k, Vxx, Qu = sweep.K, sweep.k, sweep.Vxx, sweep.Qu
-        mu, scale = 0.0, max(float(np.abs(luu0).max()), 1e-300)
+        mu, scale = 0.0, self._hessian_scale(luu0, lxx)
         for attempt in range(REG_MAX_TRIES + 1):
             luu = np.ascontiguousarray(luu0 + mu * np.eye(nu))
             failed = riccati(LQProblem(self.fx, self.fu, lx, lu, lxx, lux, luu), 0.0, sweep)
@@ -164,6 +173,13 @@ class _Demo:
         )
         dlogdet = self._logdet_gradient(K, Vxx, Quu)
         return _Terms(quad, gz - 0.5 * zHz, logdet, dlogdet, T * nu, mu)
+
+    def _hessian_scale(self, luu: Array, lxx: Array) -> float:
+        """The size of the Hessian's entries, from which the regularisation starts: the
+        controls' own curvature and the states' curvature seen through ``fu`` (a cost without a
+        control term still has a Hessian), never below :data:`REG_SCALE_FLOOR`."""
+        through_states = float(np.abs(lxx).max()) * float(np.abs(self.fu).max()) ** 2
+        return max(float(np.abs(luu).max()), through_states, REG_SCALE_FLOOR)
 
     def _logdet_gradient(self, K: Array, Vxx: Array, Quu: Array) -> Array:
         """``tr(H^-1 H_k)`` for every k: the forward-mode derivative of the Riccati sweep."""
@@ -231,31 +247,34 @@ class _Run(Fit):
         )
         self.regularised = 0
 
-    def weights(self, theta: Array) -> Array:
-        w = self.w0.copy()
-        w[self.free] = theta
-        return w
+    def objective(self, w: Array) -> float:
+        try:
+            return float(_total(self.demo_terms, w, self.learner.temperature, self.floor)[0])
+        except FitStopped:
+            return np.inf
 
-    def objective(self, theta: Array) -> tuple[float, Array]:
-        value, grad, mus, _ = _total(self.demo_terms, self.weights(theta),
-                                     self.learner.temperature, self.floor)  # fmt: skip
+    def _fun(self, theta: Array) -> tuple[float, Array]:
+        w = self.weights(theta)
+        value, grad, mus, _ = _total(self.demo_terms, w, self.learner.temperature, self.floor)
         self.regularised += int(any(m > 0 for m in mus))
-        return value, grad[self.free]
+        return value, self.chain(w, grad[self.free])
 
     def learn(self) -> tuple[Array, Status, str]:
         def record(theta):
-            value, grad = self.objective(theta)
-            self.record(self.weights(theta), value, _pg_norm(theta, grad))
+            value, grad = self._fun(theta)
+            self.record(self.weights(theta), value, _pg_norm(theta, grad, bounds))
 
         learner = self.learner
+        start, note = self.start_weights()
+        bounds = self.theta_bounds(self.free.size)
         out = scipy.optimize.minimize(
-            self.objective, self.w0[self.free], jac=True, method="L-BFGS-B",
-            bounds=[(0.0, None)] * self.free.size, callback=record,
+            self._fun, self.parameters(start), jac=True, method="L-BFGS-B",
+            bounds=None if bounds is None else [tuple(b) for b in bounds], callback=record,
             options={"maxiter": learner.max_iter, "ftol": learner.tol, "gtol": learner.tol},
         )  # fmt: skip
-        status = Status.CONVERGED if out.success else Status.MAX_ITER
         w = self.weights(out.x)
-        return w, status, self._summary(w, f"L-BFGS-B: {out.message}")
+        message = "; ".join(m for m in (f"L-BFGS-B: {out.message}", note) if m)
+        return w, lbfgs_status(out), self._summary(w, message)
 
     def stopped(self, stop: FitStopped) -> tuple[Array, Status, str]:
         w, status, message = super().stopped(stop)
@@ -285,6 +304,12 @@ class MaxEntIOC(BaseLearner):
             :class:`FixedTemperature`: the weights enter the likelihood as they are.
         max_iter: L-BFGS-B iterations.
         tol: L-BFGS-B tolerance on the objective and the projected gradient.
+        nonnegative: Keep the weights positive, through their logarithms, within
+            :data:`ioc.learn.fit.WEIGHT_RANGE` of the fixed weight (without it the weights
+            are free and the Hessian may need regularising).
+        init: A learner whose estimate may start the fit (the lower negative log-likelihood
+            wins): :class:`~ioc.learn.inverse_kkt.InverseKKT` by default; None starts from
+            ``weights_init``.
         verbose: 0 silent, 1 a summary line, 2 a line per iteration.
     """
 
@@ -299,8 +324,11 @@ class MaxEntIOC(BaseLearner):
         temperature=None,
         max_iter: int = 200,
         tol: float = 1e-12,
+        nonnegative: bool = True,
+        init=DEFAULT_INIT,
         verbose: int = 0,
     ) -> None:
+        self.nonnegative, self.init = bool(nonnegative), init
         self.temperature = FittedTemperature() if temperature is None else temperature
         if not callable(getattr(self.temperature, "combine", None)):
             raise TypeError(
@@ -385,7 +413,10 @@ def _total(
     return value, grad, [p.mu for p in parts], beta
 
 
-def _pg_norm(theta: Array, grad: Array) -> float:
-    """Norm of the projected gradient on ``theta >= 0``."""
-    g = np.where((theta <= 0) & (grad > 0), 0.0, grad)
+def _pg_norm(theta: Array, grad: Array, bounds: Array | None) -> float:
+    """Norm of the gradient projected on the bounds of ``theta`` (none: the gradient's)."""
+    if bounds is None:
+        return float(np.linalg.norm(grad))
+    lower, upper = bounds[:, 0], bounds[:, 1]
+    g = np.where(((theta <= lower) & (grad > 0)) | ((theta >= upper) & (grad < 0)), 0.0, grad)
     return float(np.linalg.norm(g))

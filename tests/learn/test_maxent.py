@@ -110,7 +110,8 @@ def test_callback_stops_the_fit():
     def stop(info):
         raise StopIteration
 
-    fit = MaxEntIOC().fit(clean_demos(), template(), weights_init=1e3 * W_TRUE, callback=stop)
+    w0 = perturbed_weights(np.random.default_rng(1))
+    fit = MaxEntIOC(init=None).fit(clean_demos(), template(), weights_init=w0, callback=stop)
     assert fit.status.name == "STOPPED_BY_CALLBACK"
     assert fit.iterations == 1
 
