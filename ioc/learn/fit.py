@@ -64,10 +64,13 @@ EDGE = 10.0
 STATIONARY = 1e-8
 """An abnormal L-BFGS-B line search at a gradient below this, relative to the objective, is
 convergence: the objective cannot decrease by more than its rounding there."""
-INIT_FLOOR = 1e-3
+INIT_FLOOR = 0.1
 """An initial estimate's weights are raised to at least this fraction of their typical ratio to
-``weights_init`` (the median over the positive ones): a zero weight would leave a learner that
-keeps the weights positive by their logarithms no way back."""
+``weights_init`` (the median over the positive ones). Inverse KKT on noisy demonstrations sets
+weakly determined weights to 0; raised to 1e-3 of the typical ratio, an obstacle weight left a
+UR5 fit (issue 13's problem, noise 0.01) in a local optimum with 20x the loss, raised to 0.1-0.3
+it reached the optimum that neutral weights reach: a weight with a visible effect gets a useful
+gradient, and the logarithms bring it down when it should be small."""
 
 
 def trajectory_loss(problem: Problem, demo) -> TrajectoryLoss:
