@@ -72,19 +72,6 @@ class ResidualJacobian:
             control += np.einsum("tij,ktj->tik", self.u_x, dxs[:, :-1])
         return np.concatenate((state.reshape(-1, P), control.reshape(-1, P)))
 
-    def apply_start(self, dx0: Array, du0: Array) -> Array:
-        """``d rho / d x0`` from ``dxs / dx0`` (T + 1, ndx, ndx) and ``dus / dx0`` (T, nu, ndx)."""
-        ndx = dx0.shape[-1]
-        state = np.einsum("tij,tjk->tik", self.x, dx0)
-        if self.x_u is not None:
-            state[:-1] += np.einsum("tij,tjk->tik", self.x_u, du0)
-        if self.u is None:
-            return state.reshape(-1, ndx)
-        control = np.einsum("tij,tjk->tik", self.u, du0)
-        if self.u_x is not None:
-            control += np.einsum("tij,tjk->tik", self.u_x, dx0[:-1])
-        return np.concatenate((state.reshape(-1, ndx), control.reshape(-1, ndx)))
-
 
 def _flat(state: Array, control: Array | None) -> Array:
     return state.ravel() if control is None else np.concatenate((state.ravel(), control.ravel()))

@@ -231,8 +231,8 @@ class _Run(Fit):
 
     def exact_gradient(self, w: Array) -> Array:
         tasks, records = zip(*self._converged(w), strict=True)
-        return np.sum([g.gradient for g in self.runner.map(loss_gradient, tasks, records)],
-                      axis=0)  # fmt: skip
+        blocks = _sensitive(self.runner.map(loss_gradient, tasks, records))
+        return np.sum([g.gradient for g in blocks], axis=0)
 
     def residuals(self, w: Array) -> Array:
         return np.concatenate([record.residual for _, record in self.plans(w)])
@@ -240,7 +240,7 @@ class _Run(Fit):
     def residual_jacobian(self, w: Array) -> Array:
         tasks, records = zip(*self._converged(w), strict=True)
         flags = [self.refine] * len(tasks)
-        blocks = self.runner.map(residual_jacobian, tasks, records, flags)
+        blocks = _sensitive(self.runner.map(residual_jacobian, tasks, records, flags))
         jacobian = np.concatenate([b.weights for b in blocks])[:, self.free]
         if not self.refine:
             return jacobian
@@ -363,6 +363,14 @@ class _Run(Fit):
             options={"maxiter": learner.max_iter, "ftol": learner.tol, "gtol": learner.tol},
         )  # fmt: skip
         return out.x, lbfgs_status(out), f"L-BFGS-B: {out.message}"
+
+
+def _sensitive(blocks: list) -> list:
+    """The sensitivity records of a batch, or :class:`FitStopped` naming the first failure."""
+    for i, block in enumerate(blocks):
+        if block.error:
+            raise FitStopped(Status.NUMERICAL_ERROR, f"plan {i}: {block.error}")
+    return blocks
 
 
 class DirectLossMinimization(BaseLearner):

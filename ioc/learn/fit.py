@@ -123,17 +123,12 @@ class Fit:
         ShapeError: If a demonstration does not match the problem, or the weights' size.
         ValueError: If the weights are not finite, all zero, negative where the learner keeps
             them non-negative, or ``fixed`` names no feature.
-        TypeError: If ``template`` is a problem and the runner has an executor.
+        TypeError: If ``template`` is neither a problem nor a spec.
     """
 
     def __init__(self, learner, demos, template, weights_init, callback, runner) -> None:
         self.learner = learner
         self.runner = Runner() if runner is None else runner
-        if self.runner.executor is not None and isinstance(template, Problem):
-            raise TypeError(
-                "template must be a ProblemSpec (ioc.app.specs) when an executor is given: problems "
-                "travel to workers as small specifications; got a Problem"
-            )
         self.source, self.template = template, template_problem(template)
         cost = self.template.cost
         self.fixed, self.free = split_weights(cost, getattr(learner, "fixed", -1))
@@ -367,9 +362,10 @@ class BaseLearner:
             weights_init: Initial weights (n_features,); the template's when omitted.
             callback: Called with a :class:`LearnIterationInfo` after each outer iteration;
                 raising ``StopIteration`` ends the fit with ``Status.STOPPED_BY_CALLBACK``.
-            runner: A :class:`~ioc.learn.runner.Runner`: an executor for the inner solves
-                (``template`` must then be a spec) and a checkpoint to write or resume; serial
-                and without a checkpoint when None. The result does not depend on it.
+            runner: A :class:`~ioc.learn.runner.Runner`: an executor for the inner solves (the
+                template travels to the workers as it is: a problem, or a smaller spec that
+                each worker builds once) and a checkpoint to write or resume; serial and
+                without a checkpoint when None. The result does not depend on it.
 
         Returns:
             The :class:`LearnResult`; not converging is a status, never an exception.

@@ -122,18 +122,26 @@ class PlanRecord(Record):
 class JacobianRecord(Record):
     """The loss residual's Jacobian at a converged plan."""
 
-    weights: Array
-    """d residual / d w, (n_r, K)."""
+    weights: Array | None
+    """d residual / d w, (n_r, K); None when the sensitivity failed."""
     start: Array | None = None
     """d residual / d x0 in the start's tangent space, (n_r, ndx), when asked for."""
+    error: str = ""
+    """Why the sensitivity failed (the solution is no strict local minimum), or empty."""
+
+    SCALARS: ClassVar[dict[str, type]] = {"error": str}
 
 
 @dataclass(frozen=True)
 class GradientRecord(Record):
     """The loss gradient at a converged plan."""
 
-    gradient: Array
-    """dL/dw (K,)."""
+    gradient: Array | None
+    """dL/dw (K,); None when the sensitivity failed."""
+    error: str = ""
+    """Why the sensitivity failed, or empty."""
+
+    SCALARS: ClassVar[dict[str, type]] = {"error": str}
 
 
 @dataclass(frozen=True)
@@ -188,11 +196,23 @@ def as_feature(loss):
     return loss
 
 
+PLAN_CONTINUATIONS = 2
+"""A solve that ends at its iteration limit is continued from where it stopped this many times:
+the learners' gradients need optima, and a plan from a poor warm start may need more
+iterations than the solver's limit."""
+
+
 def plan(task: InnerTask) -> PlanRecord:
-    """Solves the task's problem (with the appended feature, if any)."""
+    """Solves the task's problem (with the appended feature, if any), continuing a solve that
+    reached its iteration limit (:data:`PLAN_CONTINUATIONS`)."""
     problem, loss, cost = task.build()
+    problem = problem.with_cost(cost)
     start = time.perf_counter()
-    result = task.solver.solve(problem.with_cost(cost), us_init=task.us_init)
+    result = task.solver.solve(problem, us_init=task.us_init)
+    for _ in range(PLAN_CONTINUATIONS):
+        if result.status is not Status.MAX_ITER or not np.all(np.isfinite(result.us)):
+            break
+        result = task.solver.solve(problem, us_init=result.us)
     elapsed = time.perf_counter() - start
     ok = bool(np.all(np.isfinite(result.xs)) and np.all(np.isfinite(result.us)))
     counts = cost.features.counts(result.xs, result.us) if ok else np.full(len(cost.weights), np.nan)
@@ -218,16 +238,17 @@ def residual_jacobian(task: InnerTask, record: PlanRecord, starts: bool = False)
     With ``starts``, also its Jacobian with respect to the start state.
     """
     problem, loss, _ = task.build()
-    sensitivity = SolutionSensitivity(problem, record.solve_result())
-    dxs, dus = sensitivity.jacobian()  # (K, T + 1, ndx), (K, T, nu)
-    weights = loss.residual_jacobian(record.xs, record.us).apply(dxs, dus)
+    try:
+        sensitivity = SolutionSensitivity(problem, record.solve_result())
+        dxs, dus = sensitivity.jacobian()  # (K, T + 1, ndx), (K, T, nu)
+        dx0, du0 = sensitivity.start_jacobian() if starts else (None, None)
+    except ValueError as error:  # not a strict local minimum: the fit says so
+        return JacobianRecord(None, error=str(error))
+    jacobian = loss.residual_jacobian(record.xs, record.us)
     start = None
-    if starts:
-        dx0, du0 = sensitivity.start_jacobian()  # (T + 1, ndx, ndx), (T, nu, ndx)
-        start = loss.residual_jacobian(record.xs, record.us).apply(
-            np.moveaxis(dx0, -1, 0), np.moveaxis(du0, -1, 0)
-        )
-    return JacobianRecord(weights=weights, start=start)
+    if starts:  # (T + 1, ndx, ndx) and (T, nu, ndx): one perturbation per start coordinate
+        start = jacobian.apply(np.moveaxis(dx0, -1, 0), np.moveaxis(du0, -1, 0))
+    return JacobianRecord(weights=jacobian.apply(dxs, dus), start=start)
 
 
 residual_jacobian.record = JacobianRecord
@@ -237,7 +258,10 @@ def loss_gradient(task: InnerTask, record: PlanRecord) -> GradientRecord:
     """``dL/dw`` (K,) of the task's loss at a converged plan (one adjoint sweep)."""
     problem, loss, _ = task.build()
     lx, lu = loss.gradient(record.xs, record.us)
-    return GradientRecord(SolutionSensitivity(problem, record.solve_result()).gradient(lx, lu))
+    try:
+        return GradientRecord(SolutionSensitivity(problem, record.solve_result()).gradient(lx, lu))
+    except ValueError as error:  # not a strict local minimum: the fit says so
+        return GradientRecord(None, error=str(error))
 
 
 loss_gradient.record = GradientRecord

@@ -60,7 +60,7 @@ def test_perturbation_estimate_converges_to_the_exact_gradient(rng):
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_exact_route_recovers_true_weights_from_exact_demos(seed):
     rng = np.random.default_rng(seed)
-    fit = DirectLossMinimization(SOLVER).fit(
+    fit = DirectLossMinimization(SOLVER, init=None).fit(
         clean_demos(), template(), weights_init=perturbed_weights(rng)
     )
     assert fit.success, fit.message
@@ -92,6 +92,7 @@ def test_plans_from_held_out_starts_match_true_plans():
     assert max(rms) < 5e-3  # rad and rad/s
 
 
+@pytest.mark.slow
 def test_perturbation_and_blackbox_routes_recover_weights():
     rng = np.random.default_rng(4)
     w0 = perturbed_weights(rng)
@@ -180,18 +181,23 @@ def test_refining_the_starts_removes_the_bias_of_noisy_recorded_starts():
     for seed in range(5):
         rng = np.random.default_rng(seed)
         demos, w0 = noisy_demos(0.01, rng), perturbed_weights(rng)
-        plain.append(
-            _relative_error(
-                DirectLossMinimization(SOLVER).fit(demos, template(), weights_init=w0).weights
-            )
-        )
-        fit = DirectLossMinimization(SOLVER, refine_starts=True).fit(
+        fit = DirectLossMinimization(SOLVER, refine_starts=False).fit(
             demos, template(), weights_init=w0
         )
+        plain.append(_relative_error(fit.weights))
+        assert "starts taken as exact" in fit.message
+        fit = DirectLossMinimization(SOLVER).fit(demos, template(), weights_init=w0)
         refined.append(_relative_error(fit.weights))
-        assert fit.success
+        assert fit.success and "starts refined" in fit.message  # chosen from the data
     assert np.median(refined) < 0.6 * np.median(plain), (plain, refined)
     assert np.median(refined) < 0.005 and max(refined) < 0.015  # medians 0.36% vs 0.95%
+
+
+def test_exact_demonstrations_keep_their_starts_and_raise_no_doubt():
+    fit = DirectLossMinimization(SOLVER).fit(clean_demos(), template(),
+                                             weights_init=perturbed_weights(np.random.default_rng(6)))  # fmt: skip
+    assert "starts taken as exact" in fit.message and not fit.doubts
+    assert _relative_error(fit.weights) < 1e-6
 
 
 def test_refine_starts_needs_the_exact_residual_route():
@@ -199,3 +205,31 @@ def test_refine_starts_needs_the_exact_residual_route():
         DirectLossMinimization(SOLVER, gradient=PerturbationGradient(), refine_starts=True).fit(
             clean_demos(), template()
         )
+
+
+def test_features_that_cannot_explain_the_demos_make_a_doubtful_fit():
+    """Without the q1 and final-state features the plans cannot reach the demonstrations."""
+    from ioc.costs import LinearCost
+
+    problem = template()
+    features = problem.cost.features.features
+    keep = [1, 2, 4]  # q2, velocity, control
+    cost = LinearCost([features[k] for k in keep], W_TRUE[keep])
+    fit = DirectLossMinimization(SOLVER, max_iter=20).fit(clean_demos(), problem.with_cost(cost))
+    assert fit.doubts and "miss the demonstrations" in fit.doubts[0]
+    assert "doubtful" in fit.message and fit.to_dict()["doubts"] == list(fit.doubts)
+
+
+def test_a_weight_the_demos_do_not_need_stays_positive_and_is_reported():
+    """Demos made without the velocity term: its weight falls towards the floor, never to 0."""
+    w_true = W_TRUE.copy()
+    w_true[2] = 0.0
+    problem = template()
+    demos = [d.trajectory for d in plans(w_true, [problem.x0, *HELD_OUT[:2]])]
+    fit = DirectLossMinimization(SOLVER, max_iter=60, init=None).fit(
+        demos, problem, weights_init=perturbed_weights(np.random.default_rng(7))
+    )
+    ratio = fit.weights[2] / fit.weights[-1]
+    assert 1e-12 <= ratio < 1e-3, fit  # the fixed (control) weight is 0.02
+    others = np.delete(fit.weights, 2)
+    assert np.linalg.norm(others - np.delete(w_true, 2)) / np.linalg.norm(w_true) < 1e-3

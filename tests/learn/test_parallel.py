@@ -77,10 +77,12 @@ def test_spec_errors_name_the_problem():
         ProblemSpec("ioc.app.tasks:no_such_builder").build()
 
 
-def test_executor_needs_a_spec():
-    with pytest.raises(TypeError, match="ProblemSpec"):
-        with ProcessPoolExecutor(1) as pool:
-            _learner().fit(six_demos(), SPEC.build(), runner=Runner(pool))
+def test_a_problem_travels_to_the_workers_as_it_is():
+    """Problems are picklable: no spec needed (each worker makes its own data)."""
+    fit, w0 = serial_fit()
+    with ProcessPoolExecutor(2) as pool:
+        parallel = _learner().fit(six_demos(), SPEC.build(), weights_init=w0, runner=Runner(pool))
+    np.testing.assert_array_equal(parallel.weights, fit.weights)
 
 
 def test_spec_and_problem_templates_give_the_same_fit():
