@@ -42,13 +42,16 @@ class CheckpointError(IOCError, ValueError):
 
 
 def fingerprint(*parts: Any) -> str:
-    """SHA-256 of arrays (their dtype, shape and bytes) and of the ``repr`` of anything else."""
+    """SHA-256 of arrays and numpy scalars (their dtype, shape and bytes) and of the ``repr`` of
+    anything else: inputs by value, the same in every process."""
     digest = hashlib.sha256()
     _feed(digest, parts)
     return digest.hexdigest()
 
 
 def _feed(digest, value: Any) -> None:
+    if isinstance(value, np.generic):  # by value: a numpy scalar digests as its 0-d array
+        value = np.asarray(value)
     if isinstance(value, np.ndarray):
         array = np.ascontiguousarray(value)
         digest.update(f"array{array.dtype.str}{array.shape}".encode())

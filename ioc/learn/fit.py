@@ -19,9 +19,9 @@ debug detail goes to ``logging.getLogger("ioc.learn.fit")``.
 
 Initialisation. A learner with an ``init`` learner (``DirectLossMinimization(solver,
 init=InverseKKT())``) starts from whichever explains the demonstrations better by its own
-objective: ``weights_init``, or the ``init`` learner's estimate made positive (entries below
-:data:`INIT_FLOOR` of the estimate's typical ratio to ``weights_init`` are raised to it) and
-rescaled so that the fixed weight keeps its value (:meth:`Fit.start_weights`).
+objective: ``weights_init``, or the ``init`` learner's estimate made positive (its zero entries
+set to :data:`ZERO_ESTIMATE` of its typical ratio to ``weights_init``) and rescaled so that the
+fixed weight keeps its value (:meth:`Fit.start_weights`).
 """
 
 from __future__ import annotations
@@ -64,13 +64,14 @@ EDGE = 10.0
 STATIONARY = 1e-8
 """An abnormal L-BFGS-B line search at a gradient below this, relative to the objective, is
 convergence: the objective cannot decrease by more than its rounding there."""
-INIT_FLOOR = 0.1
-"""An initial estimate's weights are raised to at least this fraction of their typical ratio to
-``weights_init`` (the median over the positive ones). Inverse KKT on noisy demonstrations sets
-weakly determined weights to 0; raised to 1e-3 of the typical ratio, an obstacle weight left a
-UR5 fit (issue 13's problem, noise 0.01) in a local optimum with 20x the loss, raised to 0.1-0.3
-it reached the optimum that neutral weights reach: a weight with a visible effect gets a useful
-gradient, and the logarithms bring it down when it should be small."""
+ZERO_ESTIMATE = 0.3
+"""The entries an initial estimate sets to zero (inverse KKT does, for weights that noisy
+demonstrations determine poorly) start at this fraction of the estimate's typical ratio to
+``weights_init`` (the median over its positive entries); the others keep their value. A zero
+weight would leave a learner that keeps the weights positive by their logarithms no way back,
+and a tiny one no useful gradient: on issue 13's UR5 problem (noise 0.01) an obstacle weight
+started at 1e-3 of the typical ratio ended in a local optimum with 20x the loss, started at 0.3
+it reached the optimum that neutral weights reach."""
 
 
 def trajectory_loss(problem: Problem, demo) -> TrajectoryLoss:
@@ -440,9 +441,9 @@ def describe(value, depth: int = 0) -> object:
 
 
 def positive_estimate(estimate, w0: Array, fixed: int) -> Array | None:
-    """An estimate of the weights as a start: positive, its small entries raised to
-    :data:`INIT_FLOOR` of its typical ratio to ``w0``, rescaled to ``w0``'s fixed weight; None if
-    it has no positive entry or a non-positive fixed weight."""
+    """An estimate of the weights as a start: rescaled to ``w0``'s fixed weight, its zero (or
+    negative) entries set to :data:`ZERO_ESTIMATE` of its typical ratio to ``w0``; None if it
+    has no positive entry or a non-positive fixed weight."""
     w = np.array(estimate, dtype=float)
     if not np.all(np.isfinite(w)) or not w[fixed] > 0:
         return None
@@ -451,7 +452,7 @@ def positive_estimate(estimate, w0: Array, fixed: int) -> Array | None:
     if not positive.any():
         return None
     ratio = float(np.median(w[positive] / w0[positive]))
-    return np.where(w0 > 0, np.maximum(w, INIT_FLOOR * ratio * w0), np.maximum(w, 0.0))
+    return np.where(w > 0, w, ZERO_ESTIMATE * ratio * np.maximum(w0, 0.0))
 
 
 def lbfgs_status(out) -> Status:
