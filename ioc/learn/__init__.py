@@ -33,6 +33,7 @@ from ioc.learn.max_margin import (
     bounded_trajectory_loss,
 )
 from ioc.learn.maxent import FittedTemperature, FixedTemperature, MaxEntIOC
+from ioc.learn.multistart import MultiStart
 from ioc.learn.runner import Runner
 
 __all__ = [
@@ -59,6 +60,7 @@ __all__ = [
     "MaxEntIOC",
     "MaxMarginPlanning",
     "MixtureResult",
+    "MultiStart",
     "PerturbationGradient",
     "PolicyResult",
     "PreviousPlan",

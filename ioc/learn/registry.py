@@ -49,6 +49,8 @@ from ioc.learn.max_margin import (
     bounded_trajectory_loss,
 )
 from ioc.learn.maxent import FittedTemperature, FixedTemperature, MaxEntIOC
+from ioc.learn.multistart import MultiStart
+from ioc.learn.scale import ScaleSearch
 
 __all__ = ["LearnerOptionError", "Option", "create", "entry", "names", "options", "register"]
 
@@ -239,16 +241,27 @@ LOSS = Option(str, "the imitation loss", choices=tuple(LOSSES))
 
 def _dlm(solver, *, gradient: str = "exact", epsilon: float = 1e-4, sigma: float = 0.3,
          population: int | None = None, seed: int = 0, warm_start: str = "demo",
-         loss: str = "trajectory", **options) -> DirectLossMinimization:  # fmt: skip
+         loss: str = "trajectory", init: str = "inverse_kkt", multi_start: int = 1,
+         **options):  # fmt: skip
     routes = {
         "exact": ExactGradient,
         "perturbation": lambda: PerturbationGradient(epsilon),
         "blackbox": lambda: BlackBox(sigma, population, seed),
     }
-    return DirectLossMinimization(
-        solver, gradient=routes[gradient](), loss=LOSSES[loss],
+    learner = DirectLossMinimization(
+        solver, gradient=routes[gradient](), loss=LOSSES[loss], init=INITS[init](),
         warm_start=PreviousPlan() if warm_start == "previous" else DemoControls(), **options,
     )  # fmt: skip
+    return _multi(learner, multi_start)
+
+
+def _multi(learner, starts: int):
+    return learner if starts == 1 else MultiStart(learner, starts=starts)
+
+
+INITS = {"inverse_kkt": InverseKKT, "none": lambda: None}
+INIT = Option(str, "the estimate a fit may start from", choices=tuple(INITS))
+MULTI_START = Option(int, "fits from random starts, the lowest objective kept", minimum=1)
 
 
 DLM_OPTIONS = {
@@ -261,7 +274,8 @@ DLM_OPTIONS = {
     "refine_starts": Option(bool, "also estimate each demonstration's start"),
     "warm_start": Option(str, "initial controls of the inner solves",
                          choices=("demo", "previous")),
-    "nonnegative": Option(bool, "keep the weights >= 0"),
+    "nonnegative": Option(bool, "keep the weights positive (log-weights)"),
+    "init": INIT, "multi_start": MULTI_START,
 }  # fmt: skip
 register("dlm", _dlm, DLM_OPTIONS, "direct loss minimization (Doerr et al. 2015)")
 register("dlm_starts", _dlm, DLM_OPTIONS, "DLM that also estimates the demonstrations' starts",
@@ -288,15 +302,19 @@ register(
 )  # fmt: skip
 
 
-def _maxent(solver, *, temperature: str = "fit", **options) -> MaxEntIOC:
+def _maxent(solver, *, temperature: str = "fit", init: str = "inverse_kkt",
+            multi_start: int = 1, **options):  # fmt: skip
     strategy = FittedTemperature() if temperature == "fit" else FixedTemperature()
-    return MaxEntIOC(solver, temperature=strategy, **options)
+    learner = MaxEntIOC(solver, temperature=strategy, init=INITS[init](), **options)
+    return _multi(learner, multi_start)
 
 
 register(
     "maxent", _maxent,
     {"fixed": FIXED, "max_iter": MAX_ITER, "tol": TOL,
-     "temperature": Option(str, "the likelihood's scale", choices=("fit", "fixed"))},
+     "temperature": Option(str, "the likelihood's scale", choices=("fit", "fixed")),
+     "nonnegative": Option(bool, "keep the weights positive (log-weights)"),
+     "init": INIT, "multi_start": MULTI_START},
     "maximum entropy IOC, Laplace approximation (Levine & Koltun 2012)",
 )  # fmt: skip
 register(
@@ -326,3 +344,7 @@ register("bc", lambda solver, **options: BehaviouralCloning(**options), _RIDGE,
 register("dagger", DAgger, {**_RIDGE, "iterations": Option(int, "rounds", minimum=0)},
          "DAgger with the planner under the template's weights as expert (baseline)",
          policy=True)  # fmt: skip
+register("scale_search", ScaleSearch,
+         {"fixed": FIXED, "max_iter": MAX_ITER,
+          "bracket": Option(float, "the scale's range, [1 / bracket, bracket]", minimum=1)},
+         "the one multiple of the initial weights that best reproduces the demos (baseline)")  # fmt: skip
