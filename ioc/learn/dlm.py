@@ -19,6 +19,15 @@ Gradient routes (option ``gradient``, a strategy object):
 - :class:`BlackBox`: CMA-ES (``cmaes``) on the logarithms of the free weights, for losses that
   are not differentiable.
 
+The default loss compares the plans with the demonstrated states and controls. With white
+noise on both (standard deviations ``sigma_x``, ``sigma_u``) and the starts refined, minimising
+``|xs - xs_d|^2 + (sigma_x / sigma_u)^2 |us - us_d|^2`` is the maximum-likelihood estimate; the
+fit starts with the ratio 1 and, when it ends, re-estimates it from its residuals and goes on
+(:data:`REWEIGHTINGS`). The controls carry much of the information on the balance between the
+control effort and the other terms: on a UR5 problem of the development zoo (six features,
+seven demonstrations, noise 0.01, fitted from the true weights) the relative weight error is
+7.5 % with the states alone and 0.1 % with the controls.
+
 The weights are identifiable only up to scale: one weight (``fixed``) keeps its initial value.
 Weights stay non-negative (bounds, or the log parametrisation). Every inner solve starts from the
 demonstration's controls (``warm_start=DemoControls()``), so that ``F`` is a function of ``w``
@@ -30,6 +39,7 @@ against 6e-4.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -43,11 +53,17 @@ from ioc.learn.inner import InnerTask, PlanRecord, as_feature, loss_gradient, pl
 from ioc.solvers import Problem
 from ioc.types import Array
 
+REWEIGHTINGS = 2
+"""With the default loss, the fit is repeated (from where it ended) with the controls weighted
+by the noise ratio its residuals show, at most this many times, until the weight moves by less
+than a third."""
+CONTROL_WEIGHT_RANGE = 1e8
+"""The estimated control weight stays within this factor of 1, either way."""
 REFINE_ABOVE = 1e-6
 """With ``refine_starts=None`` the starts are refined when the demonstrations are off their
 dynamics by more than this (RMS per tangent coordinate): exact rollouts are off by round-off,
 recordings and noisy demonstrations by their noise."""
-DOUBT_RATIO = 5.0
+DOUBT_RATIO = 2.5
 """A fit whose plans miss the demonstrations by more than this many times the noise the
 demonstrations show (their dynamics defects / sqrt 2) is reported as doubtful."""
 DOUBT_FLOOR = 1e-5
@@ -171,8 +187,10 @@ class _Run(Fit):
     def __init__(self, *args) -> None:
         super().__init__(*args)
         learner = self.learner
+        self.auto_loss = learner.loss is None
+        self.loss = learner.loss or functools.partial(trajectory_loss, control_weight=1.0)
         self.residual_form = all(
-            hasattr(learner.loss(self.template.for_demonstration(d), d), "residual_jacobian")
+            hasattr(self.loss(self.template.for_demonstration(d), d), "residual_jacobian")
             for d in self.demos
         )
         self.space = self.template.dynamics.space
@@ -198,7 +216,7 @@ class _Run(Fit):
                 self.space.integrate(d.xs[0], delta)
                 for d, delta in zip(self.demos, self.deltas, strict=True)
             ]
-        return super().tasks(w, loss=self.learner.loss, **fields)
+        return super().tasks(w, loss=self.loss, **fields)
 
     def plans(self, w: Array) -> list[tuple[InnerTask, PlanRecord]]:
         """Solves every demonstration's problem at ``w`` (cached for the last w and starts)."""
@@ -276,9 +294,35 @@ class _Run(Fit):
 
     def learn(self) -> tuple[Array, Status, str]:
         start, note = self.start_weights()
-        theta, status, message = self.learner.gradient.minimise(self, self.parameters(start))
-        notes = [message, note, self._starts_note()]
-        return self.weights(theta), status, "; ".join(n for n in notes if n)
+        minimise = self.learner.gradient.minimise
+        theta, status, message = minimise(self, self.parameters(start))
+        notes = [note, self._starts_note()]
+        for _ in range(REWEIGHTINGS if self.auto_loss else 0):
+            ratio = self._noise_ratio(self.weights(theta))
+            if ratio is None or abs(np.log(ratio / self.loss.keywords["control_weight"])) < 0.3:
+                break
+            self.loss = functools.partial(trajectory_loss, control_weight=ratio)
+            self._cache_key = None
+            theta, status, message = minimise(self, theta)
+        if self.auto_loss:
+            notes.append(f"controls weighted {self.loss.keywords['control_weight']:.3g} "
+                         "against the states (the noise ratio of the residuals)")  # fmt: skip
+        return self.weights(theta), status, "; ".join(n for n in [message, *notes] if n)
+
+    def _noise_ratio(self, w: Array) -> float | None:
+        """``sigma_x^2 / sigma_u^2`` of the plans' residuals at ``w``: the weight of the
+        controls in the maximum-likelihood loss; None when the plans match the demonstrations
+        to :data:`DOUBT_FLOOR` (nothing to weigh)."""
+        xs2 = us2 = nx = nu = 0.0
+        for (task, record), demo in zip(self.plans(w), self.demos, strict=True):
+            dx = np.array([self.space.difference(a, b) for a, b in zip(demo.xs, record.xs,
+                                                                         strict=True)])  # fmt: skip
+            xs2, us2 = xs2 + float(np.sum(dx * dx)), us2 + float(np.sum((record.us - demo.us) ** 2))
+            nx, nu = nx + dx.size, nu + record.us.size
+        sx2, su2 = xs2 / nx, us2 / nu
+        if max(sx2, su2) < DOUBT_FLOOR**2 or min(sx2, su2) <= 0:
+            return None
+        return float(np.clip(sx2 / su2, 1.0 / CONTROL_WEIGHT_RANGE, CONTROL_WEIGHT_RANGE))
 
     def _starts_note(self) -> str:
         if self.refine:
@@ -328,7 +372,7 @@ class _Run(Fit):
         theta0 = np.clip(theta0, lower, upper)
         if self.refine:  # the start corrections are free, unbounded parameters
             n = self.deltas.size
-            theta0 = np.concatenate((theta0, np.zeros(n)))
+            theta0 = np.concatenate((theta0, self.deltas.ravel()))
             lower = np.concatenate((np.broadcast_to(lower, len(self.free)),
                                     np.full(n, -np.inf)))  # fmt: skip
             upper = np.concatenate((np.broadcast_to(upper, len(self.free)),
@@ -380,8 +424,11 @@ class DirectLossMinimization(BaseLearner):
         solver: Inner optimal-control solver (e.g. ``ILQR(max_iter=200)``); its tolerance
             bounds the accuracy of the gradients.
         loss: ``loss(problem, demo_trajectory) -> loss object`` (see :mod:`ioc.costs.imitation`),
-            a function of its arguments (it is called for every inner task, maybe on a worker);
-            :func:`trajectory_loss` by default.
+            a function of its arguments (it is called for every inner task, maybe on a worker).
+            By default (None) the states and the controls, the controls weighted by the ratio
+            of the state and control noise variances that the residuals show (the
+            maximum-likelihood loss of demonstrations with white noise; see the module
+            docstring); :func:`trajectory_loss` for the states alone.
         gradient: :class:`ExactGradient` (default), :class:`PerturbationGradient` or
             :class:`BlackBox` (see the module docstring).
         fixed: Index or name of the weight held at its initial value (fixes the scale); the last
@@ -415,7 +462,7 @@ class DirectLossMinimization(BaseLearner):
         self,
         solver,
         *,
-        loss: Callable = trajectory_loss,
+        loss: Callable | None = None,
         gradient=None,
         fixed: int | str = -1,
         nonnegative: bool = True,

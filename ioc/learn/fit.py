@@ -21,7 +21,8 @@ Initialisation. A learner with an ``init`` learner (``DirectLossMinimization(sol
 init=InverseKKT())``) starts from whichever explains the demonstrations better by its own
 objective: ``weights_init``, or the ``init`` learner's estimate made positive (its zero entries
 set to :data:`ZERO_ESTIMATE` of its typical ratio to ``weights_init``) and rescaled so that the
-fixed weight keeps its value (:meth:`Fit.start_weights`).
+fixed weight keeps its value, each with its free weights at their best multiple
+(:data:`SCALE_FACTOR`, :meth:`Fit.start_weights`).
 """
 
 from __future__ import annotations
@@ -64,6 +65,13 @@ EDGE = 10.0
 STATIONARY = 1e-8
 """An abnormal L-BFGS-B line search at a gradient below this, relative to the objective, is
 convergence: the objective cannot decrease by more than its rounding there."""
+SCALE_FACTOR = 10.0
+"""Factor between the scales of the free weights tried for a start: the inverse-KKT estimate
+has the right direction but often not the right balance with the fixed weight (7x too small
+on a kinova problem of the development zoo, whose control gradient is tiny), and neutral
+weights have no balance at all."""
+SCALE_STEPS = 4
+"""At most this many factors either way: free weights within 1e-4 .. 1e4 of the start's."""
 ZERO_ESTIMATE = 0.3
 """The entries an initial estimate sets to zero (inverse KKT does, for weights that noisy
 demonstrations determine poorly) start at this fraction of the estimate's typical ratio to
@@ -74,8 +82,12 @@ started at 1e-3 of the typical ratio ended in a local optimum with 20x the loss,
 it reached the optimum that neutral weights reach."""
 
 
-def trajectory_loss(problem: Problem, demo) -> TrajectoryLoss:
-    """The default loss: squared tangent-space distance to every demonstrated state."""
+def trajectory_loss(problem: Problem, demo, *, control_weight: float = 0.0) -> TrajectoryLoss:
+    """Squared tangent-space distance to every demonstrated state, plus ``control_weight``
+    times the squared distance to the demonstrated controls (none by default)."""
+    if control_weight > 0:
+        return TrajectoryLoss(problem.dynamics.space, demo.xs, demo.us,
+                              control_weight=control_weight)  # fmt: skip
     return TrajectoryLoss(problem.dynamics.space, demo.xs)
 
 
@@ -235,11 +247,12 @@ class Fit:
         raise NotImplementedError
 
     def start_weights(self) -> tuple[Array, str]:
-        """The starting weights: ``w0`` or the ``init`` learner's estimate, whichever has the
-        lower objective (the module docstring), and a sentence saying which.
+        """The starting weights: the better by the learner's objective of ``w0`` and the
+        ``init`` learner's estimate, each at its best scale (the module docstring), and a
+        sentence saying which.
 
         Raises:
-            FitStopped: If an evaluation fails (a diverging plan) at both.
+            FitStopped: If the objective cannot be evaluated (diverging plans) at any of them.
         """
         init = getattr(self.learner, "init", None)
         if init is None:
@@ -248,26 +261,46 @@ class Fit:
             init = copy.copy(init)
             init.fixed = self.fixed
         estimate = init.fit(self.demos, self.source, weights_init=self.w0, runner=self.runner)
-        candidate = positive_estimate(estimate.weights, self.w0, self.fixed)
-        if candidate is None:
-            return self.w0, f"the {estimate.method} estimate is unusable; started from weights_init"
-        values = []
-        for w in (self.w0, candidate):
-            try:
-                values.append(self.objective(w))
-            except FitStopped:
-                values.append(np.inf)
-        if not np.isfinite(min(values)):
-            raise FitStopped(Status.NUMERICAL_ERROR, "the plans diverge from both starting weights")
-        if values[1] < values[0]:
-            return candidate, (
-                f"started from the {estimate.method} estimate (objective {values[1]:.3e} "
-                f"against {values[0]:.3e} at weights_init)"
-            )
-        return self.w0, (
-            f"started from weights_init (objective {values[0]:.3e}; the {estimate.method} "
-            f"estimate gives {values[1]:.3e})"
-        )
+        candidates = {"weights_init": self.w0}
+        positive = positive_estimate(estimate.weights, self.w0, self.fixed)
+        if positive is not None:
+            candidates[f"the {estimate.method} estimate"] = positive
+        found = {name: self._best_scale(w) for name, w in candidates.items()}
+        name = min(found, key=lambda k: found[k][1])
+        w, value, scale = found[name]
+        if not np.isfinite(value):
+            raise FitStopped(Status.NUMERICAL_ERROR, "the plans diverge from every starting weight")
+        others = ", ".join(f"{k} {v[1]:.3e}" for k, v in found.items() if k != name)
+        return w, (f"started from {name} with the free weights x {scale:g} (objective "
+                   f"{value:.3e}; {others})")  # fmt: skip
+
+    def _best_scale(self, w: Array) -> tuple[Array, float, float]:
+        """The multiple ``10^k`` of the free weights with the lowest objective (a coarse search
+        of at most :data:`SCALE_STEPS` steps from ``k = 0``): the weights, their objective and
+        the factor."""
+        def value(k: int) -> float:
+            if k not in tried:
+                try:
+                    tried[k] = self.objective(scaled(k))
+                except FitStopped:
+                    tried[k] = np.inf
+            return tried[k]
+
+        def scaled(k: int) -> Array:
+            out = w.copy()
+            out[self.free] *= SCALE_FACTOR**k
+            return out
+
+        tried: dict[int, float] = {}
+        best = 0
+        for direction in (1, -1):
+            k = best
+            while abs(k + direction) <= SCALE_STEPS and value(k + direction) < value(k):
+                k += direction
+            if value(k) < value(best):
+                best = k
+                break
+        return scaled(best), value(best), SCALE_FACTOR**best
 
     def stopped(self, stop: FitStopped) -> tuple[Array, Status, str]:
         """What a stopped fit returns: the last iteration's weights (or the initial ones) and

@@ -203,18 +203,23 @@ iterations than the solver's limit."""
 
 
 def plan(task: InnerTask) -> PlanRecord:
-    """Solves the task's problem (with the appended feature, if any), continuing a solve that
-    reached its iteration limit (:data:`PLAN_CONTINUATIONS`)."""
+    """Solves the task's problem (with the appended feature, if any) from ``us_init``, or from
+    the solver's own warm start where that diverges, continuing a solve that reached its
+    iteration limit (:data:`PLAN_CONTINUATIONS`)."""
     problem, loss, cost = task.build()
     problem = problem.with_cost(cost)
     start = time.perf_counter()
     result = task.solver.solve(problem, us_init=task.us_init)
+    if task.us_init is not None and not _finite(result):
+        # noisy demonstrated controls can make an unstable robot's open-loop rollout diverge:
+        # start again from the solver's own warm start (quasi-static by default)
+        result = task.solver.solve(problem)
     for _ in range(PLAN_CONTINUATIONS):
         if result.status is not Status.MAX_ITER or not np.all(np.isfinite(result.us)):
             break
         result = task.solver.solve(problem, us_init=result.us)
     elapsed = time.perf_counter() - start
-    ok = bool(np.all(np.isfinite(result.xs)) and np.all(np.isfinite(result.us)))
+    ok = _finite(result)
     counts = cost.features.counts(result.xs, result.us) if ok else np.full(len(cost.weights), np.nan)
     value, residual = np.nan, None
     if loss is not None:
@@ -230,6 +235,10 @@ def plan(task: InnerTask) -> PlanRecord:
 
 
 plan.record = PlanRecord
+
+
+def _finite(result: SolveResult) -> bool:
+    return bool(np.all(np.isfinite(result.xs)) and np.all(np.isfinite(result.us)))
 
 
 def residual_jacobian(task: InnerTask, record: PlanRecord, starts: bool = False) -> JacobianRecord:

@@ -235,13 +235,14 @@ def _takes_verbose(factory) -> bool:
 FIXED = Option("label", "the weight held at its initial value (fixes the scale)")
 MAX_ITER = Option(int, "outer iterations", minimum=1)
 TOL = Option(float, "tolerance of the outer optimiser", minimum=0)
-LOSSES = {"trajectory": trajectory_loss, "bounded": bounded_trajectory_loss}
-LOSS = Option(str, "the imitation loss", choices=tuple(LOSSES))
+LOSSES = {"auto": None, "states": trajectory_loss, "bounded": bounded_trajectory_loss}
+LOSS = Option(str, "the imitation loss: states and controls (auto), states, bounded",
+              choices=tuple(LOSSES))
 
 
 def _dlm(solver, *, gradient: str = "exact", epsilon: float = 1e-4, sigma: float = 0.3,
          population: int | None = None, seed: int = 0, warm_start: str = "demo",
-         loss: str = "trajectory", init: str = "inverse_kkt", multi_start: int = 1,
+         loss: str = "auto", init: str = "inverse_kkt", multi_start: int = 1,
          **options):  # fmt: skip
     routes = {
         "exact": ExactGradient,
