@@ -31,6 +31,7 @@ import numpy.typing as npt
 import pinocchio as pin
 
 from ioc.align.em import AlignResult
+from ioc.costs.kinematics import frame_positions
 from ioc.data.base import Demonstration, DemoSet
 from ioc.errors import ShapeError
 from ioc.files import write_atomic
@@ -344,7 +345,7 @@ def demos_vs_plans(
         positions = []
         for k, (_, q, _) in enumerate(curves):
             if q is not None:
-                positions.append(_frame_positions(model, frame, q))
+                positions.append(frame_positions(model, frame, q))
             else:
                 demo = demos[k]
                 if demo.frame is not None and demo.frame != frame:
@@ -607,17 +608,6 @@ def _joint_labels(model: pin.Model) -> list[str]:
         name, size = model.names[j], model.joints[j].nq
         labels += [name] if size == 1 else [f"{name}[{c}]" for c in range(size)]
     return labels
-
-
-def _frame_positions(model: pin.Model, frame: str, q: Array) -> Array:
-    """World positions (K, 3) of ``frame`` at every configuration (forward kinematics)."""
-    data = model.createData()
-    frame_id = model.getFrameId(frame)
-    out = np.empty((q.shape[0], 3))
-    for k, qk in enumerate(q):
-        pin.forwardKinematics(model, data, qk)
-        out[k] = pin.updateFramePlacement(model, data, frame_id).translation
-    return out
 
 
 def _style_legend(ax: Axes) -> None:

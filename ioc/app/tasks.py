@@ -19,7 +19,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-import pinocchio as pin
 
 from ioc.costs import (
     ControlEffort,
@@ -30,6 +29,7 @@ from ioc.costs import (
     Posture,
     SphereObstacle,
     StateRegularization,
+    frame_positions,
 )
 from ioc.dynamics import ExplicitEuler, MultibodyDynamics
 from ioc.solvers import ILQR, Problem
@@ -201,15 +201,13 @@ def obstacle_reaching_benchmark(
     Returns:
         The template problem from rest at ``q0``.
     """
-    model, data = robot.model, robot.model.createData()
-    frame = model.getFrameId(robot.frame)
-    pin.framesForwardKinematics(model, data, robot.q0)
-    goal = data.oMf[frame].translation + np.asarray(offset, dtype=float)
+    model = robot.model
+    goal = frame_positions(model, robot.frame, robot.q0[None])[0] + np.asarray(offset, dtype=float)
     x0 = np.concatenate((robot.q0, np.zeros(robot.nv)))
     free = obstacle_reaching_problem(robot, x0, goal, goal, 1e-3)
     weights = np.array(OBSTACLE_REACHING_WEIGHTS)
     weights[-1] = 0.0
     plan = ILQR(max_iter=300).solve(free.with_cost(free.cost.with_weights(weights)))
-    pin.framesForwardKinematics(model, data, plan.xs[free.horizon // 2, : robot.nq])
-    center = data.oMf[frame].translation + np.array([0.0, 0.0, 0.03])
+    middle = plan.xs[free.horizon // 2 : free.horizon // 2 + 1]
+    center = frame_positions(model, robot.frame, middle)[0] + np.array([0.0, 0.0, 0.03])
     return obstacle_reaching_problem(robot, x0, goal, center, radius)

@@ -1,8 +1,10 @@
 """Cost features evaluated over whole horizons, and the linear cost ``weights @ phi``.
 
 See :mod:`ioc.costs.base` for the conventions (running and terminal features, no ``dt`` inside
-features, tangent-space derivatives, shared evaluation), :mod:`ioc.costs.basic` and
-:mod:`ioc.costs.multibody` for the features and :mod:`ioc.costs.registry` for features by name.
+features, tangent-space derivatives, shared evaluation), :mod:`ioc.costs.residual` for the
+residual form, :mod:`ioc.costs.basic`, :mod:`ioc.costs.state` and :mod:`ioc.costs.frames` for the
+features (frame kinematics in :mod:`ioc.costs.kinematics`) and :mod:`ioc.costs.registry` for
+features by name.
 """
 
 from ioc.costs import registry
@@ -15,23 +17,23 @@ from ioc.costs.base import (
     FeatureSum,
     LinearCost,
     Requirement,
-    Residual,
-    ResidualFeature,
 )
 from ioc.costs.basic import AccelerationRequirement, ControlEffort, JointAcceleration, JointVelocity
-from ioc.costs.multibody import (
+from ioc.costs.frames import (
     FrameOrientation,
     FramePlacement,
     FramePosition,
     FrameVelocity,
-    JointLimits,
+    SphereObstacle,
+)
+from ioc.costs.kinematics import (
     Kinematics,
     KinematicsEvaluator,
     KinematicsRequirement,
-    Posture,
-    SphereObstacle,
-    StateRegularization,
+    frame_positions,
 )
+from ioc.costs.residual import Residual, ResidualFeature
+from ioc.costs.state import JointLimits, Posture, StateRegularization
 
 __all__ = [
     "AccelerationRequirement",
@@ -59,5 +61,6 @@ __all__ = [
     "ResidualFeature",
     "SphereObstacle",
     "StateRegularization",
+    "frame_positions",
     "registry",
 ]

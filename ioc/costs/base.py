@@ -13,10 +13,9 @@ w @ counts(xs, us)``, where ``counts`` sums every feature over the horizon, so
 cost is ``dt * w * 0.5 ||r||^2``, so a Crocoddyl running weight ``w`` is our weight ``w * dt`` on a
 running feature (terminal weights are the same in both).
 
-The features of :mod:`ioc.costs.basic` and :mod:`ioc.costs.multibody` are in residual form,
-``phi = 0.5 ||r||^2_W = 0.5 sum_i W_i r_i^2`` with a diagonal weight vector ``W``; their gradient
-is exact, ``(lx, lu) = J^T W r`` with ``J = dr/d(x, u)``, and their Hessian is the Gauss-Newton
-``J^T W J`` (exact when ``r`` is linear in ``(x, u)``).
+The features of :mod:`ioc.costs.basic`, :mod:`ioc.costs.state` and :mod:`ioc.costs.frames` are in
+residual form, ``phi = 0.5 ||r||^2_W`` with a diagonal weight vector ``W``, exact gradients and
+Gauss-Newton Hessians (:mod:`ioc.costs.residual`).
 
 Evaluation is shared: one :class:`FeatureSet` call builds one :class:`EvaluationCache` for the
 trajectory, and features that need the same per-knot work (a Pinocchio kinematics pass, the forward
@@ -25,8 +24,11 @@ built, and the merged work runs once per call, lazily, at the knots some feature
 values-only call (``values``, ``counts``, ``LinearCost.value``) asks for no derivatives, so no
 feature Jacobian is formed.
 
-A :class:`FeatureSet` owns the evaluators of its requirements (each with its own
-``pinocchio.Data``): one instance is not thread-safe; use :meth:`FeatureSet.copy` per thread.
+Models and data are separate (Crocoddyl's model / ``createData()``): features, requirements,
+feature sets and costs are immutable and picklable; the evaluators of the requirements (each with
+its own ``pinocchio.Data`` and buffers) are the *data* that :meth:`FeatureSet.create_data`
+returns. Every evaluating method takes it as ``data=``; without it, the set's default data of
+the calling thread is used, so one set serves any number of threads.
 """
 
 from __future__ import annotations
@@ -38,9 +40,12 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 import numpy.typing as npt
 
-from ioc.costs import _kernels
 from ioc.errors import NonFiniteError, ShapeError
-from ioc.types import Array, Trajectory, as_matrix, as_vector
+from ioc.types import Array, Trajectory, as_matrix
+from ioc.workspace import ThreadDefaultData
+
+FeatureSetData = dict
+"""The data of a :class:`FeatureSet`: its merged evaluators by requirement key."""
 
 
 @dataclass(frozen=True)
@@ -169,146 +174,7 @@ class Feature(Protocol):
         ...
 
 
-@dataclass(frozen=True)
-class Residual:
-    """A residual and its Jacobians at every knot (zero at the knots a feature does not use)."""
-
-    r: Array
-    """Residual, (T + 1, m)."""
-    rx: Array
-    """Jacobian with respect to the state in the tangent space, (T + 1, m, ndx)."""
-    ru: Array
-    """Jacobian with respect to the control, (T, m, nu)."""
-
-
-class ResidualFeature:
-    """Base of the features ``phi = 0.5 ||r||^2_W`` with a diagonal weight vector ``W``.
-
-    Subclasses set ``name``, ``terminal``, ``weights`` (m,), ``nx``, ``ndx``, ``nu`` (None when the
-    feature does not fix them), ``requirements`` and ``_x_columns`` (the tangent columns the
-    residual depends on: ``slice(0, nv)`` for configuration-only residuals) and implement
-    ``_residual``. They may override ``add_derivatives`` with a cheaper structured version.
-
-    Features trust their inputs; :class:`FeatureSet` and :class:`LinearCost` validate them.
-    """
-
-    name: str
-    terminal: bool = False
-    weights: Array
-    nx: int | None = None
-    ndx: int | None = None
-    nu: int | None = None
-    requirements: tuple[Requirement, ...] = ()
-    _x_columns: slice | None = None
-
-    def _residual(
-        self, xs: Array, us: Array, rows: slice, cache: EvaluationCache, jacobians: bool
-    ) -> tuple[Array, Array | None, Array | None]:
-        """Residual ``r`` (n, m) at the knots ``rows`` and, with ``jacobians``, its Jacobians.
-
-        Returns ``(r, rx, ru)``: ``rx`` (n, m, number of ``_x_columns``) or None when ``r`` does
-        not depend on ``x``; ``ru`` (n, m, nu) or None when it does not depend on ``u``.
-        """
-        raise NotImplementedError
-
-    def rows(self, horizon: int) -> slice:
-        """The knots this feature uses: ``0..T-1`` (running) or ``T`` (terminal)."""
-        return slice(horizon, horizon + 1) if self.terminal else slice(0, horizon)
-
-    def values(self, xs: Array, us: Array, cache: EvaluationCache | None = None) -> Array:
-        """Per-knot values ``0.5 ||r||^2_W``.
-
-        Args:
-            xs: States, shape (T + 1, nx).
-            us: Controls, shape (T, nu).
-            cache: The shared evaluation of a :class:`FeatureSet` call; a private one when None.
-
-        Returns:
-            Values, shape (T + 1,), zero at the knots the feature does not use.
-        """
-        if cache is None:
-            cache = EvaluationCache.for_features((self,), xs, us, derivatives=False)
-        T = us.shape[0]
-        rows = self.rows(T)
-        out = np.zeros(T + 1)
-        r = self._residual(xs, us, rows, cache, False)[0]
-        out[rows] = 0.5 * ((r * r) @ self.weights)
-        return out
-
-    def derivatives(
-        self, xs: Array, us: Array, cache: EvaluationCache | None = None
-    ) -> CostDerivatives:
-        """Exact gradient and Gauss-Newton Hessian at every knot; arguments as :meth:`values`."""
-        if cache is None:
-            cache = EvaluationCache.for_features((self,), xs, us, derivatives=True)
-        T = us.shape[0]
-        out = CostDerivatives.zeros(T, self._ndx(xs), us.shape[1])
-        self.add_derivatives(xs, us, cache, 1.0, out)
-        return out
-
-    def add_derivatives(
-        self, xs: Array, us: Array, cache: EvaluationCache, weight: float, out: CostDerivatives
-    ) -> None:
-        """Adds ``weight`` times the derivatives to ``out`` in place.
-
-        Gradient ``J^T (weight W) r``, Hessian ``J^T (weight W) J`` with ``J = (rx, ru)``.
-        """
-        rows = self.rows(us.shape[0])
-        r, rx, ru = self._residual(xs, us, rows, cache, True)
-        W = weight * self.weights
-        cols = self._x_columns or slice(None)
-        if ru is None:
-            if rx is not None:
-                add_gauss_newton(out.lx[rows, cols], out.lxx[rows, cols, cols], r, rx, W)
-            return
-        if rx is None:
-            add_gauss_newton(out.lu[rows], out.luu[rows], r, ru, W)
-            return
-        Wr, WJu = W * r, W[:, None] * ru
-        WJut = np.swapaxes(WJu, 1, 2)
-        out.lx[rows, cols] += np.einsum("nmi,nm->ni", rx, Wr)
-        out.lxx[rows, cols, cols] += np.swapaxes(W[:, None] * rx, 1, 2) @ rx
-        out.lu[rows] += np.einsum("nmi,nm->ni", ru, Wr)
-        out.luu[rows] += WJut @ ru
-        out.lux[rows, :, cols] += WJut @ rx
-
-    def residual(self, xs: Array, us: Array, cache: EvaluationCache | None = None) -> Residual:
-        """The residual and its dense Jacobians over the horizon (for checks and least squares).
-
-        Args:
-            xs: States, shape (T + 1, nx).
-            us: Controls, shape (T, nu).
-            cache: As in :meth:`values`.
-
-        Returns:
-            ``r`` (T + 1, m), ``rx`` (T + 1, m, ndx), ``ru`` (T, m, nu), zero at unused knots.
-        """
-        if cache is None:
-            cache = EvaluationCache.for_features((self,), xs, us, derivatives=True)
-        T, m = us.shape[0], self.weights.size
-        rows = self.rows(T)
-        r, rx, ru = self._residual(xs, us, rows, cache, True)
-        full = Residual(
-            r=np.zeros((T + 1, m)),
-            rx=np.zeros((T + 1, m, self._ndx(xs))),
-            ru=np.zeros((T, m, us.shape[1])),
-        )
-        full.r[rows] = r
-        if rx is not None:
-            full.rx[rows, :, self._x_columns or slice(None)] = rx
-        if ru is not None:
-            full.ru[rows] = ru
-        return full
-
-    def _ndx(self, xs: Array) -> int:
-        return self.ndx if self.ndx is not None else xs.shape[1]
-
-    def __repr__(self) -> str:
-        kind = "terminal" if self.terminal else "running"
-        return f"{type(self).__name__}(name={self.name!r}, {kind}, m={self.weights.size})"
-
-
-class FeatureSet:
+class FeatureSet(ThreadDefaultData):
     """An ordered set of features evaluated together, sharing one evaluation per call.
 
     Args:
@@ -332,22 +198,30 @@ class FeatureSet:
         self.features = features
         self.names = names
         self.nx, self.ndx, self.nu = (_common_size(features, size) for size in ("nx", "ndx", "nu"))
-        self._evaluators = _build_evaluators(features)
 
     def __len__(self) -> int:
         return len(self.features)
 
-    def copy(self) -> FeatureSet:
-        """Returns a set of the same features with its own evaluators (one per thread)."""
-        return FeatureSet(self.features)
+    def create_data(self) -> FeatureSetData:
+        """Returns fresh evaluators of the merged requirements (their own Pinocchio data)."""
+        return _build_evaluators(self.features)
 
-    def values(self, xs: Array, us: Array, *, check: bool = True) -> Array:
+    def _cache(
+        self, xs: Array, us: Array, data: FeatureSetData | None, derivatives: bool
+    ) -> EvaluationCache:
+        evaluators = self._default_data() if data is None else data
+        return EvaluationCache(xs, us, evaluators, derivatives=derivatives)
+
+    def values(
+        self, xs: Array, us: Array, *, check: bool = True, data: FeatureSetData | None = None
+    ) -> Array:
         """Evaluates every feature at every knot.
 
         Args:
             xs: States, shape (T + 1, nx).
             us: Controls, shape (T, nu).
             check: Validate shapes and finiteness (solvers pass False after validating once).
+            data: Evaluators from :meth:`create_data`; this thread's default when omitted.
 
         Returns:
             Feature values, shape (T + 1, n_features).
@@ -358,14 +232,19 @@ class FeatureSet:
         """
         if check:
             xs, us = self.check(xs, us)
-        cache = EvaluationCache(xs, us, self._evaluators, derivatives=False)
+        cache = self._cache(xs, us, data, False)
         phi = np.empty((us.shape[0] + 1, len(self.features)))
         for k, feature in enumerate(self.features):
             phi[:, k] = feature.values(xs, us, cache)
         return phi
 
     def counts(
-        self, trajectory: Trajectory | Array, us: Array | None = None, *, check: bool = True
+        self,
+        trajectory: Trajectory | Array,
+        us: Array | None = None,
+        *,
+        check: bool = True,
+        data: FeatureSetData | None = None,
     ) -> Array:
         """Sums every feature along a trajectory.
 
@@ -373,14 +252,17 @@ class FeatureSet:
             trajectory: A :class:`~ioc.types.Trajectory`, or the states (T + 1, nx) with ``us``.
             us: Controls (T, nu) when ``trajectory`` is an array of states.
             check: As in :meth:`values`.
+            data: As in :meth:`values`.
 
         Returns:
             Feature counts, shape (n_features,).
         """
         xs, us = _unpack(trajectory, us)
-        return self.values(xs, us, check=check).sum(axis=0)
+        return self.values(xs, us, check=check, data=data).sum(axis=0)
 
-    def derivatives(self, xs: Array, us: Array, *, check: bool = True) -> list[CostDerivatives]:
+    def derivatives(
+        self, xs: Array, us: Array, *, check: bool = True, data: FeatureSetData | None = None
+    ) -> list[CostDerivatives]:
         """Derivatives of every feature, sharing one evaluation; arguments as :meth:`values`.
 
         Returns:
@@ -388,10 +270,18 @@ class FeatureSet:
         """
         if check:
             xs, us = self.check(xs, us)
-        cache = EvaluationCache(xs, us, self._evaluators, derivatives=True)
+        cache = self._cache(xs, us, data, True)
         return [feature.derivatives(xs, us, cache) for feature in self.features]
 
-    def weighted_values(self, xs: Array, us: Array, weights: Array, *, check: bool = True) -> Array:
+    def weighted_values(
+        self,
+        xs: Array,
+        us: Array,
+        weights: Array,
+        *,
+        check: bool = True,
+        data: FeatureSetData | None = None,
+    ) -> Array:
         """Per-knot values of ``weights @ phi``, skipping features of zero weight.
 
         Args:
@@ -399,13 +289,14 @@ class FeatureSet:
             us: Controls, shape (T, nu).
             weights: Feature weights, shape (n_features,) (not validated).
             check: As in :meth:`values`.
+            data: As in :meth:`values`.
 
         Returns:
             The weighted sum at every knot, shape (T + 1,).
         """
         if check:
             xs, us = self.check(xs, us)
-        cache = EvaluationCache(xs, us, self._evaluators, derivatives=False)
+        cache = self._cache(xs, us, data, False)
         total = np.zeros(us.shape[0] + 1)
         for feature, weight in zip(self.features, weights, strict=True):
             if weight != 0.0:
@@ -413,7 +304,13 @@ class FeatureSet:
         return total
 
     def weighted_derivatives(
-        self, xs: Array, us: Array, weights: Array, *, check: bool = True
+        self,
+        xs: Array,
+        us: Array,
+        weights: Array,
+        *,
+        check: bool = True,
+        data: FeatureSetData | None = None,
     ) -> CostDerivatives:
         """Derivatives of ``weights @ phi`` from one shared evaluation; arguments as above.
 
@@ -427,7 +324,7 @@ class FeatureSet:
         T = us.shape[0]
         ndx = self.ndx if self.ndx is not None else xs.shape[1]
         out = CostDerivatives.zeros(T, ndx, us.shape[1])
-        cache = EvaluationCache(xs, us, self._evaluators, derivatives=True)
+        cache = self._cache(xs, us, data, True)
         for feature, weight in zip(self.features, weights, strict=True):
             if weight == 0.0:
                 continue
@@ -498,96 +395,59 @@ class LinearCost:
         """Returns the cost of the same features with other weights (this one is unchanged)."""
         return LinearCost(self.features, weights)
 
-    def value(self, xs: Array, us: Array, *, check: bool = True) -> float:
+    def create_data(self) -> FeatureSetData:
+        """Returns fresh evaluators of the features (see :meth:`FeatureSet.create_data`)."""
+        return self.features.create_data()
+
+    def value(
+        self, xs: Array, us: Array, *, check: bool = True, data: FeatureSetData | None = None
+    ) -> float:
         """Total cost over the horizon.
 
         Args:
             xs: States, shape (T + 1, nx).
             us: Controls, shape (T, nu).
             check: Validate shapes and finiteness (solvers pass False after validating once).
+            data: Evaluators from :meth:`create_data`; this thread's default when omitted.
 
         Returns:
             ``weights @ counts(xs, us)``.
         """
-        return float(self.knot_values(xs, us, check=check).sum())
+        return float(self.knot_values(xs, us, check=check, data=data).sum())
 
-    def knot_values(self, xs: Array, us: Array, *, check: bool = True) -> Array:
+    def knot_values(
+        self, xs: Array, us: Array, *, check: bool = True, data: FeatureSetData | None = None
+    ) -> Array:
         """Cost at every knot, shape (T + 1,); arguments as :meth:`value`."""
-        return self.features.weighted_values(xs, us, self.weights, check=check)
+        return self.features.weighted_values(xs, us, self.weights, check=check, data=data)
 
     def counts(
-        self, trajectory: Trajectory | Array, us: Array | None = None, *, check: bool = True
+        self,
+        trajectory: Trajectory | Array,
+        us: Array | None = None,
+        *,
+        check: bool = True,
+        data: FeatureSetData | None = None,
     ) -> Array:
         """Feature counts, the gradient of the cost with respect to the weights, (n_features,)."""
-        return self.features.counts(trajectory, us, check=check)
+        return self.features.counts(trajectory, us, check=check, data=data)
 
-    def derivatives(self, xs: Array, us: Array, *, check: bool = True) -> CostDerivatives:
+    def derivatives(
+        self, xs: Array, us: Array, *, check: bool = True, data: FeatureSetData | None = None
+    ) -> CostDerivatives:
         """Cost derivatives at every knot from one shared evaluation; arguments as :meth:`value`.
 
         Returns:
             ``lx`` (T + 1, ndx), ``lu`` (T, nu), ``lxx`` (T + 1, ndx, ndx), ``lux`` (T, nu, ndx),
             ``luu`` (T, nu, nu): the weighted sums of the features' derivatives.
         """
-        return self.features.weighted_derivatives(xs, us, self.weights, check=check)
+        return self.features.weighted_derivatives(xs, us, self.weights, check=check, data=data)
 
     def __repr__(self) -> str:
         terms = ", ".join(
             f"{name}={w:.3g}" for name, w in zip(self.names, self.weights, strict=True)
         )
         return f"LinearCost({terms})"
-
-
-def feature_weights(weights: npt.ArrayLike | None, size: int, name: str = "weights") -> Array:
-    """The diagonal residual weights ``W`` of a feature: ones when None, else non-negative.
-
-    Args:
-        weights: Weights, shape (size,), or None.
-        size: Residual size ``m``.
-        name: Argument name for error messages.
-
-    Returns:
-        A read-only float64 vector (size,).
-
-    Raises:
-        ShapeError: If the size is wrong.
-        ValueError: If a weight is negative or not finite.
-    """
-    W = np.ones(size) if weights is None else as_vector(weights, size, name)
-    if np.any(W < 0):
-        raise ValueError(f"{name} must be non-negative; got {W}")
-    W.setflags(write=False)
-    return W
-
-
-def default_name(base: str, terminal: bool) -> str:
-    """The default feature name: ``base``, or ``base + "_terminal"`` for terminal features."""
-    return f"{base}_terminal" if terminal else base
-
-
-def add_diagonal(g: Array, H: Array, r: Array, W: Array) -> None:
-    """Adds ``W r`` to ``g`` (n, m) and ``diag(W)`` to ``H`` (n, m, m) in place.
-
-    For residuals whose Jacobian is the identity on the columns ``g`` and ``H`` view.
-    """
-    _kernels.add_diagonal(g, H, _writable(r), _writable(W))
-
-
-def add_gauss_newton(g: Array, H: Array, r: Array, J: Array, W: Array) -> None:
-    """Adds ``J^T W r`` to ``g`` (n, k) and ``J^T diag(W) J`` to ``H`` (n, k, k) in place.
-
-    Args:
-        g: Gradient view, (n, k).
-        H: Hessian view, (n, k, k).
-        r: Residuals, (n, m).
-        J: Their Jacobians, (n, m, k).
-        W: Residual weights, (m,).
-    """
-    _kernels.add_gauss_newton(g, H, _writable(r), _writable(J), _writable(W))
-
-
-def _writable(array: Array) -> Array:
-    """The array itself when writable (the kernels' signature), else a copy."""
-    return array if array.flags.writeable else np.array(array)
 
 
 def _unpack(trajectory: Trajectory | Array, us: Array | None) -> tuple[Array, Array]:

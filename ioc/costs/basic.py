@@ -23,10 +23,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from ioc.costs.base import (
-    CostDerivatives,
-    EvaluationCache,
-    Requirement,
+from ioc.costs.base import CostDerivatives, EvaluationCache, Requirement
+from ioc.costs.residual import (
     ResidualFeature,
     add_diagonal,
     default_name,
@@ -144,7 +142,7 @@ class JointAcceleration(ResidualFeature):
 
     Args:
         dynamics: A :class:`~ioc.dynamics.integrators.SecondOrderDynamics` (e.g.
-            ``MultibodyDynamics``); its private data is used, so do not share it across threads.
+            ``MultibodyDynamics``); the feature set's data holds a workspace of it.
         weights: ``W`` (nv,); ones when omitted.
         name: Feature name; ``"joint_acceleration"`` by default.
     """
@@ -191,6 +189,7 @@ class AccelerationRequirement:
 class _AccelerationEvaluator:
     def __init__(self, dynamics: SecondOrderDynamics) -> None:
         self.dynamics = dynamics
+        self.data = dynamics.create_data()
 
     def evaluate(
         self, xs: Array, us: Array, *, derivatives: bool
@@ -198,9 +197,9 @@ class _AccelerationEvaluator:
         """Returns ``a`` (T, nv) and, with ``derivatives``, ``da_dx`` (T, nv, ndx), ``da_du``."""
         T = us.shape[0]
         if derivatives:
-            return self.dynamics.acceleration_derivatives(xs[:T], us)
-        acceleration = self.dynamics.acceleration
+            return self.dynamics.acceleration_derivatives(xs[:T], us, data=self.data)
+        acceleration, data = self.dynamics.acceleration, self.data
         a = np.empty((T, self.dynamics.nv))
         for t in range(T):
-            a[t] = acceleration(xs[t], us[t])
+            a[t] = acceleration(xs[t], us[t], data)
         return a, None, None

@@ -22,16 +22,14 @@ import numpy.typing as npt
 
 from ioc.costs.base import Feature
 from ioc.costs.basic import ControlEffort, JointAcceleration, JointVelocity
-from ioc.costs.multibody import (
+from ioc.costs.frames import (
     FrameOrientation,
     FramePlacement,
     FramePosition,
     FrameVelocity,
-    JointLimits,
-    Posture,
     SphereObstacle,
-    StateRegularization,
 )
+from ioc.costs.state import JointLimits, Posture, StateRegularization
 from ioc.spaces.multibody import MultibodySpace
 
 Vector = npt.ArrayLike | None

@@ -12,7 +12,8 @@ where the second term pulls a redundant arm towards the reference posture ``q_re
 null space of the position task (projected with the undamped pseudo-inverse, so that it does
 not perturb the task) (``(-)`` and ``(+)`` are ``pinocchio.difference`` and
 ``pinocchio.integrate``, so continuous joints work too). Configurations are clipped to the
-model's finite position limits when ``nq == nv``. :func:`frame_positions` is the forward map.
+model's finite position limits when ``nq == nv``. :func:`frame_positions` is the forward map
+(:mod:`ioc.costs.kinematics`).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
+from ioc.costs.kinematics import frame_index, frame_positions
 from ioc.errors import ShapeError
 from ioc.types import Array
 
@@ -50,33 +52,6 @@ class InverseKinematicsResult:
             f"InverseKinematicsResult(K={self.q.shape[0]}, max_error={self.max_error:.3e} m, "
             f"iterations={self.iterations})"
         )
-
-
-def frame_positions(model: pin.Model, frame: str, qs: npt.ArrayLike) -> Array:
-    """World positions of a frame along a configuration path.
-
-    Args:
-        model: The Pinocchio model.
-        frame: Frame name.
-        qs: Configurations (K, nq), or states (K, nq + nv) whose first nq columns are used.
-
-    Returns:
-        Positions (K, 3).
-
-    Raises:
-        ValueError: If the model has no such frame.
-        ShapeError: If ``qs`` has fewer than nq columns.
-    """
-    frame_id = _frame_id(model, frame)
-    qs = np.asarray(qs, dtype=float)
-    if qs.ndim != 2 or qs.shape[1] < model.nq:
-        raise ShapeError(f"qs has shape {qs.shape}; expected (K, nq) with nq = {model.nq}")
-    data = model.createData()
-    out = np.empty((qs.shape[0], 3))
-    for k, q in enumerate(qs[:, : model.nq]):
-        pin.framesForwardKinematics(model, data, q)
-        out[k] = data.oMf[frame_id].translation
-    return out
 
 
 def inverse_kinematics(
@@ -112,7 +87,7 @@ def inverse_kinematics(
         ShapeError: If ``positions`` is not (K, 3) or ``q_init`` / ``q_ref`` not (nq,).
         ValueError: If the model has no such frame or ``damping``, ``tol`` are not positive.
     """
-    frame_id = _frame_id(model, frame)
+    frame_id = frame_index(model, frame)
     targets = np.asarray(positions, dtype=float)
     if targets.ndim == 1:
         targets = targets[None, :]
@@ -147,12 +122,6 @@ def inverse_kinematics(
         qs[k] = q
         errors[k] = np.linalg.norm(data.oMf[frame_id].translation - target)
     return InverseKinematicsResult(qs, errors, iterations)
-
-
-def _frame_id(model: pin.Model, frame: str) -> int:
-    if not model.existFrame(frame):
-        raise ValueError(f"the model has no frame {frame!r}")
-    return model.getFrameId(frame)
 
 
 def _configuration(q: npt.ArrayLike, nq: int, name: str) -> Array:

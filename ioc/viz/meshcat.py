@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 import pinocchio
 
+from ioc.costs.kinematics import frame_index, frame_positions
 from ioc.errors import NonFiniteError, ShapeError
 from ioc.files import write_text
 from ioc.types import Array, Trajectory
@@ -126,11 +127,7 @@ def replay(
     if html is None and not open_server:
         raise ValueError("nothing to produce: pass html=PATH and/or open_server=True")
     model: pinocchio.Model = robot.model
-    frame_name = robot.frame if frame is None else frame
-    if not model.existFrame(frame_name):
-        known = ", ".join(f.name for f in model.frames)
-        raise ValueError(f"the model has no frame {frame_name!r}; its frames are: {known}")
-    frame_id = model.getFrameId(frame_name)
+    frame_id = frame_index(model, robot.frame if frame is None else frame)
     paths = _configurations(trajectories, model.nq, model.nv)
     frames = max(len(qs) for qs in paths)
     paths = [_pad(qs, frames) for qs in paths]
@@ -140,8 +137,7 @@ def replay(
         vis = meshcat.Visualizer()
     try:
         animation = meshcat.animation.Animation(default_framerate=1.0 / dt)
-        data = model.createData()
-        traces = [_frame_positions(model, data, qs, frame_id) for qs in paths]
+        traces = [frame_positions(model, frame_id, qs) for qs in paths]
         instances = paths if animate_all else paths[:1]
         for k, qs in enumerate(instances):
             root = f"robot_{k}"
@@ -203,14 +199,6 @@ def _configurations(trajectories: Any, nq: int, nv: int) -> list[Array]:
 def _pad(qs: Array, frames: int) -> Array:
     """`qs` extended to `frames` rows by repeating its last configuration."""
     return np.vstack([qs, np.repeat(qs[-1:], frames - len(qs), axis=0)])
-
-
-def _frame_positions(model: pinocchio.Model, data: Any, qs: Array, frame_id: int) -> Array:
-    positions = np.empty((len(qs), 3))
-    for t, q in enumerate(qs):
-        pinocchio.framesForwardKinematics(model, data, q)
-        positions[t] = data.oMf[frame_id].translation
-    return positions
 
 
 def _set_keyframe(animation: Any, vis: Any, path: str, t: int, transform: Array) -> None:

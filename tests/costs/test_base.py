@@ -141,6 +141,7 @@ def test_one_kinematics_pass_per_knot_shared_by_values_and_derivatives(rng, monk
     features = features[:5]  # frame positions and state terms: no velocity derivatives
     cost = LinearCost(features, np.ones(len(features)))
     xs, us = random_trajectory(dynamics.space, robot.nu, rng, horizon=5)
+    data = cost.create_data()  # builds the evaluators (their set-up calls Pinocchio)
     calls = {"jacobians": 0, "kinematics": 0}
 
     def counting(name, original):
@@ -154,13 +155,13 @@ def test_one_kinematics_pass_per_knot_shared_by_values_and_derivatives(rng, monk
         pin, "computeJointJacobians", counting("jacobians", pin.computeJointJacobians)
     )
     monkeypatch.setattr(pin, "forwardKinematics", counting("kinematics", pin.forwardKinematics))
-    value = cost.value(xs, us)
+    value = cost.value(xs, us, data=data)
     assert calls == {"jacobians": 6, "kinematics": 0}  # running and terminal knots, once each
-    derivatives = cost.derivatives(xs.copy(), us)  # equal configurations: the pass is reused
+    derivatives = cost.derivatives(xs.copy(), us, data=data)  # equal configurations: reused
     assert calls == {"jacobians": 6, "kinematics": 0}
     moved = xs.copy()
     moved[2, 0] += 0.1
-    cost.derivatives(moved, us)
+    cost.derivatives(moved, us, data=data)
     assert calls == {"jacobians": 12, "kinematics": 0}
     fresh = LinearCost(features, np.ones(len(features)))
     assert fresh.value(xs, us) == value
@@ -174,10 +175,11 @@ def test_terminal_only_set_evaluates_only_the_final_knot(rng, monkeypatch):
     feature = FramePosition(robot.model, robot.frame, np.zeros(3), terminal=True)
     xs, us = random_trajectory(dynamics.space, robot.nu, rng, horizon=20)
     features = FeatureSet([feature])
+    data = features.create_data()
     calls = []
     original = pin.computeJointJacobians
     monkeypatch.setattr(pin, "computeJointJacobians", lambda *a: calls.append(1) or original(*a))
-    features.weighted_derivatives(xs, us, np.ones(1))
+    features.weighted_derivatives(xs, us, np.ones(1), data=data)
     assert len(calls) == 1
 
 

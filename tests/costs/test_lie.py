@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from ioc.costs.multibody import jlog3, jlog6, log3, log6
+from ioc.lie import jlog3, jlog6, log3, log6
 
 ANGLES = [0.0, 1e-9, 1e-5, 5e-3, 0.02, 0.5, 1.5, 3.0, np.pi - 1e-3, np.pi - 1e-6, np.pi]
 

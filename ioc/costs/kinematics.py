@@ -1,0 +1,332 @@
+"""Frame kinematics of Pinocchio models over whole horizons, shared among features.
+
+Notation: ``p(q)``, ``R(q)``, ``M(q) = (R, p)`` are the world position, rotation and placement of a
+frame; ``J(q)`` (6, nv) is its LOCAL_WORLD_ALIGNED frame Jacobian (``dp = J[:3] dq``, world angular
+velocity ``J[3:] dq``). Pinocchio's Jacobians are taken with respect to tangent perturbations of
+``q``, so free-flyers and continuous joints need no extra chain rule.
+
+Each kinematic feature declares a :class:`KinematicsRequirement` (frames, frame velocities,
+running and/or terminal knots); the requirements of one model are merged into one
+:class:`KinematicsEvaluator` (part of a feature set's data), which makes ONE Pinocchio call per
+needed knot: ``computeJointJacobians``, for values too, and kept for derivatives at the same
+configurations (a solver's accepted trial), or, when a frame velocity is needed,
+``forwardKinematics(q, v)`` / ``computeForwardKinematicsDerivatives`` followed by
+``getFrameVelocity`` / ``getFrameVelocityDerivatives``. It copies the parent-joint placements and
+the joint Jacobians into stacked arrays and forms the frames' placements and Jacobians for all
+knots at once (a :class:`Kinematics` record).
+
+:func:`frame_positions` is the plain forward map of one frame along a path, for plots, data
+conversion and viewers.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Hashable
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+import pinocchio as pin
+
+from ioc.errors import ShapeError
+from ioc.lie import skew
+from ioc.types import Array
+
+__all__ = [
+    "Kinematics",
+    "KinematicsEvaluator",
+    "KinematicsRequirement",
+    "frame_index",
+    "frame_positions",
+]
+
+
+@dataclass(frozen=True, eq=False)
+class KinematicsRequirement:
+    """Frames (and frame velocities) of one model that a feature needs at some knots.
+
+    Args:
+        model: The Pinocchio model.
+        frames: Frame indices whose placements (and Jacobians) are needed.
+        velocities: ``(frame index, reference frame)`` pairs whose spatial velocities (and their
+            derivatives) are needed.
+        running: Needed at the running knots ``0..T-1``.
+        terminal: Needed at the final knot ``T``.
+    """
+
+    model: pin.Model
+    frames: frozenset[int] = frozenset()
+    velocities: frozenset[tuple[int, pin.ReferenceFrame]] = frozenset()
+    running: bool = True
+    terminal: bool = False
+
+    @property
+    def key(self) -> Hashable:
+        """One kinematics pass per model object."""
+        return ("kinematics", id(self.model))
+
+    def merge(self, other: KinematicsRequirement) -> KinematicsRequirement:
+        """Returns the union of the frames, velocities and knots of both requirements."""
+        return KinematicsRequirement(
+            self.model,
+            self.frames | other.frames,
+            self.velocities | other.velocities,
+            self.running or other.running,
+            self.terminal or other.terminal,
+        )
+
+    def build(self) -> KinematicsEvaluator:
+        """Returns an evaluator with its own ``pinocchio.Data``."""
+        return KinematicsEvaluator(self)
+
+
+@dataclass(frozen=True)
+class Kinematics:
+    """Stacked kinematics of one trajectory; rows of knots that were not needed are zero."""
+
+    frame_slot: dict[int, int]
+    """Index of each frame in the second axis of the frame arrays."""
+    velocity_slot: dict[tuple[int, pin.ReferenceFrame], int]
+    """Index of each (frame, reference frame) pair in the velocity arrays."""
+    positions: Array
+    """World positions of the frames, (T + 1, n_frames, 3)."""
+    rotations: Array
+    """World rotations of the frames, (T + 1, n_frames, 3, 3)."""
+    jacobians: Array | None
+    """LOCAL_WORLD_ALIGNED frame Jacobians (linear rows ``dp/dq``, then angular), (T + 1,
+    n_frames, 6, nv); None in values-only evaluations."""
+    velocities: Array | None
+    """Spatial velocities (linear, angular), (T + 1, n_velocities, 6); None if none needed."""
+    velocity_dq: Array | None = None
+    """Their derivatives with respect to ``q`` (tangent), (T + 1, n_velocities, 6, nv)."""
+    velocity_dv: Array | None = None
+    """Their derivatives with respect to ``v``, (T + 1, n_velocities, 6, nv)."""
+
+    def position(self, frame: int) -> Array:
+        """World positions of a frame, (T + 1, 3) (a view)."""
+        return self.positions[:, self.frame_slot[frame]]
+
+    def rotation(self, frame: int) -> Array:
+        """World rotations of a frame, (T + 1, 3, 3) (a view)."""
+        return self.rotations[:, self.frame_slot[frame]]
+
+    def jacobian(self, frame: int) -> Array:
+        """LOCAL_WORLD_ALIGNED Jacobians of a frame, (T + 1, 6, nv) (a view)."""
+        assert self.jacobians is not None, "jacobians of a values-only evaluation"
+        return self.jacobians[:, self.frame_slot[frame]]
+
+
+class KinematicsEvaluator:
+    """Runs one Pinocchio kinematics pass per needed knot for the frames of a requirement.
+
+    The per-knot loop makes one Pinocchio call (``forwardKinematics``, ``computeJointJacobians``
+    or ``computeForwardKinematicsDerivatives``) and copies the joint placements ``oMi`` of the
+    frames' parent joints and the joint Jacobians ``data.J`` (WORLD) through numpy views of the
+    Pinocchio data, which stay valid across calls (checked once at construction; per-knot getters
+    otherwise). Frame placements and LOCAL_WORLD_ALIGNED frame Jacobians are then formed for all
+    knots at once: ``oMf = oMi iMf``, and the columns of the frame's supporting joints of
+    ``[[I, -[p_f]], [0, I]] data.J``. Frame velocities use Pinocchio's getters per knot.
+    """
+
+    def __init__(self, requirement: KinematicsRequirement) -> None:
+        self.requirement = requirement
+        model = self.model = requirement.model
+        self._data = model.createData()
+        self._frames = tuple(sorted(requirement.frames))
+        self._velocities = tuple(sorted(requirement.velocities, key=lambda p: (p[0], int(p[1]))))
+        self._frame_slot = {f: s for s, f in enumerate(self._frames)}
+        self._velocity_slot = {p: s for s, p in enumerate(self._velocities)}
+        self._zero = np.zeros(model.nv)
+        parents = [model.frames[f].parentJoint for f in self._frames]
+        self._joints = tuple(sorted(set(parents)))
+        self._frame_joint = np.array([self._joints.index(j) for j in parents], dtype=int)
+        placements = [model.frames[f].placement for f in self._frames]
+        self._iRf = np.array([M.rotation for M in placements]).reshape(-1, 3, 3)
+        self._ipf = np.array([M.translation for M in placements]).reshape(-1, 3)
+        # Columns of the joints supporting each frame (others belong to other branches).
+        self._support = np.zeros((len(self._frames), model.nv))
+        for s, joint in enumerate(parents):
+            for j in model.supports[joint][1:]:
+                start = model.joints[j].idx_v
+                self._support[s, start : start + model.joints[j].nv] = 1.0
+        self._full_support = bool(self._support.all())
+        self._live = self._views_are_live()
+        self._last: tuple | None = None  # see _joint_kinematics
+
+    def _views(self) -> tuple[Array, list[tuple[int, Array, Array]]]:
+        data = self._data
+        joints = [
+            (k, data.oMi[j].translation, data.oMi[j].rotation) for k, j in enumerate(self._joints)
+        ]
+        return data.J, joints
+
+    def _views_are_live(self) -> bool:
+        """Whether numpy views of ``data.J`` and ``data.oMi`` follow later Pinocchio calls."""
+        model, data = self.model, self._data
+        J, joints = self._views()
+        rng = np.random.default_rng(0)
+        for _ in range(2):
+            q = pin.integrate(model, pin.neutral(model), rng.uniform(-1.0, 1.0, model.nv))
+            pin.computeJointJacobians(model, data, q)
+            fresh_J, fresh_joints = self._views()
+            if not np.array_equal(J, fresh_J):
+                return False
+            for (_, p, R), (_, p1, R1) in zip(joints, fresh_joints, strict=True):
+                if not (np.array_equal(p, p1) and np.array_equal(R, R1)):
+                    return False
+        return True
+
+    def _knots(self, T: int) -> range:
+        running, terminal = self.requirement.running, self.requirement.terminal
+        return range(0 if running else T, T + 1 if terminal else T)
+
+    def evaluate(self, xs: Array, us: Array, *, derivatives: bool) -> Kinematics:
+        """Placements (and Jacobians, velocities and their derivatives) at the needed knots."""
+        nq, nv = self.model.nq, self.model.nv
+        N, G, nj = xs.shape[0], len(self._velocities), len(self._joints)
+        knots = self._knots(N - 1)
+        qs, vs = xs[:, :nq], xs[:, nq:]
+        V = np.zeros((N, G, 6)) if G else None
+        dVq = np.zeros((N, G, 6, nv)) if G and derivatives else None
+        dVv = np.zeros((N, G, 6, nv)) if G and derivatives else None
+        # Only Pinocchio calls and copies into stacked arrays in the per-knot loops.
+        if G or not self._live or nj != 1:
+            joint_p, joint_R = np.zeros((N, nj, 3)), np.zeros((N, nj, 3, 3))
+            J = np.zeros((N, 6, nv)) if derivatives else None
+            self._general_loop(knots, qs, vs, derivatives, J, joint_p, joint_R, V, dVq, dVv)
+        else:
+            joint_p, joint_R, J = self._joint_kinematics(qs, knots)
+            J = J if derivatives else None
+        positions, rotations, jacobians = self._frames_from_joints(
+            slice(knots.start, knots.stop), joint_p, joint_R, J
+        )
+        return Kinematics(
+            self._frame_slot, self._velocity_slot, positions, rotations, jacobians, V, dVq, dVv
+        )
+
+    def _joint_kinematics(self, qs: Array, knots: range) -> tuple[Array, Array, Array]:
+        """The common case (one parent joint, no velocities) in the tightest loop.
+
+        Placements of the parent joint (N, 1, 3), (N, 1, 3, 3) and joint Jacobians (N, 6, nv)
+        come from one ``computeJointJacobians`` per knot, Jacobians included even for values: a
+        solver evaluates the cost of a trial trajectory and, once it accepts it, the derivatives
+        at the same configurations, which then reuse this pass (kept until the next one).
+        """
+        needed = qs[knots.start : knots.stop]
+        last = self._last
+        if last is not None and last[0] == qs.shape[0] and np.array_equal(last[1], needed):
+            return last[2:]
+        model, data = self.model, self._data
+        N, nv = qs.shape[0], model.nv
+        joint_p, joint_R, J = np.zeros((N, 1, 3)), np.zeros((N, 1, 3, 3)), np.zeros((N, 6, nv))
+        J_view, ((_, p_view, R_view),) = self._views()
+        p_out, R_out = joint_p[:, 0], joint_R[:, 0]
+        joint_jacobians = pin.computeJointJacobians
+        for t in knots:
+            joint_jacobians(model, data, qs[t])
+            J[t] = J_view
+            p_out[t] = p_view
+            R_out[t] = R_view
+        self._last = (N, needed.copy(), joint_p, joint_R, J)
+        return joint_p, joint_R, J
+
+    def _general_loop(
+        self,
+        knots: range,
+        qs: Array,
+        vs: Array,
+        derivatives: bool,
+        J: Array | None,
+        joint_p: Array,
+        joint_R: Array,
+        V: Array | None,
+        dVq: Array | None,
+        dVv: Array | None,
+    ) -> None:
+        model, data = self.model, self._data
+        velocity_items = tuple(enumerate(self._velocities))
+        velocity, velocity_derivatives = pin.getFrameVelocity, pin.getFrameVelocityDerivatives
+        J_view, joint_views = self._views()
+        for t in knots:
+            if velocity_items and derivatives:  # also fills data.J
+                pin.computeForwardKinematicsDerivatives(model, data, qs[t], vs[t], self._zero)
+            elif velocity_items:
+                pin.forwardKinematics(model, data, qs[t], vs[t])
+            elif derivatives:
+                pin.computeJointJacobians(model, data, qs[t])
+            else:
+                pin.forwardKinematics(model, data, qs[t])
+            if not self._live:
+                J_view, joint_views = self._views()
+            if J is not None:
+                J[t] = J_view
+            for k, p, R in joint_views:
+                joint_p[t, k] = p
+                joint_R[t, k] = R
+            for s, (f, rf) in velocity_items:
+                V[t, s] = velocity(model, data, f, rf).vector
+                if dVq is not None:
+                    dVq[t, s], dVv[t, s] = velocity_derivatives(model, data, f, rf)
+
+    def _frames_from_joints(
+        self, rows: slice, joint_p: Array, joint_R: Array, J: Array | None
+    ) -> tuple[Array, Array, Array | None]:
+        N, F, nv = joint_p.shape[0], len(self._frames), self.model.nv
+        positions, rotations = np.zeros((N, F, 3)), np.zeros((N, F, 3, 3))
+        jacobians = np.zeros((N, F, 6, nv)) if J is not None else None
+        if F == 0:
+            return positions, rotations, jacobians
+        Rj = joint_R[rows][:, self._frame_joint]  # (n, F, 3, 3)
+        p = (Rj @ self._ipf[..., None])[..., 0] + joint_p[rows][:, self._frame_joint]
+        positions[rows] = p
+        rotations[rows] = Rj @ self._iRf
+        if J is not None:
+            Jf = J[rows][:, None]  # (n, 1 or F, 6, nv), WORLD
+            if not self._full_support:
+                Jf = Jf * self._support[None, :, None, :]
+            # The velocity of the point p_f is v_O + w x p_f = v_O - [p_f] w.
+            jacobians[rows, :, 3:] = Jf[:, :, 3:]
+            jacobians[rows, :, :3] = Jf[:, :, :3] + skew(-p) @ Jf[:, :, 3:]
+        return positions, rotations, jacobians
+
+
+def frame_index(model: pin.Model, frame: str | int) -> int:
+    """The index of a frame given by name or index.
+
+    Raises:
+        ValueError: If the model has no such frame; the message lists its frames.
+    """
+    if isinstance(frame, str):
+        if model.existFrame(frame):
+            return model.getFrameId(frame)
+    elif 0 <= int(frame) < model.nframes:
+        return int(frame)
+    known = ", ".join(f.name for f in model.frames)
+    raise ValueError(f"the model has no frame {frame!r}; its frames are: {known}")
+
+
+def frame_positions(model: pin.Model, frame: str | int, qs: npt.ArrayLike) -> Array:
+    """World positions of a frame along a configuration path (forward kinematics).
+
+    Args:
+        model: The Pinocchio model.
+        frame: Frame name or index.
+        qs: Configurations (K, nq), or states (K, nq + nv) whose first nq columns are used.
+
+    Returns:
+        Positions (K, 3).
+
+    Raises:
+        ValueError: If the model has no such frame.
+        ShapeError: If ``qs`` has fewer than nq columns.
+    """
+    frame_id = frame_index(model, frame)
+    qs = np.asarray(qs, dtype=float)
+    if qs.ndim != 2 or qs.shape[1] < model.nq:
+        raise ShapeError(f"qs has shape {qs.shape}; expected (K, nq) with nq = {model.nq}")
+    data = model.createData()
+    out = np.empty((qs.shape[0], 3))
+    for k, q in enumerate(qs[:, : model.nq]):
+        pin.framesForwardKinematics(model, data, q)
+        out[k] = data.oMf[frame_id].translation
+    return out
