@@ -87,6 +87,10 @@ def box_qp(H, q, lb, ub, x, free):
     Returns:
         The inverse of the free block of H, embedded in an (n, n) matrix with zeros on clamped
         rows and columns, or an all-NaN matrix if a free block is not positive definite.
+
+    A numba kernel, kept in one piece above the complexity bound of 15: its loops and branches
+    (free set, Newton step, projected line search) run per knot and iteration, where a call out
+    of the compiled loop costs more than the arithmetic.
     """
     n = q.shape[0]
     for i in range(n):
@@ -189,6 +193,10 @@ def backward_pass(
 
     Returns:
         -1 on success, else the knot where Quu was not positive definite.
+
+    A numba kernel, kept in one piece above the complexity bound of 15: the gap, box and
+    second-order branches sit inside the loop over knots so that one compiled call does the
+    whole sweep. Call it through :func:`ioc.solvers.lq.riccati`.
     """
     T, ndx, nu = fu.shape
     Vxx[T] = lxx[T]

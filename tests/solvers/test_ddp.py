@@ -150,3 +150,21 @@ def test_warm_start_shapes_are_validated(rng):
         FDDP().solve(problem, xs_init=np.zeros((T, 4)))
     with pytest.raises(ValueError, match="u_bounds: lower > upper"):
         Problem(dynamics, cost, x0, T, u_bounds=(np.ones(2), np.zeros(2)))
+
+
+def test_problem_goes_to_a_process_pool_as_it_is():
+    """A problem pickles with no workspace inside: a worker process solves it bit for bit."""
+    import multiprocessing
+    import pickle
+    from concurrent.futures import ProcessPoolExecutor
+
+    from tests.solvers.reaching import reaching_problem
+
+    problem, _, arrays = reaching_problem("ur5")
+    solver = FDDP(max_iter=200)
+    here = solver.solve(problem, us_init=arrays["us_init"])
+    assert len(pickle.dumps(problem)) < 100_000  # models and arrays only, no pinocchio.Data
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("fork")) as pool:
+        there = pool.submit(solver.solve, problem, arrays["us_init"]).result()
+    np.testing.assert_array_equal(there.xs, here.xs)
+    assert there.iterations == here.iterations
