@@ -28,6 +28,7 @@ import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
+from ioc import native
 from ioc.errors import ShapeError
 from ioc.lie import skew
 from ioc.types import Array
@@ -221,12 +222,19 @@ class KinematicsEvaluator:
         joint_p, joint_R, J = np.zeros((N, 1, 3)), np.zeros((N, 1, 3, 3)), np.zeros((N, 6, nv))
         J_view, ((_, p_view, R_view),) = self._views()
         p_out, R_out = joint_p[:, 0], joint_R[:, 0]
-        joint_jacobians = pin.computeJointJacobians
-        for t in knots:
-            joint_jacobians(model, data, qs[t])
-            J[t] = J_view
-            p_out[t] = p_view
-            R_out[t] = R_view
+        compiled = native.kernels()
+        if compiled is not None:  # the loop below in one call
+            compiled.joint_kinematics(
+                model, data, np.ascontiguousarray(qs), knots.start, knots.stop, self._joints[0],
+                J, p_out, R_out,
+            )  # fmt: skip
+        else:
+            joint_jacobians = pin.computeJointJacobians
+            for t in knots:
+                joint_jacobians(model, data, qs[t])
+                J[t] = J_view
+                p_out[t] = p_view
+                R_out[t] = R_view
         self._last = (N, needed.copy(), joint_p, joint_R, J)
         return joint_p, joint_R, J
 

@@ -12,11 +12,12 @@ derivatives come from ``computeABADerivatives`` and are chained through the chos
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import pinocchio as pin
 
+from ioc import native
 from ioc.dynamics.actuation import LinearActuation
 from ioc.dynamics.integrators import (
     Integrator,
@@ -44,6 +45,20 @@ class MultibodyData:
         # builds a new wrapper, which costs as much as copying a matrix; Data never reallocates.
         d = self.pinocchio
         self.aba_buffers = (d.ddq_dq, d.ddq_dv, d.Minv, d.ddq)
+
+
+class EulerStep(NamedTuple):
+    """The parameters of an Euler step on a vector space, for the compiled loops (ioc.native)."""
+
+    model: pin.Model
+    B: np.ndarray
+    """Actuation matrix (nv, nu)."""
+    damping: np.ndarray
+    """Viscous damping (nv,)."""
+    dt: float
+    semi_implicit: bool
+    fully_actuated: bool
+    """``tau = u`` exactly (``B = I``, no damping)."""
 
 
 class MultibodyDynamics(SecondOrderDynamics):
@@ -114,6 +129,18 @@ class MultibodyDynamics(SecondOrderDynamics):
     def create_data(self) -> MultibodyData:
         """Returns a fresh workspace (a ``pinocchio.Data`` of the model)."""
         return MultibodyData(self.model)
+
+    @property
+    def euler_step(self) -> EulerStep | None:
+        """The Euler step's parameters when the compiled loops apply, else None.
+
+        They apply to vector-space configurations with an Euler integrator once
+        :mod:`ioc.native` is built.
+        """
+        if self._euler is None or native.kernels() is None:
+            return None
+        B, damping = self._B, self.actuation.damping
+        return EulerStep(self.model, B, damping, self.dt, self._euler, self._fully_actuated)
 
     @property
     def euclidean(self) -> bool:
@@ -211,6 +238,13 @@ class MultibodyDynamics(SecondOrderDynamics):
             return super()._linearize(xs, us, data)
         model, pdata, ndx = self.model, data.pinocchio, self.space.ndx
         N = xs.shape[0]
+        step = self.euler_step
+        if step is not None:  # the whole horizon in one compiled call
+            fx, fu = np.empty((N, ndx, ndx)), np.empty((N, ndx, self.nu))
+            native.kernels().linearize(
+                model, pdata, *step[1:], np.ascontiguousarray(xs), np.ascontiguousarray(us), fx, fu
+            )
+            return fx, fu
         qs, vs, taus = self._knot_torques(xs, us)
         fx, fu = np.empty((N, ndx, ndx)), np.empty((N, ndx, self.nu))
         ddq_dq, ddq_dv, Minv, _ = data.aba_buffers

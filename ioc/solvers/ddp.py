@@ -2,8 +2,8 @@
 
 Both iterate a Riccati backward pass (:mod:`ioc.solvers.lq`) and a line search over a
 nonlinear forward pass (:mod:`ioc.solvers.rollout`), with Levenberg-Marquardt regularisation,
-and follow Crocoddyl's ``SolverDDP`` and ``SolverFDDP`` (Mastalli et al., ICRA 2020) step for step so that both reach
-the same optimum in the same number of iterations:
+and follow Crocoddyl's ``SolverDDP`` and ``SolverFDDP`` (Mastalli et al., ICRA 2020) step for
+step so that both reach the same optimum in the same number of iterations:
 
 - expected improvement of a step ``alpha``: ``alpha (d0 + alpha d1 / 2)`` with
   ``d0 = sum Qu'k``, ``d1 = -sum k'Quu k`` (plus the gap terms of Mastalli et al., eq. (15), for

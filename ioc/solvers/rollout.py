@@ -19,6 +19,7 @@ from typing import Any
 import numba
 import numpy as np
 
+from ioc import native
 from ioc.types import Array
 
 
@@ -52,6 +53,9 @@ def feedback_rollout(
     """
     xs_ref, us_ref = reference
     K, k = policy
+    euler = getattr(dynamics, "euler_step", None)
+    if euler is not None:
+        return _compiled(euler, data, x0, reference, policy, alpha, u_bounds, fs)
     space, step = dynamics.space, dynamics.step
     difference = _difference(space)
     T = us_ref.shape[0]
@@ -71,6 +75,22 @@ def feedback_rollout(
                 us_ref[t], k[t], K[t], difference(xs_ref[t], x), alpha, bounded, lb, ub
             )
             x = step(x, u, check=False, data=data)
+    return xs, us
+
+
+_NO_GAPS = np.zeros(1)
+"""Stands for the gaps of a single-shooting rollout in the compiled call (never read)."""
+
+
+def _compiled(euler, data, x0, reference, policy, alpha, u_bounds, fs) -> tuple[Array, Array]:
+    """:func:`feedback_rollout` in one call of the compiled loop (:mod:`ioc.native`)."""
+    xs_ref, us_ref = reference
+    xs, us = np.empty_like(xs_ref), np.empty_like(us_ref)
+    lb, ub = u_bounds if u_bounds is not None else (us_ref[0], us_ref[0])
+    native.kernels().rollout(
+        euler.model, data.pinocchio, *euler[1:], x0, xs_ref, us_ref, policy[0], policy[1], alpha,
+        u_bounds is not None, lb, ub, fs is not None, _NO_GAPS if fs is None else fs, xs, us,
+    )  # fmt: skip
     return xs, us
 
 

@@ -1,0 +1,88 @@
+"""Compiled per-knot loops for Pinocchio models: one native call per sweep.
+
+The shooting solvers cross from Python into Pinocchio once per knot in three places: the
+closed-loop rollout of the line search (one ``aba`` per knot), the linearization (one
+``computeABADerivatives``) and the joint kinematics of the frame features (one
+``computeJointJacobians``). :file:`shooting.cpp` runs each of these loops over the whole horizon in
+one call, calling the Pinocchio library that the ``pin`` wheel ships (the same compiled code as
+its Python bindings, so the results are those of the Python path) through ``boost::python``'s
+converters for ``pinocchio.Model`` and ``pinocchio.Data``.
+
+**Build and ABI.** A module compiled against one Pinocchio must never be loaded with another, and
+pip's isolated build environment may hold another ``pin`` than the one the user runs. So nothing
+is compiled at install: the module is built on first use, against the *installed* ``pin``, into a
+per-version cache, ``$IOC_NATIVE_CACHE`` or ``~/.cache/ioc/native/<key>/``, where the key hashes
+the source, the Pinocchio, eigenpy and Python versions and the library paths; a module is loaded
+only from its own key's folder and only if the Pinocchio version it was compiled against (which it
+reports) is the running one. The first use starts the build in a detached background process and
+runs the Python path meanwhile (a one-time log note says so); ``python -m ioc.native build``
+builds synchronously (the README's set-up runs it, so CI compiles before the tests, not inside
+them). Without a compiler, headers or libraries, or after a failed build, the Python/numba path
+runs with the same results (to rounding in the torque of under-actuated models) and one logged
+note; ``IOC_NATIVE=0`` turns the compiled path off.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import sys
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+from ioc.native.build import BuildError, build_module, cache_dir, start_background_build
+
+__all__ = ["BuildError", "build_module", "cache_dir", "kernels"]
+
+logger = logging.getLogger(__name__)
+
+_UNSET = object()
+_loaded: Any = _UNSET
+
+
+def kernels() -> ModuleType | None:
+    """The compiled module of this process, or None (then the Python path runs).
+
+    Decided once per process, so a solve never switches paths half-way.
+    """
+    global _loaded
+    if _loaded is _UNSET:
+        _loaded = _load()
+    return _loaded
+
+
+def _load() -> ModuleType | None:
+    if os.environ.get("IOC_NATIVE", "1") == "0":
+        return None
+    import pinocchio
+
+    path = cache_dir() / "_ioc_native.so"
+    if not path.exists():
+        started = start_background_build()
+        logger.info(
+            "ioc: compiled solver kernels not built yet for pin %s (%s); using the Python path "
+            "(build now with: python -m ioc.native build)",
+            pinocchio.__version__,
+            "building in the background" if started else "a build is under way or failed",
+        )
+        return None
+    module = _import(path)
+    if module is None or module.pinocchio_version != pinocchio.__version__:
+        logger.info("ioc: compiled solver kernels at %s do not load; using the Python path", path)
+        return None
+    return module
+
+
+def _import(path: Path) -> ModuleType | None:
+    import importlib.util
+
+    try:
+        spec = importlib.util.spec_from_file_location("_ioc_native", path)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+    except (ImportError, OSError) as error:
+        logger.info("ioc: cannot load %s: %s", path, error)
+        return None
+    sys.modules.setdefault("_ioc_native", module)
+    return module

@@ -1,0 +1,126 @@
+"""Builds the compiled kernels of :mod:`ioc.native` against the installed Pinocchio.
+
+The compiler is the system's C++ compiler (``$CXX`` or ``c++``); headers and libraries come from
+the ``cmeel.prefix`` of the installed wheels (``pin``, ``eigenpy``, ``cmeel-boost``,
+``cmeel-eigen``) and Python's own include folder. One translation unit, about 90 s of CPU on a
+2-core machine (most of it parsing boost.python and Pinocchio headers).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import sys
+import sysconfig
+import time
+from pathlib import Path
+
+SOURCE = Path(__file__).with_name("shooting.cpp")
+LOCK_STALE = 1800.0
+"""Seconds after which a build lock is taken as left by a dead build."""
+
+
+class BuildError(RuntimeError):
+    """The compiled kernels could not be built (no compiler, headers or libraries)."""
+
+
+def _prefix() -> Path:
+    import pinocchio
+
+    # .../site-packages/cmeel.prefix/lib/python3.X/site-packages/pinocchio/__init__.py
+    return Path(pinocchio.__file__).resolve().parents[4]
+
+
+def cache_dir() -> Path:
+    """The folder of the module for this source, Pinocchio, eigenpy and Python."""
+    import eigenpy
+    import pinocchio
+
+    root = os.environ.get("IOC_NATIVE_CACHE") or Path.home() / ".cache" / "ioc" / "native"
+    key = "|".join(
+        (
+            SOURCE.read_text(),
+            pinocchio.__version__,
+            getattr(eigenpy, "__version__", "?"),
+            sys.version,
+            str(_prefix()),
+        )
+    )
+    name = f"pin{pinocchio.__version__}-py{sys.version_info[0]}{sys.version_info[1]}"
+    return Path(root) / f"{name}-{hashlib.sha256(key.encode()).hexdigest()[:16]}"
+
+
+def command(output: Path) -> list[str]:
+    """The compiler command line that builds ``output``."""
+    prefix = _prefix()
+    include, lib = prefix / "include", prefix / "lib"
+    python = f"boost_python{sys.version_info[0]}{sys.version_info[1]}"
+    compiler = os.environ.get("CXX") or shutil.which("c++") or shutil.which("g++")
+    if compiler is None:
+        raise BuildError("no C++ compiler found (set CXX or install g++)")
+    for needed in (include / "pinocchio", include / "eigen3", include / "boost" / "python.hpp"):
+        if not needed.exists():
+            raise BuildError(f"missing {needed} (install cmeel-eigen and pin)")
+    return [
+        compiler, "-O2", "-std=c++17", "-shared", "-fPIC", "-ffp-contract=off",
+        "-DBOOST_PYTHON_MAX_ARITY=24", "-DPINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION",
+        "-DBOOST_MPL_LIMIT_LIST_SIZE=30", "-DBOOST_MPL_LIMIT_VECTOR_SIZE=30",
+        "-DBOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", "-DBOOST_FUSION_INVOKE_MAX_ARITY=12",
+        f"-I{include}", f"-I{include / 'eigen3'}", f"-I{sysconfig.get_paths()['include']}",
+        str(SOURCE), "-o", str(output), f"-L{lib}", "-lpinocchio_default", f"-l{python}",
+        f"-Wl,-rpath,{lib}",
+    ]  # fmt: skip
+
+
+def build_module() -> Path:
+    """Compiles the module into its cache folder (atomically) and returns its path.
+
+    Raises:
+        BuildError: If a compiler, header or library is missing or the compiler fails.
+    """
+    folder = cache_dir()
+    folder.mkdir(parents=True, exist_ok=True)
+    target = folder / "_ioc_native.so"
+    partial = folder / f"_ioc_native.{os.getpid()}.so"
+    start = time.monotonic()
+    done = subprocess.run(command(partial), capture_output=True, text=True)
+    if done.returncode != 0:
+        (folder / "build.log").write_text(done.stdout + done.stderr)
+        raise BuildError(f"the compiler failed; see {folder / 'build.log'}")
+    os.replace(partial, target)
+    (folder / "build.log").write_text(f"built in {time.monotonic() - start:.1f} s\n")
+    return target
+
+
+def start_background_build() -> bool:
+    """Starts ``python -m ioc.native build`` detached, unless one runs or failed for this key.
+
+    Returns:
+        Whether a build was started.
+    """
+    folder = cache_dir()
+    folder.mkdir(parents=True, exist_ok=True)
+    lock = folder / "building.lock"
+    if (folder / "build.log").exists():
+        return False  # a build finished (and failed, since the module is absent)
+    try:
+        if time.time() - lock.stat().st_mtime < LOCK_STALE:
+            return False
+        lock.unlink()
+    except FileNotFoundError:
+        pass
+    try:
+        fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+    except FileExistsError:
+        return False
+    os.close(fd)
+    subprocess.Popen(
+        [sys.executable, "-m", "ioc.native", "build", "--lock", str(lock)],
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    return True
