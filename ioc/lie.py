@@ -13,7 +13,7 @@ import pinocchio as pin
 
 from ioc.types import Array
 
-__all__ = ["jlog3", "jlog6", "log3", "log6", "skew"]
+__all__ = ["jlog3", "jlog6", "log3", "log6", "log6_quaternions", "skew"]
 
 TAYLOR = 1e-2
 """Below this rotation angle (rad) the log maps use Taylor series: their truncation error is
@@ -133,3 +133,45 @@ def jlog6(nu: Array, theta: Array, p: Array) -> Array:
     J[:, 3:, 3:] = A
     J[:, :3, 3:] = C @ A
     return J
+
+
+def log6_quaternions(q0: Array, q1: Array) -> Array:
+    """``log6(M0^-1 M1)`` of placements given as (p, quaternion (x, y, z, w)) rows, (n, 7) each.
+
+    Pinocchio's SE(3) ``difference`` of free-flyer configurations: the relative rotation
+    ``conj(quat0) quat1`` and ``p1 - p0`` rotated by ``conj(quat0)`` by Eigen's formulas, then the
+    log of the relative quaternion (taken with ``w >= 0``) with the Taylor branches of
+    ``explog-quaternion.hxx``; :func:`log6` is the same map on rotation matrices.
+
+    Returns:
+        Twists (linear, angular), (n, 6).
+    """
+    eps = np.finfo(float).eps
+    p0, u0, w0 = q0[:, :3], q0[:, 3:6], q0[:, 6:]
+    p1, u1, w1 = q1[:, :3], q1[:, 3:6], q1[:, 6:]
+    w = w0 * w1 + np.sum(u0 * u1, axis=1, keepdims=True)
+    u = w0 * u1 - w1 * u0 - np.cross(u0, u1)
+    t = -2.0 * np.cross(u0, p1 - p0)
+    dp = p1 - p0 + w0 * t - np.cross(u0, t)
+    # log3 of the relative quaternion, taken with w >= 0
+    sign = np.where(w >= 0.0, 1.0, -1.0)
+    w, u = sign * w, sign * u
+    norm_sq = np.sum(u * u, axis=1, keepdims=True)
+    norm = np.sqrt(norm_sq + eps * eps)
+    half = np.arctan2(norm, w)
+    small = norm_sq < eps ** (1.0 / 3.0)
+    with np.errstate(divide="ignore", invalid="ignore"):  # in the branches not taken
+        theta = np.where(small, 2.0 * (1.0 - norm_sq / (w * w) / 3.0) * norm / w, 2 * half)
+        th2_2 = theta * theta / 4.0
+        inv_sinc = np.where(
+            small, 2.0 * (1.0 + th2_2 / 6.0 + 7.0 / 360.0 * th2_2**2), theta / np.sin(half)
+        )
+        omega = inv_sinc * u
+        t2 = np.sum(omega * omega, axis=1, keepdims=True)
+        beta = np.where(
+            theta <= eps**0.25,
+            (1.0 / 3.0 - t2 / 4.0 / 45.0) / 4.0,
+            1.0 / t2 - (w / norm) * 0.5 / theta,
+        )
+    wxp = np.cross(omega, dp)
+    return np.concatenate((dp - 0.5 * wxp + beta * np.cross(omega, wxp), omega), axis=1)

@@ -7,8 +7,14 @@ convergence and the ratios ours / Crocoddyl (also the median of the per-round ra
 pairs measurements close in time on a loaded machine). Line-search trials per iteration come from
 the iteration logs (ours: history; Crocoddyl: tests/data reference logs, T = 100).
 
-    python scripts/bench_solvers.py [--crocoddyl-python .venv-crocoddyl/bin/python]
-        [--robots ur5 talos_arm panda] [--horizons 50 100 200 400] [--rounds 5] [--json out.json]
+    python scripts/bench_solvers.py [--crocoddyl-python .venv/bin/python]
+        [--robots ur5 talos_arm panda] [--horizons 50 100] [--scaling 200 400] [--rounds 5]
+        [--json out.json]
+
+Crocoddyl 3.2.1 runs on pin 4.0.0, so on pin 4.0.0 one environment holds both (the default is this
+interpreter). The first line says whether our side runs the compiled kernels (ioc.native) or the
+Python path (``IOC_NATIVE=0`` forces the latter). Each row also gives the range of the per-round
+ratios (the spread on a loaded machine).
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -23,8 +30,9 @@ import numpy as np
 import pinocchio as pin
 
 import robots
-from ioc.solvers import FDDP, ILQR
+from ioc import native
 from ioc.app.tasks import reaching_problem
+from ioc.solvers import FDDP, ILQR
 
 ROOT = Path(__file__).resolve().parent.parent
 DATA = ROOT / "tests" / "data"
@@ -118,29 +126,31 @@ def main(argv=None):
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    default_python = ROOT / ".venv-crocoddyl" / "bin" / "python"
-    parser.add_argument("--crocoddyl-python", default=str(default_python))
+    parser.add_argument("--crocoddyl-python", default=sys.executable)
     parser.add_argument("--robots", nargs="+", default=["ur5", "talos_arm", "panda"])
     parser.add_argument("--solvers", nargs="+", default=list(PAIRS), choices=list(PAIRS))
     parser.add_argument(
-        "--horizons",
-        nargs="+",
-        type=int,
-        default=[50, 100, 200, 400],
-        help="horizons for the UR5 scaling rows (the other robots use T = 100)",
+        "--horizons", nargs="+", type=int, default=[50, 100], help="every robot and solver"
+    )
+    parser.add_argument(
+        "--scaling", nargs="*", type=int, default=[], help="more horizons, UR5 FDDP only"
     )
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--repeats", type=int, default=3, help="solves per round and side")
     parser.add_argument("--json")
     args = parser.parse_args(argv)
-    have_croco = Path(args.crocoddyl_python).exists()
+    have_croco = (
+        Path(args.crocoddyl_python).exists()
+        and subprocess.run([args.crocoddyl_python, "-c", "import crocoddyl"]).returncode == 0
+    )
     if not have_croco:
         print(
             f"no Crocoddyl python at {args.crocoddyl_python}: timing ours only "
             "(create it with scripts/reference/setup_venv.sh)"
         )
-    cases = [(n, s, 100) for n in args.robots for s in args.solvers]
-    cases += [("ur5", "fddp", T) for T in args.horizons if T != 100]
+    print(f"ours: {'compiled kernels (ioc.native)' if native.kernels() else 'Python path'}")
+    cases = [(n, s, T) for T in args.horizons for n in args.robots for s in args.solvers]
+    cases += [("ur5", "fddp", T) for T in args.scaling if T not in args.horizons]
     rows = []
     for name, croco_solver, T in cases:
         label, Solver, options = PAIRS[croco_solver]
@@ -149,7 +159,7 @@ def main(argv=None):
         solver.solve(problem, us_init=us_init)  # warm-up (compiled kernels, caches)
         mine = {"per_iter": [], "total": []}
         theirs = {"per_iter": [], "total": []}
-        round_ratios = []  # neighbours in time share the machine's load
+        round_ratios, round_totals = [], []  # neighbours in time share the machine's load
         for _ in range(args.rounds):
             m = ours(solver, problem, us_init, args.repeats)
             mine = {
@@ -165,6 +175,7 @@ def main(argv=None):
                     "total": theirs["total"] + c["total"],
                 }
                 round_ratios.append(np.median(m["per_iter"]) / np.median(c["per_iter"]))
+                round_totals.append(np.median(m["total"]) / np.median(c["total"]))
         row = {
             "robot": name,
             "solver": label,
@@ -188,6 +199,8 @@ def main(argv=None):
             row["ratio_per_iter"] = row["ours_ms_per_iter"] / row["croco_ms_per_iter"]
             row["ratio_total"] = row["ours_ms_total"] / row["croco_ms_total"]
             row["ratio_per_iter_rounds"] = float(np.median(round_ratios))
+            row["ratio_per_iter_range"] = [float(min(round_ratios)), float(max(round_ratios))]
+            row["ratio_total_range"] = [float(min(round_totals)), float(max(round_totals))]
             if T == 100:
                 row["croco_trials_per_iter"] = crocoddyl_trials(name, croco_solver)
         rows.append(row)
@@ -205,7 +218,9 @@ def _format(r):
         s += (
             f" | croco {r['croco_ms_per_iter']:6.2f} ms/it {r['croco_iterations']:3d} it "
             f"{r['croco_ms_total']:7.1f} ms | ratio/it {r['ratio_per_iter']:.2f} "
-            f"(median over rounds {r['ratio_per_iter_rounds']:.2f}) total {r['ratio_total']:.2f}"
+            f"(rounds {r['ratio_per_iter_rounds']:.2f}, {r['ratio_per_iter_range'][0]:.2f}-"
+            f"{r['ratio_per_iter_range'][1]:.2f}) total {r['ratio_total']:.2f} "
+            f"({r['ratio_total_range'][0]:.2f}-{r['ratio_total_range'][1]:.2f})"
         )
     if "croco_trials_per_iter" in r:
         s += f" | trials/it {r['ours_trials_per_iter']:.2f} vs {r['croco_trials_per_iter']:.2f}"

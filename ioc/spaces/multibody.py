@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from ioc.lie import log6_quaternions
 from ioc.types import Array
 
 __all__ = ["MultibodySpace"]
@@ -129,7 +130,6 @@ class MultibodySpace:
             return np.array(rows).reshape(x0s.shape[0], self.ndx)
         out = np.empty((x0s.shape[0], self.ndx))
         out[:, self.nv :] = x1s[:, self.nq :] - x0s[:, self.nq :]
-        eps = np.finfo(float).eps
         for joint in joints:
             q0 = x0s[:, joint.idx_q : joint.idx_q + joint.nq]
             q1 = x1s[:, joint.idx_q : joint.idx_q + joint.nq]
@@ -141,35 +141,5 @@ class MultibodySpace:
                 c0, s0, c1, s1 = q0[:, 0], q0[:, 1], q1[:, 0], q1[:, 1]
                 dq[:, 0] = np.arctan2(c0 * s1 - s0 * c1, c0 * c1 + s0 * s1)
                 continue
-            # free-flyer (p, quaternion (x, y, z, w)): the relative rotation conj(quat0) quat1
-            # and p1 - p0 rotated by conj(quat0), by Eigen's formulas
-            p0, u0, w0 = q0[:, :3], q0[:, 3:6], q0[:, 6:]
-            p1, u1, w1 = q1[:, :3], q1[:, 3:6], q1[:, 6:]
-            w = w0 * w1 + np.sum(u0 * u1, axis=1, keepdims=True)
-            u = w0 * u1 - w1 * u0 - np.cross(u0, u1)
-            t = -2.0 * np.cross(u0, p1 - p0)
-            dp = p1 - p0 + w0 * t - np.cross(u0, t)
-            # log3 of the relative quaternion, taken with w >= 0
-            sign = np.where(w >= 0.0, 1.0, -1.0)
-            w, u = sign * w, sign * u
-            norm_sq = np.sum(u * u, axis=1, keepdims=True)
-            norm = np.sqrt(norm_sq + eps * eps)
-            half = np.arctan2(norm, w)
-            small = norm_sq < eps ** (1.0 / 3.0)
-            with np.errstate(divide="ignore", invalid="ignore"):  # in the branches not taken
-                theta = np.where(small, 2.0 * (1.0 - norm_sq / (w * w) / 3.0) * norm / w, 2 * half)
-                th2_2 = theta * theta / 4.0
-                inv_sinc = np.where(
-                    small, 2.0 * (1.0 + th2_2 / 6.0 + 7.0 / 360.0 * th2_2**2), theta / np.sin(half)
-                )
-                omega = inv_sinc * u
-                t2 = np.sum(omega * omega, axis=1, keepdims=True)
-                beta = np.where(
-                    theta <= eps**0.25,
-                    (1.0 / 3.0 - t2 / 4.0 / 45.0) / 4.0,
-                    1.0 / t2 - (w / norm) * 0.5 / theta,
-                )
-            wxp = np.cross(omega, dp)
-            dq[:, :3] = dp - 0.5 * wxp + beta * np.cross(omega, wxp)
-            dq[:, 3:] = omega
+            dq[:] = log6_quaternions(q0, q1)  # free-flyer (p, quaternion (x, y, z, w))
         return out
