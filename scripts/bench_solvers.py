@@ -58,15 +58,15 @@ def build(name: str, T: int, bounded: bool):
     return problem, us_init, x0
 
 
-def ours(solver, problem, us_init, repeats):
+def ours(solver, problem, us_init, repeats, clock=time.perf_counter):
     """Times ``repeats`` solves after one untimed one, as Crocoddyl's side does (``--warmup 1``):
     each round follows a Crocoddyl process that has evicted our caches."""
     solver.solve(problem, us_init=us_init)
     per_iter, total, iters, trials = [], [], [], []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start = clock()
         result = solver.solve(problem, us_init=us_init)
-        elapsed = time.perf_counter() - start
+        elapsed = clock() - start
         total.append(elapsed)
         per_iter.append(elapsed / max(result.iterations, 1))
         iters.append(result.iterations)
@@ -85,7 +85,7 @@ def _trials(step):
     return 10 if step == 0 else int(round(-np.log2(step))) + 1
 
 
-def crocoddyl(python, name, solver, T, repeats):
+def crocoddyl(python, name, solver, T, repeats, clock="wall"):
     out = subprocess.run(
         [
             python,
@@ -102,6 +102,8 @@ def crocoddyl(python, name, solver, T, repeats):
             "1",
             "--maxiter",
             "200",
+            "--clock",
+            clock,
         ],
         check=True,
         capture_output=True,
@@ -137,6 +139,12 @@ def main(argv=None):
     )
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--repeats", type=int, default=3, help="solves per round and side")
+    parser.add_argument(
+        "--clock",
+        choices=["wall", "cpu"],
+        default="wall",
+        help="wall time, or each process's CPU time (less disturbed by other load)",
+    )
     parser.add_argument("--json")
     args = parser.parse_args(argv)
     have_croco = (
@@ -161,14 +169,17 @@ def main(argv=None):
         theirs = {"per_iter": [], "total": []}
         round_ratios, round_totals = [], []  # neighbours in time share the machine's load
         for _ in range(args.rounds):
-            m = ours(solver, problem, us_init, args.repeats)
+            clock = time.perf_counter if args.clock == "wall" else time.process_time
+            m = ours(solver, problem, us_init, args.repeats, clock)
             mine = {
                 **m,
                 "per_iter": mine["per_iter"] + m["per_iter"],
                 "total": mine["total"] + m["total"],
             }
             if have_croco:
-                c = crocoddyl(args.crocoddyl_python, name, croco_solver, T, args.repeats)
+                c = crocoddyl(
+                    args.crocoddyl_python, name, croco_solver, T, args.repeats, args.clock
+                )
                 theirs = {
                     **c,
                     "per_iter": theirs["per_iter"] + c["per_iter"],

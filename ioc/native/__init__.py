@@ -31,7 +31,7 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
-from ioc.native.build import BuildError, build_module, cache_dir, start_background_build
+from ioc.native.build import BuildError, build_module, cache_dir, command, start_background_build
 
 __all__ = ["BuildError", "build_module", "cache_dir", "kernels"]
 
@@ -57,21 +57,40 @@ def _load() -> ModuleType | None:
         return None
     import pinocchio
 
-    path = cache_dir() / "_ioc_native.so"
+    folder = cache_dir()
+    path = folder / "_ioc_native.so"
     if not path.exists():
-        started = start_background_build()
-        logger.info(
-            "ioc: compiled solver kernels not built yet for pin %s (%s); using the Python path "
-            "(build now with: python -m ioc.native build)",
-            pinocchio.__version__,
-            "building in the background" if started else "a build is under way or failed",
-        )
-        return None
+        return _not_built(folder, pinocchio.__version__)
     module = _import(path)
     if module is None or module.pinocchio_version != pinocchio.__version__:
         logger.info("ioc: compiled solver kernels at %s do not load; using the Python path", path)
         return None
     return module
+
+
+def _not_built(folder: Path, version: str) -> None:
+    """Logs the one note of a process without the module (and starts its build if possible)."""
+    try:
+        command(folder / "probe.so")  # raises BuildError without a compiler or headers
+    except BuildError as error:
+        logger.warning(
+            "ioc: compiled solver kernels unavailable (%s); using the Python path", error
+        )
+        return None
+    if (folder / "build.log").exists():
+        logger.warning(
+            "ioc: compiled solver kernels failed to build (see %s); using the Python path",
+            folder / "build.log",
+        )
+        return None
+    started = start_background_build()
+    logger.info(
+        "ioc: compiled solver kernels not built yet for pin %s (%s); using the Python path "
+        "(build now with: python -m ioc.native build)",
+        version,
+        "building in the background" if started else "a build is under way",
+    )
+    return None
 
 
 def _import(path: Path) -> ModuleType | None:

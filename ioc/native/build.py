@@ -57,9 +57,10 @@ def command(output: Path) -> list[str]:
     prefix = _prefix()
     include, lib = prefix / "include", prefix / "lib"
     python = f"boost_python{sys.version_info[0]}{sys.version_info[1]}"
-    compiler = os.environ.get("CXX") or shutil.which("c++") or shutil.which("g++")
+    chosen = os.environ.get("CXX")
+    compiler = shutil.which(chosen) if chosen else shutil.which("c++") or shutil.which("g++")
     if compiler is None:
-        raise BuildError("no C++ compiler found (set CXX or install g++)")
+        raise BuildError(f"no C++ compiler {chosen or 'c++'} found (set CXX)")
     for needed in (include / "pinocchio", include / "eigen3", include / "boost" / "python.hpp"):
         if not needed.exists():
             raise BuildError(f"missing {needed} (install cmeel-eigen and pin)")

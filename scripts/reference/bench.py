@@ -25,6 +25,7 @@ import argparse
 import contextlib
 import json
 import sys
+import time
 
 import crocoddyl_problems as cp
 
@@ -53,6 +54,12 @@ def main(argv=None):
         default=cp.NTHREADS,
         help="ShootingProblem.nthreads (default %(default)s)",
     )
+    ap.add_argument(
+        "--clock",
+        choices=["wall", "cpu"],
+        default="wall",
+        help="time.perf_counter (wall) or time.process_time (CPU time of this process)",
+    )
     args = ap.parse_args(argv)
     if args.T < 1 or args.repeats < 1:
         ap.error("--T and --repeats must be >= 1")
@@ -72,6 +79,7 @@ def main(argv=None):
             is_feasible=cp.IS_FEASIBLE,
             th_stop=args.th_stop,
             warmup=args.warmup,
+            clock=time.perf_counter if args.clock == "wall" else time.process_time,
         )
         th_stop = R.make_solver(args.solver, args.th_stop).th_stop
     out = {

@@ -295,12 +295,14 @@ def time_solves(
     is_feasible: bool = IS_FEASIBLE,
     th_stop: float | None = None,
     warmup: int = 1,
+    clock=time.perf_counter,
 ):
     """Repeat the same solve (fresh solver each time, no callbacks).
 
     ``warmup`` untimed solves first, then ``repeats`` timed ones.  Only the
-    ``solver.solve`` call is timed (time.perf_counter); building the solver
-    (memory allocation) is not.  Returns a dict with the list of wall times,
+    ``solver.solve`` call is timed (``clock``: time.perf_counter, or
+    time.process_time for the CPU time, which a loaded machine disturbs less);
+    building the solver (memory allocation) is not.  Returns a dict with the list of wall times,
     the iteration count (see n_iterations), the cost, and the medians.
     """
     xs, us = reaching.initial_guess()
@@ -309,9 +311,9 @@ def time_solves(
     times, iters, costs, conv = [], [], [], []
     for _ in range(repeats):
         solver = reaching.make_solver(kind, th_stop)
-        t0 = time.perf_counter()
+        t0 = clock()
         ok = solver.solve(xs, us, maxiter, is_feasible)
-        t1 = time.perf_counter()
+        t1 = clock()
         times.append(t1 - t0)
         iters.append(n_iterations(solver, ok, maxiter))
         costs.append(solver.cost)

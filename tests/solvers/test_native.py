@@ -90,8 +90,13 @@ def test_missing_module_falls_back_with_one_note(monkeypatch, tmp_path, caplog):
     with caplog.at_level(logging.INFO, logger="ioc.native"):
         assert native.kernels() is None
         assert native.kernels() is None  # decided once: one note
+    monkeypatch.setattr(native, "_loaded", native._UNSET)
+    monkeypatch.setenv("CXX", str(tmp_path / "no-such-compiler"))
+    with caplog.at_level(logging.INFO, logger="ioc.native"):
+        assert native.kernels() is None
     notes = [r for r in caplog.records if "Python path" in r.getMessage()]
-    assert len(notes) == 1 and not any(r.exc_info for r in caplog.records)
+    assert len(notes) == 2 and not any(r.exc_info for r in caplog.records)
+    assert notes[1].levelno == logging.WARNING and "no-such-compiler" in notes[1].getMessage()
     problem, _, arrays = reaching_problem("ur5")
     assert ILQR(max_iter=5).solve(problem, us_init=arrays["us_init"]).iterations == 5
 
