@@ -56,3 +56,50 @@ def jacobian(
         J[:, i] = (plus - minus) / (2.0 * step)
         e[i] = 0.0
     return J
+
+
+def gradient_jacobians(
+    gradients: Callable[[Array, Array], object],
+    space: StateSpace,
+    xs: Array,
+    us: Array,
+    *,
+    step: float = 1e-5,
+) -> tuple[Array, Array, Array]:
+    """Hessians of a horizon cost by central differences of its analytic gradients.
+
+    The gradients at a knot depend on that knot only, so every knot is perturbed at once along
+    each tangent direction: ``2 (ndx + nu)`` gradient evaluations of the horizon.
+
+    Args:
+        gradients: ``(xs, us) -> d`` with ``d.lx`` (T + 1, ndx) and ``d.lu`` (T, nu).
+        space: The state space (perturbations by ``integrate``; added on Euclidean spaces).
+        xs: States (T + 1, nx).
+        us: Controls (T, nu).
+        step: Difference step; 1e-5 balances truncation (h^2) and rounding (eps / h).
+
+    Returns:
+        ``lxx`` (T + 1, ndx, ndx), ``lux`` (T, nu, ndx), ``luu`` (T, nu, nu), symmetrized.
+    """
+    h = step
+    T, nu = us.shape
+    ndx = space.ndx
+    lxx, lux, luu = np.empty((T + 1, ndx, ndx)), np.empty((T, nu, ndx)), np.empty((T, nu, nu))
+    euclidean = getattr(space, "euclidean", False)
+    e = np.zeros(ndx)
+    for j in range(ndx):
+        e[j] = h
+        if euclidean:
+            plus, minus = gradients(xs + e, us), gradients(xs - e, us)
+        else:
+            plus = gradients(np.array([space.integrate(x, e) for x in xs]), us)
+            minus = gradients(np.array([space.integrate(x, -e) for x in xs]), us)
+        e[j] = 0.0
+        lxx[:, :, j] = (plus.lx - minus.lx) / (2 * h)
+        lux[:, :, j] = (plus.lu - minus.lu) / (2 * h)
+    for c in range(nu):
+        du = np.zeros(nu)
+        du[c] = h
+        plus, minus = gradients(xs, us + du), gradients(xs, us - du)
+        luu[:, :, c] = (plus.lu - minus.lu) / (2 * h)
+    return 0.5 * (lxx + lxx.transpose(0, 2, 1)), lux, 0.5 * (luu + luu.transpose(0, 2, 1))

@@ -14,7 +14,7 @@ from typing import Any
 
 
 class ThreadDefaultData:
-    """Mixin: ``_default_data()`` is this thread's ``create_data()``, kept out of pickles.
+    """Mixin: ``thread_data()`` is this thread's ``create_data()``, kept out of pickles.
 
     Subclasses implement ``create_data()``.
     """
@@ -23,7 +23,11 @@ class ThreadDefaultData:
         """Returns a fresh workspace for this model."""
         raise NotImplementedError
 
-    def _default_data(self) -> Any:
+    def thread_data(self) -> Any:
+        """This thread's default workspace: built on first use, then reused by every call.
+
+        Reuse is safe: results are copied out of a workspace before the next call writes it.
+        """
         local = self.__dict__.get("_thread_data")
         if local is None:
             local = self.__dict__.setdefault("_thread_data", threading.local())

@@ -209,7 +209,7 @@ class FeatureSet(ThreadDefaultData):
     def _cache(
         self, xs: Array, us: Array, data: FeatureSetData | None, derivatives: bool
     ) -> EvaluationCache:
-        evaluators = self._default_data() if data is None else data
+        evaluators = self.thread_data() if data is None else data
         return EvaluationCache(xs, us, evaluators, derivatives=derivatives)
 
     def values(

@@ -220,7 +220,6 @@ class KinematicsEvaluator:
         model, data = self.model, self._data
         N, nv = qs.shape[0], model.nv
         joint_p, joint_R, J = np.zeros((N, 1, 3)), np.zeros((N, 1, 3, 3)), np.zeros((N, 6, nv))
-        J_view, ((_, p_view, R_view),) = self._views()
         p_out, R_out = joint_p[:, 0], joint_R[:, 0]
         compiled = native.kernels()
         if compiled is not None:  # the loop below in one call
@@ -229,6 +228,7 @@ class KinematicsEvaluator:
                 J, p_out, R_out,
             )  # fmt: skip
         else:
+            J_view, ((_, p_view, R_view),) = self._views()
             joint_jacobians = pin.computeJointJacobians
             for t in knots:
                 joint_jacobians(model, data, qs[t])

@@ -136,10 +136,7 @@ class DynamicsBase(ThreadDefaultData):
 
     def rollout(self, x0: Array, us: Array, *, data: Any = None) -> Array:
         """Simulates the controls ``us`` (T, nu) from ``x0`` (nx,); returns xs (T + 1, nx)."""
-        x0 = as_vector(x0, self.space.nx, "x0")
-        us = np.asarray(us, dtype=float)
-        if us.ndim != 2 or us.shape[1] != self.nu:
-            raise ShapeError(f"us has shape {us.shape}; expected (horizon, nu) = (T, {self.nu})")
+        x0, us = self._check_rollout(x0, us)
         data = self._data(data)
         xs = np.empty((us.shape[0] + 1, self.space.nx))
         xs[0] = x0
@@ -148,7 +145,7 @@ class DynamicsBase(ThreadDefaultData):
         return xs
 
     def _data(self, data: Any) -> Any:
-        return self._default_data() if data is None else data
+        return self.thread_data() if data is None else data
 
     def _step(self, x: Array, u: Array, data: Any) -> Array:
         raise NotImplementedError
@@ -162,6 +159,13 @@ class DynamicsBase(ThreadDefaultData):
         for t in range(T):
             fx[t], fu[t] = self._derivatives(xs[t], us[t], data)
         return fx, fu
+
+    def _check_rollout(self, x0: Array, us: Array) -> tuple[Array, Array]:
+        x0 = as_vector(x0, self.space.nx, "x0")
+        us = np.asarray(us, dtype=float)
+        if us.ndim != 2 or us.shape[1] != self.nu:
+            raise ShapeError(f"us has shape {us.shape}; expected (horizon, nu) = (T, {self.nu})")
+        return x0, us
 
     def _check_knot(self, x: Array, u: Array) -> tuple[Array, Array]:
         return as_vector(x, self.space.nx, "x"), as_vector(u, self.nu, "u")

@@ -219,6 +219,27 @@ class MultibodyDynamics(SecondOrderDynamics):
         da_du = Minv if self._fully_actuated else Minv @ self._B
         return a, da_dx, da_du
 
+    def rollout(self, x0: Array, us: Array, *, data: MultibodyData | None = None) -> Array:
+        """Simulates the controls ``us`` (T, nu) from ``x0`` (nx,); returns xs (T + 1, nx).
+
+        Vector-space configurations with an Euler step run in one compiled call when
+        :mod:`ioc.native` is built (the closed loop of zero gains).
+        """
+        step = self.euler_step
+        if step is None:
+            return super().rollout(x0, us, data=data)
+        x0, us = self._check_rollout(x0, us)
+        us = np.ascontiguousarray(us)
+        T, nx, ndx = us.shape[0], self.space.nx, self.space.ndx
+        xs, us_out = np.empty((T + 1, nx)), np.empty_like(us)
+        zeros = np.zeros((T + 1, max(nx, ndx * self.nu)))
+        native.kernels().rollout(
+            self.model, self._data(data).pinocchio, *step[1:], x0, zeros[:, :nx].copy(), us,
+            zeros[:T, : self.nu * ndx].copy(), zeros[:T, : self.nu].copy(), 0.0, False, us[0],
+            us[0], False, zeros[0, :1].copy(), xs, us_out,
+        )  # fmt: skip
+        return xs
+
     def _knot_torques(self, xs: Array, us: Array) -> tuple[Array, Array, Array]:
         """Configurations, velocities and torques of N knots."""
         nq = self.nq

@@ -56,6 +56,7 @@ class ShootingSolver:
     multiple_shooting = False
     second_order = False
     accept_ratio_infeasible = 0.0  # used by multiple shooting only (FDDP)
+    exact_cost_hessians = False  # an option of DDP
 
     def __init__(
         self,
@@ -135,23 +136,33 @@ class ILQR(ShootingSolver):
 class DDP(ShootingSolver):
     """Differential dynamic programming with the dynamics' second-order terms, single shooting.
 
-    The Q-function Hessians gain ``sum_i Vx'_i d^2 f_i`` (Mayne 1966; Tassa et al. 2012): on a
-    linear model DDP equals :class:`ILQR`; near an optimum of a nonlinear one it converges
-    quadratically where iLQR converges linearly. The second derivatives are central differences
-    of the analytic first derivatives (``2 (ndx + nu)`` extra linearizations of the horizon per
-    iteration). On manifolds the tensor is taken in the tangent coordinates at each knot without
-    transport terms: exact on vector spaces, an approximation elsewhere.
+    The Q-function Hessians gain ``sum_i Vx'_i d^2 f_i`` (Mayne 1966; Tassa et al. 2012). With the
+    cost's Gauss-Newton Hessians (the default) the step is still not Newton's: the residual
+    features' ``r d^2 r`` terms are missing, which is why the tail of the convergence is linear.
+    With ``exact_cost_hessians=True`` the cost's full Hessians replace them and the tail becomes
+    superlinear (quadratic up to the differencing noise); far from an optimum that Newton step
+    can be worse than Gauss-Newton's (indefinite Hessians), so it is an option, not the default.
+    On a linear-quadratic problem DDP equals :class:`ILQR`. The second derivatives are central
+    differences of the analytic first derivatives (``2 (ndx + nu)`` extra linearizations, and as
+    many cost gradients with the exact Hessians, per iteration). On manifolds the dynamics tensor
+    is taken in the tangent coordinates at each knot without transport terms: exact on vector
+    spaces, an approximation elsewhere.
 
     Args:
-        fd_step: Step of the central differences of ``fx`` and ``fu``; the other options are
-            those of :class:`ShootingSolver`.
+        fd_step: Step of the central differences of ``fx``, ``fu`` and the cost gradients.
+        exact_cost_hessians: Use the cost's full Hessians (central differences of its analytic
+            gradients) instead of the Gauss-Newton ones. The other options are those of
+            :class:`ShootingSolver`.
     """
 
     second_order = True
 
-    def __init__(self, *, fd_step: float = 1e-5, **options) -> None:
+    def __init__(
+        self, *, fd_step: float = 1e-5, exact_cost_hessians: bool = False, **options
+    ) -> None:
         super().__init__(**options)
         self.fd_step = float(fd_step)
+        self.exact_cost_hessians = bool(exact_cost_hessians)
 
 
 class FDDP(ShootingSolver):

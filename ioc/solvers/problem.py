@@ -7,8 +7,10 @@ over ``T = horizon`` control steps, where ``cost`` is a ``LinearCost`` (running 
 features, see :mod:`ioc.costs`) or anything with its ``value`` and ``derivatives`` methods.
 
 A problem is immutable and picklable (it can be sent to a process pool as it is); the buffers a
-solve writes live in the :class:`ProblemData` that :meth:`Problem.create_data` returns, one per
-run (Crocoddyl's ``ShootingProblem`` / ``createData``).
+solve writes live in the :class:`ProblemData` that :meth:`Problem.create_data` returns
+(Crocoddyl's ``ShootingProblem`` / ``createData``). Solves take this thread's default one
+(:meth:`~ioc.workspace.ThreadDefaultData.thread_data`), allocated once per problem and thread as
+Crocoddyl's problem allocates its datas once.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import numpy as np
 from ioc.dynamics.base import Dynamics
 from ioc.errors import ShapeError
 from ioc.types import Array, as_vector
+from ioc.workspace import ThreadDefaultData
 
 
 @dataclass(frozen=True)
@@ -34,7 +37,7 @@ class ProblemData:
 
 
 @dataclass(frozen=True)
-class Problem:
+class Problem(ThreadDefaultData):
     """A finite-horizon optimal control problem.
 
     Args:

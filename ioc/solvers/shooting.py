@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ioc.dynamics.finite_difference import second_derivatives
+from ioc.numdiff import gradient_jacobians
 from ioc.solvers.callbacks import PrintIterations
 from ioc.solvers.lq import LQProblem, RiccatiSolution, riccati
 from ioc.solvers.results import IterationInfo, SolveResult, Status
@@ -62,7 +63,7 @@ class ShootingRun:
         self.problem = problem
         self.dynamics = dynamics = problem.dynamics
         self.space = space = dynamics.space
-        self.data = data = problem.create_data()
+        self.data = data = problem.thread_data()
         cost_data = {} if data.cost is None else {"data": data.cost}
         self._cost_value = lambda xs, us: problem.cost.value(xs, us, check=False, **cost_data)
         self._cost_derivatives = lambda xs, us: problem.cost.derivatives(
@@ -219,8 +220,14 @@ class ShootingRun:
                 self.dynamics, xs[: self.T], us, step=self.solver.fd_step, data=ddata
             )
         cd = self._cost_derivatives(xs, us)
-        arrays = (d.fx, d.fu, cd.lx, cd.lu, cd.lxx, cd.lux, cd.luu)
-        if not all(np.all(np.isfinite(a)) for a in arrays):
+        hessians = (cd.lxx, cd.lux, cd.luu)
+        if self.solver.second_order and self.solver.exact_cost_hessians:  # Newton's step
+            hessians = gradient_jacobians(
+                self._cost_derivatives, self.space, xs, us, step=self.solver.fd_step
+            )
+        arrays = (d.fx, d.fu, cd.lx, cd.lu, *hessians)
+        # A sum is non-finite iff an entry is (or it overflows past 1e308): one pass, no temporary.
+        if not math.isfinite(sum(float(np.add.reduce(a, axis=None)) for a in arrays)):
             return None
         if not self.feasible:
             gaps(self.dynamics, ddata, self.problem.x0, xs, us, self.fs)

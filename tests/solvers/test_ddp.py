@@ -168,3 +168,26 @@ def test_problem_goes_to_a_process_pool_as_it_is():
         there = pool.submit(solver.solve, problem, arrays["us_init"]).result()
     np.testing.assert_array_equal(there.xs, here.xs)
     assert there.iterations == here.iterations
+
+
+def test_ddp_with_exact_cost_hessians_converges_superlinearly_to_the_ilqr_optimum():
+    """With the cost's full Hessians DDP's step is Newton's: the tail is no longer linear.
+
+    With the Gauss-Newton cost Hessians (the default) each iteration divides the expected
+    decrease by a roughly constant factor instead.
+    """
+    import robots
+    from ioc.app.tasks import reaching_problem as build
+    from ioc.costs import frame_positions
+
+    robot = robots.load("ur5")
+    goal = frame_positions(robot.model, robot.frame, robot.q0[None])[0] + [-0.2, 0.1, -0.15]
+    problem = build(robot, goal, horizon=40)
+    ilqr = ILQR(max_iter=200).solve(problem)
+    ddp = DDP(max_iter=200, exact_cost_hessians=True).solve(problem)
+    assert ddp.success, ddp.message
+    assert ddp.cost <= ilqr.cost * (1 + 1e-9)
+    stops = [h.grad_norm for h in ddp.history]
+    assert stops[-1] < 1e-2 * stops[-2] and stops[-2] < 1e-1 * stops[-3]
+    gauss_newton = [h.grad_norm for h in DDP(max_iter=200).solve(problem).history]
+    assert all(b > 1e-3 * a for a, b in zip(gauss_newton[-4:-1], gauss_newton[-3:], strict=True))
