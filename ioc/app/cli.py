@@ -19,18 +19,16 @@ import contextlib
 import json
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
-
-from ioc.app import config as config_module
-from ioc.app.generate import generate
-from ioc.data import DemoSet
 from ioc.errors import IOCError
 from ioc.files import write_json
-from ioc.learn import DirectLossMinimization
-from ioc.app.specs import ProblemSpec
+
+# numpy and the rest of the library are imported by the commands that need them, so that
+# `ioc --help` and argument errors answer without loading numpy, Pinocchio, numba or SciPy.
+if TYPE_CHECKING:
+    import numpy as np
 
 EXAMPLES = {
     "solve": "example: ioc solve demos/configs/arm_fit.toml --out plan.npz",
@@ -60,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         args.run(args)
-    except (CLIError, IOCError, config_module.ConfigError, ValueError, TypeError, OSError) as error:
+    except (CLIError, IOCError, ValueError, TypeError, OSError) as error:  # ConfigError: IOCError
         print(f"ioc: error: {_one_line(error)}", file=sys.stderr)
         return 2
     return 0
@@ -96,7 +94,7 @@ def _parser() -> argparse.ArgumentParser:
     p = command("fit", "Learn the cost weights from demonstrations.", _fit)
     p.add_argument("config")
     p.add_argument("--demos", required=True, help="input .npz demo set")
-    p.add_argument("--method", choices=config_module.LEARNERS, help="overrides [learner] method")
+    p.add_argument("--method", type=_method, help="overrides [learner] method")
     p.add_argument("--out", required=True, help="output fit.json")
     p.add_argument(
         "--checkpoint", metavar="DIR", help="write a checkpoint to DIR after every inner batch"
@@ -110,7 +108,10 @@ def _parser() -> argparse.ArgumentParser:
     p = command("align", "Infer the intended trajectory of several demonstrations.", _align)
     p.add_argument("config", nargs="?", help="optional TOML with robot and an [align] table")
     p.add_argument("--demos", required=True, help="input .npz demo set (two or more demos)")
-    p.add_argument("--robot", help="registry name the demos must come from (or the config's)")
+    p.add_argument(
+        "--robot", help="registry name or PATH.urdf the demos must come from (or the config's)"
+    )
+    _robot_options(p)
     p.add_argument("--max-iter", type=int, help="EM iterations (default 20 or the config's)")
     p.add_argument("--plot", metavar="PNG", help="plot the alignment (needs matplotlib)")
     p.add_argument(
@@ -131,13 +132,8 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("files", nargs="+", help=".npz demo sets of one robot")
     p.add_argument("--html", help="write a standalone animated HTML file instead of serving")
-    p.add_argument(
-        "--robot-option",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="option of robots.load (e.g. n_links=3), for robots built in code",
-    )
+    p.add_argument("--robot", help="PATH.urdf of the robot of URDF demo sets (else the sets')")
+    _robot_options(p)
 
     p = command("experiment", "Run a learners x noise x seeds grid: JSON, CSV, plots.", _experiment)
     p.add_argument("config")
@@ -151,6 +147,38 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="ioc-demo", help="output folder (plot, replay, fit.json)")
     p.add_argument("--seed", type=int, default=0)
     return parser
+
+
+def _method(name: str) -> str:
+    """A ``--method`` value, checked against the learners when given (not to build the help)."""
+    from ioc.app.config import LEARNERS
+
+    if name not in LEARNERS:
+        raise argparse.ArgumentTypeError(
+            f"invalid choice: {name!r} (choose from {', '.join(map(repr, LEARNERS))})"
+        )
+    return name
+
+
+def _robot_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--robot-option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="option of robots.load (e.g. n_links=3) or robots.from_urdf (e.g. frame=tool0, "
+        "package_dirs='[\"~/ws/src\"]', locked_joints='[\"finger\"]'); values are JSON",
+    )
+
+
+def _robot(name: str, options: list[str]):
+    """The robot of ``--robot NAME|PATH.urdf`` and its ``--robot-option`` values."""
+    import robots
+
+    options = dict(_option(o) for o in options)
+    if name.lower().endswith(".urdf"):
+        return robots.from_urdf(name, **options)
+    return robots.load(name, **options)
 
 
 def _parallel_options(p: argparse.ArgumentParser) -> None:
@@ -169,6 +197,8 @@ def _parallel_options(p: argparse.ArgumentParser) -> None:
 def _executor(args):
     """The executor of --workers / --scheduler, shut down at the end; None for serial."""
     if args.workers is not None:
+        from concurrent.futures import ProcessPoolExecutor
+
         if args.workers < 1:
             raise CLIError(f"--workers must be >= 1; got {args.workers}")
         with ProcessPoolExecutor(args.workers) as pool:
@@ -197,6 +227,11 @@ def _say(args, *lines):
 
 
 def _solve(args) -> None:
+    import numpy as np
+
+    from ioc.app import config as config_module
+    from ioc.app.generate import generate
+
     cfg = config_module.load(args.config)
     result = cfg.solver.solve(cfg.problem)
     _say(args, f"{result!r}: {result.message}")
@@ -209,6 +244,8 @@ def _solve(args) -> None:
 
 
 def _starts(cfg, n: int, spread: float, rng: np.random.Generator) -> np.ndarray:
+    import numpy as np
+
     space = cfg.problem.dynamics.space
     x0 = cfg.problem.x0
     out = []
@@ -220,6 +257,11 @@ def _starts(cfg, n: int, spread: float, rng: np.random.Generator) -> np.ndarray:
 
 
 def _generate(args) -> None:
+    import numpy as np
+
+    from ioc.app import config as config_module
+    from ioc.app.generate import generate
+
     if args.starts < 1:
         raise CLIError(f"--starts must be >= 1; got {args.starts}")
     cfg = config_module.load(args.config)
@@ -234,6 +276,8 @@ def _generate(args) -> None:
 
 
 def _learner(cfg, method: str | None, verbose: bool):
+    from ioc.learn import DirectLossMinimization
+
     options = dict(cfg.learner)
     method = method or options.pop("method", "dlm")
     options.pop("method", None)
@@ -279,6 +323,12 @@ def _only(options: dict, allowed: set[str]) -> dict:
 
 
 def _fit(args) -> None:
+    import numpy as np
+
+    from ioc.app import config as config_module
+    from ioc.app.specs import ProblemSpec
+    from ioc.data import DemoSet
+
     cfg = config_module.load(args.config)
     if not Path(args.demos).exists():
         raise CLIError(f"demo file {args.demos!r} does not exist")
@@ -326,17 +376,20 @@ def _learning_curve(args, fit) -> None:
 
 
 def _align(args) -> None:
-    import robots
     from ioc.align import align_demonstrations
-    from ioc.data import Demonstration
+    from ioc.app import config as config_module
+    from ioc.data import Demonstration, DemoSet
 
     spec = {"robot": None, "robot_options": {}, "options": {}, "dynamics": False}
     if args.config is not None:
         spec = config_module.load_align(args.config)
-    name = args.robot or spec["robot"]
-    if name is None:
-        raise CLIError("no robot: pass --robot NAME or set robot in the config")
-    robot = robots.load(name, **(spec["robot_options"] if name == spec["robot"] else {}))
+    if args.robot is not None and args.robot != spec["robot"]:
+        robot = _robot(args.robot, args.robot_option)
+    elif spec["robot"] is not None:
+        robot = config_module.build_robot(spec["robot"], spec["robot_options"])
+    else:
+        raise CLIError("no robot: pass --robot NAME|PATH.urdf or set robot in the config")
+    name = robot.name
     if not Path(args.demos).exists():
         raise CLIError(f"demo file {args.demos!r} does not exist")
     demos = DemoSet.load(args.demos).check_robot(robot)
@@ -382,6 +435,8 @@ def _align(args) -> None:
 
 
 def _median_dt(demos) -> float:
+    import numpy as np
+
     return float(np.median(np.concatenate([np.diff(d.t) for d in demos])))
 
 
@@ -397,7 +452,10 @@ def _convert(args) -> None:
 
 
 def _view(args) -> None:
+    import numpy as np
+
     import robots
+    from ioc.data import DemoSet
 
     try:
         from ioc.viz import replay
@@ -411,8 +469,10 @@ def _view(args) -> None:
     names = {s.robot for s in sets}
     if len(names) != 1:
         raise CLIError(f"the files come from different robots {sorted(names)}; view one at a time")
-    options = dict(_option(o) for o in args.robot_option)
-    robot = robots.load(names.pop(), **options)
+    name = names.pop()
+    if args.robot is None and name.startswith(robots.urdf.NAME_PREFIX):
+        raise CLIError(f"the demos are for the URDF robot {name!r}: pass --robot PATH.urdf")
+    robot = _robot(args.robot or name, args.robot_option)
     demos = [d.check_robot(robot) for d in sets]
     trajectories = [d.q for s in demos for d in s]
     dt = float(np.median([_median_dt(s) for s in demos]))
@@ -440,6 +500,9 @@ def _option(text: str) -> tuple[str, object]:
 
 
 def _experiment(args) -> None:
+    import numpy as np
+
+    from ioc.app import config as config_module
     from ioc.app.experiment import run_experiment
 
     cfg = config_module.load(args.config)
@@ -466,9 +529,13 @@ def _experiment(args) -> None:
 
 
 def _demo(args) -> None:
+    import numpy as np
+
     import robots
-    from ioc.solvers import ILQR
+    from ioc.app.generate import generate
     from ioc.app.tasks import TWO_LINK_ARM_WEIGHTS, two_link_arm_problem
+    from ioc.learn import DirectLossMinimization
+    from ioc.solvers import ILQR
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -2,6 +2,9 @@
 
     robot = "planar_arm"                 # registry name
     robot_options = { n_links = 2 }      # keyword options of robots.load (optional)
+    # or any robot from a URDF (robots.from_urdf); paths are relative to this file:
+    # robot = { urdf = "arm.urdf", package_dirs = ["meshes"], frame = "tool0",
+    #           q0 = [0, 0, 0], locked_joints = ["finger"], free_flyer = false }
     dt = 0.1
     horizon = 35
     integrator = "explicit_euler"        # semi_implicit_euler (default), explicit_euler, rk4
@@ -90,11 +93,105 @@ class Config:
 def load(path: str | Path) -> Config:
     """Reads and validates a TOML configuration file.
 
+    The paths of a URDF ``robot`` table are resolved against the file's folder, in
+    ``Config.raw`` too (so that the raw table builds the same problem anywhere).
+
     Raises:
         ConfigError: On a missing file, a TOML syntax error or an invalid key or value.
     """
     path = Path(path)
-    return parse(_read(path), path=path)
+    return parse(_resolve_paths(_read(path), path.parent), path=path)
+
+
+URDF_KEYS = {"urdf", "package_dirs", "frame", "q0", "locked_joints", "free_flyer"}
+"""Keys of a ``robot = { urdf = ... }`` table: the arguments of ``robots.from_urdf``."""
+
+
+def build_robot(value: Any, options: dict | None = None) -> Any:
+    """The robot of a ``robot`` value: a registry name or a URDF table (module docstring).
+
+    Args:
+        value: The ``robot`` value of a configuration (paths already resolved).
+        options: ``robot_options`` (registry robots only).
+
+    Returns:
+        The ``robots.RobotModel``.
+
+    Raises:
+        ConfigError: On an unknown robot, option or key, a value of the wrong type, or a URDF
+            that cannot be loaded (missing file, bad XML, unknown frame or joint).
+    """
+    options = options or {}
+    if isinstance(value, dict):
+        if options:
+            raise ConfigError(
+                "robot_options apply to registry robots; a URDF robot takes its options in "
+                f"the robot table ({', '.join(sorted(URDF_KEYS))})"
+            )
+        return _urdf_robot(value)
+    name = _string(value, "robot")
+    for key, option in options.items():
+        if (
+            isinstance(option, int)
+            and not isinstance(option, bool)
+            and abs(option) > MAX_ROBOT_OPTION
+        ):
+            raise ConfigError(
+                f"robot_options {key}: {option} exceeds {MAX_ROBOT_OPTION}, the largest size a "
+                "configuration may ask for"
+            )
+    if name.lower().endswith(".urdf"):
+        raise ConfigError(f'robot: {name!r} is a file; write robot = {{ urdf = "{name}" }}')
+    try:
+        return robots.load(name, **options)
+    except (ValueError, TypeError, OverflowError) as error:
+        raise ConfigError(f"robot: {error}") from None
+
+
+def _urdf_robot(table: dict) -> Any:
+    _check_keys(table, URDF_KEYS, "the robot table")
+    if "urdf" not in table:
+        raise ConfigError(
+            "the robot table needs 'urdf', the path of a URDF file (or write robot = \"name\" "
+            "for a registry robot)"
+        )
+    options: dict[str, Any] = {}
+    if "package_dirs" in table:
+        options["package_dirs"] = _strings(table["package_dirs"], "robot package_dirs")
+    if "locked_joints" in table:  # names, or a table of name = value (checked by from_urdf)
+        value = table["locked_joints"]
+        locked = value if isinstance(value, dict) else _strings(value, "robot locked_joints")
+        options["locked_joints"] = locked
+    if "frame" in table:
+        options["frame"] = _string(table["frame"], "robot frame")
+    if "q0" in table:
+        options["q0"] = _vector(table["q0"], "robot q0")
+    if "free_flyer" in table:
+        if not isinstance(table["free_flyer"], bool):
+            raise ConfigError(
+                f"robot free_flyer: expected true or false; got {table['free_flyer']!r}"
+            )
+        options["free_flyer"] = table["free_flyer"]
+    try:
+        return robots.from_urdf(_string(table["urdf"], "robot urdf"), **options)
+    except (ValueError, TypeError, OSError) as error:
+        raise ConfigError(f"robot: {error}") from None
+
+
+def _resolve_paths(raw: dict, base: Path) -> dict:
+    """``raw`` with the paths of a URDF robot table made absolute from ``base``."""
+    table = raw.get("robot")
+    if not isinstance(table, dict):
+        return raw
+    table = dict(table)
+    if isinstance(table.get("urdf"), str):
+        table["urdf"] = str(base / Path(table["urdf"]).expanduser())
+    if isinstance(table.get("package_dirs"), list):
+        table["package_dirs"] = [
+            str(base / Path(d).expanduser()) if isinstance(d, str) else d
+            for d in table["package_dirs"]
+        ]
+    return {**raw, "robot": table}
 
 
 ALIGN_TOP_KEYS = {"robot", "robot_options", "align"}
@@ -120,7 +217,8 @@ def load_align(path: str | Path) -> dict:
         bias_std = 0.01        # prior std of the initial biases
 
     Returns:
-        ``{"robot": name or None, "robot_options": {...}, "options": keyword arguments of
+        ``{"robot": name, URDF table (paths resolved) or None, "robot_options": {...},
+        "options": keyword arguments of
         align_demonstrations (priors as an ioc.align.AlignPriors), "dynamics": bool}``.
 
     Raises:
@@ -159,9 +257,9 @@ def load_align(path: str | Path) -> dict:
             if "bias_std" in priors
             else None,
         )
-    robot = _string(raw["robot"], "robot") if "robot" in raw else None
     robot_options = _check_table(raw.get("robot_options", {}), "robot_options")
-    return {"robot": robot, "robot_options": robot_options, "options": options,
+    return {"robot": _resolve_paths(raw, path.parent).get("robot"),
+            "robot_options": robot_options, "options": options,
             "dynamics": dynamics}  # fmt: skip
 
 
@@ -198,17 +296,7 @@ def parse(raw: dict, *, path: Path | None = None) -> Config:
                 "experiment"):  # fmt: skip
         if key in raw:
             _check_table(raw[key], f"[{key}]" if key != "robot_options" else key)
-    robot_name = _string(raw["robot"], "robot")
-    for key, value in raw.get("robot_options", {}).items():
-        if isinstance(value, int) and not isinstance(value, bool) and abs(value) > MAX_ROBOT_OPTION:
-            raise ConfigError(
-                f"robot_options {key}: {value} exceeds {MAX_ROBOT_OPTION}, the largest size a "
-                "configuration may ask for"
-            )
-    try:
-        robot = robots.load(robot_name, **raw.get("robot_options", {}))
-    except (ValueError, TypeError, OverflowError) as error:
-        raise ConfigError(f"robot: {error}") from None
+    robot = build_robot(raw["robot"], raw.get("robot_options", {}))
     integrator_name = _string(raw.get("integrator", "semi_implicit_euler"), "integrator")
     if integrator_name not in INTEGRATORS:
         raise ConfigError(
@@ -340,6 +428,13 @@ def _integer(value: Any, where: str, *, minimum: int) -> int:
     """An int (not a bool) of at least ``minimum``."""
     if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
         raise ConfigError(f"{where}: expected an integer >= {minimum}; got {value!r}")
+    return value
+
+
+def _strings(value: Any, where: str) -> list[str]:
+    """A list of strings."""
+    if not isinstance(value, list) or not all(isinstance(item, str) for item in value):
+        raise ConfigError(f"{where}: expected a list of strings; got {value!r}")
     return value
 
 
