@@ -175,8 +175,8 @@ def test_every_covered_residual_activation_and_armature(rng):
         state, actuation, other_costs(state, nu, model, frame_id, x0, 0.02)
     )
     running.armature = np.linspace(0.05, 0.1, model.nv)
-    final = crocoddyl.DifferentialActionModelFreeFwdDynamics(state, actuation,
-                                                            crocoddyl.CostModelSum(state, nu))  # fmt: skip
+    empty = crocoddyl.CostModelSum(state, nu)
+    final = crocoddyl.DifferentialActionModelFreeFwdDynamics(state, actuation, empty)
     final.armature = running.armature
     item = other_costs(state, nu, model, frame_id, x0, 0.02).costs["placement"].cost
     final.costs.addCost("placement", item, 5.0)
