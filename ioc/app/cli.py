@@ -38,7 +38,8 @@ EXAMPLES = {
     "--out fit.json",
     "align": "example: ioc align demos/configs/align_letters.toml --demos C.npz --out "
     "intended.npz --plot alignment.png",
-    "convert": "example: ioc convert pbdlib ../shared/data/pbdlib_2Dletters/C.mat --out C.npz",
+    "convert": "examples: ioc convert pbdlib ../shared/data/pbdlib_2Dletters/C.mat --out C.npz; "
+    "ioc convert rosbag run.mcap --robot fit.toml --split-gap 1.0 --dt 0.05 --out demos.npz",
     "view": "example: ioc view demos.npz intended.npz --html replay.html",
     "experiment": "example: ioc experiment demos/configs/compare_learners.toml --out results",
     "demo": "example: ioc demo --out ioc-demo",
@@ -122,9 +123,41 @@ def _parser() -> argparse.ArgumentParser:
     )
 
     p = command("convert", "Convert recorded demonstrations into an .npz demo set.", _convert)
-    p.add_argument("format", choices=("pbdlib", "ds_opt"), help="PbDlib 2Dletters or ds-opt .mat")
-    p.add_argument("file", help="input .mat file")
-    p.add_argument("--dt", type=float, help="sampling period (s); the format's nominal one")
+    p.add_argument(
+        "format",
+        choices=("pbdlib", "ds_opt", *RECORDED),
+        help="PbDlib 2Dletters or ds-opt .mat; joint recordings: csv, hdf5 (h5py), rosbag "
+        "(ROS 1 .bag, ROS 2 bag folder, .db3 or .mcap)",
+    )
+    p.add_argument("files", nargs="+", metavar="file", help="input file (several CSV files)")
+    p.add_argument(
+        "--dt",
+        type=float,
+        help="sampling period (s): the .mat format's nominal one; for recordings the period "
+        "to resample to (their median step by default) and the row period of a CSV without "
+        "a time column",
+    )
+    p.add_argument(
+        "--robot",
+        help="NAME, PATH.urdf or CONFIG.toml (its robot) of the recorded robot (csv, hdf5, rosbag)",
+    )
+    _robot_options(p)
+    p.add_argument("--time", help="time column or dataset (csv, hdf5; t, time, ... by default)")
+    for key, what in (("q", "positions"), ("v", "velocities"), ("u", "efforts")):
+        p.add_argument(
+            f"--{key}", metavar="PATTERN", help=f"{what}: columns or datasets such as "
+            f"'{key}_*' ('*' is the joint name) or an HDF5 dataset '{key}' (csv, hdf5)",
+        )  # fmt: skip
+    p.add_argument("--demo-column", help="CSV column of demo ids (else one demo per file)")
+    p.add_argument("--group", help="HDF5 group whose subgroups are the demos (default /)")
+    p.add_argument("--topic", help="sensor_msgs/JointState topic (rosbag; the only one by default)")
+    p.add_argument(
+        "--split-gap", type=float, metavar="SECONDS", help="start a new demo after such a pause"
+    )
+    p.add_argument(
+        "--joint-map", action="append", default=[], metavar="RECORDED=JOINT",
+        help="rename a recorded joint to the robot's joint (repeatable)",
+    )  # fmt: skip
     p.add_argument("--out", required=True, help="output .npz demo set")
 
     p = command(
@@ -172,10 +205,16 @@ def _robot_options(p: argparse.ArgumentParser) -> None:
 
 
 def _robot(name: str, options: list[str]):
-    """The robot of ``--robot NAME|PATH.urdf`` and its ``--robot-option`` values."""
+    """The robot of ``--robot NAME|PATH.urdf|CONFIG.toml`` and its ``--robot-option`` values."""
     import robots
 
     options = dict(_option(o) for o in options)
+    if name.lower().endswith(".toml"):
+        from ioc.app import config as config_module
+
+        if options:
+            raise CLIError("--robot-option does not apply to --robot CONFIG.toml (its robot)")
+        return config_module.load_robot(name)
     if name.lower().endswith(".urdf"):
         return robots.from_urdf(name, **options)
     return robots.load(name, **options)
@@ -440,15 +479,72 @@ def _median_dt(demos) -> float:
     return float(np.median(np.concatenate([np.diff(d.t) for d in demos])))
 
 
+RECORDED = {
+    "csv": {"time", "q", "v", "u", "demo_column", "split_gap"},
+    "hdf5": {"time", "q", "v", "u", "group", "split_gap"},
+    "rosbag": {"topic", "split_gap"},
+}
+"""The formats of joint recordings, with the options that apply to each."""
+_RECORDING_OPTIONS = {"time", "q", "v", "u", "demo_column", "group", "topic", "split_gap"}
+
+
 def _convert(args) -> None:
     from ioc.data.importers import load_ds_opt, load_pbdlib_letter
 
-    if not Path(args.file).exists():
-        raise CLIError(f"file {args.file!r} does not exist")
+    for file in args.files:
+        if not Path(file).exists():
+            raise CLIError(f"file {file!r} does not exist")
+    if args.format in RECORDED:
+        demos = _convert_recorded(args)
+        demos.save(args.out)
+        _say(args, f"wrote {len(demos)} demonstrations ({demos.robot}, dt = {demos.dt:g} s) "
+                   f"to {args.out}; {demos.source}")  # fmt: skip
+        return
+    if len(args.files) != 1 or args.robot is not None:
+        raise CLIError(f"convert {args.format} takes one .mat file and no --robot")
+    args.file = args.files[0]
     load = load_pbdlib_letter if args.format == "pbdlib" else load_ds_opt
     demos = load(args.file, dt=args.dt)
     demos.save(args.out)
     _say(args, f"wrote {len(demos)} demonstrations ({demos.robot}) to {args.out}")
+
+
+def _convert_recorded(args):
+    """The demo set of ``ioc convert csv|hdf5|rosbag`` (:mod:`ioc.data.recording`)."""
+    given = {key for key in _RECORDING_OPTIONS if getattr(args, key) is not None}
+    wrong = sorted(given - RECORDED[args.format])
+    if wrong:
+        flags = ["--" + o.replace("_", "-") for o in (wrong[0], *sorted(RECORDED[args.format]))]
+        raise CLIError(
+            f"{flags[0]} does not apply to {args.format}; it takes {', '.join(flags[1:])}"
+        )
+    if args.robot is None:
+        raise CLIError(f"convert {args.format} needs --robot NAME|PATH.urdf: the recorded joints "
+                       "are mapped onto that robot's joints by name")  # fmt: skip
+    if args.format != "csv" and len(args.files) != 1:
+        raise CLIError(f"convert {args.format} takes one file; got {len(args.files)}")
+    robot = _robot(args.robot, args.robot_option)
+    joint_map = {}
+    for text in args.joint_map:
+        recorded, sep, joint = text.partition("=")
+        if not (sep and recorded and joint):
+            raise CLIError(f"--joint-map expects RECORDED=JOINT; got {text!r}")
+        joint_map[recorded] = joint
+    options = {"dt": args.dt, "joint_map": joint_map, "split_gap": args.split_gap}
+    patterns = {key: getattr(args, key) for key in ("q", "v", "u") if getattr(args, key)}
+    if args.format == "csv":
+        from ioc.data.csvfile import load_csv
+
+        return load_csv(args.files, robot, time=args.time, patterns=patterns,
+                        demo_column=args.demo_column, **options)  # fmt: skip
+    if args.format == "hdf5":
+        from ioc.data.hdf5file import load_hdf5
+
+        return load_hdf5(args.files[0], robot, group=args.group or "/", time=args.time,
+                         patterns=patterns, **options)  # fmt: skip
+    from ioc.data.rosbag import load_rosbag
+
+    return load_rosbag(args.files[0], robot, topic=args.topic, **options)
 
 
 def _view(args) -> None:

@@ -103,6 +103,19 @@ def load(path: str | Path) -> Config:
     return parse(_resolve_paths(_read(path), path.parent), path=path)
 
 
+def load_robot(path: str | Path) -> Any:
+    """The robot of a configuration file (its ``robot`` and ``robot_options``, nothing else).
+
+    Raises:
+        ConfigError: On a missing file, invalid TOML, no ``robot`` key or an invalid robot.
+    """
+    path = Path(path)
+    raw = _resolve_paths(_read(path), path.parent)
+    if "robot" not in raw:
+        raise ConfigError(f"{path}: no 'robot' key")
+    return build_robot(raw["robot"], _check_table(raw.get("robot_options", {}), "robot_options"))
+
+
 URDF_KEYS = {"urdf", "package_dirs", "frame", "q0", "locked_joints", "free_flyer"}
 """Keys of a ``robot = { urdf = ... }`` table: the arguments of ``robots.from_urdf``."""
 

@@ -14,13 +14,15 @@ joint. :func:`to_demo_set` turns them into a :class:`~ioc.data.DemoSet` of one r
   becomes Pinocchio's ``(cos, sin)``; robots with other joints (a free-flyer base) cannot be
   mapped from joint recordings.
 - **Efforts** become the controls when the robot's actuation selects joints (every column of
-  B a unit vector: fully actuated arms, or the joints of a URDF free-flyer), sample ``k``
-  giving ``u[k]`` on ``[t_k, t_{k+1})`` (the last sample's effort is dropped).
+  B a unit vector: fully actuated arms, or the joints of a URDF free-flyer). They are measured
+  signals: interpolated linearly onto the new grid (not held, which would turn timing jitter
+  into whole-step errors), then sample ``k`` gives ``u[k]`` on ``[t_k, t_{k+1})`` and the last
+  sample's effort is dropped.
 - **Splitting.** With ``split_gap``, a pause longer than ``split_gap`` seconds between two
   samples starts a new demonstration (``<name>_0``, ``<name>_1``, ...).
 - **Resampling.** Each demonstration's times start at 0 and it is resampled on the uniform
   grid of step ``dt`` (:meth:`~ioc.data.Demonstration.resample`: positions interpolated on the
-  robot's configuration space, velocities linearly, efforts held). Without ``dt`` the step is
+  robot's configuration space, velocities linearly; efforts as above). Without ``dt`` the step is
   the median sampling step of all recordings, rounded to 6 significant digits.
 
 Errors name the file (and demo, channel, joint or row) and what was expected: a
@@ -33,7 +35,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -176,14 +178,17 @@ def to_demo_set(
     demos = []
     for recording in recordings:
         arrays = {key: mapper(recording, key) for key in recording.channels}
-        if arrays.get("u") is not None:
-            arrays["u"] = arrays["u"][:-1]
+        effort = arrays.pop("u", None)
         t = recording.t - recording.t[0]
         try:
             demo = Demonstration(recording.name, t, **arrays, robot=robot.name)
-            demos.append(demo.resample(dt, robot.model))
+            demo = demo.resample(dt, robot.model)
+            if effort is not None:  # a measured signal: linear, then u[k] from sample k
+                u = np.stack([np.interp(demo.t, t, column) for column in effort.T], axis=1)
+                demo = replace(demo, u=u[:-1])
         except IOCError as error:
             raise DemoFileError(f"{recording.where}: {error}") from None
+        demos.append(demo)
     ignored = sorted(mapper.ignored)
     note = f"; ignored recorded joints: {', '.join(ignored)}" if ignored else ""
     units = {"t": "s", "q": "rad, m", "v": "rad/s, m/s", "u": "N m, N"}

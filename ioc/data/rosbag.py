@@ -126,7 +126,7 @@ def _messages(reader, connections, where: str) -> tuple[np.ndarray, list]:
     for connection, recorded, raw in reader.messages(connections=connections):
         message = reader.deserialize(raw, connection.msgtype)
         stamp = message.header.stamp
-        seconds = stamp.sec + 1e-9 * stamp.nanosec
+        nanoseconds = stamp.sec * 1_000_000_000 + stamp.nanosec
         names = tuple(message.name)
         k = len(samples)
         if not names or len(names) > MAX_JOINTS:
@@ -141,10 +141,14 @@ def _messages(reader, connections, where: str) -> tuple[np.ndarray, list]:
             arrays.append(values if values.size else None)
         if arrays[0] is None:
             raise DemoFileError(f"{where}: message {k} has no position")
-        stamps.append(seconds if seconds > 0 else 1e-9 * recorded)
+        stamps.append(nanoseconds if nanoseconds > 0 else recorded)
         samples.append((names, *arrays))
     order = np.argsort(stamps, kind="stable")
-    return np.asarray(stamps)[order], [samples[i] for i in order]
+    # integer nanoseconds from the first sample: float seconds since 1970 keep only 0.2 us
+    start = min(stamps)
+    return 1e-9 * np.array([stamps[i] - start for i in order], dtype=float), [
+        samples[i] for i in order
+    ]
 
 
 def _recording(name: str, where: str, stamps: np.ndarray, samples: list) -> Recording:

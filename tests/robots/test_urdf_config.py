@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -13,43 +12,10 @@ from ioc.app import config
 from ioc.app.cli import main
 from ioc.app.specs import ProblemSpec
 from ioc.data import DemoSet
+from tests.data.arm3 import CONFIG
+from tests.data.arm3 import write_config as write
 
 ARM3 = Path(__file__).parent.parent / "data" / "arm3.urdf"
-
-CONFIG = """
-robot = { urdf = "../models/arm3.urdf", frame = "tool0", locked_joints = ["finger_joint"] }
-dt = 0.05
-horizon = 20
-
-[x0]
-q = [0.1, 0.3, -0.2]
-
-[[features]]
-name = "frame_position"
-params = { target = [0.3, 0.2, 0.7], terminal = true }
-weight = 100.0
-
-[[features]]
-name = "joint_velocity"
-weight = 0.1
-
-[[features]]
-name = "control_effort"
-label = "control"
-weight = 0.001
-
-[solver]
-max_iter = 100
-"""
-
-
-def write(tmp_path, text=CONFIG):
-    (tmp_path / "models").mkdir(exist_ok=True)
-    shutil.copy(ARM3, tmp_path / "models" / "arm3.urdf")
-    (tmp_path / "configs").mkdir(exist_ok=True)
-    path = tmp_path / "configs" / "fit.toml"
-    path.write_text(text)
-    return path
 
 
 def test_urdf_paths_are_relative_to_the_config_file(tmp_path, monkeypatch):

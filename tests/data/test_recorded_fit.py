@@ -1,0 +1,98 @@
+"""`ioc fit` end to end on a URDF robot given by path, with demos converted from recordings.
+
+Optimal motions of the arm3 configuration (tests/data/arm3.py) are written twice as finely as
+the configuration's dt, under ROS-like absolute times, into a CSV file, an HDF5 file and a ROS 2
+bag; `ioc convert` maps the joints by name and resamples them to dt, and `ioc fit` must find the
+configuration's weights again.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from ioc.app.cli import main
+from tests.data.arm3 import JOINTS, TRUE_WEIGHTS, motions, refined, write_config
+
+START = 1_765_000_000.0  # seconds since 1970: a recorder's clock
+
+
+def write_csv(path, demos):
+    with open(path, "w") as handle:
+        columns = ["demo", "time"] + [f"{k}_{j}" for k in "qvu" for j in JOINTS]
+        handle.write(",".join(columns) + "\n")
+        for demo in demos:
+            for row in zip(*refined(demo), strict=True):
+                t, values = row[0], np.concatenate(row[1:])
+                handle.write(
+                    ",".join([demo.name, f"{START + t:.6f}", *(repr(float(x)) for x in values)])
+                    + "\n"
+                )
+
+
+def write_hdf5(path, demos):
+    h5py = pytest.importorskip("h5py")
+    with h5py.File(path, "w") as handle:
+        handle.attrs["joint_names"] = list(JOINTS)
+        for demo in demos:
+            t, q, v, u = refined(demo)
+            group = handle.create_group(demo.name)
+            group["t"] = START + t
+            group["q"], group["v"], group["u"] = q, v, u
+
+
+def write_bag(path, demos):
+    pytest.importorskip("rosbags")
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    types = store.types
+    state, header, stamp = (types[n] for n in ("sensor_msgs/msg/JointState",
+                            "std_msgs/msg/Header", "builtin_interfaces/msg/Time"))  # fmt: skip
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        connection = writer.add_connection("/joint_states", state.__msgtype__, typestore=store)
+        offset = 0
+        for demo in demos:
+            for t, q, v, u in zip(*refined(demo), strict=True):
+                ns = int(START * 1e9) + offset + round(t * 1e9)
+                message = state(
+                    header=header(stamp=stamp(sec=ns // 10**9, nanosec=ns % 10**9), frame_id=""),
+                    name=list(JOINTS), position=q, velocity=v, effort=u,
+                )  # fmt: skip
+                writer.write(connection, ns, store.serialize_cdr(message, state.__msgtype__))
+            offset += round((demo.t[-1] + 5.0) * 1e9)  # a 5 s pause between demonstrations
+
+
+FORMATS = {
+    "csv": (write_csv, "rec.csv", ["--demo-column", "demo"]),
+    "hdf5": (write_hdf5, "rec.h5", []),
+    "rosbag": (write_bag, "bag", ["--split-gap", "1.0"]),
+}
+
+
+@pytest.mark.parametrize("kind", FORMATS)
+def test_fit_on_a_urdf_robot_from_converted_recordings(tmp_path, capsys, kind):
+    config = write_config(tmp_path)
+    demos = motions(config)
+    write, name, options = FORMATS[kind]
+    recording = tmp_path / name
+    write(recording, demos)
+    converted, fit = tmp_path / "demos.npz", tmp_path / "fit.json"
+    status = main(["convert", kind, str(recording), "--robot", str(config), "--dt", "0.05",
+                   "--out", str(converted), *options])  # fmt: skip
+    out, err = capsys.readouterr()
+    assert status == 0, err
+    assert "wrote 3 demonstrations (urdf:arm3@" in out
+    w_init = {"frame_position": 60.0, "joint_velocity": 0.3}  # away from the truth
+    text = config.read_text().replace("weight = 100.0", f"weight = {w_init['frame_position']}")
+    text = text.replace("weight = 0.1", f"weight = {w_init['joint_velocity']}")
+    start = write_config(tmp_path, text)
+    status = main(["fit", str(start), "--demos", str(converted), "--out", str(fit), "--quiet"])
+    assert status == 0, capsys.readouterr().err
+    report = json.loads(fit.read_text())
+    assert report["status"] == "converged"
+    for feature, weight in TRUE_WEIGHTS.items():
+        assert report["weights"][feature] == pytest.approx(weight, rel=1e-4)
