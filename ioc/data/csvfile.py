@@ -10,7 +10,8 @@ one-``*`` patterns whose ``*`` is the joint name (``q="q_*"``, ``v="v_*"``, ``u=
 column ``time`` names (by default the first of ``t``, ``time``, ``timestamp``, ``timestamps``,
 ``stamp`` present), in seconds; a file without one needs ``dt``, the period of its rows. Each
 file is one demonstration named after it, unless ``demo_column`` names a column of demo ids:
-then each id's rows (in file order) are one demonstration named by the id.
+then each id's rows (in file order) are one demonstration named by the id (``<file>_<id>``
+when there are several files).
 
 Layouts written by other tools are read too: a header behind ``#`` (``numpy.savetxt``),
 unnamed or extra columns (a ``pandas`` index), a UTF-8 byte-order mark, CRLF line ends, and
@@ -85,8 +86,9 @@ def load_csv(
     recordings = []
     for path in paths:
         header, rows, where = _read(Path(path))
+        prefix = f"{Path(path).stem}_" if len(paths) > 1 else ""  # unique names across files
         recordings += _recordings(header, rows, where, Path(path).stem, dt, time, patterns,
-                                  demo_column)  # fmt: skip
+                                  demo_column, prefix)  # fmt: skip
     source = "CSV " + ", ".join(Path(p).name for p in paths)
     return to_demo_set(recordings, robot, dt=dt, joint_map=joint_map, split_gap=split_gap,
                        source=source)  # fmt: skip
@@ -137,6 +139,7 @@ def _recordings(
     time: str | None,
     patterns: dict[str, str],
     demo_column: str | None,
+    prefix: str,
 ) -> list[Recording]:
     columns = {name: i for i, name in enumerate(header) if name}
     if time is None:
@@ -181,7 +184,8 @@ def _recordings(
             for key, (joints, indices) in selected.items()
         }
         label = where if demo_column is None else f"{where}: demo {name!r}"
-        recordings.append(Recording(name, label, t, channels))
+        recordings.append(Recording(name if demo_column is None else prefix + name, label, t,
+                                    channels))  # fmt: skip
     return recordings
 
 

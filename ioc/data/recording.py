@@ -70,17 +70,17 @@ class Recording:
     """Per channel ``"q"``, ``"v"``, ``"u"``: the recorded joint names and values (K, n)."""
 
 
-def check_size(path: str | os.PathLike, limit: int = MAX_FILE_BYTES) -> Path:
-    """The path of an existing file no larger than ``limit`` bytes.
+def check_size(path: str | os.PathLike) -> Path:
+    """The path of an existing file no larger than :data:`MAX_FILE_BYTES`.
 
     Raises:
         FileNotFoundError: If there is no such file.
-        DemoFileError: If it is larger than ``limit``.
+        DemoFileError: If it is larger.
     """
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such file")
-    size = path.stat().st_size if path.is_file() else 0
+    size, limit = path.stat().st_size if path.is_file() else 0, MAX_FILE_BYTES
     if size > limit:
         raise DemoFileError(f"{path}: {size} bytes; recorded files are read up to {limit} bytes")
     return path

@@ -9,6 +9,7 @@ configuration's weights again.
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -96,3 +97,24 @@ def test_fit_on_a_urdf_robot_from_converted_recordings(tmp_path, capsys, kind):
     assert report["status"] == "converged"
     for feature, weight in TRUE_WEIGHTS.items():
         assert report["weights"][feature] == pytest.approx(weight, rel=1e-4)
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["csv", "rec.csv", "--topic", "/js"], "--topic does not apply to csv; it takes --demo"),
+        (["csv", "rec.csv"], "convert csv needs --robot NAME|PATH.urdf"),
+        (["rosbag", "rec.csv", "rec.csv", "--robot", "ur5"], "convert rosbag takes one file"),
+        (["csv", "rec.csv", "--robot", "ur5", "--joint-map", "a"], "--joint-map expects REC"),
+        (["csv", "rec.csv", "--robot", "ur5"], "no recorded values for joint.*shoulder_pan"),
+        (["pbdlib", "rec.csv", "--robot", "ur5"], "takes one .mat file and no --robot"),
+        (["csv", "none.csv", "--robot", "ur5"], "file 'none.csv' does not exist"),
+    ],
+)
+def test_convert_errors_are_one_line(tmp_path, capsys, monkeypatch, argv, message):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "rec.csv").write_text("t,q_a\n0,1\n0.1,2\n")
+    assert main(["convert", *argv, "--out", "out.npz"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("ioc: error: ") and err.count("\n") == 1
+    assert re.search(message, err), err
