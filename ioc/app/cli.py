@@ -3,8 +3,9 @@
     ioc solve CONFIG --out traj.npz
     ioc generate CONFIG --starts N --noise SIGMA --seed S --out demos.npz
     ioc fit CONFIG --demos demos.npz [--method dlm|max_margin] --out fit.json
-    ioc align --demos demos.npz --robot NAME --out intended.npz
-    ioc view FILE... [--html out.html]
+    ioc align --demos demos.npz --robot NAME|PATH.urdf --out intended.npz
+    ioc convert pbdlib|ds_opt|csv|hdf5|rosbag FILE... [--robot NAME|PATH.urdf] --out demos.npz
+    ioc view FILE... [--html out.html] [--robot PATH.urdf]
     ioc experiment CONFIG [--out FOLDER]
     ioc demo [--out FOLDER]
 
@@ -16,12 +17,12 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import sys
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from ioc.app.arguments import robot_argument, robot_arguments
 from ioc.errors import IOCError
 from ioc.files import write_json
 
@@ -112,7 +113,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--robot", help="registry name or PATH.urdf the demos must come from (or the config's)"
     )
-    _robot_options(p)
+    robot_arguments(p)
     p.add_argument("--max-iter", type=int, help="EM iterations (default 20 or the config's)")
     p.add_argument("--plot", metavar="PNG", help="plot the alignment (needs matplotlib)")
     p.add_argument(
@@ -123,42 +124,9 @@ def _parser() -> argparse.ArgumentParser:
     )
 
     p = command("convert", "Convert recorded demonstrations into an .npz demo set.", _convert)
-    p.add_argument(
-        "format",
-        choices=("pbdlib", "ds_opt", *RECORDED),
-        help="PbDlib 2Dletters or ds-opt .mat; joint recordings: csv, hdf5 (h5py), rosbag "
-        "(ROS 1 .bag, ROS 2 bag folder, .db3 or .mcap)",
-    )
-    p.add_argument("files", nargs="+", metavar="file", help="input file (several CSV files)")
-    p.add_argument(
-        "--dt",
-        type=float,
-        help="sampling period (s): the .mat format's nominal one; for recordings the period "
-        "to resample to (their median step by default) and the row period of a CSV without "
-        "a time column",
-    )
-    p.add_argument(
-        "--robot",
-        help="NAME, PATH.urdf or CONFIG.toml (its robot) of the recorded robot (csv, hdf5, rosbag)",
-    )
-    _robot_options(p)
-    p.add_argument("--time", help="time column or dataset (csv, hdf5; t, time, ... by default)")
-    for key, what in (("q", "positions"), ("v", "velocities"), ("u", "efforts")):
-        p.add_argument(
-            f"--{key}", metavar="PATTERN", help=f"{what}: columns or datasets such as "
-            f"'{key}_*' ('*' is the joint name) or an HDF5 dataset '{key}' (csv, hdf5)",
-        )  # fmt: skip
-    p.add_argument("--demo-column", help="CSV column of demo ids (else one demo per file)")
-    p.add_argument("--group", help="HDF5 group whose subgroups are the demos (default /)")
-    p.add_argument("--topic", help="sensor_msgs/JointState topic (rosbag; the only one by default)")
-    p.add_argument(
-        "--split-gap", type=float, metavar="SECONDS", help="start a new demo after such a pause"
-    )
-    p.add_argument(
-        "--joint-map", action="append", default=[], metavar="RECORDED=JOINT",
-        help="rename a recorded joint to the robot's joint (repeatable)",
-    )  # fmt: skip
-    p.add_argument("--out", required=True, help="output .npz demo set")
+    from ioc.app.convert import add_arguments  # argparse only: cheap
+
+    add_arguments(p, robot_options=robot_arguments)
 
     p = command(
         "view", "Replay demo sets in MeshCat, live or as a self-contained HTML file.", _view
@@ -166,7 +134,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("files", nargs="+", help=".npz demo sets of one robot")
     p.add_argument("--html", help="write a standalone animated HTML file instead of serving")
     p.add_argument("--robot", help="PATH.urdf of the robot of URDF demo sets (else the sets')")
-    _robot_options(p)
+    robot_arguments(p)
 
     p = command("experiment", "Run a learners x noise x seeds grid: JSON, CSV, plots.", _experiment)
     p.add_argument("config")
@@ -191,33 +159,6 @@ def _method(name: str) -> str:
             f"invalid choice: {name!r} (choose from {', '.join(map(repr, LEARNERS))})"
         )
     return name
-
-
-def _robot_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--robot-option",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="option of robots.load (e.g. n_links=3) or robots.from_urdf (e.g. frame=tool0, "
-        "package_dirs='[\"~/ws/src\"]', locked_joints='[\"finger\"]'); values are JSON",
-    )
-
-
-def _robot(name: str, options: list[str]):
-    """The robot of ``--robot NAME|PATH.urdf|CONFIG.toml`` and its ``--robot-option`` values."""
-    import robots
-
-    options = dict(_option(o) for o in options)
-    if name.lower().endswith(".toml"):
-        from ioc.app import config as config_module
-
-        if options:
-            raise CLIError("--robot-option does not apply to --robot CONFIG.toml (its robot)")
-        return config_module.load_robot(name)
-    if name.lower().endswith(".urdf"):
-        return robots.from_urdf(name, **options)
-    return robots.load(name, **options)
 
 
 def _parallel_options(p: argparse.ArgumentParser) -> None:
@@ -423,7 +364,7 @@ def _align(args) -> None:
     if args.config is not None:
         spec = config_module.load_align(args.config)
     if args.robot is not None and args.robot != spec["robot"]:
-        robot = _robot(args.robot, args.robot_option)
+        robot = robot_argument(args.robot, args.robot_option)
     elif spec["robot"] is not None:
         robot = config_module.build_robot(spec["robot"], spec["robot_options"])
     else:
@@ -479,72 +420,18 @@ def _median_dt(demos) -> float:
     return float(np.median(np.concatenate([np.diff(d.t) for d in demos])))
 
 
-RECORDED = {
-    "csv": {"time", "q", "v", "u", "demo_column", "split_gap"},
-    "hdf5": {"time", "q", "v", "u", "group", "split_gap"},
-    "rosbag": {"topic", "split_gap"},
-}
-"""The formats of joint recordings, with the options that apply to each."""
-_RECORDING_OPTIONS = {"time", "q", "v", "u", "demo_column", "group", "topic", "split_gap"}
-
-
 def _convert(args) -> None:
-    from ioc.data.importers import load_ds_opt, load_pbdlib_letter
+    from ioc.app.convert import convert
 
     for file in args.files:
         if not Path(file).exists():
             raise CLIError(f"file {file!r} does not exist")
-    if args.format in RECORDED:
-        demos = _convert_recorded(args)
-        demos.save(args.out)
-        _say(args, f"wrote {len(demos)} demonstrations ({demos.robot}, dt = {demos.dt:g} s) "
-                   f"to {args.out}; {demos.source}")  # fmt: skip
-        return
-    if len(args.files) != 1 or args.robot is not None:
-        raise CLIError(f"convert {args.format} takes one .mat file and no --robot")
-    args.file = args.files[0]
-    load = load_pbdlib_letter if args.format == "pbdlib" else load_ds_opt
-    demos = load(args.file, dt=args.dt)
+    robot = None if args.robot is None else robot_argument(args.robot, args.robot_option)
+    demos = convert(args, robot)
     demos.save(args.out)
-    _say(args, f"wrote {len(demos)} demonstrations ({demos.robot}) to {args.out}")
-
-
-def _convert_recorded(args):
-    """The demo set of ``ioc convert csv|hdf5|rosbag`` (:mod:`ioc.data.recording`)."""
-    given = {key for key in _RECORDING_OPTIONS if getattr(args, key) is not None}
-    wrong = sorted(given - RECORDED[args.format])
-    if wrong:
-        flags = ["--" + o.replace("_", "-") for o in (wrong[0], *sorted(RECORDED[args.format]))]
-        raise CLIError(
-            f"{flags[0]} does not apply to {args.format}; it takes {', '.join(flags[1:])}"
-        )
-    if args.robot is None:
-        raise CLIError(f"convert {args.format} needs --robot NAME|PATH.urdf: the recorded joints "
-                       "are mapped onto that robot's joints by name")  # fmt: skip
-    if args.format != "csv" and len(args.files) != 1:
-        raise CLIError(f"convert {args.format} takes one file; got {len(args.files)}")
-    robot = _robot(args.robot, args.robot_option)
-    joint_map = {}
-    for text in args.joint_map:
-        recorded, sep, joint = text.partition("=")
-        if not (sep and recorded and joint):
-            raise CLIError(f"--joint-map expects RECORDED=JOINT; got {text!r}")
-        joint_map[recorded] = joint
-    options = {"dt": args.dt, "joint_map": joint_map, "split_gap": args.split_gap}
-    patterns = {key: getattr(args, key) for key in ("q", "v", "u") if getattr(args, key)}
-    if args.format == "csv":
-        from ioc.data.csvfile import load_csv
-
-        return load_csv(args.files, robot, time=args.time, patterns=patterns,
-                        demo_column=args.demo_column, **options)  # fmt: skip
-    if args.format == "hdf5":
-        from ioc.data.hdf5file import load_hdf5
-
-        return load_hdf5(args.files[0], robot, group=args.group or "/", time=args.time,
-                         patterns=patterns, **options)  # fmt: skip
-    from ioc.data.rosbag import load_rosbag
-
-    return load_rosbag(args.files[0], robot, topic=args.topic, **options)
+    dt = f", dt = {demos.dt:g} s" if demos.dt else ""
+    _say(args, f"wrote {len(demos)} demonstrations ({demos.robot}{dt}) to {args.out}; "
+               f"{demos.source}")  # fmt: skip
 
 
 def _view(args) -> None:
@@ -568,7 +455,7 @@ def _view(args) -> None:
     name = names.pop()
     if args.robot is None and name.startswith(robots.urdf.NAME_PREFIX):
         raise CLIError(f"the demos are for the URDF robot {name!r}: pass --robot PATH.urdf")
-    robot = _robot(args.robot or name, args.robot_option)
+    robot = robot_argument(args.robot or name, args.robot_option)
     demos = [d.check_robot(robot) for d in sets]
     trajectories = [d.q for s in demos for d in s]
     dt = float(np.median([_median_dt(s) for s in demos]))
@@ -583,16 +470,6 @@ def _view(args) -> None:
                 time.sleep(1.0)
         except KeyboardInterrupt:
             pass
-
-
-def _option(text: str) -> tuple[str, object]:
-    key, sep, value = text.partition("=")
-    if not sep:
-        raise CLIError(f"--robot-option expects KEY=VALUE; got {text!r}")
-    try:
-        return key, json.loads(value)
-    except json.JSONDecodeError:
-        return key, value
 
 
 def _experiment(args) -> None:
