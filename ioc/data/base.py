@@ -492,8 +492,15 @@ class DemoSet:
             ShapeError: If a demo's q, v or u columns differ from the robot's nq, nv or nu.
         """
         if self.robot is not None and self.robot != robot.name:
+            same_urdf = self.robot.split("@")[0] == robot.name.split("@")[0]
+            hint = (
+                " (the same URDF robot with other joints: its locked joints, free_flyer or "
+                "joint names differ)"
+                if same_urdf and self.robot.startswith("urdf:")
+                else ""
+            )
             raise ValidationError(
-                f"the demonstrations are for robot {self.robot!r}; got robot {robot.name!r}"
+                f"the demonstrations are for robot {self.robot!r}; got robot {robot.name!r}{hint}"
             )
         model = robot.model
         for demo in self.demos:

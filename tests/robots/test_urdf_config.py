@@ -72,6 +72,7 @@ def test_solve_and_align_with_the_urdf_robot(tmp_path, capsys):
     status = main(["align", "--demos", str(plan), "--robot", str(ARM3), "--out", str(out)])
     err = capsys.readouterr().err
     assert status == 2 and "the demonstrations are for robot 'urdf:arm3@" in err
+    assert "the same URDF robot with other joints" in err
 
 
 def test_view_a_urdf_demo_set(tmp_path, capsys):
