@@ -36,10 +36,10 @@ from ioc.data.io import DemoFileError
 from ioc.data.recording import (
     CHANNELS,
     MAX_SAMPLES,
-    TIME_NAMES,
     Recording,
     check_size,
     match,
+    time_name,
     to_demo_set,
 )
 
@@ -142,15 +142,7 @@ def _recordings(
     prefix: str,
 ) -> list[Recording]:
     columns = {name: i for i, name in enumerate(header) if name}
-    if time is None:
-        time = next((name for name in TIME_NAMES if name in columns), None)
-        if time is None and dt is None:
-            raise DemoFileError(
-                f"{where}: no time column ({', '.join(TIME_NAMES)}); name it (time column) or "
-                f"give the period of the rows (dt); columns: {', '.join(header)}"
-            )
-    elif time not in columns:
-        raise DemoFileError(f"{where}: no time column {time!r}; columns: {', '.join(header)}")
+    time = time_name(list(columns), time, dt, where, "column")
     selected = {}
     for key in CHANNELS:
         found = match(header, patterns[key], where)

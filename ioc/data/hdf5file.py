@@ -36,9 +36,9 @@ from ioc.data.io import DemoFileError
 from ioc.data.recording import (
     CHANNELS,
     MAX_SAMPLES,
-    TIME_NAMES,
     Recording,
     match,
+    time_name,
     to_demo_set,
 )
 
@@ -129,13 +129,8 @@ def load_hdf5(
 
 def _recording(demo, name, where, dt, time, patterns, file_names, h5py) -> Recording:
     members = [m for m in demo if _link(demo, m, where, h5py)]
-    if time is None:
-        time = next((n for n in TIME_NAMES if n in members), None)
-        if time is None and dt is None:
-            raise DemoFileError(
-                f"{where}: no time dataset ({', '.join(TIME_NAMES)}); name it (time) or give "
-                f"the period of the samples (dt); the group holds: {', '.join(members)}"
-            )
+    if time is None or "/" not in time:
+        time = time_name(members, time, dt, where, "dataset")
     t = None if time is None else _read(_member(demo, time, where, h5py), where, h5py, ndim=1)
     channels = {}
     for key in CHANNELS:

@@ -113,6 +113,30 @@ def match(names: Sequence[str], pattern: str, where: str) -> dict[str, str]:
     return out
 
 
+def time_name(names: Sequence[str], time: str | None, dt: float | None, where: str, kind: str):
+    """The name of the time column or dataset among ``names``, or None to use ``dt``.
+
+    Args:
+        names: The columns or datasets.
+        time: The name given, if any; else the first of :data:`TIME_NAMES` present.
+        dt: The sample period given, if any (needed when there is no time).
+        where: For error messages.
+        kind: ``"column"`` or ``"dataset"``.
+
+    Raises:
+        DemoFileError: If ``time`` is not among ``names``, or none is and ``dt`` is None.
+    """
+    if time is not None and time not in names:
+        raise DemoFileError(f"{where}: no time {kind} {time!r}; {kind}s: {', '.join(names)}")
+    found = time or next((name for name in TIME_NAMES if name in names), None)
+    if found is None and dt is None:
+        raise DemoFileError(
+            f"{where}: no time {kind} ({', '.join(TIME_NAMES)}); name it (time) or give the "
+            f"period of the samples (dt); {kind}s: {', '.join(names)}"
+        )
+    return found
+
+
 def median_step(recordings: Sequence[Recording]) -> float:
     """The median sampling step of recordings, rounded to 6 significant digits (s)."""
     steps = np.concatenate([np.diff(r.t) for r in recordings])
