@@ -1,127 +1,116 @@
-"""Benchmark of demonstration alignment: EM (Coates et al. 2008) vs averaging baselines.
+"""Benchmark of demonstration alignment: EM (Coates et al. 2008) vs barycenter baselines.
 
-Three seeded instances: a 2-D point mass flying a loop, a two-link-arm-like 2-D joint path, and
-the helicopter airshow maneuver (``ioc.align.synthetic.airshow_maneuver`` on
-``robots.helicopter``, free-flyer states). Each has 5 demonstrations whose local speed varies in
-0.7-1.4x (velocities scaled by it), with a drifting bias (zero mean over the demos at each
-phase, the identifiability assumption of ``align_demonstrations``), white noise and different
-lengths (about 90-140 samples, 190-260 for the helicopter).
+Systems: a 2-D point mass flying a loop and a two-link planar arm (``robots.planar_arm``), each
+intended trajectory rolled out through the robot's dynamics from the inverse-dynamics controls
+of a smooth path (4 s, dt = 0.01). Generators (``ioc.align.synthetic``), 5 demos each:
 
-Metrics: RMSE of the estimate to the true path after the best monotone re-timing (DTW to a dense
-sampling of the truth; on the helicopter over the raw configuration, position and quaternion),
-its ratio to the best baseline's, the kinematic residual of the estimate (RMS of velocity minus
-second-order central position differences, relative to the RMS velocity; with dynamics the
-semi-implicit Euler relation ``q_{t+1} = q_t (+) h v_{t+1}`` in the tangent space instead; EM
-only), the mean pairwise time-alignment error (samples of the other demo) and the wall time.
-EM rows: the kinematic model on (q, v) or q only, with known start and end (``AlignPriors``,
-the true first and last configuration), and on the helicopter the extended Kalman smoother
-through the helicopter's dynamics (``dynamics=``). Baselines: naive resample-and-average, DBA
-(ioc.align.dtw_barycenter), and tslearn's DBA and soft-DTW barycenter when tslearn is installed.
+- ``warped``: ``warped_demonstrations``, close to the EM's own model (zero-mean biases);
+- ``paced``: ``paced_demonstrations``, written from a description of human pacing (three-phase
+  pace warps, smoothed-random-walk biases with offsets, durations +-25 %), not from the EM;
+- ``paced+pause`` (demo 0 pauses for 10 % of its length), ``paced+outliers`` (a 5 % burst).
 
-    python scripts/bench_align.py [--seed 0] [--repeats 3] [--no-helicopter] [--json out.json]
+Noise levels (fixed before any result was seen): loop noise 0.01 m, drift 0.03 m, offset
+0.05 m; arm noise 0.005 rad, drift 0.015 rad, offset 0.025 rad; velocity noise 5x.
+
+Metrics: RMSE of the estimate to the true path after the best monotone re-timing (DTW to a
+dense sampling of the truth), its ratio to the best tslearn barycenter's, the kinematic residual
+(RMS of velocity minus central position differences, relative to the RMS velocity; EM only),
+the share of EM runs reporting CONVERGED and the median wall time. ``floor`` is the error of the
+truth plus the demos' mean bias, which no method can remove without priors. Baselines: naive
+resample-and-average, the medoid demo, DBA (ioc), tslearn DBA and soft-DTW barycenters at three
+gammas (``pip install -e .[bench]``).
+
+Seeds: instance ``i`` of a system uses ``default_rng([seed0 + i, system, generator])``. The EM
+defaults were developed on ``--seed0 0``; the reported tables use ``--seed0 1000``.
+
+    python scripts/bench_align.py [--seed0 1000] [--instances 10] [--generators paced,...]
+        [--speed] [--json out.json]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import resource
 import time
+import tracemalloc
 
 import numpy as np
+import pinocchio as pin
 
 import robots
-from ioc import MultibodyDynamics
+from ioc import MultibodyDynamics, Status
 from ioc.align import AlignPriors, align_demonstrations, dtw, dtw_barycenter
-from ioc.align.synthetic import airshow_maneuver, warped_demonstrations
-from ioc.data import Demonstration
+from ioc.align.synthetic import airshow_maneuver, paced_demonstrations, warped_demonstrations
 from robots import helicopter
 
 DT = 0.01
-HELI_DT = 0.01
-"""Hidden step of the helicopter's dynamics; its demos are sampled at 2 * HELI_DT."""
+DURATION = 4.0
+NOISE = {"loop": (0.01, 0.03, 0.05), "arm": (0.005, 0.015, 0.025)}
+"""(noise, drift, offset) per system, in metres or radians."""
+GENERATORS = ("warped", "paced", "paced+pause", "paced+outliers")
 
 
-def loop(s):
+def loop_path(s):
     a = 2 * np.pi * s
     return np.column_stack([np.sin(a) + 0.3 * np.sin(2 * a), np.cos(a) - 1.0 + 0.2 * s])
 
 
-def arm(s):
+def arm_path(s):
     return np.column_stack(
         [0.9 * np.sin(np.pi * s) ** 2 + 0.4 * s - 0.2, 1.1 * np.sin(1.5 * np.pi * s) - 0.5 * s]
     )
 
 
-def derivative(path, s, h=1e-6):
-    return (path(s + h) - path(s - h)) / (2 * h)
+def system(name):
+    """(space, intended states (M, 4)) rolled out through the robot's dynamics."""
+    robot = robots.load("point_mass" if name == "loop" else "planar_arm")
+    dynamics = MultibodyDynamics.from_robot(robot, dt=DT)
+    path = loop_path if name == "loop" else arm_path
+    s = DT * np.arange(int(round(DURATION / DT))) / DURATION
+    h = 1e-4
+    q = path(s)
+    v = (path(s + h) - path(s - h)) / (2 * h) / DURATION
+    a = (path(s + h) - 2 * q + path(s - h)) / h**2 / DURATION**2
+    data = robot.model.createData()
+    us = np.array([pin.rnea(robot.model, data, q[i], v[i], a[i]) for i in range(len(s))])
+    return dynamics.space, dynamics.rollout(np.r_[q[0], v[0]], us)
 
 
-def make_instance(path, rng, K=5, noise=0.01, drift=0.02):
-    """Demos, true phase maps and the truth."""
-    grid = np.linspace(0, 1, 400)
-    walks = np.cumsum(rng.standard_normal((K, grid.size, 2)), axis=1) * drift / np.sqrt(grid.size)
-    walks += rng.uniform(-0.1, 0.1, (K, 1, 2))
-    walks -= walks.mean(axis=0)
-    demos, maps = [], []
-    for k in range(K):
-        N = int(rng.integers(90, 140))
-        u = np.linspace(0, 1, N)
-        speed = 1.05 + 0.33 * np.sin(2 * np.pi * (rng.uniform(0.7, 1.6) * u + rng.uniform()))
-        s = np.r_[0.0, np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(u))]
-        s /= s[-1]
-        t = DT * np.arange(N)
-        ds_dt = np.gradient(s, t)
-        bias = np.column_stack([np.interp(s, grid, walks[k, :, i]) for i in range(2)])
-        q = path(s) + bias + noise * rng.standard_normal((N, 2))
-        v = derivative(path, s) * ds_dt[:, None] + 5 * noise * rng.standard_normal((N, 2))
-        demos.append(Demonstration(name=f"demo{k}", t=t, q=q, v=v))
-        maps.append(s)
-    return demos, maps, path(np.linspace(0, 1, 3000))
-
-
-def helicopter_instance(rng):
-    """The airshow demos (q (N, 7), v (N, 6)), true phases, dense true q, and the dynamics."""
-    robot = robots.load("helicopter")
-    dynamics = MultibodyDynamics.from_robot(robot, dt=HELI_DT)
-    xs, _ = airshow_maneuver(dynamics, helicopter.hover_control(robot))
-    demos = warped_demonstrations(
-        dynamics.space, xs, HELI_DT, rng, noise=0.02, drift=0.05, offset=0.1
+def make_demos(generator, name, space, xs, rng):
+    noise, drift, offset = NOISE[name]
+    if generator == "warped":
+        return warped_demonstrations(space, xs, DT, rng, noise=noise, drift=drift, offset=offset)
+    return paced_demonstrations(
+        space,
+        xs,
+        DT,
+        rng,
+        noise=noise,
+        drift=drift,
+        offset=offset,
+        pause=0.1 if generator.endswith("pause") else 0.0,
+        outliers=0.05 if generator.endswith("outliers") else 0.0,
     )
-    dense = np.linspace(0, xs.shape[0] - 1, 2000)
-    truth = np.array([_geodesic(dynamics.space, xs, p)[: robot.nq] for p in dense])
-    return list(demos), [d.phase for d in demos], truth, dynamics
 
 
-def _geodesic(space, xs, position):
-    i = min(int(position), xs.shape[0] - 2)
-    return space.integrate(xs[i], (position - i) * space.difference(xs[i], xs[i + 1]))
+def dense_truth(xs, n=3000):
+    grid = np.linspace(0, xs.shape[0] - 1, n)
+    return np.column_stack([np.interp(grid, np.arange(xs.shape[0]), c) for c in xs[:, :2].T])
+
+
+def floor_error(demos, xs, truth):
+    """Retimed RMSE of the truth plus the demos' mean bias (as a function of the phase)."""
+    grid = np.linspace(0, 1, truth.shape[0])
+    mean_bias = np.mean(
+        [np.column_stack([np.interp(grid, d.phase, b) for b in d.bias.T]) for d in demos], axis=0
+    )
+    return retimed_rmse(truth + mean_bias, truth)
 
 
 def retimed_rmse(estimate, truth):
     p = dtw(estimate, truth)
     return float(np.sqrt(np.mean(np.sum((estimate[p.index_a] - truth[p.index_b]) ** 2, 1))))
-
-
-def pairwise_error(indices, maps):
-    """Mean |estimated - true| index of demo l matched to each sample of demo k (samples)."""
-    errors = []
-    for k, (a, s_k) in enumerate(zip(indices, maps, strict=True)):
-        for l_, (b, s_l) in enumerate(zip(indices, maps, strict=True)):
-            if k != l_:
-                idx = np.arange(s_l.size)
-                errors.append(np.abs(np.interp(a, b, idx) - np.interp(s_k, s_l, idx)))
-    return float(np.mean(np.concatenate(errors)))
-
-
-def dtw_indices(average, qs):
-    """Fractional index into the average matched to each sample (mean over the DTW path)."""
-    out = []
-    for q in qs:
-        p = dtw(q, average, metric="sqeuclidean")
-        sums = np.bincount(p.index_a, weights=p.index_b, minlength=len(q))
-        idx = sums / np.bincount(p.index_a, minlength=len(q))
-        out.append(np.maximum.accumulate(idx + 1e-9 * np.arange(len(q))))
-    return out
 
 
 def resample(q, H):
@@ -147,127 +136,180 @@ def kinematic_residual(result, space=None):
     return float(np.sqrt(np.mean(kin**2)) / np.sqrt(np.mean(v**2)))
 
 
-def methods(drift_per_step, truth, dynamics=None):
+def em_methods(truth):
     def em(demos, use_v, priors=None):
         inputs = demos if use_v else [d.q for d in demos]
-        r = align_demonstrations(inputs, max_iter=30, drift=drift_per_step, dt=DT, priors=priors)
-        return r.intended, [a.astype(float) for a in r.alignments], kinematic_residual(r), None
-
-    def em_dynamics(demos, priors=None):
-        r = align_demonstrations(demos, dynamics=dynamics, max_iter=15, priors=priors)
-        resid = kinematic_residual(r, dynamics.space)
-        return r.intended, [a.astype(float) for a in r.alignments], resid, None
+        r = align_demonstrations(inputs, dt=2 * DT, priors=priors)
+        return r.intended, kinematic_residual(r) if use_v else None, r.status
 
     known = AlignPriors(start=truth[0], end=truth[-1], std=1e-3)
-    if dynamics is not None:
-        table = {
-            "EM + dynamics (q, v)": em_dynamics,
-            "EM + dynamics, start/end": lambda d: em_dynamics(d, known),
-            "EM kinematic (q only)": lambda d: em(d, False),
-        }
-    else:
-        table = {
-            "EM (q, v)": lambda d: em(d, True),
-            "EM (q only)": lambda d: em(d, False),
-            "EM (q, v), start/end": lambda d: em(d, True, known),
-        }
+    return {
+        "EM (q, v)": lambda d: em(d, True),
+        "EM (q only)": lambda d: em(d, False),
+        "EM (q, v), start/end": lambda d: em(d, True, known),
+    }
+
+
+def baselines():
+    from tslearn.barycenters import dtw_barycenter_averaging, softdtw_barycenter
 
     def naive(demos):
-        H = round(2 * np.mean([d.K for d in demos]))
-        avg = np.mean([resample(d.q, H) for d in demos], axis=0)
-        idx = [np.linspace(0, H - 1, d.K) for d in demos]
-        return avg, idx, None, None
+        H = round(np.mean([d.K for d in demos]))
+        return np.mean([resample(d.q, H) for d in demos], axis=0)
 
-    def dba(demos):
-        avg = dtw_barycenter([d.q for d in demos])
-        return avg, dtw_indices(avg, [d.q for d in demos]), None, None
-
-    table["naive average"] = naive
-    table["DBA (ioc)"] = dba
-    try:
-        from tslearn.barycenters import dtw_barycenter_averaging, softdtw_barycenter
-    except ImportError:
-        return table
+    def medoid(demos):
+        qs = [d.q for d in demos]
+        cost = [[dtw(a, b, metric="sqeuclidean").distance for b in qs] for a in qs]
+        return qs[int(np.argmin(np.sum(cost, axis=1)))]
 
     def ts_dba(demos):
         qs = [d.q for d in demos]
-        avg = dtw_barycenter_averaging(qs, barycenter_size=round(np.mean([len(q) for q in qs])))
-        return avg, dtw_indices(avg, qs), None, None
+        return dtw_barycenter_averaging(qs, barycenter_size=round(np.mean([len(q) for q in qs])))
 
-    def ts_soft(demos):
-        qs = [d.q for d in demos]
-        size = round(np.mean([len(q) for q in qs]))
-        avg = softdtw_barycenter(qs, gamma=0.01, max_iter=100, init=resample(qs[0], size))
-        return avg, dtw_indices(avg, qs), None, None
+    def ts_soft(gamma):
+        def run(demos):
+            qs = [d.q for d in demos]
+            size = round(np.mean([len(q) for q in qs]))
+            return softdtw_barycenter(qs, gamma=gamma, max_iter=100, init=naive(demos)[:size])
 
-    table["DBA (tslearn)"] = ts_dba
-    table["soft-DTW bary. (tslearn)"] = ts_soft
-    return table
+        return run
+
+    return {
+        "naive average": naive,
+        "medoid demo": medoid,
+        "DBA (ioc)": lambda d: dtw_barycenter([x.q for x in d]),
+        "DBA (tslearn)": ts_dba,
+        "soft-DTW g=0.01 (tslearn)": ts_soft(0.01),
+        "soft-DTW g=0.1 (tslearn)": ts_soft(0.1),
+        "soft-DTW g=1 (tslearn)": ts_soft(1.0),
+    }
+
+
+def accuracy(args):
+    rows = []
+    for g_index, generator in enumerate(args.generators):
+        for s_index, name in enumerate(("loop", "arm")):
+            space, xs = system(name)
+            truth = dense_truth(xs)
+            table = {**em_methods(truth), **baselines()}
+            results = {label: [] for label in table}
+            floors = []
+            for i in range(args.instances):
+                rng = np.random.default_rng([args.seed0 + i, s_index, g_index])
+                demos = make_demos(generator, name, space, xs, rng)
+                floors.append(floor_error(demos, xs, truth))
+                for label, method in table.items():
+                    start = time.perf_counter()
+                    out = method(demos)
+                    wall = time.perf_counter() - start
+                    estimate, resid, status = out if isinstance(out, tuple) else (out, None, None)
+                    results[label].append((retimed_rmse(estimate, truth), resid, status, wall))
+            best = min(np.mean([r[0] for r in v]) for k, v in results.items() if "tslearn" in k)
+            for label, values in results.items():
+                rmse, resid, status, wall = zip(*values, strict=True)
+                rows.append(
+                    {
+                        "generator": generator,
+                        "system": name,
+                        "method": label,
+                        "rmse": float(np.mean(rmse)),
+                        "ratio": float(np.mean(rmse) / best),
+                        "kinematic_residual": None if resid[0] is None else float(np.max(resid)),
+                        "converged": None
+                        if status[0] is None
+                        else float(np.mean([s is Status.CONVERGED for s in status])),
+                        "wall_s": float(np.median(wall)),
+                        "floor": float(np.mean(floors)),
+                    }
+                )
+            print_rows([r for r in rows if r["generator"] == generator and r["system"] == name])
+    return rows
+
+
+def print_rows(rows):
+    r0 = rows[0]
+    print(
+        f"\n{r0['generator']} / {r0['system']}: floor (truth + mean bias) {r0['floor']:.4f}; "
+        f"ratio to the best tslearn barycenter"
+    )
+    print(f"{'method':28s} {'RMSE':>8s} {'ratio':>6s} {'kin.res':>8s} {'conv':>5s} {'wall s':>7s}")
+    for r in rows:
+        kin = "-" if r["kinematic_residual"] is None else f"{r['kinematic_residual']:.1e}"
+        conv = "-" if r["converged"] is None else f"{100 * r['converged']:.0f}%"
+        print(
+            f"{r['method']:28s} {r['rmse']:8.4f} {r['ratio']:6.2f} {kin:>8s} {conv:>5s} "
+            f"{r['wall_s']:7.3f}"
+        )
+
+
+def timed(f, repeats):
+    walls = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        f()
+        walls.append(time.perf_counter() - start)
+    return walls
+
+
+def speed(args):
+    """The speed bars: medians over interleaved repeats, with the load average."""
+    out = {"load_average": list(map(float, open("/proc/loadavg").read().split()[:3]))}
+    space, xs = system("loop")
+    for K, N, repeats in ((5, 300, args.repeats), (10, 5000, 1)):
+        rng = np.random.default_rng([args.seed0, K, N])
+        demos = paced_demonstrations(space, xs, DT, rng, n_demos=K, period=DURATION / N)
+        align_demonstrations(demos[:2], dt=DURATION / N, max_iter=1)  # compile the kernels
+        tracemalloc.start()
+        walls = timed(lambda d=demos: align_demonstrations(d), repeats)
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        samples = sum(d.K for d in demos)
+        out[f"{K}x{N}"] = {
+            "median_s": float(np.median(walls)),
+            "walls_s": walls,
+            "peak_traced_mb": peak / 2**20,
+            "bytes_per_sample": peak / samples,
+        }
+        print(
+            f"EM (q, v) {K} x {N} samples: median {np.median(walls):.3f} s over {repeats} "
+            f"(all {', '.join(f'{w:.3f}' for w in walls)}), peak traced memory "
+            f"{peak / 2**20:.1f} MB ({peak / samples:.0f} B per sample)"
+        )
+    out["max_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    robot = robots.load("helicopter")
+    dynamics = MultibodyDynamics.from_robot(robot, dt=DT)
+    heli, _ = airshow_maneuver(dynamics, helicopter.hover_control(robot))
+    demos = warped_demonstrations(dynamics.space, heli, DT, np.random.default_rng(args.seed0))
+    ekf, kin = [], []
+    for _ in range(args.repeats):  # interleaved
+        ekf += timed(lambda: align_demonstrations(demos, dynamics=dynamics), 1)
+        kin += timed(lambda: align_demonstrations(demos), 1)
+    ratio = float(np.median(ekf) / np.median(kin))
+    out["helicopter"] = {"ekf_s": ekf, "kinematic_s": kin, "ratio": ratio}
+    print(
+        f"helicopter airshow, 5 demos: EKF median {np.median(ekf):.2f} s, kinematic "
+        f"{np.median(kin):.2f} s, ratio {ratio:.2f} (load average {out['load_average']})"
+    )
+    return out
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--repeats", type=int, default=3, help="seeded instances per path")
+    parser.add_argument("--seed0", type=int, default=1000, help="first seed (develop on 0)")
+    parser.add_argument("--instances", type=int, default=10, help="seeded instances per system")
+    parser.add_argument("--generators", default=",".join(GENERATORS))
+    parser.add_argument("--speed", action="store_true", help="only the speed bars")
+    parser.add_argument("--repeats", type=int, default=5, help="repeats of the speed runs")
     parser.add_argument("--json", default=None, help="write the rows to this file")
-    parser.add_argument("--no-helicopter", action="store_true", help="skip the helicopter")
     args = parser.parse_args(argv)
-    drift = 0.02
-    rows = []
-    instances = [("point-mass loop", loop), ("two-link arm", arm)]
-    if not args.no_helicopter:
-        instances.append(("helicopter", None))
-    for name, path in instances:
-        results: dict[str, list] = {}
-        for rep in range(args.repeats if path is not None else 1):
-            rng = np.random.default_rng([args.seed, rep, len(name)])
-            if path is None:
-                demos, maps, truth, dynamics = helicopter_instance(rng)
-                table = methods(None, truth, dynamics)
-            else:
-                demos, maps, truth = make_instance(path, rng, drift=drift)
-                H = round(2 * np.mean([d.K for d in demos]))
-                table = methods(drift / np.sqrt(H), truth)
-            for label, method in table.items():
-                start = time.perf_counter()
-                estimate, indices, resid, _ = method(demos)
-                wall = time.perf_counter() - start
-                results.setdefault(label, []).append(
-                    (retimed_rmse(estimate, truth), resid, pairwise_error(indices, maps), wall)
-                )
-        best = min(
-            float(np.mean([v[0] for v in values]))
-            for label, values in results.items()
-            if not label.startswith("EM")
-        )
-        for label, values in results.items():
-            rmse, resid, terr, wall = zip(*values, strict=True)
-            rows.append(
-                {
-                    "instance": name,
-                    "method": label,
-                    "rmse": float(np.mean(rmse)),
-                    "rmse_ratio": float(np.mean(rmse)) / best,
-                    "kinematic_residual": None if resid[0] is None else float(np.mean(resid)),
-                    "time_error_samples": float(np.mean(terr)),
-                    "wall_s": float(np.median(wall)),
-                }
-            )
-    header = (
-        f"{'instance':16s} {'method':26s} {'RMSE':>9s} {'/best':>6s} {'kin.res':>8s} "
-        f"{'t-err':>7s} {'wall s':>8s}"
-    )
-    print(header)
-    print("-" * len(header))
-    for r in rows:
-        kin = "-" if r["kinematic_residual"] is None else f"{r['kinematic_residual']:.1e}"
-        print(
-            f"{r['instance']:16s} {r['method']:26s} {r['rmse']:9.5f} {r['rmse_ratio']:6.2f} "
-            f"{kin:>8s} {r['time_error_samples']:7.3f} {r['wall_s']:8.3f}"
-        )
+    args.generators = [g for g in args.generators.split(",") if g]
+    unknown = set(args.generators) - set(GENERATORS)
+    if unknown:
+        parser.error(f"unknown generators {sorted(unknown)}; expected some of {GENERATORS}")
+    report = speed(args) if args.speed else accuracy(args)
     if args.json:
         with open(args.json, "w") as f:
-            json.dump(rows, f, indent=2)
+            json.dump(report, f, indent=2, default=str)
 
 
 if __name__ == "__main__":

@@ -172,21 +172,36 @@ def per_dim(value, default, n: int, name: str) -> Array:
     return array
 
 
-def horizon(lengths: npt.NDArray[np.int64], value: int | None, names: list[str]) -> int:
-    """The number H of hidden steps: ``value`` checked, or twice the mean demo length.
+HORIZON_RATIO = 1.5
+"""Default hidden steps per demo sample: the mean step is 1.5, so that steps of 0 to 3 follow
+demos from standing still to twice the mean pace."""
 
-    Steps of 1 to 3 hidden steps per sample need ``max N_k <= H <= 3 (min N_k - 1) + 1``.
+
+def horizon_range(lengths: npt.NDArray[np.int64]) -> tuple[int, int]:
+    """Feasible numbers of hidden steps, ``[ceil(max N_k / 2), 3 (min N_k - 1) + 1]``.
+
+    Steps are at most 3, and a demo is at most twice as slow as the hidden clock on average
+    (it may pause).
     """
-    lo, hi = int(lengths.max()), int(3 * (lengths.min() - 1) + 1)
+    return int(-(-int(lengths.max()) // 2)), int(3 * (lengths.min() - 1) + 1)
+
+
+def horizon(lengths: npt.NDArray[np.int64], value: int | None, names: list[str]) -> int:
+    """The number H of hidden steps: ``value`` checked, or the default.
+
+    The default is ``HORIZON_RATIO`` times the mean demo length, clipped to
+    :func:`horizon_range`.
+    """
+    lo, hi = horizon_range(lengths)
     if lo > hi:
         k_long, k_short = int(lengths.argmax()), int(lengths.argmin())
         raise ValidationError(
-            f"{names[k_long]} has {lo} samples and {names[k_short]} {int(lengths.min())}: no "
-            "horizon fits both with time-index steps of 1 to 3 (expected lengths within a "
-            "factor of about 3)"
+            f"{names[k_long]} has {int(lengths.max())} samples and {names[k_short]} "
+            f"{int(lengths.min())}: no horizon fits both with time-index steps of 0 to 3 "
+            "(expected lengths within a factor of about 6)"
         )
     if value is None:
-        return int(min(max(round(2 * lengths.mean()), lo), hi))
+        return int(min(max(round(HORIZON_RATIO * lengths.mean()), lo), hi))
     if int(value) != value or not lo <= value <= hi:
         raise ValidationError(
             f"horizon must be an integer in [{lo}, {hi}] for these demos; got {value!r}"

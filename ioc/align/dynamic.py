@@ -43,7 +43,7 @@ import scipy.linalg
 
 from ioc.align import checks, timing
 from ioc.align.checks import DemoData
-from ioc.align.kalman import Observations, Smoothed, smooth, transition_second_moment
+from ioc.align.kalman import Observations, Smoothed, smooth
 from ioc.align.kinematic import RELATIVE_FLOOR
 from ioc.align.results import AlignPriors, AlignResult, NoiseLevels
 from ioc.errors import NonFiniteError, ShapeError, ValidationError
@@ -83,22 +83,6 @@ class DynamicParams:
     """Nominal states (H, nx)."""
     ubar: Array
     """Nominal controls (H, nu)."""
-
-
-@dataclass(frozen=True)
-class DynamicFit:
-    """The smoothed deviations about a nominal, with the linearization used."""
-
-    smoothed: Smoothed
-    A: Array
-    """Transitions of the deviations (H - 1, d, d)."""
-    c: Array
-    """Transition offsets (H - 1, d)."""
-
-    @property
-    def loglik(self) -> float:
-        """Marginal log-likelihood of the linearized model."""
-        return self.smoothed.loglik
 
 
 @dataclass(frozen=True)
@@ -163,11 +147,11 @@ class DynamicsModel:
         h = float(dynamics.dt)
         if horizon is None:
             natural = round(data.period * float(np.mean(lengths - 1)) / h) + 1
-            lo, hi = int(lengths.max()), int(3 * (lengths.min() - 1) + 1)
+            lo, hi = checks.horizon_range(lengths)
             if not lo <= natural <= hi:
                 raise ValidationError(
                     f"dynamics.dt = {h} gives {natural} hidden steps over the demos' mean "
-                    f"duration; the time-index steps 1-3 need between {lo} and {hi} (pick dt "
+                    f"duration; the time-index steps 0-3 need between {lo} and {hi} (pick dt "
                     f"about half the demos' sample period {data.period}, or pass horizon)"
                 )
             horizon = natural
@@ -273,7 +257,7 @@ class DynamicsModel:
             out[t] = [(C, y, np.full(size, r))]
         return out
 
-    def evaluate(self, params: DynamicParams, tau) -> DynamicFit:
+    def evaluate(self, params: DynamicParams, tau) -> Smoothed:
         """Linearizes about the nominal and smooths the deviations."""
         # the prior on the start is fixed in absolute terms: re-expressed about each nominal
         xbar, ubar = params.xbar, params.ubar
@@ -282,7 +266,7 @@ class DynamicsModel:
         m0[self.iu] = self.u_start - ubar[0]
         return self.smooth_about(params, tau, m0, self.P0)
 
-    def smooth_about(self, params: DynamicParams, tau, m0: Array, P0: Array) -> DynamicFit:
+    def smooth_about(self, params: DynamicParams, tau, m0: Array, P0: Array) -> Smoothed:
         """The smoothed deviations about the nominal of ``params``, prior ``N(m0, P0)``."""
         A, c = self.linearize(params.xbar, params.ubar)
         moving = self.ndx + self.nu  # the biases are random walks
@@ -294,32 +278,27 @@ class DynamicsModel:
             P0,
             self._observations(params.xbar, tau, params.noise),
         )
-        return DynamicFit(sm, A, c)
+        return sm
 
-    def m_step(self, fit: DynamicFit, params: DynamicParams, tau) -> DynamicParams:
+    def m_step(self, fit: Smoothed, params: DynamicParams, tau) -> DynamicParams:
         """EM update of ``q_v``, ``q_u``, ``r_q``, ``r_v`` (Shumway & Stoffer 1982), new nominal."""
-        nv, ndx, sm, floors, theta = self.nv, self.ndx, fit.smoothed, self.floors, params.noise
-        M = transition_second_moment(sm, fit.A, fit.c, slice(0, ndx + self.nu))
-        diag = np.diag(M)
-        total_q, total_v, count = np.zeros(nv), np.zeros(nv), 0
+        nv, ndx, sm, floors, theta = self.nv, self.ndx, fit, self.floors, params.noise
+        diag = np.diag(sm.moment)[: ndx + self.nu]
+        total, count, row = 0.0, 0, 0
         for k, tk in enumerate(tau):
             res = self.residuals(params.xbar, k, np.arange(len(tk)), tk)
-            blocks = [(self.Cq[k], slice(0, nv))] + ([(self.Cv, slice(nv, None))] * self.use_v)
-            for i, (C, block) in enumerate(blocks):
-                e = res[:, block] - sm.means[tk] @ C.T
-                var = np.einsum("tid,id->ti", C @ sm.covs[tk], C)
-                part = (e**2 + var).sum(axis=0)
-                if i == 0:
-                    total_q += part
-                else:
-                    total_v += part
+            C = np.vstack([self.Cq[k], self.Cv]) if self.use_v else self.Cq[k]
+            e = res - sm.means[tk] @ C.T
+            var = sm.row_variances[row : row + e.size].reshape(e.shape)
+            total = total + (e**2 + var).sum(axis=0)
             count += len(tk)
+            row += e.size
         noise = replace(
             theta,
             q_v=np.maximum(diag[ndx - nv : ndx], floors.q_v),
             q_u=np.maximum(diag[ndx:], floors.q_u),
-            r_q=np.maximum(total_q / count, floors.r_q),
-            r_v=np.maximum(total_v / count, floors.r_v) if self.use_v else theta.r_v,
+            r_q=np.maximum(total[:nv] / count, floors.r_q),
+            r_v=np.maximum(total[nv:] / count, floors.r_v) if self.use_v else theta.r_v,
         )
         xbar, ubar = self.moved(sm, params.xbar, params.ubar)
         return DynamicParams(noise, xbar, ubar)
@@ -343,7 +322,7 @@ class DynamicsModel:
         """The band shrinks to twice the last shift: each band cell costs a state difference."""
         return self.W if iteration == 1 else min(self.W, max(_MIN_BAND, 2 * last_shift))
 
-    def band_log_likelihoods(self, fit: DynamicFit, params: DynamicParams, k, tau_k, W):
+    def band_log_likelihoods(self, fit: Smoothed, params: DynamicParams, k, tau_k, W):
         """``ll`` (N, 2W + 1) of sample j at the hidden steps ``tau_k[j] - W + c``, and ``lo``.
 
         About the new nominal of ``params``, with the biases of ``fit``.
@@ -354,7 +333,7 @@ class DynamicsModel:
         valid = (cols >= 0) & (cols <= H - 1)
         rows, cs = np.nonzero(valid)
         res = self.residuals(params.xbar, k, rows, cols[rows, cs])
-        res[:, :nv] -= self.biases(fit.smoothed)[k][cols[rows, cs]]
+        res[:, :nv] -= self.biases(fit)[k][cols[rows, cs]]
         scale = self._variances(params.noise)
         ll = np.full(cols.shape, -np.inf)
         ll[rows, cs] = -0.5 * (res**2 / scale).sum(axis=1)
@@ -362,10 +341,10 @@ class DynamicsModel:
         ll[N - 1, cols[N - 1] != H - 1] = -np.inf
         return ll, lo
 
-    def result(self, fit: DynamicFit, params: DynamicParams, tau, steps, status, message, history):
+    def result(self, fit: Smoothed, params: DynamicParams, tau, steps, status, message, history):
         """The :class:`AlignResult` of the final state, with states and controls."""
         space, H, nq, nv, h = self.space, self.H, self.nq, self.nv, self.h
-        sm, theta = fit.smoothed, params.noise
+        sm, theta = fit, params.noise
         states, controls = self.moved(sm, params.xbar, params.ubar)
         biases = self.biases(sm)
         drifts = tuple(biases[k][tk].copy() for k, tk in enumerate(tau))

@@ -111,7 +111,7 @@ def align_demonstrations(
     drift: float | npt.ArrayLike | None = None,
     priors: AlignPriors | None = None,
     horizon: int | None = None,
-    tol: float = 1e-7,
+    tol: float = 1e-5,
     rng: np.random.Generator | None = None,
     callback: Callable[[EMIterationInfo], None] | None = None,
 ) -> AlignResult:
@@ -139,10 +139,10 @@ def align_demonstrations(
         drift: Std of the bias random-walk increment per hidden step, scalar or (n,), in data
             units; None uses 1e-4 times the data's spread per dimension.
         priors: Known start/end states and the initial bias prior (:class:`AlignPriors`).
-        horizon: Number H of hidden steps; None uses twice the mean demo length, clipped to the
-            feasible range ``[max N_k, 3 (min N_k - 1) + 1]``.
-        tol: Convergence when no time index moves and the objective improves by less than
-            ``tol * |J|``.
+        horizon: Number H of hidden steps; None uses 1.5 times the mean demo length, clipped
+            to the feasible range ``[ceil(max N_k / 2), 3 (min N_k - 1) + 1]``.
+        tol: Convergence when the objective's relative gain ``dJ / max(|J|, 1)`` is under
+            ``tol`` for two iterations in a row, or when no time index moves.
         rng: Unused (the algorithm is deterministic); accepted for a uniform interface.
         callback: Called with the :class:`EMIterationInfo` of each accepted iteration (for
             progress reports).
@@ -154,7 +154,7 @@ def align_demonstrations(
         ShapeError: Demos of different dimensions, or of the wrong rank.
         NonFiniteError: NaN or infinite entries (the message names the demo).
         ValidationError: (a ValueError) Fewer than two demos, demos of different robots,
-            non-increasing time stamps, lengths that no horizon with steps 1-3 can fit (with
+            non-increasing time stamps, lengths that no horizon with steps 0-3 can fit (with
             ``dynamics``: a ``dt`` giving such a horizon), or bad options.
         TypeError: If ``dynamics`` is not a Dynamics.
     """
@@ -189,18 +189,20 @@ def em_loop(
         params: Its initial parameters.
         tau: Initial time indices per demo (N_k,).
         max_iter: Maximum number of alternations.
-        tol: Convergence when no time index moves and the objective improves by less than
-            ``tol * |J|``.
+        tol: Convergence when the objective's relative gain is under ``tol`` for two
+            iterations in a row, or no time index moves (or the time-index step would lower J).
         callback: Called with each accepted iteration; raising ``StopIteration`` ends the run
             with ``Status.STOPPED_BY_CALLBACK``.
 
     Returns:
         The model's result of the best state.
     """
-    steps = timing.step_probabilities(tau)
+    segment = timing.segments(model.H)
+    steps = timing.step_probabilities(tau, segment)
     fit = model.evaluate(params, tau)
-    J = fit.loglik + timing.log_prior(tau, steps)
+    J = fit.loglik + timing.log_prior(tau, steps, segment)
     history = [EMIterationInfo(0, J, 0)]
+    small = 0  # consecutive iterations whose relative gain is under tol
     status, message = Status.MAX_ITER, f"{Status.MAX_ITER.value} ({max_iter})"
     for it in range(1, max_iter + 1):
         params_new = model.m_step(fit, params, tau)
@@ -208,18 +210,18 @@ def em_loop(
         tau_new = []
         for k, tk in enumerate(tau):
             ll, lo = model.band_log_likelihoods(fit, params_new, k, tk, band)
-            new = timing.time_index_dp(ll, lo, np.log(steps[k]))
+            new = timing.time_index_dp(ll, lo, np.log(steps[k]), segment)
             assert new[0] == 0 and new[-1] == model.H - 1, "the previous alignment lies in the band"
             tau_new.append(new)
-        steps_new = timing.step_probabilities(tau_new)
+        steps_new = timing.step_probabilities(tau_new, segment)
         fit_new = model.evaluate(params_new, tau_new)
-        J_new = fit_new.loglik + timing.log_prior(tau_new, steps_new)
+        J_new = fit_new.loglik + timing.log_prior(tau_new, steps_new, segment)
         shift = max(int(np.abs(a - b).max()) for a, b in zip(tau_new, tau, strict=True))
         try:
             if not J_new >= J:
                 # the DP surrogate lowered J: keep the time indices, take the M-step if it helps
                 fit_alt = model.evaluate(params_new, tau)
-                J_alt = fit_alt.loglik + timing.log_prior(tau, steps)
+                J_alt = fit_alt.loglik + timing.log_prior(tau, steps, segment)
                 gain = J_alt - J if J_alt >= J else 0.0
                 status = Status.CONVERGED
                 message = (
@@ -232,10 +234,12 @@ def em_loop(
                 break
             gain = J_new - J
             fit, J, params, tau, steps = fit_new, J_new, params_new, tau_new, steps_new
+            small = small + 1 if gain <= tol * max(abs(J), 1.0) else 0
             _record(history, EMIterationInfo(it, J, shift), callback)
-            if shift == 0 and gain <= tol * abs(J):
+            if shift == 0 or small >= 2:
                 status = Status.CONVERGED
-                message = f"{status.value}: no time index moved and the objective gain {gain:.3e}"
+                why = "no time index moved" if shift == 0 else "two small relative gains"
+                message = f"{status.value}: {why} (iteration {it}, last gain {gain:.3e})"
                 break
         except StopIteration:
             status = Status.STOPPED_BY_CALLBACK

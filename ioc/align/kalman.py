@@ -9,9 +9,11 @@ where ``A_t`` (k, k) moves the first ``k <= d`` coordinates and the others are r
 (biases, hidden controls), and ``y_t`` stacks the (possibly zero) observations made at step
 ``t``. The filter is the usual
 covariance form, the smoother the RTS recursion, both O(H d^3); the marginal log-likelihood
-``log p(y_0, .., y_{H-1})`` is the sum of the innovation log-densities. The smoother also returns
-the lag-one cross covariances ``Cov(x_{t+1}, x_t | y)`` needed by the EM M-step (Shumway & Stoffer
-1982).
+``log p(y_0, .., y_{H-1})`` is the sum of the innovation log-densities. For the EM M-step
+(Shumway & Stoffer 1982) the smoother returns, instead of the H covariances, what the M-step
+reads of them: the posterior variance of every observation row and the mean second moment of
+the transition residuals. The memory is then O(H d^2) for the filtered covariances alone
+(the predicted ones are recomputed on the way back) plus O(R) for R observation rows.
 
 The noise of the observations is independent (``diag(r_t)``), so the measurement update takes
 the rows of ``y_t`` one at a time (sequential processing, exactly the joint update): a scalar
@@ -68,14 +70,16 @@ class Observations:
 
 @dataclass(frozen=True)
 class Smoothed:
-    """Posterior moments of every state given all observations."""
+    """Posterior moments given all observations, as far as the EM reads them."""
 
     means: Array
     """Smoothed means (H, d)."""
-    covs: Array
-    """Smoothed covariances (H, d, d)."""
-    cross: Array
-    """Cov(x_{t+1}, x_t | y), shape (H - 1, d, d)."""
+    row_variances: Array
+    """Posterior variance ``C[i] Cov(x_{steps[i]} | y) C[i]^T`` of every observation row (R,),
+    in the order of the observations."""
+    moment: Array
+    """``mean_t E[e_t e_t^T | y]`` of the transition residuals ``e_t = x_{t+1} - diag(A_t, I)
+    x_t - c_t`` (d, d)."""
     loglik: float
     """Marginal log-likelihood of the observations."""
 
@@ -93,12 +97,12 @@ def smooth(A: Array, c: Array, Q: Array, m0: Array, P0: Array, obs: Observations
         obs: The observations of all H steps.
 
     Returns:
-        Smoothed means, covariances, lag-one cross covariances and the log-likelihood.
+        Smoothed means, row variances, the transition moment and the log-likelihood.
     """
     H = A.shape[0] + 1
     order = np.argsort(obs.steps, kind="stable")
     offsets = np.searchsorted(obs.steps[order], np.arange(H + 1))
-    means, covs, cross, loglik = _smooth_kernel(
+    means, sorted_variances, moment, loglik = _smooth_kernel(
         np.ascontiguousarray(A, dtype=float),
         np.ascontiguousarray(c, dtype=float),
         np.ascontiguousarray(Q, dtype=float),
@@ -109,32 +113,31 @@ def smooth(A: Array, c: Array, Q: Array, m0: Array, P0: Array, obs: Observations
         np.ascontiguousarray(obs.y[order], dtype=float),
         np.ascontiguousarray(obs.r[order], dtype=float),
     )
-    return Smoothed(means, covs, cross, float(loglik))
+    row_variances = np.empty_like(sorted_variances)
+    row_variances[order] = sorted_variances
+    return Smoothed(means, row_variances, moment, float(loglik))
 
 
 @numba.njit(cache=True)
 def _smooth_kernel(A, c, Q, m0, P0, offsets, C, y, r):
-    """Filter and RTS smoother; the rows of step t are ``offsets[t]:offsets[t + 1]``."""
+    """Filter and RTS smoother; the rows of step t are ``offsets[t]:offsets[t + 1]``.
+
+    A compiled kernel (the whole recursion, so that no Python runs per step); its loops are
+    the recursions' own.
+    """
     H, d, k = offsets.shape[0] - 1, m0.shape[0], A.shape[1]
     mf = np.empty((H, d))
     Pf = np.empty((H, d, d))
     mp = np.empty((H, d))
-    Pp = np.empty((H, d, d))
     loglik = 0.0
     m, P = m0.copy(), P0.copy()
     PC = np.empty(d)
     for t in range(H):
         if t > 0:
-            # A P A^T + Q with A = diag(A_t, I): only the first k rows and columns change
-            F = A[t - 1]
-            m[:k] = F @ m[:k]
+            m[:k] = A[t - 1] @ m[:k]
             m += c[t - 1]
-            FP = F @ P[:k]
-            P[:k, k:] = FP[:, k:]
-            P[k:, :k] = FP[:, k:].T
-            P[:k, :k] = np.ascontiguousarray(FP[:, :k]) @ F.T
-            P += Q
-        mp[t], Pp[t] = m, P
+            P = _predict(A[t - 1], P, Q)
+        mp[t] = m
         if offsets[t + 1] > offsets[t]:
             for i in range(offsets[t], offsets[t + 1]):
                 # scalar update in place: PC = P C_i^T, S = C_i P C_i^T + r_i
@@ -153,20 +156,59 @@ def _smooth_kernel(A, c, Q, m0, P0, offsets, C, y, r):
             P = 0.5 * (P + P.T)
         mf[t], Pf[t] = m, P
     ms = mf.copy()
-    Ps = Pf.copy()
-    cross = np.empty((H - 1, d, d))
+    variances = np.empty(C.shape[0])
+    Ps_next = Pf[H - 1].copy()
+    _row_variances(C, Ps_next, offsets[H - 1], offsets[H], variances)
+    moment = np.zeros((d, d))
     AP = np.empty((d, d))
     for t in range(H - 2, -1, -1):
         AP[:k] = A[t] @ Pf[t, :k]
         AP[k:] = Pf[t, k:]
-        # G_t^T = Pp_{t+1}^-1 A_t Pf_t (Pp symmetric)
-        Gt = _solve_positive_definite(Pp[t + 1], AP)
+        # G_t^T = Pp_{t+1}^-1 A_t Pf_t (Pp symmetric), Pp_{t+1} recomputed from Pf_t
+        Gt = _solve_positive_definite(_predict(A[t], Pf[t], Q), AP)
         ms[t] = mf[t] + Gt.T @ (ms[t + 1] - mp[t + 1])
-        cross[t] = Ps[t + 1] @ Gt
+        cross = Ps_next @ Gt
         # Pf + G (Ps_{t+1} - Pp_{t+1}) G^T, where Pp_{t+1} G^T = A_t Pf_t
-        P = Pf[t] + Gt.T @ (cross[t] - AP)
-        Ps[t] = 0.5 * (P + P.T)
-    return ms, Ps, cross, loglik
+        Ps = Pf[t] + Gt.T @ (cross - AP)
+        Ps = 0.5 * (Ps + Ps.T)
+        _row_variances(C, Ps, offsets[t], offsets[t + 1], variances)
+        _add_transition_moment(moment, A[t], c[t], ms[t], ms[t + 1], Ps, Ps_next, cross)
+        Ps_next = Ps
+    return ms, variances, moment / max(H - 1, 1), loglik
+
+
+@numba.njit(cache=True)
+def _predict(F, P, Q):
+    """``diag(F, I) P diag(F, I)^T + Q``: only the first k rows and columns move."""
+    k = F.shape[0]
+    out = P.copy()
+    FP = F @ P[:k]
+    out[:k, k:] = FP[:, k:]
+    out[k:, :k] = FP[:, k:].T
+    out[:k, :k] = np.ascontiguousarray(FP[:, :k]) @ F.T
+    return out + Q
+
+
+@numba.njit(cache=True)
+def _row_variances(C, P, begin, end, out):
+    """``out[i] = C[i] P C[i]^T`` for the rows ``begin:end``."""
+    for i in range(begin, end):
+        out[i] = C[i] @ (P @ C[i])
+
+
+@numba.njit(cache=True)
+def _add_transition_moment(moment, F, c, m_t, m_next, P_t, P_next, cross):
+    """Adds ``E[e e^T]`` of ``e = x_{t+1} - diag(F, I) x_t - c`` to ``moment``.
+
+    ``E[e e^T] = ebar ebar^T + P_{t+1} - X Fd^T - Fd X^T + Fd P_t Fd^T`` with ``X = Cov(x_{t+1},
+    x_t | y)`` and ``Fd = diag(F, I)``.
+    """
+    k, d = F.shape[0], m_t.shape[0]
+    Fd = np.eye(d)
+    Fd[:k, :k] = F
+    e = m_next - Fd @ m_t - c
+    XF = cross @ Fd.T
+    moment += np.outer(e, e) + P_next - XF - XF.T + Fd @ P_t @ Fd.T
 
 
 @numba.njit(cache=True)
@@ -191,23 +233,3 @@ def _solve_positive_definite(S, B):
         for j in range(e):
             X[i, j] /= L[i, i]
     return X
-
-
-def transition_second_moment(sm: Smoothed, A: Array, c: Array, rows: slice) -> Array:
-    """``mean_t E[e_t e_t^T]`` of ``e_t = x_{t+1} - A_t x_t - c_t`` restricted to ``rows``.
-
-    Uses the smoothed moments: ``E[e e^T] = ebar ebar^T + P_{t+1} - X_t A_t^T - A_t X_t^T +
-    A_t P_t A_t^T`` with ``X_t = Cov(x_{t+1}, x_t | y)``; ``A`` (H - 1, d, d), ``c`` (H - 1, d).
-    """
-    m, P, X = sm.means, sm.covs, sm.cross
-    Ar = A[:, rows, :]
-    e = m[1:, rows] - np.einsum("tij,tj->ti", Ar, m[:-1]) - c[:, rows]
-    XA = X[:, rows, :] @ Ar.transpose(0, 2, 1)
-    second = (
-        e[:, :, None] * e[:, None, :]
-        + P[1:, rows, rows]
-        - XA
-        - XA.transpose(0, 2, 1)
-        + Ar @ P[:-1] @ Ar.transpose(0, 2, 1)
-    )
-    return second.mean(axis=0)

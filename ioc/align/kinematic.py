@@ -1,8 +1,17 @@
 """The kinematic model of the alignment: a white-jerk chain seen through drifting biases.
 
 Notation as in :mod:`ioc.align.em`: ``z_t = (p_t, s_t, a_t)`` (3n), ``z_{t+1} = F z_t + w_t``
-with ``w_t ~ N(0, Q0 (x) diag(q_a))``, and the zero-sum bias coordinates ``c_t`` ((K - 1) n),
-``b_t = B c_t``. The augmented Kalman state is ``x_t = (z_t, c_t)`` of size ``d = n (K + 2)``.
+with ``w_t ~ N(0, Q0 (x) diag(q_a))``, and the biases ``b^k_t`` (n each): a constant offset
+(the prior of ``b^k_0``) plus a slow drift (a random walk). The augmented Kalman state is
+``x_t = (z_t, b^1_t, .., b^K_t)`` of size ``d = n (K + 3)``.
+
+The biases' prior. Per dimension, the K offsets have the covariance
+``bias_std^2 ((I - 11^T / K) + rho 11^T / K)`` and the drift increments the same shape scaled
+by ``drift^2``: the part common to all demos (their mean) has the variance ``rho`` times that
+of independent demos. A common bias cannot be told from the intended trajectory by the demos
+alone; with ``rho`` small (the default without start/end priors) the mean bias is held near
+zero, as a hard zero-mean constraint would, and with a known start or end (``rho = 1``) the
+priors pin it: the mean offset, and the mean drift where the ends reach.
 :class:`KinematicModel` implements :class:`ioc.align.em.AlignModel`.
 """
 
@@ -17,13 +26,16 @@ import scipy.linalg
 
 from ioc.align import checks, timing
 from ioc.align.checks import DemoData
-from ioc.align.kalman import Observations, Smoothed, smooth, transition_second_moment
+from ioc.align.kalman import Observations, Smoothed, smooth
 from ioc.align.results import AlignPriors, AlignResult, NoiseLevels
 from ioc.errors import NonFiniteError, ShapeError, ValidationError
 from ioc.types import Array
 
 _ORDER = 3
 """Derivatives in the hidden kinematic state: position, velocity and acceleration (white jerk)."""
+_ZERO_MEAN = 1e-6
+"""Default ratio ``rho`` of the mean bias's prior variance without start/end priors: a soft
+zero-mean constraint."""
 RELATIVE_FLOOR = 1e-4
 """Noise standard deviations are floored at this fraction of the data's spread (per dimension),
 so that noise-free data cannot drive a variance to zero and the covariances stay factorizable."""
@@ -62,8 +74,12 @@ class KinematicModel:
         self.H, self.h, self.W, self.use_v = H, h, W, data.v is not None
         # z = (p, s, a): position, velocity, acceleration, driven by white jerk (module docstring)
         self.order = m = _ORDER
-        self.d = d = n * (m + K - 1)
-        self.basis = scipy.linalg.null_space(np.ones((1, K)))  # B (K, K - 1)
+        self.d = d = n * (m + K)
+        # the shape of the biases' covariance over the demos (module docstring)
+        rho = priors.mean_bias_ratio
+        if rho is None:
+            rho = 1.0 if (priors.start is not None or priors.end is not None) else _ZERO_MEAN
+        self.shape = np.eye(K) - (1.0 - rho) * np.ones((K, K)) / K
         eye = np.eye(n)
         chain = np.array(
             [
@@ -84,9 +100,6 @@ class KinematicModel:
             ]
         )
         self.Q0_inv = np.linalg.inv(self.Q0)
-        A = np.eye(d)
-        A[: m * n, : m * n] = self.Az
-        self.A = np.broadcast_to(A, (H - 1, d, d))
         # the smoother's transitions: Az on z, the biases are random walks
         self.A_z = np.broadcast_to(self.Az, (H - 1, m * n, m * n))
         self.c = np.zeros((H - 1, d))
@@ -94,7 +107,7 @@ class KinematicModel:
         for k in range(K):
             C = np.zeros((n, d))
             C[:, :n] = eye
-            C[:, m * n :] = np.kron(self.basis[k], eye)
+            C[:, (m + k) * n : (m + k + 1) * n] = eye
             self.Cq.append(C)
         self.Cv = np.zeros((n, d))
         self.Cv[:, n : 2 * n] = eye
@@ -148,7 +161,7 @@ class KinematicModel:
         )
 
     def _initial_prior(self, bias_std: Array) -> tuple[Array, Array]:
-        n, K, H, h, spread = self.n, self.K, self.H, self.h, self.spread
+        n, H, h, spread = self.n, self.H, self.h, self.spread
         mean = np.stack([resample(q, H) for q in self.data.q]).mean(axis=0)
         velocity = np.gradient(mean, h, axis=0)
         acceleration = np.gradient(velocity, h, axis=0)
@@ -159,11 +172,8 @@ class KinematicModel:
         scale = spread / (h * H)
         speed = np.sqrt((velocity**2).mean(axis=0)) + scale
         accel = np.sqrt((acceleration**2).mean(axis=0)) + scale / (h * H)
-        P0 = np.diag(
-            np.concatenate(
-                [spread**2, (2.0 * speed) ** 2, (2.0 * accel) ** 2, np.tile(bias_std**2, K - 1)]
-            )
-        )
+        P0 = np.diag(np.concatenate([spread**2, (2.0 * speed) ** 2, (2.0 * accel) ** 2]))
+        P0 = scipy.linalg.block_diag(P0, np.kron(self.shape, np.diag(bias_std**2)))
         return m0, P0
 
     def _prior_observations(self, priors: AlignPriors) -> dict[int, list]:
@@ -192,7 +202,7 @@ class KinematicModel:
         n, m = self.n, self.order
         Q = np.zeros((self.d, self.d))
         Q[: m * n, : m * n] = np.kron(self.Q0, np.diag(theta.q_a))
-        Q[m * n :, m * n :] = np.diag(np.tile(theta.drift2, self.K - 1))
+        Q[m * n :, m * n :] = np.kron(self.shape, np.diag(theta.drift2))
         return Q
 
     def _rows(self, k: int, theta: KinematicNoise) -> tuple[Array, Array, Array]:
@@ -227,27 +237,28 @@ class KinematicModel:
         ``q_a,i = tr(Q0^-1 M_i) / 2``, ``M_i`` the 2x2 block of (p_i, s_i) in
         ``mean_t E[(z_{t+1} - A z_t)(z_{t+1} - A z_t)^T]``.
         """
-        n, m, data, floors = self.n, self.order, self.data, self.floors
-        M = transition_second_moment(sm, self.A, self.c, slice(0, m * n))
+        n, m, floors = self.n, self.order, self.floors
+        M = sm.moment[: m * n, : m * n]
         blocks = M.reshape(m, n, m, n)[:, np.arange(n), :, np.arange(n)]  # (n, m, m)
         q_a = np.einsum("ij,kji->k", self.Q0_inv, blocks) / m
-        r_v = theta.r_v
-        if self.use_v:
-            r_v = np.maximum(self._residual(sm, data.v, tau, [self.Cv] * self.K), floors.r_v)
+        r = self._residual(sm, tau, theta)
         return replace(
             theta,
             q_a=np.maximum(q_a, floors.q_a),
-            r_q=np.maximum(self._residual(sm, data.q, tau, self.Cq), floors.r_q),
-            r_v=r_v,
+            r_q=np.maximum(r[:n], floors.r_q),
+            r_v=np.maximum(r[n:], floors.r_v) if self.use_v else theta.r_v,
         )
 
-    def _residual(self, sm: Smoothed, ys, tau, Cs) -> Array:
-        total, count = np.zeros(self.n), 0
-        for y, tk, C in zip(ys, tau, Cs, strict=True):
+    def _residual(self, sm: Smoothed, tau, theta: KinematicNoise) -> Array:
+        """Mean ``E[(y - C x)^2 | y]`` per observed column (n,) or (2n,) over all samples."""
+        total, count, row = 0.0, 0, 0
+        for k, tk in enumerate(tau):
+            C, y, _ = self._rows(k, theta)
             res = y - sm.means[tk] @ C.T
-            var = np.einsum("tid,id->ti", C @ sm.covs[tk], C)
-            total += (res**2 + var).sum(axis=0)
+            var = sm.row_variances[row : row + y.size].reshape(y.shape)
+            total = total + (res**2 + var).sum(axis=0)
             count += y.shape[0]
+            row += y.size
         return total / count
 
     def band(self, iteration: int, last_shift: int) -> int:
@@ -265,9 +276,7 @@ class KinematicModel:
     def result(self, sm: Smoothed, theta: KinematicNoise, tau, steps, status, message, history):
         """The :class:`AlignResult` of the final state."""
         n, K, H, data = self.n, self.K, self.H, self.data
-        biases = np.einsum(
-            "kl,tln->ktn", self.basis, sm.means[:, self.order * n :].reshape(H, K - 1, n)
-        )
+        biases = sm.means[:, self.order * n :].reshape(H, K, n).transpose(1, 0, 2)
         drifts = tuple(biases[k][tau[k]].copy() for k in range(K))
         grid = np.arange(H, dtype=float)
         aligned = tuple(

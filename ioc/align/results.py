@@ -41,7 +41,11 @@ class AlignPriors:
     std: float = 1e-3
     """Standard deviation of the start/end observations, in data units."""
     bias_std: float | None = None
-    """Prior standard deviation of the initial biases; None uses the data's spread per dim."""
+    """Prior standard deviation of the demos' offsets; None uses the data's spread per dim."""
+    mean_bias_ratio: float | None = None
+    """Prior variance of the demos' mean bias relative to independent demos (``rho`` in
+    :mod:`ioc.align.kinematic`): 1 leaves the mean free for the start/end to pin, small values
+    hold it near zero; None: 1 with a known start or end, else 1e-6 (zero mean)."""
 
 
 @dataclass(frozen=True)
@@ -77,7 +81,8 @@ class AlignResult(Outcome):
     alignments: tuple[npt.NDArray[np.int64], ...]
     """Per demo, the hidden step tau^k_j of every sample, shape (N_k,), non-decreasing."""
     drift: tuple[Array, ...]
-    """Per demo, the estimated bias at every sample, shape (N_k, n) (zero mean over demos)."""
+    """Per demo, the estimated bias at every sample, shape (N_k, n) (near zero mean over the
+    demos unless a known start or end pins the mean)."""
     aligned: tuple[Array, ...]
     """Per demo, its de-biased positions re-timed onto the hidden steps (linear
     interpolation in tau), shape (H, n)."""

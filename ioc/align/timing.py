@@ -1,10 +1,14 @@
 """The time-index model of the alignment and its banded dynamic program (Coates et al. 2008, 3.2).
 
 Sample ``j`` of demo ``k`` sits at the hidden step ``tau^k_j``, with ``tau^k_0 = 0``,
-``tau^k_{N_k - 1} = H - 1`` and steps ``tau^k_{j+1} - tau^k_j`` in {1, 2, 3} drawn with
-per-demo probabilities ``d^k`` under a Dirichlet prior. Given the observation log-likelihood of
-every sample at every hidden step of a band around the previous indices, :func:`time_index_dp`
-finds the best monotone indices in O(N_k * band).
+``tau^k_{N_k - 1} = H - 1`` and steps ``tau^k_{j+1} - tau^k_j`` in {0, 1, 2, 3} (0: a pause,
+3: a fast segment; the steps of Coates et al.), drawn with probabilities that depend on the demo
+and on the phase: the hidden steps are cut into ``S`` equal segments and ``d^k_s`` is the step
+distribution of demo ``k`` in segment ``s`` (the segment of the step's landing point), under a
+Dirichlet prior. Real pacing changes along a maneuver (slow in a tight turn, fast on a
+straight), which one distribution per demo cannot follow. Given the observation log-likelihood
+of every sample at every hidden step of a band around the previous indices,
+:func:`time_index_dp` finds the best monotone indices in O(N_k * band).
 """
 
 from __future__ import annotations
@@ -15,10 +19,17 @@ import numpy.typing as npt
 
 from ioc.types import Array
 
-STEPS = 3
-"""Time-index steps are 1, 2 or 3 hidden steps (paper, section 3.2)."""
+STEPS = 4
+"""Time-index steps are 0, 1, 2 or 3 hidden steps."""
+SEGMENTS = 6
+"""Number of phase segments with their own step distribution (about two per maneuver phase)."""
 _DIRICHLET_PSEUDO_COUNT = 1.0
-"""Pseudo-count per step of the Dirichlet prior on d^k: keeps every step possible (log d > -inf)."""
+"""Pseudo-count per step of the Dirichlet prior on d^k_s: keeps every step possible."""
+
+
+def segments(H: int, S: int = SEGMENTS) -> npt.NDArray[np.int64]:
+    """The segment (0 .. S - 1) of every hidden step (H,)."""
+    return np.minimum(np.arange(H) * S // H, S - 1).astype(np.int64)
 
 
 def linear_time_indices(lengths: npt.NDArray[np.int64], H: int) -> list[npt.NDArray[np.int64]]:
@@ -26,22 +37,27 @@ def linear_time_indices(lengths: npt.NDArray[np.int64], H: int) -> list[npt.NDAr
     return [np.rint(np.arange(N) * (H - 1) / (N - 1)).astype(np.int64) for N in lengths]
 
 
-def step_probabilities(tau: list[npt.NDArray[np.int64]]) -> Array:
-    """MAP d^k under Dirichlet(1 + pseudo-count) from the step counts of each demo, (K, 3)."""
-    out = np.empty((len(tau), STEPS))
+def _counts(tk: npt.NDArray[np.int64], segment: npt.NDArray[np.int64], S: int) -> Array:
+    """Number of steps of each size (S, STEPS) per segment of their landing step."""
+    flat = segment[tk[1:]] * STEPS + np.diff(tk)
+    return np.bincount(flat, minlength=S * STEPS).reshape(S, STEPS).astype(float)
+
+
+def step_probabilities(tau: list[npt.NDArray[np.int64]], segment: npt.NDArray[np.int64]) -> Array:
+    """MAP d^k_s under Dirichlet(1 + pseudo-count) from the step counts, (K, S, STEPS)."""
+    S = int(segment.max()) + 1
+    out = np.empty((len(tau), S, STEPS))
     for k, tk in enumerate(tau):
-        counts = np.bincount(np.diff(tk) - 1, minlength=STEPS)[:STEPS].astype(float)
-        out[k] = (counts + _DIRICHLET_PSEUDO_COUNT) / (
-            counts.sum() + STEPS * _DIRICHLET_PSEUDO_COUNT
-        )
+        counts = _counts(tk, segment, S) + _DIRICHLET_PSEUDO_COUNT
+        out[k] = counts / counts.sum(axis=1, keepdims=True)
     return out
 
 
-def log_prior(tau: list[npt.NDArray[np.int64]], steps: Array) -> float:
+def log_prior(tau: list[npt.NDArray[np.int64]], steps: Array, segment) -> float:
     """Returns log p(tau | d) + log p(d) (the Dirichlet prior up to a constant)."""
     total = 0.0
     for tk, dk in zip(tau, steps, strict=True):
-        counts = np.bincount(np.diff(tk) - 1, minlength=STEPS)[:STEPS]
+        counts = _counts(tk, segment, dk.shape[0])
         total += float(((counts + _DIRICHLET_PSEUDO_COUNT) * np.log(dk)).sum())
     return total
 
@@ -71,12 +87,14 @@ def band_log_likelihoods(y, pred, var, lo, B):
 
 
 @numba.njit(cache=True)
-def time_index_dp(ll, lo, logd):
-    """Maximises sum_j ll[j, tau_j - lo[j]] + logd[tau_j - tau_{j-1} - 1] over monotone tau.
+def time_index_dp(ll, lo, logd, segment):
+    """Maximises sum_j ll[j, tau_j - lo[j]] + logd[seg(tau_j), tau_j - tau_{j-1}] over tau.
 
     ``ll`` (N, B) is the observation log-likelihood of sample j at hidden step ``lo[j] + c``
-    (-inf outside the band or the end constraints); O(N B) time. A compiled kernel: its loops
-    over samples, band cells and steps are the alignment's inner loop (complexity is inherent).
+    (-inf outside the band or the end constraints), ``logd`` (S, STEPS) the log step
+    probabilities per segment, ``segment`` (H,) the segment of each step; O(N B) time. A
+    compiled kernel: its loops over samples, band cells and steps are the alignment's inner
+    loop (its branching is inherent).
     """
     N, B = ll.shape
     V = np.full((N, B), -np.inf)
@@ -87,14 +105,14 @@ def time_index_dp(ll, lo, logd):
             if ll[j, c] == -np.inf:
                 continue
             t = lo[j] + c
-            best, best_s = -np.inf, 0
-            for s in range(1, logd.shape[0] + 1):
+            best, best_s = -np.inf, -1
+            for s in range(logd.shape[1]):
                 cp = t - s - lo[j - 1]
                 if 0 <= cp < B and V[j - 1, cp] > -np.inf:
-                    value = V[j - 1, cp] + logd[s - 1]
+                    value = V[j - 1, cp] + logd[segment[t], s]
                     if value > best:
                         best, best_s = value, s
-            if best_s > 0:
+            if best_s >= 0:
                 V[j, c] = best + ll[j, c]
                 back[j, c] = best_s
     tau = np.empty(N, dtype=np.int64)

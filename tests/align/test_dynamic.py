@@ -100,7 +100,7 @@ def test_extended_smoother_with_linear_dynamics_equals_the_linear_smoother():
         m0 = np.zeros(d)
         m0[:4], m0[4:6] = x_start - xbar[0], u_start - ubar[0]
         fit = model.smooth_about(DynamicParams(theta, xbar, ubar), tau, m0, P0)
-        xs, us = model.moved(fit.smoothed, xbar, ubar)
+        xs, us = model.moved(fit, xbar, ubar)
         results.append((xs, us, fit.loglik))
     # the linear smoother built by hand: z = (q, v, u, c), x' = F x + G u
     h, mass = dynamics.dt, 1.0

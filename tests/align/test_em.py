@@ -152,7 +152,7 @@ def test_bad_inputs_are_rejected_with_the_demo_named():
     with pytest.raises(ValueError, match="demo 1 \\('b'\\).*not strictly increasing"):
         align_demonstrations(objects)
     with pytest.raises(ValueError, match="no horizon fits"):
-        align_demonstrations([demos[0], demos[0][::4]])
+        align_demonstrations([demos[0], demos[0][::8]])
     with pytest.raises(TypeError, match="must be an ioc Dynamics"):
         align_demonstrations(demos, dynamics=object())
 

@@ -47,10 +47,15 @@ def test_smoother_matches_the_dense_gaussian_posterior(rng):
         + steps.size * np.log(2 * np.pi)
     )
     np.testing.assert_allclose(sm.means, post_mean.reshape(H, d), atol=1e-10)
-    for t in range(H):
-        block = post_cov[t * d : (t + 1) * d, t * d : (t + 1) * d]
-        np.testing.assert_allclose(sm.covs[t], block, atol=1e-10)
+    np.testing.assert_allclose(sm.row_variances, np.diag(Cy @ post_cov @ Cy.T), atol=1e-10)
+    # mean_t E[e e^T] of e_t = x_{t+1} - F_t x_t - c_t, from the joint posterior
+    moment = np.zeros((d, d))
     for t in range(H - 1):
-        lag = post_cov[(t + 1) * d : (t + 2) * d, t * d : (t + 1) * d]
-        np.testing.assert_allclose(sm.cross[t], lag, atol=1e-10)
+        E = np.zeros((d, H * d))
+        E[:, (t + 1) * d : (t + 2) * d] = np.eye(d)
+        E[:k, t * d : t * d + k] -= A[t]
+        E[k:, t * d + k : (t + 1) * d] -= np.eye(d - k)
+        e = E @ post_mean - c[t]
+        moment += np.outer(e, e) + E @ post_cov @ E.T
+    np.testing.assert_allclose(sm.moment, moment / (H - 1), atol=1e-10)
     assert sm.loglik == pytest.approx(loglik, rel=1e-12)
