@@ -280,8 +280,11 @@ class DynamicsModel:
         )
         return sm
 
-    def m_step(self, fit: Smoothed, params: DynamicParams, tau) -> DynamicParams:
-        """EM update of ``q_v``, ``q_u``, ``r_q``, ``r_v`` (Shumway & Stoffer 1982), new nominal."""
+    def m_step(self, fit: Smoothed, params: DynamicParams, tau, relaxation=1.0) -> DynamicParams:
+        """EM update of ``q_v``, ``q_u``, ``r_q``, ``r_v`` (Shumway & Stoffer 1982), new nominal.
+
+        Plain EM whatever ``relaxation``: the nominal moves with the noise levels.
+        """
         nv, ndx, sm, floors, theta = self.nv, self.ndx, fit, self.floors, params.noise
         diag = np.diag(sm.moment)[: ndx + self.nu]
         total, count, row = 0.0, 0, 0

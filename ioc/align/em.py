@@ -72,6 +72,13 @@ from ioc.status import Status
 from ioc.types import Array
 
 
+_RELAXATION_GROWTH = 1.5
+_MAX_RELAXATION = 4.0
+"""Over-relaxed EM (Salakhutdinov & Roweis 2003): the variances move by the EM step to the
+power ``relaxation``, which grows by 1.5x per accepted iteration up to 4 and falls back to 1
+(plain EM) when a step lowers J. EM on process-noise variances crawls otherwise."""
+
+
 class AlignModel(Protocol):
     """What :func:`em_loop` needs of a model; ``Params`` and ``Fit`` are the model's own types.
 
@@ -84,8 +91,13 @@ class AlignModel(Protocol):
     def evaluate(self, params: Any, tau: list[npt.NDArray[np.int64]]) -> Any:
         """The smoothed posterior (a ``Fit``) given the parameters and the time indices."""
 
-    def m_step(self, fit: Any, params: Any, tau: list[npt.NDArray[np.int64]]) -> Any:
-        """The parameters that maximise the expected log-likelihood under ``fit``."""
+    def m_step(
+        self, fit: Any, params: Any, tau: list[npt.NDArray[np.int64]], relaxation: float
+    ) -> Any:
+        """The parameters that maximise the expected log-likelihood under ``fit``.
+
+        With ``relaxation > 1``, the variances go ``relaxation`` times as far (in log).
+        """
 
     def band(self, iteration: int, last_shift: int) -> int:
         """Half-width of the time-index band at this iteration."""
@@ -111,7 +123,7 @@ def align_demonstrations(
     drift: float | npt.ArrayLike | None = None,
     priors: AlignPriors | None = None,
     horizon: int | None = None,
-    tol: float = 1e-5,
+    tol: float = 5e-4,
     rng: np.random.Generator | None = None,
     callback: Callable[[EMIterationInfo], None] | None = None,
 ) -> AlignResult:
@@ -203,26 +215,25 @@ def em_loop(
     J = fit.loglik + timing.log_prior(tau, steps, segment)
     history = [EMIterationInfo(0, J, 0)]
     small = 0  # consecutive iterations whose relative gain is under tol
+    relaxation = 1.0
     status, message = Status.MAX_ITER, f"{Status.MAX_ITER.value} ({max_iter})"
     for it in range(1, max_iter + 1):
-        params_new = model.m_step(fit, params, tau)
-        band = model.band(it, history[-1].max_shift)
-        tau_new = []
-        for k, tk in enumerate(tau):
-            ll, lo = model.band_log_likelihoods(fit, params_new, k, tk, band)
-            new = timing.time_index_dp(ll, lo, np.log(steps[k]), segment)
-            assert new[0] == 0 and new[-1] == model.H - 1, "the previous alignment lies in the band"
-            tau_new.append(new)
+        params_new = model.m_step(fit, params, tau, relaxation)
+        band = model.band(len(history), history[-1].max_shift)
+        tau_new = _time_indices(model, fit, params_new, tau, steps, segment, band)
         steps_new = timing.step_probabilities(tau_new, segment)
         fit_new = model.evaluate(params_new, tau_new)
         J_new = fit_new.loglik + timing.log_prior(tau_new, steps_new, segment)
         shift = max(int(np.abs(a - b).max()) for a, b in zip(tau_new, tau, strict=True))
+        if not J_new >= J and relaxation > 1.0:
+            relaxation = 1.0  # the over-relaxed step overshot: the next one is plain EM
+            continue
         try:
             if not J_new >= J:
                 # the DP surrogate lowered J: keep the time indices, take the M-step if it helps
                 fit_alt = model.evaluate(params_new, tau)
                 J_alt = fit_alt.loglik + timing.log_prior(tau, steps, segment)
-                gain = J_alt - J if J_alt >= J else 0.0
+                gain = max(J_alt - J, 0.0)
                 status = Status.CONVERGED
                 message = (
                     f"{status.value}: the time-index step no longer increases the objective "
@@ -230,12 +241,13 @@ def em_loop(
                 )
                 if J_alt >= J:
                     fit, J, params = fit_alt, J_alt, params_new
-                    _record(history, EMIterationInfo(it, J, 0), callback)
+                    _record(history, EMIterationInfo(len(history), J, 0), callback)
                 break
             gain = J_new - J
             fit, J, params, tau, steps = fit_new, J_new, params_new, tau_new, steps_new
             small = small + 1 if gain <= tol * max(abs(J), 1.0) else 0
-            _record(history, EMIterationInfo(it, J, shift), callback)
+            relaxation = min(_RELAXATION_GROWTH * relaxation, _MAX_RELAXATION)
+            _record(history, EMIterationInfo(len(history), J, shift), callback)
             if shift == 0 or small >= 2:
                 status = Status.CONVERGED
                 why = "no time index moved" if shift == 0 else "two small relative gains"
@@ -246,6 +258,17 @@ def em_loop(
             message = f"{status.value} after iteration {it}"
             break
     return model.result(fit, params, tau, steps, status, message, history)
+
+
+def _time_indices(model: AlignModel, fit, params, tau, steps, segment, band):
+    """The banded DP of every demo about its previous indices (module docstring, (b))."""
+    out = []
+    for k, tk in enumerate(tau):
+        ll, lo = model.band_log_likelihoods(fit, params, k, tk, band)
+        new = timing.time_index_dp(ll, lo, np.log(steps[k]), segment)
+        assert new[0] == 0 and new[-1] == model.H - 1, "the previous alignment lies in the band"
+        out.append(new)
+    return out
 
 
 def _record(history: list, info: EMIterationInfo, callback) -> None:

@@ -132,6 +132,7 @@ def _smooth_kernel(A, c, Q, m0, P0, offsets, C, y, r):
     loglik = 0.0
     m, P = m0.copy(), P0.copy()
     PC = np.empty(d)
+    nz = np.empty(d, dtype=np.int64)
     for t in range(H):
         if t > 0:
             m[:k] = A[t - 1] @ m[:k]
@@ -140,12 +141,23 @@ def _smooth_kernel(A, c, Q, m0, P0, offsets, C, y, r):
         mp[t] = m
         if offsets[t + 1] > offsets[t]:
             for i in range(offsets[t], offsets[t + 1]):
-                # scalar update in place: PC = P C_i^T, S = C_i P C_i^T + r_i
-                PC[:] = P @ C[i]
-                S, innovation = r[i], y[i]
+                # scalar update in place: PC = P C_i^T, S = C_i P C_i^T + r_i; the rows are
+                # sparse (a position and a bias), so PC sums over the nonzeros only
+                nnz = 0
                 for a in range(d):
-                    S += C[i, a] * PC[a]
+                    if C[i, a] != 0.0:
+                        nz[nnz] = a
+                        nnz += 1
+                PC[:] = 0.0
+                innovation = y[i]
+                for q in range(nnz):
+                    a = nz[q]
                     innovation -= C[i, a] * m[a]
+                    for b in range(d):
+                        PC[b] += P[b, a] * C[i, a]
+                S = r[i]
+                for q in range(nnz):
+                    S += C[i, nz[q]] * PC[nz[q]]
                 loglik -= 0.5 * (innovation * innovation / S + np.log(S) + _LOG_2PI)
                 # m + P C^T S^-1 innovation, P - P C^T S^-1 C P
                 for a in range(d):

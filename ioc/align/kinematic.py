@@ -23,6 +23,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import numpy.typing as npt
 import scipy.linalg
+import scipy.ndimage
 
 from ioc.align import checks, timing
 from ioc.align.checks import DemoData
@@ -36,6 +37,8 @@ _ORDER = 3
 _ZERO_MEAN = 1e-6
 """Default ratio ``rho`` of the mean bias's prior variance without start/end priors: a soft
 zero-mean constraint."""
+_MIN_BAND = 10
+"""Smallest half-width of the time-index band after the first iteration (hidden steps)."""
 RELATIVE_FLOOR = 1e-4
 """Noise standard deviations are floored at this fraction of the data's spread (per dimension),
 so that noise-free data cannot drive a variance to zero and the covariances stay factorizable."""
@@ -144,8 +147,11 @@ class KinematicModel:
         mean = resampled.mean(axis=0)
         velocity = np.gradient(mean, h, axis=0)
         floors = self.floors
-        # q_a h is the variance of the increment of the highest derivative over one step
-        highest = mean
+        # q_a h is the variance of the increment of the highest derivative over one step, of
+        # the average smoothed over 2 % of the horizon: differencing the raw average three
+        # times measures its noise, a jerk density orders of magnitude too high for EM to
+        # shed in a few iterations
+        highest = scipy.ndimage.gaussian_filter1d(mean, max(1.0, 0.02 * H), axis=0, mode="nearest")
         for _ in range(_ORDER - 1):
             highest = np.gradient(highest, h, axis=0)
         q_a = np.maximum(np.mean(np.diff(highest, axis=0) ** 2, axis=0) / h, floors.q_a)
@@ -230,7 +236,7 @@ class KinematicModel:
         obs = self._observations(tau, theta)
         return smooth(self.A_z, self.c, self._Q(theta), self.m0, self.P0, obs)
 
-    def m_step(self, sm: Smoothed, theta: KinematicNoise, tau) -> KinematicNoise:
+    def m_step(self, sm: Smoothed, theta: KinematicNoise, tau, relaxation=1.0) -> KinematicNoise:
         """EM update of the noise levels (Shumway & Stoffer 1982, eqs. 12-14).
 
         With ``Q = q_a (x) Q0`` per dimension the update of the scale is
@@ -242,11 +248,14 @@ class KinematicModel:
         blocks = M.reshape(m, n, m, n)[:, np.arange(n), :, np.arange(n)]  # (n, m, m)
         q_a = np.einsum("ij,kji->k", self.Q0_inv, blocks) / m
         r = self._residual(sm, tau, theta)
+        relax = lambda old, new, floor: np.maximum(old * (new / old) ** relaxation, floor)  # noqa: E731
         return replace(
             theta,
-            q_a=np.maximum(q_a, floors.q_a),
-            r_q=np.maximum(r[:n], floors.r_q),
-            r_v=np.maximum(r[n:], floors.r_v) if self.use_v else theta.r_v,
+            q_a=relax(theta.q_a, np.maximum(q_a, floors.q_a), floors.q_a),
+            r_q=relax(theta.r_q, np.maximum(r[:n], floors.r_q), floors.r_q),
+            r_v=relax(theta.r_v, np.maximum(r[n:], floors.r_v), floors.r_v)
+            if self.use_v
+            else theta.r_v,
         )
 
     def _residual(self, sm: Smoothed, tau, theta: KinematicNoise) -> Array:
@@ -262,8 +271,8 @@ class KinematicModel:
         return total / count
 
     def band(self, iteration: int, last_shift: int) -> int:
-        """Half-width of the time-index band (fixed)."""
-        return self.W
+        """Half-width of the band: ``W``, then twice the last shift (at least ``_MIN_BAND``)."""
+        return self.W if iteration == 1 else min(self.W, max(_MIN_BAND, 2 * last_shift))
 
     def band_log_likelihoods(
         self, sm: Smoothed, theta: KinematicNoise, k: int, tau_k, W: int
