@@ -3,14 +3,25 @@
 The PbDlib 2Dletters set (GPL-3.0, read at run time from the shared data folder, never shipped
 with ``ioc``) holds 10-16 human demonstrations of each capital letter A-M, as 2-D point-mass
 positions and velocities (200 samples of 0.01 s). For each held-out demonstration, the others
-are aligned two ways: the EM alignment of Coates, Abbeel & Ng (``align_demonstrations``, whose
-intended trajectory is resampled to the demos' 200 samples so both references have the same
-resolution) and the DTW barycenter average (``dtw_barycenter``); the sample-wise mean of the
-others is a third, naive reference. The leave-one-out error is the RMSE per warping-path sample
-of the DTW match of the held-out demo to each reference, in tablet units; lower means the
-reference predicts an unseen repetition better. DBA minimises exactly this DTW criterion over
-the training demos, so the comparison favours it; it also gives a jagged average, which the
-roughness (RMS second difference per sample of a reference, tablet units) shows.
+are aligned two ways: the EM alignment of Coates, Abbeel & Ng (``align_demonstrations``) and the
+DTW barycenter average (``dtw_barycenter``); the sample-wise mean of the others is a third,
+naive reference. Three leave-one-out criteria, in tablet units, and what each method optimises:
+
+- **DTW RMSE**: RMSE per warping-path sample of the DTW match of the held-out demo to the
+  reference. DBA minimises exactly this criterion over the training demos. EM is scored here
+  with its intended trajectory (resampled to 200 samples).
+- **Uniform RMSE**: RMSE after uniform time normalisation (both resampled to 200 samples, no
+  warping). The sample mean minimises this criterion over the training demos. EM is scored
+  with its prediction of a new demo on the uniform clock: the intended trajectory read
+  through each training demo's learned time map, averaged (the predictive mean under the
+  learned time model, with the training maps as its samples).
+- **Held-out log-likelihood** per sample: EM maximises the likelihood of its model (time
+  warps, noise, offsets). The held-out demo is scored under the learned intended trajectory and
+  noise at its best time indices (steps 0-3 with the learned step probabilities) and offset;
+  the sample mean under an i.i.d. Gaussian of its training residual variance. DBA has none.
+
+The roughness (RMS second difference per sample of a reference, tablet units) shows that DBA
+gives a jagged average.
 
     python demos/letters_alignment.py [--quick] [--plot] [--seed S] [--letter C]
 """
@@ -21,7 +32,7 @@ import argparse
 
 import numpy as np
 
-from ioc.align import align_demonstrations, dtw, dtw_barycenter
+from ioc.align import align_demonstrations, dtw, dtw_barycenter, timing
 from ioc.data.importers import load_pbdlib_letter, shared_data_dir
 
 LETTERS = "ABCDEFGHIJKLM"
@@ -49,65 +60,112 @@ def main(argv: list[str] | None = None) -> dict:
         folds = np.arange(len(demos))
         if args.quick:
             folds = np.sort(rng.choice(folds, size=3, replace=False))
-        em, dba, mean, rough_em, rough_dba = [], [], [], [], []
+        scores = {key: [] for key in KEYS}
         for k in folds:
             held = demos[int(k)].q
             others = [d for i, d in enumerate(demos) if i != k]
-            intended, barycenter = _references(others)
-            em.append(_dtw_rmse(held, intended))
-            dba.append(_dtw_rmse(held, barycenter))
-            mean.append(_dtw_rmse(held, np.mean([d.q for d in others], axis=0)))
-            rough_em.append(_roughness(intended))
-            rough_dba.append(_roughness(barycenter))
-        results[letter] = {
-            "demos": len(demos),
-            "folds": len(folds),
-            "em": float(np.mean(em)),
-            "dba": float(np.mean(dba)),
-            "mean": float(np.mean(mean)),
-            "em_wins": int(np.sum(np.array(em) < np.array(dba))),
-            "roughness_em": float(np.mean(rough_em)),
-            "roughness_dba": float(np.mean(rough_dba)),
-            "roughness_demos": float(np.mean([_roughness(d.q) for d in demos])),
-        }
+            for key, value in _fold(held, others).items():
+                scores[key].append(value)
+        results[letter] = {key: float(np.mean(v)) for key, v in scores.items()}
+        results[letter].update(
+            demos=len(demos),
+            folds=len(folds),
+            em_wins=int(np.sum(np.array(scores["dtw_em"]) < np.array(scores["dtw_dba"]))),
+            em_wins_uniform=int(
+                np.sum(np.array(scores["uniform_em"]) < np.array(scores["uniform_mean"]))
+            ),
+            roughness_demos=float(np.mean([_roughness(d.q) for d in demos])),
+        )
 
-    print("leave-one-out DTW RMSE (tablet units): held-out demo vs reference of the others")
-    print("letter  demos  folds  EM intended  DBA barycenter  sample mean  EM better than DBA")
+    print("leave-one-out, tablet units: held-out demo vs the reference of the others")
+    print("        DTW RMSE (DBA's criterion)     uniform RMSE (the mean's)      log-lik/sample")
+    print("letter  EM      DBA     mean  wins   EM      DBA     mean  wins    EM      mean")
     for letter, r in results.items():
         print(
-            f"  {letter}     {r['demos']:>3}    {r['folds']:>3}   {r['em']:10.4f}  {r['dba']:14.4f}"
-            f"  {r['mean']:11.4f}  {r['em_wins']}/{r['folds']}"
+            f"  {letter}   {r['dtw_em']:.4f}  {r['dtw_dba']:.4f}  {r['dtw_mean']:.4f} "
+            f"{r['em_wins']:>2}/{r['folds']:<2} {r['uniform_em']:.4f}  {r['uniform_dba']:.4f}  "
+            f"{r['uniform_mean']:.4f} {r['em_wins_uniform']:>2}/{r['folds']:<2} "
+            f"{r['loglik_em']:7.3f} {r['loglik_mean']:7.3f}"
         )
-    em_mean, dba_mean, naive = (
-        float(np.mean([r[key] for r in results.values()])) for key in ("em", "dba", "mean")
-    )
-    print(f"mean over letters: EM {em_mean:.4f}, DBA {dba_mean:.4f}, sample mean {naive:.4f}")
-    rough = {
-        key: float(np.mean([r[f"roughness_{key}"] for r in results.values()]))
-        for key in ("em", "dba", "demos")
-    }
-    print(f"roughness: EM {rough['em']:.4f}, DBA {rough['dba']:.4f}, demos {rough['demos']:.4f}")
+    summary = {key: float(np.mean([r[key] for r in results.values()])) for key in KEYS}
+    print("mean over letters: " + ", ".join(f"{key} {value:.4f}" for key, value in summary.items()))
     if args.plot:
         _plot(load_pbdlib_letter(folder / f"{letters[0]}.mat"))
+    return {"letters": results, **summary, "skipped": False}
+
+
+KEYS = (
+    "dtw_em", "dtw_dba", "dtw_mean", "uniform_em", "uniform_dba", "uniform_mean",
+    "loglik_em", "loglik_mean", "roughness_em", "roughness_dba",
+)  # fmt: skip
+
+
+def _fold(held, others):
+    """The criteria of one held-out demo against the references of the others."""
+    result = align_demonstrations(list(others))
+    N = held.shape[0]
+    intended = _resample(result.intended, N)
+    predicted = _uniform_prediction(result, N)
+    barycenter = dtw_barycenter([d.q for d in others])
+    mean = np.mean([_resample(d.q, N) for d in others], axis=0)
+    residual = np.concatenate([_resample(d.q, N) - mean for d in others])
     return {
-        "letters": results,
-        "em": em_mean,
-        "dba": dba_mean,
-        "mean": naive,
-        "roughness_em": rough["em"],
-        "roughness_dba": rough["dba"],
-        "skipped": False,
+        "dtw_em": _dtw_rmse(held, intended),
+        "dtw_dba": _dtw_rmse(held, barycenter),
+        "dtw_mean": _dtw_rmse(held, mean),
+        "uniform_em": _rmse(held, predicted),
+        "uniform_dba": _rmse(held, _resample(barycenter, N)),
+        "uniform_mean": _rmse(held, mean),
+        "loglik_em": _held_out_loglik(result, held),
+        "loglik_mean": _gaussian_loglik(held - mean, residual.var(axis=0)),
+        "roughness_em": _roughness(predicted),
+        "roughness_dba": _roughness(barycenter),
     }
 
 
-def _references(demos):
-    """The EM intended trajectory (resampled to the demos' length) and the DBA barycenter."""
-    aligned = align_demonstrations(list(demos), max_iter=20)
-    N = demos[0].K
-    s = np.linspace(0.0, aligned.intended.shape[0] - 1, N)
-    index = np.arange(aligned.intended.shape[0])
-    intended = np.column_stack([np.interp(s, index, c) for c in aligned.intended.T])
-    return intended, dtw_barycenter([d.q for d in demos])
+def _uniform_prediction(result, N):
+    """The intended trajectory read through each training demo's time map, averaged (N, n)."""
+    u = np.linspace(0.0, 1.0, N)
+    steps = np.arange(result.intended.shape[0])
+    reads = []
+    for tau in result.alignments:
+        position = np.interp(u, np.linspace(0.0, 1.0, tau.size), tau)
+        reads.append(np.column_stack([np.interp(position, steps, c) for c in result.intended.T]))
+    return np.mean(reads, axis=0)
+
+
+def _held_out_loglik(result, held):
+    """Log p(held | learned model) per sample at its best time indices and offset."""
+    H, var = result.intended.shape[0], result.noise.observation**2
+    logd = np.log(result.noise.step_probabilities.mean(axis=0))
+    segment = timing.segments(H, logd.shape[0])
+    N, offset = held.shape[0], np.zeros(held.shape[1])
+    tau = np.rint(np.linspace(0, H - 1, N)).astype(np.int64)
+    for _ in range(3):  # alternate the offset and the time indices
+        lo = np.zeros(N, dtype=np.int64)
+        ll = timing.band_log_likelihoods(held - offset, result.intended, var, lo, H)
+        tau = timing.time_index_dp(ll, lo, logd, segment)
+        offset = (held - result.intended[tau]).mean(axis=0)
+    ll = timing.band_log_likelihoods(held - offset, result.intended, var, tau, 1)[:, 0]
+    steps = logd[segment[tau[1:]], np.diff(tau)]
+    return float((ll.sum() + steps.sum()) / N - 0.5 * np.sum(np.log(2 * np.pi * var)))
+
+
+def _gaussian_loglik(residual, var):
+    """Mean log-density per sample of residuals (N, n) under N(0, diag(var))."""
+    return float(
+        np.mean(-0.5 * (residual**2 / var).sum(axis=1) - 0.5 * np.log(2 * np.pi * var).sum())
+    )
+
+
+def _resample(x, N):
+    s = np.linspace(0.0, x.shape[0] - 1, N)
+    return np.column_stack([np.interp(s, np.arange(x.shape[0]), c) for c in x.T])
+
+
+def _rmse(a, b):
+    """Root mean square distance per sample of two sequences of the same length."""
+    return float(np.sqrt(np.mean(np.sum((a - b) ** 2, axis=1))))
 
 
 def _dtw_rmse(a, b):
@@ -127,7 +185,9 @@ def _plot(demos):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    intended, barycenter = _references(demos[1:])
+    result = align_demonstrations(list(demos[1:]))
+    intended = result.intended
+    barycenter = dtw_barycenter([d.q for d in demos[1:]])
     fig, ax = plt.subplots(figsize=(5, 5))
     for demo in demos[1:]:
         ax.plot(*demo.q.T, color="0.8", lw=0.8)

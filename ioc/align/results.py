@@ -63,7 +63,8 @@ class NoiseLevels:
     drift: Array
     """Std of the bias random-walk increment per hidden step (fixed, not learned), (n,)."""
     step_probabilities: Array
-    """d^k: probabilities of the steps 1, 2, 3 per demo, (K, 3)."""
+    """d^k_s: probabilities of the steps 0, 1, 2, 3 per demo and phase segment, (K, S, 4)
+    (:mod:`ioc.align.timing`)."""
     process_control: Array | None = None
     """With dynamics: std of the control random-walk increment per hidden step, (nu,)."""
 

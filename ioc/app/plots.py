@@ -381,7 +381,9 @@ def alignment(
     the hidden times ``result.times``, and each demo's samples ``q^k_j`` (thin, colour ``k``)
     placed at the times of their hidden steps ``result.times[tau^k_j]``. The last axes draws the
     time-index maps: demo sample index ``j`` against hidden step ``tau^k_j``, one line per demo
-    (the diagonal would be a constant speed).
+    (the diagonal would be a constant speed). The axes after it draw the learned pace: per demo,
+    the expected step ``sum_s s d^k_s(step s)`` of each phase segment (hidden steps per sample;
+    0 is a pause), against the hidden time.
 
     Args:
         result: The alignment (:func:`ioc.align.align_demonstrations`).
@@ -391,7 +393,8 @@ def alignment(
         debias: Subtract each demo's estimated drift (``result.drift``) before drawing it.
 
     Returns:
-        The figure: n dimension axes (1 + K lines each), then the time-index axes (K lines).
+        The figure: n dimension axes (1 + K lines each), then the time-index axes (K lines)
+        and the pace axes (K lines).
 
     Raises:
         TypeError: If ``result`` is not an ``AlignResult``.
@@ -428,10 +431,10 @@ def alignment(
             )
         qs.append(q - result.drift[k] if debias else q)
 
-    columns = min(n + 1, 3)
-    rows = -(-(n + 1) // columns)
+    columns = min(n + 2, 3)
+    rows = -(-(n + 2) // columns)
     fig = _figure(figsize=(4.5 * columns, 3.2 * rows))
-    axes = [fig.add_subplot(rows, columns, i + 1) for i in range(n + 1)]
+    axes = [fig.add_subplot(rows, columns, i + 1) for i in range(n + 2)]
     times = result.times
     for i in range(n):
         ax = axes[i]
@@ -446,9 +449,22 @@ def alignment(
     ax_map.set(xlabel="hidden step", ylabel="demo sample", title="time-index maps", xlim=(0, H - 1))
     if K <= 10:
         ax_map.legend(fontsize="small")
+    _pace(axes[n + 1], result, names)
     fig.suptitle(f"alignment: {result.status.name.lower()}, {result.iterations} iterations")
     _save(fig, target)
     return fig
+
+
+def _pace(ax, result: AlignResult, names: list[str]) -> None:
+    """The learned expected step per phase segment of every demo, against the hidden time."""
+    probabilities = np.asarray(result.noise.step_probabilities)  # (K, S, steps)
+    K, S, steps = probabilities.shape
+    pace = probabilities @ np.arange(steps)
+    edges = np.linspace(result.times[0], result.times[-1], S + 1)
+    for k in range(K):
+        ax.stairs(pace[k], edges, color=_color(k), lw=1, label=names[k])
+    ax.set(xlabel="hidden time", ylabel="hidden steps per sample", title="learned pace")
+    ax.set_ylim(bottom=0)
 
 
 def experiment_errors(

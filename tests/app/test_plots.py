@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 import robots
-from ioc.app import plots
 from ioc.align import align_demonstrations
+from ioc.app import plots
 from ioc.data import Demonstration, DemoSet
 from ioc.errors import NonFiniteError, ShapeError
 from ioc.learn import DirectLossMinimization
@@ -126,8 +126,13 @@ def test_alignment_draws_warped_demos_and_one_time_map_per_demo(aligned, tmp_pat
     fig = plots.alignment(result, demos, path)
     check_png(path)
     n = result.intended.shape[1]
-    assert len(fig.axes) == n + 1
+    assert len(fig.axes) == n + 2
     assert all(len(ax.lines) == 1 + len(demos) for ax in fig.axes[:n])
+    pace = fig.axes[n + 1]  # expected step per phase segment, one staircase per demo
+    expected = result.noise.step_probabilities @ np.arange(4)
+    assert len(pace.patches) == len(demos)
+    for patch, values in zip(pace.patches, expected, strict=True):
+        np.testing.assert_allclose(patch.get_data().values, values)
     time_map = fig.axes[n]
     assert len(time_map.lines) == len(demos)
     for line, tau in zip(time_map.lines, result.alignments, strict=True):
