@@ -151,7 +151,7 @@ class DynamicsModel:
             if not lo <= natural <= hi:
                 raise ValidationError(
                     f"dynamics.dt = {h} gives {natural} hidden steps over the demos' mean "
-                    f"duration; the time-index steps 0-3 need between {lo} and {hi} (pick dt "
+                    f"duration; the time-index steps 0-4 need between {lo} and {hi} (pick dt "
                     f"about half the demos' sample period {data.period}, or pass horizon)"
                 )
             horizon = natural

@@ -22,27 +22,32 @@ Sample ``j`` of demo ``k`` observes the hidden state at the unknown step ``tau^k
     v^k_j = s_{tau^k_j} + e',                  e' ~ N(0, diag(r_v)),
 
 with ``tau^k_0 = 0``, ``tau^k_{N_k - 1} = H - 1`` and steps ``tau^k_{j+1} - tau^k_j`` in
-{1, 2, 3} drawn with per-demo probabilities ``d^k`` (the paper's time-index model, section 3.2).
-The biases ``b^k_t`` (n,) drift as random walks, ``b^k_{t+1} = b^k_t + eta``,
-``eta ~ N(0, drift^2)``, with prior ``b^k_0 ~ N(0, bias_std^2)``.
+{0, .., 4} drawn with probabilities ``d^k_s`` per demo and phase segment (the paper's
+time-index model, section 3.2, with pauses, fast segments and pacing that changes along the
+maneuver: :mod:`ioc.align.timing`). The biases ``b^k_t`` (n,) are a constant offset plus a slow
+drift: random walks, ``b^k_{t+1} = b^k_t + eta``, ``eta ~ N(0, drift^2)``, from
+``b^k_0 ~ N(0, bias_std^2)``.
 
-Identifiability. A bias common to every demo cannot be told from the intended trajectory, so the
-biases are constrained to sum to zero over the demos at every step: they are parametrised as
-``b_t = B c_t`` with ``B`` (K, K - 1) an orthonormal basis of the zero-sum vectors, which gives
-``b`` the prior ``drift^2 (I - 1 1^T / K)`` per step. The augmented Kalman state is
-``x_t = (p_t, s_t, a_t, c_t)`` of size ``d = n (K + 2)``.
+Identifiability. A bias common to every demo cannot be told from the intended trajectory by the
+demos alone. The biases' prior holds their mean over the demos near zero, unless a known start
+or end (:class:`AlignPriors`) pins it (:mod:`ioc.align.kinematic`). The augmented Kalman state
+is ``x_t = (p_t, s_t, a_t, b^1_t, .., b^K_t)`` of size ``d = n (K + 3)``.
 
 Inference (paper, section 4). Alternate
 (a) given the time indices, an RTS smoother over ``x`` (:mod:`ioc.align.kalman`, O(H d^3)), then
-    an EM M-step for the noise levels ``q_a, r_q, r_v`` (Shumway & Stoffer 1982);
+    an EM M-step for the noise levels ``q_a, r_q, r_v`` (Shumway & Stoffer 1982), over-relaxed
+    (Salakhutdinov & Roweis 2003);
 (b) given the smoothed trajectory, per demo the banded dynamic program over ``tau^k`` maximising
-    ``sum_j log N(y^k_j; C_k x_{tau_j}, R) + sum_j log d^k(tau_{j+1} - tau_j)``
-    (O(N_k * band)), then the MAP step probabilities ``d^k`` under a Dirichlet(2, 2, 2) prior.
+    ``sum_j log N(y^k_j; C_k x_{tau_j}, R) + sum_j log d^k_s(tau_{j+1} - tau_j)``
+    (O(N_k * band)), then the MAP step probabilities ``d^k_s`` under a Dirichlet(2, .., 2)
+    prior. Demos of more than 400 samples are first aligned decimated (coarse to fine), so that
+    the full alignment starts in a narrow band: memory O(N_k * band), not O(N_k * H).
 The objective is ``J = log p(y | tau, theta) + log p(tau | d) + log p(d)``, the Kalman
 marginal likelihood plus the time-index priors. The M-step and the ``d`` update cannot decrease
 it; the DP step maximises a point-estimate surrogate and can, so a new ``tau`` is kept only when
 ``J`` does not decrease, otherwise the run stops with the best state (``history`` is therefore
-non-decreasing).
+non-decreasing). The run converges when the relative gain of ``J`` is under ``tol`` for two
+iterations in a row, or when no time index moves.
 
 Both models implement :class:`AlignModel` and share the one loop :func:`em_loop`: the kinematic
 model above (:mod:`ioc.align.kinematic`) and, with ``dynamics=``, the library's dynamics with
@@ -72,6 +77,10 @@ from ioc.status import Status
 from ioc.types import Array
 
 
+_COARSE_SAMPLES = 400
+"""Demos longer than this on average are first aligned decimated to about this length."""
+_MIN_FINE_BAND = 10
+"""Half-width of the band after the coarse alignment, plus twice the decimation factor."""
 _RELAXATION_GROWTH = 1.5
 _MAX_RELAXATION = 4.0
 """Over-relaxed EM (Salakhutdinov & Roweis 2003): the variances move by the EM step to the
@@ -151,8 +160,8 @@ def align_demonstrations(
         drift: Std of the bias random-walk increment per hidden step, scalar or (n,), in data
             units; None uses 1e-4 times the data's spread per dimension.
         priors: Known start/end states and the initial bias prior (:class:`AlignPriors`).
-        horizon: Number H of hidden steps; None uses 1.5 times the mean demo length, clipped
-            to the feasible range ``[ceil(max N_k / 2), 3 (min N_k - 1) + 1]``.
+        horizon: Number H of hidden steps; None uses twice the mean demo length, clipped
+            to the feasible range ``[ceil(max N_k / 2), 4 (min N_k - 1) + 1]``.
         tol: Convergence when the objective's relative gain ``dJ / max(|J|, 1)`` is under
             ``tol`` for two iterations in a row, or when no time index moves.
         rng: Unused (the algorithm is deterministic); accepted for a uniform interface.
@@ -166,7 +175,7 @@ def align_demonstrations(
         ShapeError: Demos of different dimensions, or of the wrong rank.
         NonFiniteError: NaN or infinite entries (the message names the demo).
         ValidationError: (a ValueError) Fewer than two demos, demos of different robots,
-            non-increasing time stamps, lengths that no horizon with steps 0-3 can fit (with
+            non-increasing time stamps, lengths that no horizon with steps 0-4 can fit (with
             ``dynamics``: a ``dt`` giving such a horizon), or bad options.
         TypeError: If ``dynamics`` is not a Dynamics.
     """
@@ -178,11 +187,61 @@ def align_demonstrations(
         checks.check_dynamics(dynamics)
     data = checks.check_demos(demos, dt, checks.velocity_size(dynamics))
     options = dict(window=window, drift=drift, priors=priors, horizon=horizon)
-    if dynamics is None:
-        model, params, tau = KinematicModel.build(data, **options)
-    else:
+    if dynamics is not None:
         model, params, tau = DynamicsModel.build(dynamics, data, **options)
+        return em_loop(model, params, tau, max_iter=max_iter, tol=tol, callback=callback)
+    factor = int(np.ceil(data.lengths.mean() / _COARSE_SAMPLES))
+    if factor > 1 and window is None:
+        # coarse to fine: the time indices of every factor-th sample, from the alignment of the
+        # decimated demos, start the full one in a narrow band
+        H = checks.horizon(data.lengths, horizon, data.names)
+        coarse = _decimated(data, factor)
+        options_c = dict(options, horizon=max(int(round((H - 1) / factor)) + 1, 2))
+        if drift is not None:
+            options_c["drift"] = np.sqrt(factor) * np.asarray(drift, dtype=float)
+        model_c, params_c, tau_c = KinematicModel.build(coarse, **options_c)
+        rough = em_loop(model_c, params_c, tau_c, max_iter=max_iter, tol=tol)
+        options.update(horizon=H, window=_MIN_FINE_BAND + 2 * factor)
+        model, params, _ = KinematicModel.build(data, **options)
+        tau = _refined(rough.alignments, data.lengths, factor, (H - 1) / (model_c.H - 1))
+    else:
+        model, params, tau = KinematicModel.build(data, **options)
     return em_loop(model, params, tau, max_iter=max_iter, tol=tol, callback=callback)
+
+
+def _decimated(data: checks.DemoData, factor: int) -> checks.DemoData:
+    """Every factor-th sample of each demo, and its last."""
+    rows = [_coarse_rows(q.shape[0], factor) for q in data.q]
+    return checks.DemoData(
+        q=[q[r] for q, r in zip(data.q, rows, strict=True)],
+        v=None if data.v is None else [v[r] for v, r in zip(data.v, rows, strict=True)],
+        names=data.names,
+        period=data.period * factor,
+    )
+
+
+def _coarse_rows(N: int, factor: int) -> npt.NDArray[np.int64]:
+    rows = np.arange(0, N, factor)
+    return rows if rows[-1] == N - 1 else np.r_[rows, N - 1]
+
+
+def _refined(coarse_tau, lengths, factor: int, scale: float) -> list[npt.NDArray[np.int64]]:
+    """Time indices of every sample, interpolated from those of the decimated demos."""
+    out, largest = [], timing.STEPS - 1
+    for tc, N in zip(coarse_tau, lengths, strict=True):
+        rows = _coarse_rows(int(N), factor)
+        tau = np.rint(np.interp(np.arange(N), rows, tc * scale)).astype(np.int64)
+        end = tau[-1]
+        for _ in range(N):  # clamp the steps into 0 .. largest, keeping both ends
+            steps = np.clip(np.diff(tau), 0, largest)
+            tau = np.r_[0, np.cumsum(steps)]
+            lower = end - largest * np.arange(N - 1, -1, -1)
+            if tau[-1] == end:
+                break
+            tau = np.maximum(tau, lower)
+            tau[-1] = end
+        out.append(tau)
+    return out
 
 
 def em_loop(

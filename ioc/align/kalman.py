@@ -78,8 +78,8 @@ class Smoothed:
     """Posterior variance ``C[i] Cov(x_{steps[i]} | y) C[i]^T`` of every observation row (R,),
     in the order of the observations."""
     moment: Array
-    """``mean_t E[e_t e_t^T | y]`` of the transition residuals ``e_t = x_{t+1} - diag(A_t, I)
-    x_t - c_t`` (d, d)."""
+    """``mean_t E[e_t e_t^T | y]`` of the transition residuals ``e_t = x_{t+1} - A_t x_t - c_t``
+    of the first k (moving) coordinates, (k, k)."""
     loglik: float
     """Marginal log-likelihood of the observations."""
 
@@ -171,7 +171,7 @@ def _smooth_kernel(A, c, Q, m0, P0, offsets, C, y, r):
     variances = np.empty(C.shape[0])
     Ps_next = Pf[H - 1].copy()
     _row_variances(C, Ps_next, offsets[H - 1], offsets[H], variances)
-    moment = np.zeros((d, d))
+    moment = np.zeros((k, k))
     AP = np.empty((d, d))
     for t in range(H - 2, -1, -1):
         AP[:k] = A[t] @ Pf[t, :k]
@@ -210,17 +210,18 @@ def _row_variances(C, P, begin, end, out):
 
 @numba.njit(cache=True)
 def _add_transition_moment(moment, F, c, m_t, m_next, P_t, P_next, cross):
-    """Adds ``E[e e^T]`` of ``e = x_{t+1} - diag(F, I) x_t - c`` to ``moment``.
+    """Adds ``E[e e^T]`` of ``e = x_{t+1}[:k] - F x_t[:k] - c[:k]`` to ``moment`` (k, k).
 
-    ``E[e e^T] = ebar ebar^T + P_{t+1} - X Fd^T - Fd X^T + Fd P_t Fd^T`` with ``X = Cov(x_{t+1},
-    x_t | y)`` and ``Fd = diag(F, I)``.
+    ``E[e e^T] = ebar ebar^T + P_{t+1} - X F^T - F X^T + F P_t F^T`` on the first k
+    coordinates, with ``X = Cov(x_{t+1}, x_t | y)``.
     """
-    k, d = F.shape[0], m_t.shape[0]
-    Fd = np.eye(d)
-    Fd[:k, :k] = F
-    e = m_next - Fd @ m_t - c
-    XF = cross @ Fd.T
-    moment += np.outer(e, e) + P_next - XF - XF.T + Fd @ P_t @ Fd.T
+    k = F.shape[0]
+    e = m_next[:k] - F @ m_t[:k] - c[:k]
+    X = np.ascontiguousarray(cross[:k, :k])
+    XF = X @ F.T
+    moment += (
+        np.outer(e, e) + P_next[:k, :k] - XF - XF.T + F @ np.ascontiguousarray(P_t[:k, :k]) @ F.T
+    )
 
 
 @numba.njit(cache=True)

@@ -63,7 +63,7 @@ class NoiseLevels:
     drift: Array
     """Std of the bias random-walk increment per hidden step (fixed, not learned), (n,)."""
     step_probabilities: Array
-    """d^k_s: probabilities of the steps 0, 1, 2, 3 per demo and phase segment, (K, S, 4)
+    """d^k_s: probabilities of the steps 0 to 4 per demo and phase segment, (K, S, 5)
     (:mod:`ioc.align.timing`)."""
     process_control: Array | None = None
     """With dynamics: std of the control random-walk increment per hidden step, (nu,)."""

@@ -1,8 +1,9 @@
 """The time-index model of the alignment and its banded dynamic program (Coates et al. 2008, 3.2).
 
 Sample ``j`` of demo ``k`` sits at the hidden step ``tau^k_j``, with ``tau^k_0 = 0``,
-``tau^k_{N_k - 1} = H - 1`` and steps ``tau^k_{j+1} - tau^k_j`` in {0, 1, 2, 3} (0: a pause,
-3: a fast segment; the steps of Coates et al.), drawn with probabilities that depend on the demo
+``tau^k_{N_k - 1} = H - 1`` and steps ``tau^k_{j+1} - tau^k_j`` in {0, .., 4} (0: a pause,
+3 and 4: fast segments; Coates et al. use 0-3, with a hidden clock as fine as the samples;
+here it is twice as fine, see ``checks.HORIZON_RATIO``), drawn with probabilities that depend on the demo
 and on the phase: the hidden steps are cut into ``S`` equal segments and ``d^k_s`` is the step
 distribution of demo ``k`` in segment ``s`` (the segment of the step's landing point), under a
 Dirichlet prior. Real pacing changes along a maneuver (slow in a tight turn, fast on a
@@ -19,8 +20,8 @@ import numpy.typing as npt
 
 from ioc.types import Array
 
-STEPS = 4
-"""Time-index steps are 0, 1, 2 or 3 hidden steps."""
+STEPS = 5
+"""Time-index steps are 0 to 4 hidden steps."""
 SEGMENTS = 6
 """Number of phase segments with their own step distribution (about two per maneuver phase)."""
 _DIRICHLET_PSEUDO_COUNT = 1.0

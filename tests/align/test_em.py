@@ -71,7 +71,7 @@ def test_time_indices_recovered_within_one_sample_on_noise_free_warps():
     assert errors.max() <= 1.0, f"worst pairwise time error {errors.max():.3f} samples"
     for tau, demo in zip(result.alignments, demos, strict=True):
         assert tau.shape == (len(demo),) and tau[0] == 0 and tau[-1] == result.intended.shape[0] - 1
-        assert set(np.diff(tau)) <= {1, 2, 3}
+        assert set(np.diff(tau)) <= {0, 1, 2, 3, 4}
     assert retimed_rmse(result.intended, loop(np.linspace(0, 1, 2000))) < 0.02
 
 
@@ -152,7 +152,7 @@ def test_bad_inputs_are_rejected_with_the_demo_named():
     with pytest.raises(ValueError, match="demo 1 \\('b'\\).*not strictly increasing"):
         align_demonstrations(objects)
     with pytest.raises(ValueError, match="no horizon fits"):
-        align_demonstrations([demos[0], demos[0][::8]])
+        align_demonstrations([demos[0], demos[0][::12]])
     with pytest.raises(TypeError, match="must be an ioc Dynamics"):
         align_demonstrations(demos, dynamics=object())
 
@@ -179,3 +179,49 @@ def test_callback_raising_stop_iteration_stops_the_run():
     assert result.iterations == 2 and seen == list(result.history[1:])
     with pytest.raises(NotConvergedError, match="stopped by callback"):
         result.raise_for_status()
+
+
+def test_known_start_and_end_pin_the_mean_bias():
+    # every demo is offset by the same amount: without priors the offset stays in the intended
+    # trajectory (it cannot be told apart); with the true start and end it goes to the biases
+    rng = np.random.default_rng(11)
+    common = np.array([0.15, -0.1])
+    own = 0.05 * rng.standard_normal((4, 2))
+    demos, _ = make_demos(rng, K=4, noise=0.005, biases=common + own)
+    truth = loop(np.linspace(0, 1, 2000))
+    free = align_demonstrations(demos)
+    pinned = align_demonstrations(demos, priors=AlignPriors(start=truth[0], end=truth[-1]))
+    assert retimed_rmse(free.intended, truth + common + own.mean(axis=0)) < 0.02
+    assert retimed_rmse(pinned.intended, truth) < 0.02
+    assert retimed_rmse(free.intended, truth) > 0.1
+    for drift, b in zip(pinned.drift, common + own, strict=True):
+        np.testing.assert_allclose(drift.mean(axis=0), b, atol=0.02)
+
+
+def test_a_pause_is_aligned_with_steps_of_zero():
+    rng = np.random.default_rng(12)
+    demos, maps = make_demos(rng, K=4, noise=0.002)
+    s, at = maps[0], 40
+    maps[0] = np.concatenate([s[:at], np.full(12, s[at]), s[at:]])
+    demos[0] = loop(maps[0]) + 0.002 * rng.standard_normal((maps[0].size, 2))
+    result = align_demonstrations(demos)
+    assert result.success
+    tau = result.alignments[0]
+    still = np.flatnonzero(np.diff(tau) == 0)
+    assert np.sum((still >= at - 2) & (still < at + 13)) >= 9  # the pause, at its place
+    errors = pairwise_time_errors(result.alignments, maps)
+    assert np.median(errors) < 1.0
+
+
+def test_long_demos_are_aligned_coarse_to_fine():
+    rng = np.random.default_rng(13)
+    demos, maps = [], []
+    for _ in range(3):
+        s = warp(rng, int(rng.integers(900, 1100)))
+        demos.append(loop(s) + 0.005 * rng.standard_normal((s.size, 2)))
+        maps.append(s)
+    result = align_demonstrations(demos)
+    assert result.intended.shape[0] == round(2 * np.mean([len(d) for d in demos]))
+    errors = pairwise_time_errors(result.alignments, maps)
+    assert np.median(errors) < 2.0, np.median(errors)
+    assert retimed_rmse(result.intended, loop(np.linspace(0, 1, 4000))) < 0.01

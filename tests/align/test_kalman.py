@@ -57,5 +57,5 @@ def test_smoother_matches_the_dense_gaussian_posterior(rng):
         E[k:, t * d + k : (t + 1) * d] -= np.eye(d - k)
         e = E @ post_mean - c[t]
         moment += np.outer(e, e) + E @ post_cov @ E.T
-    np.testing.assert_allclose(sm.moment, moment / (H - 1), atol=1e-10)
+    np.testing.assert_allclose(sm.moment, moment[:k, :k] / (H - 1), atol=1e-10)
     assert sm.loglik == pytest.approx(loglik, rel=1e-12)

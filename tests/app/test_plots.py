@@ -129,7 +129,8 @@ def test_alignment_draws_warped_demos_and_one_time_map_per_demo(aligned, tmp_pat
     assert len(fig.axes) == n + 2
     assert all(len(ax.lines) == 1 + len(demos) for ax in fig.axes[:n])
     pace = fig.axes[n + 1]  # expected step per phase segment, one staircase per demo
-    expected = result.noise.step_probabilities @ np.arange(4)
+    probabilities = result.noise.step_probabilities
+    expected = probabilities @ np.arange(probabilities.shape[-1])
     assert len(pace.patches) == len(demos)
     for patch, values in zip(pace.patches, expected, strict=True):
         np.testing.assert_allclose(patch.get_data().values, values)
