@@ -182,8 +182,8 @@ pace (1.5 and steps 0-3 cost 30 % more RMSE on the development seeds of the benc
 def horizon_range(lengths: npt.NDArray[np.int64]) -> tuple[int, int]:
     """Feasible numbers of hidden steps, ``[ceil(max N_k / 2), 4 (min N_k - 1) + 1]``.
 
-    Steps are at most ``timing.STEPS - 1``, and a demo is at most twice as slow as the hidden clock on average
-    (it may pause).
+    Steps are at most ``timing.STEPS - 1``, and a demo is at most twice as slow as the hidden
+    clock on average (it may pause).
     """
     largest = timing.STEPS - 1
     return int(-(-int(lengths.max()) // 2)), int(largest * (lengths.min() - 1) + 1)

@@ -76,7 +76,6 @@ from ioc.errors import ValidationError
 from ioc.status import Status
 from ioc.types import Array
 
-
 _COARSE_SAMPLES = 400
 """Demos longer than this on average are first aligned decimated to about this length."""
 _MIN_FINE_BAND = 10

@@ -1,12 +1,12 @@
 """The time-index model of the alignment and its banded dynamic program (Coates et al. 2008, 3.2).
 
 Sample ``j`` of demo ``k`` sits at the hidden step ``tau^k_j``, with ``tau^k_0 = 0``,
-``tau^k_{N_k - 1} = H - 1`` and steps ``tau^k_{j+1} - tau^k_j`` in {0, .., 4} (0: a pause,
-3 and 4: fast segments; Coates et al. use 0-3, with a hidden clock as fine as the samples;
-here it is twice as fine, see ``checks.HORIZON_RATIO``), drawn with probabilities that depend on the demo
-and on the phase: the hidden steps are cut into ``S`` equal segments and ``d^k_s`` is the step
-distribution of demo ``k`` in segment ``s`` (the segment of the step's landing point), under a
-Dirichlet prior. Real pacing changes along a maneuver (slow in a tight turn, fast on a
+``tau^k_{N_k - 1} = H - 1`` and steps ``tau^k_{j+1} - tau^k_j`` in {0, .., 4} (0: a pause, 3
+and 4: fast segments; Coates et al. use 0-3 with a hidden clock as fine as the samples, here
+it is twice as fine: ``checks.HORIZON_RATIO``), drawn with probabilities that depend on the
+demo and on the phase: the hidden steps are cut into ``S`` equal segments and ``d^k_s`` is the
+step distribution of demo ``k`` in segment ``s`` (the segment of the step's landing point),
+under a Dirichlet prior. Real pacing changes along a maneuver (slow in a tight turn, fast on a
 straight), which one distribution per demo cannot follow. Given the observation log-likelihood
 of every sample at every hidden step of a band around the previous indices,
 :func:`time_index_dp` finds the best monotone indices in O(N_k * band).
