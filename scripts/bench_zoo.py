@@ -1,8 +1,8 @@
 """The zoo: seeded random IOC problems that nobody tuned a learner for, fitted as a user would.
 
 Issue 13, item 8 (DESIGN.md section 6, "IOC on unseen problems"). Every problem is a
-configuration (the dictionary a TOML file gives) written to ``truth.toml``; its demonstrations
-come from ``ioc generate truth.toml``; every fit is ``ioc fit fit.toml --method M``, where
+configuration (the dictionary a TOML file gives) written to ``truth/<name>.toml``; its
+demonstrations come from ``ioc generate``; every fit is ``ioc fit fit.toml --method M``, where
 ``fit.toml`` is the same configuration with neutral weights (1, except the fixed weight at its
 true value), with ``ioc``'s default solver and learner settings. So the zoo measures what a user
 gets, and every problem can be rerun by hand from its folder.
@@ -17,9 +17,9 @@ gets, and every problem can be rerun by hand from its folder.
   configuration;
 - 3 to 8 features of ``ioc.costs.registry`` (see ``FEATURES``): always the terminal frame
   position and ``control_effort``, the fixed weight (last, so that every learner's default
-  ``fixed = -1`` is it); a ``sphere_obstacle`` in 60 % of the problems, placed on the
-  obstacle-free optimal path (solved once without it) at a random knot, its centre off the path
-  by half its radius;
+  ``fixed = -1`` is it); a ``sphere_obstacle`` in 60 % of the problems, placed on the optimal
+  path of the first demonstration without the obstacle (generated once without it) at a random
+  knot, its centre off the path by half its radius;
 - true weights ``importance / magnitude``: the importance log-uniform over four decades
   (``IMPORTANCE``), the magnitude the feature's count on a nominal motion (a minimum-jerk motion
   from the start to the target configuration, or holding the start, whichever is larger), so that
@@ -42,6 +42,9 @@ the lead reports; ``--salt S`` draws a fresh zoo of the same distribution nobody
 ``s = w*_fixed / w_fixed`` (weights are defined up to scale). For each learner and noise level:
 the recovery rate, the median error, the median and total wall time of ``ioc fit``, and the
 statuses (``silent`` counts the fits that report ``converged`` but did not recover the weights).
+The relative error is dominated by the largest weights, in whatever units the features have; the
+``cost error`` weighs each weight's error by its feature's count on the clean demonstrations
+(the share of the demonstrations' cost the learned weights misattribute) and is reported beside.
 A fit that raises is a row with status ``exception`` and the one-line message; with
 ``--timeout`` a fit still running is stopped and counted as ``timeout``.
 
@@ -53,7 +56,8 @@ A fit that raises is a row with status ``exception`` and the one-line message; w
 
 Outputs in ``--out``: ``results.json`` (settings, fingerprints, problems with their
 identifiability reports and rejections, every fit, the summary), ``results.csv`` (one row per
-fit), ``results.md`` (the tables), ``problems/<name>/`` (configurations, demonstrations),
+fit), ``results.md`` (the tables), ``problems/<name>/`` (what a learner sees: ``fit.toml`` and
+the demonstrations), ``truth/<name>.toml`` (the true configurations),
 ``fits/<name>/`` (every ``fit.json``) and ``cells/`` (finished fits, for ``--resume``).
 """
 
@@ -154,8 +158,11 @@ def problem_seed(split: str, index: int) -> int:
     return SPLITS[split] + index
 
 
-def build_problem(split: str, index: int, salt: int, noises, folder: Path) -> dict:
+def build_problem(split: str, index: int, salt: int, noises, root: Path) -> dict:
     """Draws problem ``index`` of ``split`` (redrawing unfair draws), writes its files.
+
+    What a learner may see (``fit.toml``, the demonstrations) goes to ``root/problems/<name>/``,
+    the true configuration to ``root/truth/<name>.toml``.
 
     Returns:
         The problem's record: its draw, files, identifiability report and rejected draws; with
@@ -165,13 +172,14 @@ def build_problem(split: str, index: int, salt: int, noises, folder: Path) -> di
     families = QUICK_FAMILIES if split == "quick" else FAMILIES
     family = list(families)[index % len(families)]
     name = f"{split}-{index:04d}" + (f"-s{salt}" if salt else "")
-    folder = folder / name
+    folder, truth = root / "problems" / name, root / "truth" / f"{name}.toml"
     folder.mkdir(parents=True, exist_ok=True)
+    truth.parent.mkdir(parents=True, exist_ok=True)
     rejected = []
     for attempt in range(ATTEMPTS):
         rng = np.random.default_rng([salt, seed, attempt])
         try:
-            record = _draw(families[family], rng, folder, quick=split == "quick")
+            record = _draw(families[family], rng, folder, truth, quick=split == "quick")
         except Rejected as why:
             rejected.append({"attempt": attempt, "reason": str(why)})
             continue
@@ -180,7 +188,9 @@ def build_problem(split: str, index: int, salt: int, noises, folder: Path) -> di
             continue
         for noise in noises:
             if noise:
-                record["files"]["demos"][_key(noise)] = _generate(folder, record, noise)
+                path = _demos_file(folder, noise)
+                _generate(record["files"]["truth"], path, record, noise)
+                record["files"]["demos"][_key(noise)] = str(path)
         return {"name": name, "split": split, "index": index, "seed": seed, "salt": salt,
                 "family": family, "attempt": attempt, "built": True, "rejected": rejected,
                 **record}  # fmt: skip
@@ -188,7 +198,7 @@ def build_problem(split: str, index: int, salt: int, noises, folder: Path) -> di
             "family": family, "built": False, "rejected": rejected}  # fmt: skip
 
 
-def _draw(family: dict, rng: np.random.Generator, folder: Path, *, quick: bool) -> dict:
+def _draw(family: dict, rng: np.random.Generator, folder: Path, truth: Path, *, quick: bool):
     """One draw of a problem of ``family``; raises :class:`Rejected` if it is not fair."""
     robot_options = {}
     if family["robot"] == "planar_arm":
@@ -203,7 +213,7 @@ def _draw(family: dict, rng: np.random.Generator, folder: Path, *, quick: bool) 
     n_features = int(rng.integers(3, 6 if quick else 9))  # 3 .. 8 (3 .. 5 quick)
     obstacle = n_features >= 3 and rng.uniform() < OBSTACLE_PROBABILITY
     optional = [k for k in FEATURES if k != "goal_terminal"]
-    chosen = list(rng.choice(optional, size=n_features - 2 - obstacle, replace=False))
+    chosen = [str(k) for k in rng.choice(optional, n_features - 2 - obstacle, replace=False)]
     labels = ["goal_terminal", *chosen]
     labels = [labels[i] for i in rng.permutation(len(labels))]
     raw = {
@@ -219,29 +229,34 @@ def _draw(family: dict, rng: np.random.Generator, folder: Path, *, quick: bool) 
     magnitudes = _magnitudes(raw, robot, q_start, q_target)
     for spec, scale, size in zip(raw["features"], importance[:-1], magnitudes, strict=True):
         spec["weight"] = _round(scale / size)
-    obstacle_record = None
-    if obstacle:
-        spec, obstacle_record = _obstacle(raw, robot, rng)
-        spec["weight"] = _round(importance[-1] / obstacle_record["magnitude"])
+    record = {
+        "robot": robot.name, "robot_options": robot_options, "dt": dt, "horizon": horizon,
+        "demos": int(rng.integers(3, 9)) if not quick else 3,
+        "spread": _round(float(rng.uniform(0.05, 0.4))),
+        "demo_seed": int(rng.integers(2**31)),
+        "obstacle": None,
+    }  # fmt: skip
+    if obstacle:  # on the path of the first demonstration without it
+        write_text(truth, toml(raw))
+        free = truth.with_name(f"{truth.stem}_obstacle_free.npz")
+        free = DemoSet.load(_generate(truth, free, record, 0.0))
+        spec, record["obstacle"] = _obstacle(free[0].q, robot, rng)
+        spec["weight"] = _round(importance[-1] / record["obstacle"]["magnitude"])
         raw["features"].insert(int(rng.integers(0, len(raw["features"]))), spec)
     fit_raw = json.loads(json.dumps(raw))
     for spec in fit_raw["features"]:
         if spec["label"] != FIXED:
             spec["weight"] = 1.0
-    files = {"truth": str(folder / "truth.toml"), "fit": str(folder / "fit.toml")}
+    files = {"truth": str(truth), "fit": str(folder / "fit.toml")}
     write_text(files["truth"], toml(raw))
     write_text(files["fit"], toml(fit_raw))
-    record = {
-        "robot": robot.name, "robot_options": robot_options, "dt": dt, "horizon": horizon,
-        "features": [s["label"] for s in raw["features"]],
-        "weights_true": {s["label"]: s["weight"] for s in raw["features"]},
-        "weights_init": {s["label"]: s["weight"] for s in fit_raw["features"]},
-        "demos": int(rng.integers(3, 9)) if not quick else 3,
-        "spread": _round(float(rng.uniform(0.05, 0.4))),
-        "demo_seed": int(rng.integers(2**31)),
-        "obstacle": obstacle_record, "files": files,
-    }  # fmt: skip
-    record["files"]["demos"] = {"0": _generate(folder, record, 0.0)}
+    record.update(
+        features=[s["label"] for s in raw["features"]],
+        weights_true={s["label"]: s["weight"] for s in raw["features"]},
+        weights_init={s["label"]: s["weight"] for s in fit_raw["features"]},
+        files=files,
+    )  # fmt: skip
+    record["files"]["demos"] = {"0": _generate(truth, _demos_file(folder, 0.0), record, 0.0)}
     cfg = config_module.load(files["truth"])
     clean = DemoSet.load(record["files"]["demos"]["0"])
     counts = sum(cfg.problem.cost.counts(d.to_trajectory()) for d in clean)
@@ -330,21 +345,17 @@ def _magnitudes(raw: dict, robot, q_start: np.ndarray, q_target: np.ndarray) -> 
     return np.maximum(sizes, 1e-9)
 
 
-def _obstacle(raw: dict, robot, rng) -> tuple[dict, dict]:
-    """A sphere on the optimal path of the problem without it, off the path by half its radius.
+def _obstacle(qs: np.ndarray, robot, rng) -> tuple[dict, dict]:
+    """A sphere on the frame's path along configurations ``qs``, off it by half its radius.
 
     Raises:
-        Rejected: If the obstacle-free solve fails or the frame hardly moves.
+        Rejected: If the frame hardly moves.
     """
-    cfg = config_module.parse(raw)
-    result = cfg.solver.solve(cfg.problem)
-    if not result.success:
-        raise Rejected(f"the obstacle-free solve did not converge: {result.message}")
     model, data = robot.model, robot.model.createData()
     frame = model.getFrameId(robot.frame)
     path = []
-    for x in result.xs:
-        pin.framesForwardKinematics(model, data, x[: model.nq])
+    for q in qs:
+        pin.framesForwardKinematics(model, data, q)
         path.append(data.oMf[frame].translation.copy())
     path = np.array(path)
     length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
@@ -369,20 +380,23 @@ def _obstacle(raw: dict, robot, rng) -> tuple[dict, dict]:
     return spec, record
 
 
-def _generate(folder: Path, record: dict, noise: float) -> str:
-    """``ioc generate truth.toml --starts M --spread S --noise N --seed D``; returns the file.
+def _generate(config: Path, out: Path, record: dict, noise: float) -> str:
+    """``ioc generate CONFIG --starts M --spread S --noise N --seed D``; returns the file.
 
     Raises:
         Rejected: If ``ioc generate`` fails (a solve did not converge).
     """
-    out = folder / f"demos_{_key(noise)}.npz"
-    argv = ["generate", record["files"]["truth"], "--starts", str(record["demos"]),
+    argv = ["generate", str(config), "--starts", str(record["demos"]),
             "--spread", repr(record["spread"]), "--noise", repr(noise),
             "--seed", str(record["demo_seed"]), "--out", str(out), "--quiet"]  # fmt: skip
     status, message = _run_cli(argv)
     if status != 0:
         raise Rejected(f"ioc generate (noise {noise:g}): {message}")
     return str(out)
+
+
+def _demos_file(folder: Path, noise: float) -> Path:
+    return folder / f"demos_{_key(noise)}.npz"
 
 
 def _round(value: float) -> float:
@@ -793,7 +807,7 @@ def main(argv=None) -> dict:
 
     start = time.perf_counter()
     with _pool(args.workers) as executor:
-        tasks = [(split, i, args.salt, noises, out / "problems") for i in range(n_problems)]
+        tasks = [(split, i, args.salt, noises, out) for i in range(n_problems)]
         problems = _map(executor, build_problem, tasks, log, _describe_problem)
         zoo, demos = fingerprints(problems)
         built = [p for p in problems if p["built"]]

@@ -1,0 +1,109 @@
+"""scripts/bench_zoo.py: seeded problems, fits through ``ioc fit``, failures as rows, tables."""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import json
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+
+SCRIPT = Path(__file__).parent.parent / "scripts" / "bench_zoo.py"
+
+
+@pytest.fixture
+def zoo(monkeypatch):
+    spec = importlib.util.spec_from_file_location("bench_zoo", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, spec.name, module)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_zoo_quick_subset(zoo, tmp_path, capsys, monkeypatch):
+    fit_command = zoo.fit_command
+
+    def broken_maxent(method, *args):
+        if method == "maxent":
+            raise RuntimeError("broken on purpose")
+        fit_command(method, *args)
+
+    monkeypatch.setattr(zoo, "fit_command", broken_maxent)
+    argv = ["--quick", "--problems", "2", "--noise", "0", "--learners", "dlm", "inverse_kkt",
+            "maxent", "--out", str(tmp_path)]  # fmt: skip
+    result = zoo.main(argv)
+    assert "| learner | noise |" in capsys.readouterr().out
+
+    problems = result["problems"]
+    assert [p["built"] for p in problems] == [True, True]
+    for p in problems:
+        assert 3 <= len(p["features"]) <= 8 and p["features"][-1] == zoo.FIXED
+        assert p["identifiability"]["identifiable"]
+        truth = tomllib.loads(Path(p["files"]["truth"]).read_text())
+        fit = tomllib.loads(Path(p["files"]["fit"]).read_text())
+        assert [f["weight"] for f in truth["features"]] == list(p["weights_true"].values())
+        assert [f["weight"] for f in fit["features"]][:-1] == [1.0] * (len(p["features"]) - 1)
+        assert fit["features"][-1] == truth["features"][-1]  # the fixed weight keeps its value
+        assert {k: v for k, v in fit.items() if k != "features"} == {
+            k: v for k, v in truth.items() if k != "features"
+        }  # no solver or learner settings: ioc fit's defaults
+        assert Path(p["files"]["truth"]).parent != Path(p["files"]["fit"]).parent
+
+    rows = {(r["problem"], r["learner"]): r for r in result["fits"]}
+    assert len(rows) == len(result["fits"]) == 2 * 3
+    for p in problems:
+        kkt, dlm, maxent = (rows[p["name"], m] for m in ("inverse_kkt", "dlm", "maxent"))
+        assert kkt["status"] == "converged" and kkt["recovered"], kkt  # exact demos: exact fit
+        assert kkt["rel_error"] < 1e-3 and kkt["cost_error"] < 1e-3
+        assert dlm["time"] > 0 and set(dlm["weights"]) == set(p["features"])
+        assert (tmp_path / "fits" / p["name"] / "dlm_0.json").exists()  # written by ioc fit
+        assert maxent["status"] == "exception" and not maxent["recovered"]
+        assert maxent["message"] == "RuntimeError: broken on purpose"
+
+    summary = {s["learner"]: s for s in result["summary"]}
+    assert summary["maxent"]["statuses"] == {"exception": 2}
+    assert summary["inverse_kkt"]["rate"] == 1.0
+    with open(tmp_path / "results.csv", newline="") as f:
+        assert len(list(csv.DictReader(f))) == 6
+    data = json.loads((tmp_path / "results.json").read_text())
+    assert data["settings"]["zoo_fingerprint"] == result["settings"]["zoo_fingerprint"]
+    assert "broken on purpose" in (tmp_path / "results.md").read_text()
+
+    def no_fit(*args):
+        raise AssertionError("--resume refitted a finished cell")
+
+    monkeypatch.setattr(zoo, "fit_command", no_fit)
+    again = zoo.main([*argv, "--resume"])
+    assert again["settings"]["zoo_fingerprint"] == result["settings"]["zoo_fingerprint"]
+    assert again["fits"] == result["fits"]
+
+
+def test_zoo_problems_are_seeded_and_splits_disjoint(zoo, tmp_path):
+    first = zoo.build_problem("quick", 1, 0, [0.0], tmp_path / "a")
+    second = zoo.build_problem("quick", 1, 0, [0.0], tmp_path / "b")
+    salted = zoo.build_problem("quick", 1, 5, [0.0], tmp_path / "a")
+    text = [Path(p["files"]["truth"]).read_text() for p in (first, second, salted)]
+    assert text[0] == text[1] != text[2]
+    seeds = {split: zoo.problem_seed(split, 0) for split in zoo.SPLITS}
+    assert zoo.problem_seed("dev", zoo.SPLIT_SIZE - 1) < seeds["test"] < seeds["quick"]
+    with pytest.raises(ValueError, match="out of range"):
+        zoo.problem_seed("dev", zoo.SPLIT_SIZE)
+
+
+def test_zoo_timeout_is_a_row(zoo, tmp_path):
+    problem = zoo.build_problem("quick", 0, 0, [0.0], tmp_path)
+    row = zoo.run_cell(problem, 0.0, "dlm", str(tmp_path), 1e-3)
+    assert row["status"] == "timeout" and row["report"] is None
+    assert not zoo.score(row, problem)["recovered"]
+
+
+@pytest.mark.slow
+def test_zoo_quick(zoo, tmp_path):
+    result = zoo.main(["--quick", "--out", str(tmp_path)])
+    assert {(s["learner"], s["noise"]) for s in result["summary"]} == {
+        (m, n) for m in zoo.LEARNERS for n in (0.0, 0.01)
+    }
+    assert all(r["status"] != "exception" for r in result["fits"]), result["fits"]
