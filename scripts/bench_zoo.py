@@ -32,7 +32,8 @@ A draw whose solves do not converge, or whose clean demonstrations do not identi
 is redrawn with the next ``attempt``; every rejection and its reason is recorded. The problems
 depend only on (split, salt, index): not on ``--learners``, ``--noise``, ``--problems`` or any
 learner setting. ``zoo_fingerprint`` (the true configurations) and ``demos_fingerprint`` (the
-demonstrations) in ``results.json`` tell whether two runs saw the same zoo.
+demonstrations at the noise levels run) in ``results.json`` tell whether two runs saw the same
+zoo; ``--resume`` keeps a finished fit only if its configuration and demonstrations are unchanged.
 
 **Splits.** ``dev`` (seeds 0 ..) is for tuning learners; ``test`` (seeds 1,000,000 ..) is what
 the lead reports; ``--salt S`` draws a fresh zoo of the same distribution nobody has seen.
@@ -191,6 +192,7 @@ def build_problem(split: str, index: int, salt: int, noises, root: Path) -> dict
                 path = _demos_file(folder, noise)
                 _generate(record["files"]["truth"], path, record, noise)
                 record["files"]["demos"][_key(noise)] = str(path)
+        record["sha256"] = _sha256(record)
         return {"name": name, "split": split, "index": index, "seed": seed, "salt": salt,
                 "family": family, "attempt": attempt, "built": True, "rejected": rejected,
                 **record}  # fmt: skip
@@ -680,14 +682,24 @@ def fingerprints(problems: list[dict]) -> tuple[str, str]:
     """SHA-256 of the true configurations, and of the demonstrations, of the built problems."""
     zoo, demos = hashlib.sha256(), hashlib.sha256()
     for p in problems:
-        if not p["built"]:
-            continue
-        zoo.update(Path(p["files"]["truth"]).read_bytes())
-        for key in sorted(p["files"]["demos"]):
-            for demo in DemoSet.load(p["files"]["demos"][key]):
-                for array in (demo.q, demo.v, demo.u):
-                    demos.update(np.ascontiguousarray(array).tobytes())
+        if p["built"]:
+            zoo.update(p["sha256"]["truth"].encode())
+            for key in sorted(p["sha256"]["demos"]):
+                demos.update(p["sha256"]["demos"][key].encode())
     return zoo.hexdigest(), demos.hexdigest()
+
+
+def _sha256(record: dict) -> dict:
+    """SHA-256 of a problem's true configuration and of each demonstration set's arrays."""
+    demos = {}
+    for key, path in record["files"]["demos"].items():
+        digest = hashlib.sha256()
+        for demo in DemoSet.load(path):
+            for array in (demo.t, demo.q, demo.v, demo.u):
+                digest.update(np.ascontiguousarray(array).tobytes())
+        demos[key] = digest.hexdigest()
+    truth = hashlib.sha256(Path(record["files"]["truth"]).read_bytes()).hexdigest()
+    return {"truth": truth, "demos": demos}
 
 
 def toml(raw: dict) -> str:
@@ -821,14 +833,17 @@ def main(argv=None) -> dict:
             key = (p["name"], method, noise)
             path = out / "cells" / f"{p['name']}_{method}_{_key(noise)}.json"
             saved = json.loads(path.read_text()) if args.resume and path.exists() else {}
-            if saved.get("zoo") == zoo and saved.get("demos") == demos:
+            inputs = [p["sha256"]["truth"], p["sha256"]["demos"][_key(noise)]]
+            if saved.get("inputs") == inputs:
                 done[key] = saved["row"]
             else:
                 todo[key] = path
 
         def finish(row):
             key = (row["problem"], row["learner"], row["noise"])
-            write_json(todo[key], {"zoo": zoo, "demos": demos, "row": row})
+            p = by_name[row["problem"]]
+            inputs = [p["sha256"]["truth"], p["sha256"]["demos"][_key(row["noise"])]]
+            write_json(todo[key], {"inputs": inputs, "row": row})
             done[key] = row
             return _describe_row(score(row, by_name[row["problem"]]))
 
