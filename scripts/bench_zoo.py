@@ -37,7 +37,9 @@ zoo; ``--resume`` keeps a finished fit only if its configuration and demonstrati
 
 **Splits.** ``dev`` (seeds 0 ..) is for tuning learners; ``test`` (seeds 1,000,000 ..) is what
 the lead reports; ``--salt S`` draws a fresh zoo of the same distribution nobody has seen.
-``--quick`` draws a few small problems from a third range (two-link arms, short horizons).
+``--quick`` draws a few small problems from a third range (two-link arms, short horizons);
+``--split speed`` issue 13's timing problem (UR5, dt 0.02, T 60, six features, five
+demonstrations at noise 0.01; DLM by default), whose median time is the speed measure.
 
 **Scores.** A fit recovers the weights when the relative error ``|s w - w*| / |w*| <= 2 %``,
 ``s = w*_fixed / w_fixed`` (weights are defined up to scale). For each learner and noise level:
@@ -93,7 +95,7 @@ from ioc.learn import InverseKKT, MaxEntIOC, identifiability
 from ioc.solvers import quasi_static
 from ioc.types import Trajectory
 
-SPLITS = {"dev": 0, "test": 1_000_000, "quick": 2_000_000}
+SPLITS = {"dev": 0, "test": 1_000_000, "quick": 2_000_000, "speed": 3_000_000}
 """First seed of each split; a split holds at most ``SPLIT_SIZE`` problems."""
 SPLIT_SIZE = 1_000_000
 NOISES = (0.0, 0.01, 0.03)
@@ -121,10 +123,24 @@ FAMILIES = {
     "planar_arm_gravity": {"robot": "planar_arm", "links": (2, 4), "gravity": 9.81, **PLANAR},
     "cartpole": {"robot": "cartpole", "dt": (0.05,), "horizon": (30, 50)},
 }
-QUICK_FAMILIES = {
-    "planar_arm": {**FAMILIES["planar_arm"], "links": (2, 2), "horizon": (10, 15)},
-    "planar_arm_gravity": {**FAMILIES["planar_arm_gravity"], "links": (2, 2), "horizon": (10, 15)},
+QUICK = {"links": (2, 2), "horizon": (10, 15), "features": (3, 5), "demos": 3}
+SPEED = {"dt": (0.02,), "horizon": (60, 60), "labels": ("goal", "velocity", "posture"),
+         "demos": 5, "spread": 0.35}  # fmt: skip
+SPLIT_FAMILIES = {
+    "dev": FAMILIES,
+    "test": FAMILIES,
+    "quick": {
+        "planar_arm": {**FAMILIES["planar_arm"], **QUICK},
+        "planar_arm_gravity": {**FAMILIES["planar_arm_gravity"], **QUICK},
+    },
+    "speed": {"ur5": {**FAMILIES["ur5"], **SPEED}},
 }
+"""The families of each split. Beside the robot: ``dt`` choices, ``horizon``, ``links`` and
+``features`` ranges (inclusive), the std of the start and target configurations around the
+reference posture (rad), and optionally a fixed number of ``demos``, ``spread`` and feature
+``labels`` (with an obstacle). ``speed`` is issue 13's timing problem: UR5, dt 0.02, T 60, six
+features (running and terminal frame position, joint velocity, posture, obstacle, control), five
+demonstrations spread by 0.35 rad."""
 
 FEATURES = {
     # label: (registry name, terminal)
@@ -170,7 +186,7 @@ def build_problem(split: str, index: int, salt: int, noises, root: Path) -> dict
         ``"built": False`` when every attempt was rejected.
     """
     seed = problem_seed(split, index)
-    families = QUICK_FAMILIES if split == "quick" else FAMILIES
+    families = SPLIT_FAMILIES[split]
     family = list(families)[index % len(families)]
     name = f"{split}-{index:04d}" + (f"-s{salt}" if salt else "")
     folder, truth = root / "problems" / name, root / "truth" / f"{name}.toml"
@@ -180,7 +196,7 @@ def build_problem(split: str, index: int, salt: int, noises, root: Path) -> dict
     for attempt in range(ATTEMPTS):
         rng = np.random.default_rng([salt, seed, attempt])
         try:
-            record = _draw(families[family], rng, folder, truth, quick=split == "quick")
+            record = _draw(families[family], rng, folder, truth)
         except Rejected as why:
             rejected.append({"attempt": attempt, "reason": str(why)})
             continue
@@ -200,7 +216,7 @@ def build_problem(split: str, index: int, salt: int, noises, root: Path) -> dict
             "family": family, "built": False, "rejected": rejected}  # fmt: skip
 
 
-def _draw(family: dict, rng: np.random.Generator, folder: Path, truth: Path, *, quick: bool):
+def _draw(family: dict, rng: np.random.Generator, folder: Path, truth: Path) -> dict:
     """One draw of a problem of ``family``; raises :class:`Rejected` if it is not fair."""
     robot_options = {}
     if family["robot"] == "planar_arm":
@@ -212,10 +228,14 @@ def _draw(family: dict, rng: np.random.Generator, folder: Path, truth: Path, *, 
     horizon = int(rng.integers(family["horizon"][0], family["horizon"][1] + 1))
     q_start, q_target = _configurations(robot, family, rng)
     target = _placement(robot, q_target)
-    n_features = int(rng.integers(3, 6 if quick else 9))  # 3 .. 8 (3 .. 5 quick)
-    obstacle = n_features >= 3 and rng.uniform() < OBSTACLE_PROBABILITY
-    optional = [k for k in FEATURES if k != "goal_terminal"]
-    chosen = [str(k) for k in rng.choice(optional, n_features - 2 - obstacle, replace=False)]
+    low, high = family.get("features", (3, 8))
+    n_features = int(rng.integers(low, high + 1))
+    if "labels" in family:
+        obstacle, chosen = True, list(family["labels"])
+    else:
+        obstacle = bool(rng.uniform() < OBSTACLE_PROBABILITY)
+        optional = [k for k in FEATURES if k != "goal_terminal"]
+        chosen = [str(k) for k in rng.choice(optional, n_features - 2 - obstacle, replace=False)]
     labels = ["goal_terminal", *chosen]
     labels = [labels[i] for i in rng.permutation(len(labels))]
     raw = {
@@ -233,8 +253,8 @@ def _draw(family: dict, rng: np.random.Generator, folder: Path, truth: Path, *, 
         spec["weight"] = _round(scale / size)
     record = {
         "robot": robot.name, "robot_options": robot_options, "dt": dt, "horizon": horizon,
-        "demos": int(rng.integers(3, 9)) if not quick else 3,
-        "spread": _round(float(rng.uniform(0.05, 0.4))),
+        "demos": family.get("demos") or int(rng.integers(3, 9)),
+        "spread": family.get("spread") or _round(float(rng.uniform(0.05, 0.4))),
         "demo_seed": int(rng.integers(2**31)),
         "obstacle": None,
     }  # fmt: skip
@@ -789,7 +809,8 @@ def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--split", choices=("dev", "test"), default="dev")
+    splits = "dev (default), test, or speed: issue 13's timing problem"
+    parser.add_argument("--split", choices=("dev", "test", "speed"), default="dev", help=splits)
     parser.add_argument("--problems", type=int, help="problems 0 .. N-1 of the split (30)")
     parser.add_argument("--noise", nargs="+", type=float, help="noise levels (0 0.01 0.03)")
     parser.add_argument("--learners", nargs="+", help=f"learner names ({' '.join(LEARNERS)})")
@@ -802,9 +823,9 @@ def main(argv=None) -> dict:
                         help="3 small problems of the quick split, noise 0 and 0.01")  # fmt: skip
     args = parser.parse_args(argv)
     split = "quick" if args.quick else args.split
-    n_problems = args.problems or (3 if args.quick else 30)
-    noises = args.noise or ([0.0, 0.01] if args.quick else list(NOISES))
-    learners = args.learners or list(LEARNERS)
+    n_problems = args.problems or {"quick": 3, "speed": 3}.get(split, 30)
+    noises = args.noise or {"quick": [0.0, 0.01], "speed": [0.01]}.get(split, list(NOISES))
+    learners = args.learners or (["dlm"] if split == "speed" else list(LEARNERS))
     known = set(config_module.LEARNERS) | {"maxent", "inverse_kkt"}
     unknown = [m for m in learners if m not in known]
     if unknown:
