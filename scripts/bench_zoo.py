@@ -623,7 +623,7 @@ def markdown(summary: list[dict], rows: list[dict], problems: list[dict], settin
         )
     families = list(dict.fromkeys(p["family"] for p in problems if p["built"]))
     cells = list(dict.fromkeys((s["learner"], s["noise"]) for s in summary))
-    lines += ["", "Recovered per family:", "",
+    lines += ["", "Recovered per family, median time:", "",
               "| family | " + " | ".join(f"{m} {n:g}" for m, n in cells) + " |",
               "|---|" + "---:|" * len(cells)]  # fmt: skip
     for family in families:
@@ -631,7 +631,9 @@ def markdown(summary: list[dict], rows: list[dict], problems: list[dict], settin
         for method, noise in cells:
             group = [r for r in rows if r["family"] == family and r["learner"] == method
                      and r["noise"] == noise]  # fmt: skip
-            entries.append(f"{sum(r['recovered'] for r in group)}/{len(group)}")
+            times = [r["time"] for r in group if r["time"] is not None]
+            median = f", {np.median(times):.3g} s" if times else ""
+            entries.append(f"{sum(r['recovered'] for r in group)}/{len(group)}{median}")
         lines.append(f"| {family} | " + " | ".join(entries) + " |")
     lines += ["", "Relative error per problem (status when not converged):", "",
               "| problem | robot | features | demos | separation | "
