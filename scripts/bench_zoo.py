@@ -76,6 +76,7 @@ import math
 import multiprocessing
 import os
 import signal
+import subprocess
 import sys
 import time
 import tomllib
@@ -607,7 +608,7 @@ def markdown(summary: list[dict], rows: list[dict], problems: list[dict], settin
     lines = [
         f"Zoo `{settings['split']}` (salt {settings['salt']}): {settings['built']} problems, "
         f"zoo {settings['zoo_fingerprint'][:12]}, demos {settings['demos_fingerprint'][:12]}, "
-        f"recovery: relative weight error <= {RECOVERY_TOL:.0%}.",
+        f"recovery: relative weight error <= {RECOVERY_TOL:.0%}; code {settings['commit']}.",
         "",
         "| learner | noise | fits | recovered | rate | median error | median cost error | "
         "median time (s) | total time (s) | silent | statuses |",
@@ -770,6 +771,20 @@ def _section(v) -> bool:
 # Driver
 
 
+def _commit() -> str | None:
+    """The checked-out commit of the code measured, ``+dirty`` if ``ioc`` has local changes."""
+    root = Path(__file__).resolve().parent.parent
+    def git(*args) -> str:
+        done = subprocess.run(["git", *args], cwd=root, capture_output=True, text=True, check=True)
+        return done.stdout.strip()
+
+    try:
+        head, dirty = git("rev-parse", "HEAD"), git("status", "--porcelain", "ioc", "robots")
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return head + ("+dirty" if dirty else "")
+
+
 def _pool(workers: int):
     if workers <= 1:
         return contextlib.nullcontext(None)
@@ -878,7 +893,7 @@ def main(argv=None) -> dict:
     settings = {"split": split, "salt": args.salt, "problems": n_problems, "built": len(built),
                 "noise": noises, "learners": learners, "timeout": args.timeout,
                 "workers": args.workers, "recovery_tol": RECOVERY_TOL,
-                "zoo_fingerprint": zoo, "demos_fingerprint": demos,
+                "zoo_fingerprint": zoo, "demos_fingerprint": demos, "commit": _commit(),
                 "wall": time.perf_counter() - start}  # fmt: skip
     table = markdown(summary, rows, problems, settings)
     write_text(out / "results.md", table)
