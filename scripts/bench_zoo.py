@@ -87,6 +87,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+import robots
 from ioc.app import cli
 from ioc.app import config as config_module
 from ioc.costs import registry
@@ -224,7 +225,7 @@ def _draw(family: dict, rng: np.random.Generator, folder: Path, truth: Path) -> 
         low, high = family["links"]
         robot_options = {"n_links": int(rng.integers(low, high + 1)),
                          "gravity": family["gravity"]}  # fmt: skip
-    robot = _robot(family["robot"], robot_options)
+    robot = robots.load(family["robot"], **robot_options)
     dt = float(rng.choice(family["dt"]))
     horizon = int(rng.integers(family["horizon"][0], family["horizon"][1] + 1))
     q_start, q_target = _configurations(robot, family, rng)
@@ -297,12 +298,6 @@ def _draw(family: dict, rng: np.random.Generator, folder: Path, truth: Path) -> 
     if not report.separation > SEPARATION_MIN:
         raise Rejected(f"separation {report.separation:.2e} <= {SEPARATION_MIN:g}")
     return record
-
-
-def _robot(name: str, options: dict):
-    import robots
-
-    return robots.load(name, **options)
 
 
 def _configurations(robot, family: dict, rng) -> tuple[np.ndarray, np.ndarray]:
