@@ -1,8 +1,8 @@
 """The zoo: seeded random IOC problems that nobody tuned a learner for, fitted as a user would.
 
 Issue 13, item 8 (DESIGN.md section 6, "IOC on unseen problems"). Every problem is a
-configuration (the dictionary a TOML file gives) written to ``truth.toml``; its demonstrations
-come from ``ioc generate truth.toml``; every fit is ``ioc fit fit.toml --method M``, where
+configuration (the dictionary a TOML file gives) written to ``truth/<name>.toml``; its
+demonstrations come from ``ioc generate``; every fit is ``ioc fit fit.toml --method M``, where
 ``fit.toml`` is the same configuration with neutral weights (1, except the fixed weight at its
 true value), with ``ioc``'s default solver and learner settings. So the zoo measures what a user
 gets, and every problem can be rerun by hand from its folder.
@@ -17,9 +17,9 @@ gets, and every problem can be rerun by hand from its folder.
   configuration;
 - 3 to 8 features of ``ioc.costs.registry`` (see ``FEATURES``): always the terminal frame
   position and ``control_effort``, the fixed weight (last, so that every learner's default
-  ``fixed = -1`` is it); a ``sphere_obstacle`` in 60 % of the problems, placed on the
-  obstacle-free optimal path (solved once without it) at a random knot, its centre off the path
-  by half its radius;
+  ``fixed = -1`` is it); a ``sphere_obstacle`` in 60 % of the problems, placed on the optimal
+  path of the first demonstration without the obstacle (generated once without it) at a random
+  knot, its centre off the path by half its radius;
 - true weights ``importance / magnitude``: the importance log-uniform over four decades
   (``IMPORTANCE``), the magnitude the feature's count on a nominal motion (a minimum-jerk motion
   from the start to the target configuration, or holding the start, whichever is larger), so that
@@ -32,16 +32,22 @@ A draw whose solves do not converge, or whose clean demonstrations do not identi
 is redrawn with the next ``attempt``; every rejection and its reason is recorded. The problems
 depend only on (split, salt, index): not on ``--learners``, ``--noise``, ``--problems`` or any
 learner setting. ``zoo_fingerprint`` (the true configurations) and ``demos_fingerprint`` (the
-demonstrations) in ``results.json`` tell whether two runs saw the same zoo.
+demonstrations at the noise levels run) in ``results.json`` tell whether two runs saw the same
+zoo; ``--resume`` keeps a finished fit only if its configuration and demonstrations are unchanged.
 
 **Splits.** ``dev`` (seeds 0 ..) is for tuning learners; ``test`` (seeds 1,000,000 ..) is what
 the lead reports; ``--salt S`` draws a fresh zoo of the same distribution nobody has seen.
-``--quick`` draws a few small problems from a third range (two-link arms, short horizons).
+``--quick`` draws a few small problems from a third range (two-link arms, short horizons);
+``--split speed`` issue 13's timing problem (UR5, dt 0.02, T 60, six features, five
+demonstrations at noise 0.01; DLM by default), whose median time is the speed measure.
 
 **Scores.** A fit recovers the weights when the relative error ``|s w - w*| / |w*| <= 2 %``,
 ``s = w*_fixed / w_fixed`` (weights are defined up to scale). For each learner and noise level:
 the recovery rate, the median error, the median and total wall time of ``ioc fit``, and the
 statuses (``silent`` counts the fits that report ``converged`` but did not recover the weights).
+The relative error is dominated by the largest weights, in whatever units the features have; the
+``cost error`` weighs each weight's error by its feature's count on the clean demonstrations
+(the share of the demonstrations' cost the learned weights misattribute) and is reported beside.
 A fit that raises is a row with status ``exception`` and the one-line message; with
 ``--timeout`` a fit still running is stopped and counted as ``timeout``.
 
@@ -53,7 +59,8 @@ A fit that raises is a row with status ``exception`` and the one-line message; w
 
 Outputs in ``--out``: ``results.json`` (settings, fingerprints, problems with their
 identifiability reports and rejections, every fit, the summary), ``results.csv`` (one row per
-fit), ``results.md`` (the tables), ``problems/<name>/`` (configurations, demonstrations),
+fit), ``results.md`` (the tables), ``problems/<name>/`` (what a learner sees: ``fit.toml`` and
+the demonstrations), ``truth/<name>.toml`` (the true configurations),
 ``fits/<name>/`` (every ``fit.json``) and ``cells/`` (finished fits, for ``--resume``).
 """
 
@@ -69,6 +76,7 @@ import math
 import multiprocessing
 import os
 import signal
+import subprocess
 import sys
 import time
 import tomllib
@@ -79,6 +87,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+import robots
 from ioc.app import cli
 from ioc.app import config as config_module
 from ioc.costs import registry
@@ -88,7 +97,7 @@ from ioc.learn import InverseKKT, MaxEntIOC, identifiability
 from ioc.solvers import quasi_static
 from ioc.types import Trajectory
 
-SPLITS = {"dev": 0, "test": 1_000_000, "quick": 2_000_000}
+SPLITS = {"dev": 0, "test": 1_000_000, "quick": 2_000_000, "speed": 3_000_000}
 """First seed of each split; a split holds at most ``SPLIT_SIZE`` problems."""
 SPLIT_SIZE = 1_000_000
 NOISES = (0.0, 0.01, 0.03)
@@ -116,10 +125,24 @@ FAMILIES = {
     "planar_arm_gravity": {"robot": "planar_arm", "links": (2, 4), "gravity": 9.81, **PLANAR},
     "cartpole": {"robot": "cartpole", "dt": (0.05,), "horizon": (30, 50)},
 }
-QUICK_FAMILIES = {
-    "planar_arm": {**FAMILIES["planar_arm"], "links": (2, 2), "horizon": (10, 15)},
-    "planar_arm_gravity": {**FAMILIES["planar_arm_gravity"], "links": (2, 2), "horizon": (10, 15)},
+QUICK = {"links": (2, 2), "horizon": (10, 15), "features": (3, 5), "demos": 3}
+SPEED = {"dt": (0.02,), "horizon": (60, 60), "labels": ("goal", "velocity", "posture"),
+         "demos": 5, "spread": 0.35}  # fmt: skip
+SPLIT_FAMILIES = {
+    "dev": FAMILIES,
+    "test": FAMILIES,
+    "quick": {
+        "planar_arm": {**FAMILIES["planar_arm"], **QUICK},
+        "planar_arm_gravity": {**FAMILIES["planar_arm_gravity"], **QUICK},
+    },
+    "speed": {"ur5": {**FAMILIES["ur5"], **SPEED}},
 }
+"""The families of each split. Beside the robot: ``dt`` choices, ``horizon``, ``links`` and
+``features`` ranges (inclusive), the std of the start and target configurations around the
+reference posture (rad), and optionally a fixed number of ``demos``, ``spread`` and feature
+``labels`` (with an obstacle). ``speed`` is issue 13's timing problem: UR5, dt 0.02, T 60, six
+features (running and terminal frame position, joint velocity, posture, obstacle, control), five
+demonstrations spread by 0.35 rad."""
 
 FEATURES = {
     # label: (registry name, terminal)
@@ -154,24 +177,28 @@ def problem_seed(split: str, index: int) -> int:
     return SPLITS[split] + index
 
 
-def build_problem(split: str, index: int, salt: int, noises, folder: Path) -> dict:
+def build_problem(split: str, index: int, salt: int, noises, root: Path) -> dict:
     """Draws problem ``index`` of ``split`` (redrawing unfair draws), writes its files.
+
+    What a learner may see (``fit.toml``, the demonstrations) goes to ``root/problems/<name>/``,
+    the true configuration to ``root/truth/<name>.toml``.
 
     Returns:
         The problem's record: its draw, files, identifiability report and rejected draws; with
         ``"built": False`` when every attempt was rejected.
     """
     seed = problem_seed(split, index)
-    families = QUICK_FAMILIES if split == "quick" else FAMILIES
+    families = SPLIT_FAMILIES[split]
     family = list(families)[index % len(families)]
     name = f"{split}-{index:04d}" + (f"-s{salt}" if salt else "")
-    folder = folder / name
+    folder, truth = root / "problems" / name, root / "truth" / f"{name}.toml"
     folder.mkdir(parents=True, exist_ok=True)
+    truth.parent.mkdir(parents=True, exist_ok=True)
     rejected = []
     for attempt in range(ATTEMPTS):
         rng = np.random.default_rng([salt, seed, attempt])
         try:
-            record = _draw(families[family], rng, folder, quick=split == "quick")
+            record = _draw(families[family], rng, folder, truth)
         except Rejected as why:
             rejected.append({"attempt": attempt, "reason": str(why)})
             continue
@@ -180,7 +207,10 @@ def build_problem(split: str, index: int, salt: int, noises, folder: Path) -> di
             continue
         for noise in noises:
             if noise:
-                record["files"]["demos"][_key(noise)] = _generate(folder, record, noise)
+                path = _demos_file(folder, noise)
+                _generate(record["files"]["truth"], path, record, noise)
+                record["files"]["demos"][_key(noise)] = str(path)
+        record["sha256"] = _sha256(record)
         return {"name": name, "split": split, "index": index, "seed": seed, "salt": salt,
                 "family": family, "attempt": attempt, "built": True, "rejected": rejected,
                 **record}  # fmt: skip
@@ -188,22 +218,26 @@ def build_problem(split: str, index: int, salt: int, noises, folder: Path) -> di
             "family": family, "built": False, "rejected": rejected}  # fmt: skip
 
 
-def _draw(family: dict, rng: np.random.Generator, folder: Path, *, quick: bool) -> dict:
+def _draw(family: dict, rng: np.random.Generator, folder: Path, truth: Path) -> dict:
     """One draw of a problem of ``family``; raises :class:`Rejected` if it is not fair."""
     robot_options = {}
     if family["robot"] == "planar_arm":
         low, high = family["links"]
         robot_options = {"n_links": int(rng.integers(low, high + 1)),
                          "gravity": family["gravity"]}  # fmt: skip
-    robot = _robot(family["robot"], robot_options)
+    robot = robots.load(family["robot"], **robot_options)
     dt = float(rng.choice(family["dt"]))
     horizon = int(rng.integers(family["horizon"][0], family["horizon"][1] + 1))
     q_start, q_target = _configurations(robot, family, rng)
     target = _placement(robot, q_target)
-    n_features = int(rng.integers(3, 6 if quick else 9))  # 3 .. 8 (3 .. 5 quick)
-    obstacle = n_features >= 3 and rng.uniform() < OBSTACLE_PROBABILITY
-    optional = [k for k in FEATURES if k != "goal_terminal"]
-    chosen = list(rng.choice(optional, size=n_features - 2 - obstacle, replace=False))
+    low, high = family.get("features", (3, 8))
+    n_features = int(rng.integers(low, high + 1))
+    if "labels" in family:
+        obstacle, chosen = True, list(family["labels"])
+    else:
+        obstacle = bool(rng.uniform() < OBSTACLE_PROBABILITY)
+        optional = [k for k in FEATURES if k != "goal_terminal"]
+        chosen = [str(k) for k in rng.choice(optional, n_features - 2 - obstacle, replace=False)]
     labels = ["goal_terminal", *chosen]
     labels = [labels[i] for i in rng.permutation(len(labels))]
     raw = {
@@ -219,29 +253,34 @@ def _draw(family: dict, rng: np.random.Generator, folder: Path, *, quick: bool) 
     magnitudes = _magnitudes(raw, robot, q_start, q_target)
     for spec, scale, size in zip(raw["features"], importance[:-1], magnitudes, strict=True):
         spec["weight"] = _round(scale / size)
-    obstacle_record = None
-    if obstacle:
-        spec, obstacle_record = _obstacle(raw, robot, rng)
-        spec["weight"] = _round(importance[-1] / obstacle_record["magnitude"])
+    record = {
+        "robot": robot.name, "robot_options": robot_options, "dt": dt, "horizon": horizon,
+        "demos": family.get("demos") or int(rng.integers(3, 9)),
+        "spread": family.get("spread") or _round(float(rng.uniform(0.05, 0.4))),
+        "demo_seed": int(rng.integers(2**31)),
+        "obstacle": None,
+    }  # fmt: skip
+    if obstacle:  # on the path of the first demonstration without it
+        write_text(truth, toml(raw))
+        free = truth.with_name(f"{truth.stem}_obstacle_free.npz")
+        free = DemoSet.load(_generate(truth, free, record, 0.0))
+        spec, record["obstacle"] = _obstacle(free[0].q, robot, rng)
+        spec["weight"] = _round(importance[-1] / record["obstacle"]["magnitude"])
         raw["features"].insert(int(rng.integers(0, len(raw["features"]))), spec)
     fit_raw = json.loads(json.dumps(raw))
     for spec in fit_raw["features"]:
         if spec["label"] != FIXED:
             spec["weight"] = 1.0
-    files = {"truth": str(folder / "truth.toml"), "fit": str(folder / "fit.toml")}
+    files = {"truth": str(truth), "fit": str(folder / "fit.toml")}
     write_text(files["truth"], toml(raw))
     write_text(files["fit"], toml(fit_raw))
-    record = {
-        "robot": robot.name, "robot_options": robot_options, "dt": dt, "horizon": horizon,
-        "features": [s["label"] for s in raw["features"]],
-        "weights_true": {s["label"]: s["weight"] for s in raw["features"]},
-        "weights_init": {s["label"]: s["weight"] for s in fit_raw["features"]},
-        "demos": int(rng.integers(3, 9)) if not quick else 3,
-        "spread": _round(float(rng.uniform(0.05, 0.4))),
-        "demo_seed": int(rng.integers(2**31)),
-        "obstacle": obstacle_record, "files": files,
-    }  # fmt: skip
-    record["files"]["demos"] = {"0": _generate(folder, record, 0.0)}
+    record.update(
+        features=[s["label"] for s in raw["features"]],
+        weights_true={s["label"]: s["weight"] for s in raw["features"]},
+        weights_init={s["label"]: s["weight"] for s in fit_raw["features"]},
+        files=files,
+    )  # fmt: skip
+    record["files"]["demos"] = {"0": _generate(truth, _demos_file(folder, 0.0), record, 0.0)}
     cfg = config_module.load(files["truth"])
     clean = DemoSet.load(record["files"]["demos"]["0"])
     counts = sum(cfg.problem.cost.counts(d.to_trajectory()) for d in clean)
@@ -259,12 +298,6 @@ def _draw(family: dict, rng: np.random.Generator, folder: Path, *, quick: bool) 
     if not report.separation > SEPARATION_MIN:
         raise Rejected(f"separation {report.separation:.2e} <= {SEPARATION_MIN:g}")
     return record
-
-
-def _robot(name: str, options: dict):
-    import robots
-
-    return robots.load(name, **options)
 
 
 def _configurations(robot, family: dict, rng) -> tuple[np.ndarray, np.ndarray]:
@@ -330,21 +363,17 @@ def _magnitudes(raw: dict, robot, q_start: np.ndarray, q_target: np.ndarray) -> 
     return np.maximum(sizes, 1e-9)
 
 
-def _obstacle(raw: dict, robot, rng) -> tuple[dict, dict]:
-    """A sphere on the optimal path of the problem without it, off the path by half its radius.
+def _obstacle(qs: np.ndarray, robot, rng) -> tuple[dict, dict]:
+    """A sphere on the frame's path along configurations ``qs``, off it by half its radius.
 
     Raises:
-        Rejected: If the obstacle-free solve fails or the frame hardly moves.
+        Rejected: If the frame hardly moves.
     """
-    cfg = config_module.parse(raw)
-    result = cfg.solver.solve(cfg.problem)
-    if not result.success:
-        raise Rejected(f"the obstacle-free solve did not converge: {result.message}")
     model, data = robot.model, robot.model.createData()
     frame = model.getFrameId(robot.frame)
     path = []
-    for x in result.xs:
-        pin.framesForwardKinematics(model, data, x[: model.nq])
+    for q in qs:
+        pin.framesForwardKinematics(model, data, q)
         path.append(data.oMf[frame].translation.copy())
     path = np.array(path)
     length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
@@ -369,20 +398,23 @@ def _obstacle(raw: dict, robot, rng) -> tuple[dict, dict]:
     return spec, record
 
 
-def _generate(folder: Path, record: dict, noise: float) -> str:
-    """``ioc generate truth.toml --starts M --spread S --noise N --seed D``; returns the file.
+def _generate(config: Path, out: Path, record: dict, noise: float) -> str:
+    """``ioc generate CONFIG --starts M --spread S --noise N --seed D``; returns the file.
 
     Raises:
         Rejected: If ``ioc generate`` fails (a solve did not converge).
     """
-    out = folder / f"demos_{_key(noise)}.npz"
-    argv = ["generate", record["files"]["truth"], "--starts", str(record["demos"]),
+    argv = ["generate", str(config), "--starts", str(record["demos"]),
             "--spread", repr(record["spread"]), "--noise", repr(noise),
             "--seed", str(record["demo_seed"]), "--out", str(out), "--quiet"]  # fmt: skip
     status, message = _run_cli(argv)
     if status != 0:
         raise Rejected(f"ioc generate (noise {noise:g}): {message}")
     return str(out)
+
+
+def _demos_file(folder: Path, noise: float) -> Path:
+    return folder / f"demos_{_key(noise)}.npz"
 
 
 def _round(value: float) -> float:
@@ -571,7 +603,7 @@ def markdown(summary: list[dict], rows: list[dict], problems: list[dict], settin
     lines = [
         f"Zoo `{settings['split']}` (salt {settings['salt']}): {settings['built']} problems, "
         f"zoo {settings['zoo_fingerprint'][:12]}, demos {settings['demos_fingerprint'][:12]}, "
-        f"recovery: relative weight error <= {RECOVERY_TOL:.0%}.",
+        f"recovery: relative weight error <= {RECOVERY_TOL:.0%}; code {settings['commit']}.",
         "",
         "| learner | noise | fits | recovered | rate | median error | median cost error | "
         "median time (s) | total time (s) | silent | statuses |",
@@ -587,7 +619,7 @@ def markdown(summary: list[dict], rows: list[dict], problems: list[dict], settin
         )
     families = list(dict.fromkeys(p["family"] for p in problems if p["built"]))
     cells = list(dict.fromkeys((s["learner"], s["noise"]) for s in summary))
-    lines += ["", "Recovered per family:", "",
+    lines += ["", "Recovered per family, median time:", "",
               "| family | " + " | ".join(f"{m} {n:g}" for m, n in cells) + " |",
               "|---|" + "---:|" * len(cells)]  # fmt: skip
     for family in families:
@@ -595,7 +627,9 @@ def markdown(summary: list[dict], rows: list[dict], problems: list[dict], settin
         for method, noise in cells:
             group = [r for r in rows if r["family"] == family and r["learner"] == method
                      and r["noise"] == noise]  # fmt: skip
-            entries.append(f"{sum(r['recovered'] for r in group)}/{len(group)}")
+            times = [r["time"] for r in group if r["time"] is not None]
+            median = f", {np.median(times):.3g} s" if times else ""
+            entries.append(f"{sum(r['recovered'] for r in group)}/{len(group)}{median}")
         lines.append(f"| {family} | " + " | ".join(entries) + " |")
     lines += ["", "Relative error per problem (status when not converged):", "",
               "| problem | robot | features | demos | separation | "
@@ -666,14 +700,24 @@ def fingerprints(problems: list[dict]) -> tuple[str, str]:
     """SHA-256 of the true configurations, and of the demonstrations, of the built problems."""
     zoo, demos = hashlib.sha256(), hashlib.sha256()
     for p in problems:
-        if not p["built"]:
-            continue
-        zoo.update(Path(p["files"]["truth"]).read_bytes())
-        for key in sorted(p["files"]["demos"]):
-            for demo in DemoSet.load(p["files"]["demos"][key]):
-                for array in (demo.q, demo.v, demo.u):
-                    demos.update(np.ascontiguousarray(array).tobytes())
+        if p["built"]:
+            zoo.update(p["sha256"]["truth"].encode())
+            for key in sorted(p["sha256"]["demos"]):
+                demos.update(p["sha256"]["demos"][key].encode())
     return zoo.hexdigest(), demos.hexdigest()
+
+
+def _sha256(record: dict) -> dict:
+    """SHA-256 of a problem's true configuration and of each demonstration set's arrays."""
+    demos = {}
+    for key, path in record["files"]["demos"].items():
+        digest = hashlib.sha256()
+        for demo in DemoSet.load(path):
+            for array in (demo.t, demo.q, demo.v, demo.u):
+                digest.update(np.ascontiguousarray(array).tobytes())
+        demos[key] = digest.hexdigest()
+    truth = hashlib.sha256(Path(record["files"]["truth"]).read_bytes()).hexdigest()
+    return {"truth": truth, "demos": demos}
 
 
 def toml(raw: dict) -> str:
@@ -722,6 +766,20 @@ def _section(v) -> bool:
 # Driver
 
 
+def _commit() -> str | None:
+    """The checked-out commit of the code measured, ``+dirty`` if ``ioc`` has local changes."""
+    root = Path(__file__).resolve().parent.parent
+    def git(*args) -> str:
+        done = subprocess.run(["git", *args], cwd=root, capture_output=True, text=True, check=True)
+        return done.stdout.strip()
+
+    try:
+        head, dirty = git("rev-parse", "HEAD"), git("status", "--porcelain", "ioc", "robots")
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return head + ("+dirty" if dirty else "")
+
+
 def _pool(workers: int):
     if workers <= 1:
         return contextlib.nullcontext(None)
@@ -763,7 +821,8 @@ def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--split", choices=("dev", "test"), default="dev")
+    splits = "dev (default), test, or speed: issue 13's timing problem"
+    parser.add_argument("--split", choices=("dev", "test", "speed"), default="dev", help=splits)
     parser.add_argument("--problems", type=int, help="problems 0 .. N-1 of the split (30)")
     parser.add_argument("--noise", nargs="+", type=float, help="noise levels (0 0.01 0.03)")
     parser.add_argument("--learners", nargs="+", help=f"learner names ({' '.join(LEARNERS)})")
@@ -776,9 +835,9 @@ def main(argv=None) -> dict:
                         help="3 small problems of the quick split, noise 0 and 0.01")  # fmt: skip
     args = parser.parse_args(argv)
     split = "quick" if args.quick else args.split
-    n_problems = args.problems or (3 if args.quick else 30)
-    noises = args.noise or ([0.0, 0.01] if args.quick else list(NOISES))
-    learners = args.learners or list(LEARNERS)
+    n_problems = args.problems or {"quick": 3, "speed": 3}.get(split, 30)
+    noises = args.noise or {"quick": [0.0, 0.01], "speed": [0.01]}.get(split, list(NOISES))
+    learners = args.learners or (["dlm"] if split == "speed" else list(LEARNERS))
     known = set(config_module.LEARNERS) | {"maxent", "inverse_kkt"}
     unknown = [m for m in learners if m not in known]
     if unknown:
@@ -793,7 +852,7 @@ def main(argv=None) -> dict:
 
     start = time.perf_counter()
     with _pool(args.workers) as executor:
-        tasks = [(split, i, args.salt, noises, out / "problems") for i in range(n_problems)]
+        tasks = [(split, i, args.salt, noises, out) for i in range(n_problems)]
         problems = _map(executor, build_problem, tasks, log, _describe_problem)
         zoo, demos = fingerprints(problems)
         built = [p for p in problems if p["built"]]
@@ -807,14 +866,17 @@ def main(argv=None) -> dict:
             key = (p["name"], method, noise)
             path = out / "cells" / f"{p['name']}_{method}_{_key(noise)}.json"
             saved = json.loads(path.read_text()) if args.resume and path.exists() else {}
-            if saved.get("zoo") == zoo and saved.get("demos") == demos:
+            inputs = [p["sha256"]["truth"], p["sha256"]["demos"][_key(noise)]]
+            if saved.get("inputs") == inputs:
                 done[key] = saved["row"]
             else:
                 todo[key] = path
 
         def finish(row):
             key = (row["problem"], row["learner"], row["noise"])
-            write_json(todo[key], {"zoo": zoo, "demos": demos, "row": row})
+            p = by_name[row["problem"]]
+            inputs = [p["sha256"]["truth"], p["sha256"]["demos"][_key(row["noise"])]]
+            write_json(todo[key], {"inputs": inputs, "row": row})
             done[key] = row
             return _describe_row(score(row, by_name[row["problem"]]))
 
@@ -826,7 +888,7 @@ def main(argv=None) -> dict:
     settings = {"split": split, "salt": args.salt, "problems": n_problems, "built": len(built),
                 "noise": noises, "learners": learners, "timeout": args.timeout,
                 "workers": args.workers, "recovery_tol": RECOVERY_TOL,
-                "zoo_fingerprint": zoo, "demos_fingerprint": demos,
+                "zoo_fingerprint": zoo, "demos_fingerprint": demos, "commit": _commit(),
                 "wall": time.perf_counter() - start}  # fmt: skip
     table = markdown(summary, rows, problems, settings)
     write_text(out / "results.md", table)
