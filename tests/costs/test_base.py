@@ -6,6 +6,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from ioc import native
 from ioc.costs import (
     ControlEffort,
     CostDerivatives,
@@ -137,6 +138,7 @@ def test_control_only_set_takes_ndx_from_the_feature(rng):
 
 
 def test_one_kinematics_pass_per_knot_shared_by_values_and_derivatives(rng, monkeypatch):
+    monkeypatch.setattr(native, "_loaded", None)  # count the Python path's Pinocchio calls
     robot, dynamics, features = _reaching()
     features = features[:5]  # frame positions and state terms: no velocity derivatives
     cost = LinearCost(features, np.ones(len(features)))
@@ -171,6 +173,7 @@ def test_one_kinematics_pass_per_knot_shared_by_values_and_derivatives(rng, monk
 
 
 def test_terminal_only_set_evaluates_only_the_final_knot(rng, monkeypatch):
+    monkeypatch.setattr(native, "_loaded", None)  # count the Python path's Pinocchio calls
     robot, dynamics = robot_and_dynamics("ur5")
     feature = FramePosition(robot.model, robot.frame, np.zeros(3), terminal=True)
     xs, us = random_trajectory(dynamics.space, robot.nu, rng, horizon=20)
