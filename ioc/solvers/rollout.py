@@ -84,12 +84,14 @@ _NO_GAPS = np.zeros(1)
 
 def _compiled(euler, data, x0, reference, policy, alpha, u_bounds, fs) -> tuple[Array, Array]:
     """:func:`feedback_rollout` in one call of the compiled loop (:mod:`ioc.native`)."""
-    xs_ref, us_ref = reference
+    xs_ref, us_ref, K, k, x0 = map(np.ascontiguousarray, (*reference, *policy, x0))
     xs, us = np.empty_like(xs_ref), np.empty_like(us_ref)
     lb, ub = u_bounds if u_bounds is not None else (us_ref[0], us_ref[0])
+    gaps = _NO_GAPS if fs is None else np.ascontiguousarray(fs)
     native.kernels().rollout(
-        euler.model, data.pinocchio, *euler[1:], x0, xs_ref, us_ref, policy[0], policy[1], alpha,
-        u_bounds is not None, lb, ub, fs is not None, _NO_GAPS if fs is None else fs, xs, us,
+        euler.model, data.pinocchio, *euler[1:], x0, xs_ref, us_ref, K, k, alpha,
+        u_bounds is not None, np.ascontiguousarray(lb), np.ascontiguousarray(ub), fs is not None,
+        gaps, xs, us,
     )  # fmt: skip
     return xs, us
 
