@@ -18,6 +18,15 @@ import time
 from pathlib import Path
 
 SOURCE = Path(__file__).with_name("shooting.cpp")
+FLAGS = (
+    "-O2", "-DNDEBUG", "-std=c++17", "-shared", "-fPIC", "-ffp-contract=off",
+    "-DBOOST_PYTHON_MAX_ARITY=24", "-DPINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION",
+    "-DBOOST_MPL_LIMIT_LIST_SIZE=30", "-DBOOST_MPL_LIMIT_VECTOR_SIZE=30",
+    "-DBOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", "-DBOOST_FUSION_INVOKE_MAX_ARITY=12",
+)  # fmt: skip
+"""Release flags, as the ``pin`` wheel is built (``NDEBUG``: Pinocchio's debug assertions abort
+on the non-finite states of a diverging line-search trial); no FMA contraction, so the arithmetic
+rounds as the numba kernels it replaces."""
 LOCK_STALE = 1800.0
 """Seconds after which a build lock is taken as left by a dead build."""
 
@@ -42,6 +51,7 @@ def cache_dir() -> Path:
     key = "|".join(
         (
             SOURCE.read_text(),
+            " ".join(FLAGS),
             pinocchio.__version__,
             getattr(eigenpy, "__version__", "?"),
             sys.version,
@@ -65,11 +75,8 @@ def command(output: Path) -> list[str]:
         if not needed.exists():
             raise BuildError(f"missing {needed} (install cmeel-eigen and pin)")
     return [
-        compiler, "-O2", "-std=c++17", "-shared", "-fPIC", "-ffp-contract=off",
-        "-DBOOST_PYTHON_MAX_ARITY=24", "-DPINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION",
-        "-DBOOST_MPL_LIMIT_LIST_SIZE=30", "-DBOOST_MPL_LIMIT_VECTOR_SIZE=30",
-        "-DBOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", "-DBOOST_FUSION_INVOKE_MAX_ARITY=12",
-        f"-I{include}", f"-I{include / 'eigen3'}", f"-I{sysconfig.get_paths()['include']}",
+        compiler, *FLAGS, f"-I{include}", f"-I{include / 'eigen3'}",
+        f"-I{sysconfig.get_paths()['include']}",
         str(SOURCE), "-o", str(output), f"-L{lib}", "-lpinocchio_default", f"-l{python}",
         f"-Wl,-rpath,{lib}",
     ]  # fmt: skip

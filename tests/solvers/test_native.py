@@ -108,3 +108,18 @@ def test_failed_build_is_a_clear_error(monkeypatch, tmp_path):
     monkeypatch.setenv("CXX", "false")  # a "compiler" that always fails
     with pytest.raises(build.BuildError, match="compiler failed; see"):
         build.build_module()
+
+
+@compiled
+def test_a_diverging_compiled_rollout_returns_non_finite_states():
+    """A line-search trial may blow up: the compiled loop carries inf and NaN, never aborts."""
+    from ioc.solvers.rollout import feedback_rollout
+
+    problem, _, arrays = reaching_problem("ur5")
+    dynamics, T = problem.dynamics, problem.horizon
+    xs = dynamics.rollout(problem.x0, arrays["us_init"])
+    K = np.full((T, dynamics.nu, dynamics.space.ndx), 1e150)
+    k = np.full((T, dynamics.nu), -1e150)
+    data = dynamics.create_data()
+    xs_try, _ = feedback_rollout(dynamics, data, problem.x0, (xs, arrays["us_init"]), (K, k), 1.0)
+    assert not np.all(np.isfinite(xs_try))
