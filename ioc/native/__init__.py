@@ -10,16 +10,18 @@ converters for ``pinocchio.Model`` and ``pinocchio.Data``.
 
 **Build and ABI.** A module compiled against one Pinocchio must never be loaded with another, and
 pip's isolated build environment may hold another ``pin`` than the one the user runs. So nothing
-is compiled at install: the module is built on first use, against the *installed* ``pin``, into a
+is compiled at install: the module is built after it, against the *installed* ``pin``, into a
 per-version cache, ``$IOC_NATIVE_CACHE`` or ``~/.cache/ioc/native/<key>/``, where the key hashes
 the source, the Pinocchio, eigenpy and Python versions and the library paths; a module is loaded
 only from its own key's folder and only if the Pinocchio version it was compiled against (which it
-reports) is the running one. The first use starts the build in a detached background process and
-runs the Python path meanwhile (a one-time log note says so); ``python -m ioc.native build``
-builds synchronously (the README's set-up runs it, so CI compiles before the tests, not inside
-them). Without a compiler, headers or libraries, or after a failed build, the Python/numba path
-runs with the same results (to rounding in the torque of under-actuated models) and one logged
-note; ``IOC_NATIVE=0`` turns the compiled path off.
+reports) is the running one. ``python -m ioc.native build`` builds it (the README's set-up runs
+it, so CI compiles before the tests, never inside them); until then the Python path runs and a
+one-time log note says how to build. (Nothing compiles behind the user's back: on a shared
+machine a build in every virtual environment's test run costs minutes of CPU each.) Without a
+compiler, headers or libraries, or after a failed build, the Python/numba path runs with the same
+results (to rounding in the torque of under-actuated models) and one logged warning;
+``IOC_NATIVE=0`` turns the compiled path off. The flags (:data:`ioc.native.build.FLAGS`) are part
+of the key. One build takes about 90 s of CPU.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
-from ioc.native.build import BuildError, build_module, cache_dir, command, start_background_build
+from ioc.native.build import BuildError, build_module, cache_dir, command
 
 __all__ = ["BuildError", "build_module", "cache_dir", "kernels"]
 
@@ -69,7 +71,7 @@ def _load() -> ModuleType | None:
 
 
 def _not_built(folder: Path, version: str) -> None:
-    """Logs the one note of a process without the module (and starts its build if possible)."""
+    """Logs the one note of a process without the module."""
     try:
         command(folder / "probe.so")  # raises BuildError without a compiler or headers
     except BuildError as error:
@@ -83,12 +85,10 @@ def _not_built(folder: Path, version: str) -> None:
             folder / "build.log",
         )
         return None
-    started = start_background_build()
     logger.info(
-        "ioc: compiled solver kernels not built yet for pin %s (%s); using the Python path "
-        "(build now with: python -m ioc.native build)",
+        "ioc: compiled solver kernels not built for pin %s; using the Python path "
+        "(build them with: python -m ioc.native build)",
         version,
-        "building in the background" if started else "a build is under way",
     )
     return None
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from pathlib import Path
 
 from ioc.native.build import BuildError, build_module, cache_dir
 
@@ -14,7 +13,6 @@ def main(argv: list[str] | None = None) -> int:
     """Builds the module (or says where it is); exit 1 with one line if the build fails."""
     parser = argparse.ArgumentParser(prog="python -m ioc.native", description=__doc__)
     parser.add_argument("action", choices=["build", "where"])
-    parser.add_argument("--lock", help=argparse.SUPPRESS)  # removed when a background build ends
     args = parser.parse_args(argv)
     if args.action == "where":
         print(cache_dir())
@@ -25,9 +23,6 @@ def main(argv: list[str] | None = None) -> int:
     except BuildError as error:
         print(f"ioc: native kernels not built: {error}", file=sys.stderr)
         return 1
-    finally:
-        if args.lock:
-            Path(args.lock).unlink(missing_ok=True)
     print(f"ioc: native kernels built in {time.monotonic() - start:.0f} s: {path}")
     return 0
 

@@ -27,8 +27,6 @@ FLAGS = (
 """Release flags, as the ``pin`` wheel is built (``NDEBUG``: Pinocchio's debug assertions abort
 on the non-finite states of a diverging line-search trial); no FMA contraction, so the arithmetic
 rounds as the numba kernels it replaces."""
-LOCK_STALE = 1800.0
-"""Seconds after which a build lock is taken as left by a dead build."""
 
 
 class BuildError(RuntimeError):
@@ -100,35 +98,3 @@ def build_module() -> Path:
     os.replace(partial, target)
     (folder / "build.log").write_text(f"built in {time.monotonic() - start:.1f} s\n")
     return target
-
-
-def start_background_build() -> bool:
-    """Starts ``python -m ioc.native build`` detached, unless one runs or failed for this key.
-
-    Returns:
-        Whether a build was started.
-    """
-    folder = cache_dir()
-    folder.mkdir(parents=True, exist_ok=True)
-    lock = folder / "building.lock"
-    if (folder / "build.log").exists():
-        return False  # a build finished (and failed, since the module is absent)
-    try:
-        if time.time() - lock.stat().st_mtime < LOCK_STALE:
-            return False
-        lock.unlink()
-    except FileNotFoundError:
-        pass
-    try:
-        fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-    except FileExistsError:
-        return False
-    os.close(fd)
-    subprocess.Popen(
-        [sys.executable, "-m", "ioc.native", "build", "--lock", str(lock)],
-        stdin=subprocess.DEVNULL,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        start_new_session=True,
-    )
-    return True

@@ -86,7 +86,6 @@ def test_compiled_and_python_paths_agree_with_gaps_damping_and_explicit_euler(mo
 def test_missing_module_falls_back_with_one_note(monkeypatch, tmp_path, caplog):
     monkeypatch.setattr(native, "_loaded", native._UNSET)
     monkeypatch.setenv("IOC_NATIVE_CACHE", str(tmp_path))
-    monkeypatch.setattr(native, "start_background_build", lambda: False)
     with caplog.at_level(logging.INFO, logger="ioc.native"):
         assert native.kernels() is None
         assert native.kernels() is None  # decided once: one note
