@@ -33,6 +33,18 @@ def _prefix() -> Path:
     return Path(pinocchio.__file__).resolve().parents[4]
 
 
+FLAGS = (
+    "-O2", "-std=c++17", "-shared", "-fPIC", "-ffp-contract=off",
+    # Pinocchio's internal asserts (on in headers without NDEBUG) abort the process on a
+    # diverged trial state; the pin wheel's own library is built with NDEBUG, as is this.
+    "-DNDEBUG",
+    "-DBOOST_PYTHON_MAX_ARITY=24", "-DPINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION",
+    "-DBOOST_MPL_LIMIT_LIST_SIZE=30", "-DBOOST_MPL_LIMIT_VECTOR_SIZE=30",
+    "-DBOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", "-DBOOST_FUSION_INVOKE_MAX_ARITY=12",
+)  # fmt: skip
+"""Compiler flags; part of the cache key, so a change of flags builds a new module."""
+
+
 def cache_dir() -> Path:
     """The folder of the module for this source, Pinocchio, eigenpy and Python."""
     import eigenpy
@@ -42,6 +54,7 @@ def cache_dir() -> Path:
     key = "|".join(
         (
             SOURCE.read_text(),
+            " ".join(FLAGS),
             pinocchio.__version__,
             getattr(eigenpy, "__version__", "?"),
             sys.version,
@@ -64,10 +77,7 @@ def command(output: Path) -> list[str]:
         if not needed.exists():
             raise BuildError(f"missing {needed} (install cmeel-eigen and pin)")
     return [
-        compiler, "-O2", "-std=c++17", "-shared", "-fPIC", "-ffp-contract=off",
-        "-DBOOST_PYTHON_MAX_ARITY=24", "-DPINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION",
-        "-DBOOST_MPL_LIMIT_LIST_SIZE=30", "-DBOOST_MPL_LIMIT_VECTOR_SIZE=30",
-        "-DBOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", "-DBOOST_FUSION_INVOKE_MAX_ARITY=12",
+        compiler, *FLAGS,
         f"-I{include}", f"-I{include / 'eigen3'}", f"-I{sysconfig.get_paths()['include']}",
         str(SOURCE), "-o", str(output), f"-L{lib}", "-lpinocchio_default", f"-l{python}",
         f"-Wl,-rpath,{lib}",
