@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import resource
+import os
 import time
 import tracemalloc
 
@@ -243,53 +243,71 @@ def print_rows(rows):
 
 
 def timed(f, repeats):
-    walls = []
+    """Wall and CPU (process) seconds of each of ``repeats`` calls of ``f``."""
+    walls, cpus = [], []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         f()
         walls.append(time.perf_counter() - start)
-    return walls
+        cpus.append(time.process_time() - cpu)
+    return walls, cpus
 
 
 def speed(args):
-    """The speed bars: medians over interleaved repeats, with the load average."""
-    out = {"load_average": list(map(float, open("/proc/loadavg").read().split()[:3]))}
+    """The speed bars: medians over interleaved repeats, wall and CPU time, with the load.
+
+    On a loaded machine the wall time measures the other processes; the CPU time of this one
+    is the estimate of the wall time on a quiet machine (single-threaded code).
+    """
+    out = {"load_average_before": os.getloadavg()}
     space, xs = system("loop")
     for K, N, repeats in ((5, 300, args.repeats), (10, 5000, 1)):
         rng = np.random.default_rng([args.seed0, K, N])
         demos = paced_demonstrations(space, xs, DT, rng, n_demos=K, period=DURATION / N)
-        align_demonstrations(demos[:2], dt=DURATION / N, max_iter=1)  # compile the kernels
+        align_demonstrations(demos[:2], max_iter=1)  # compile the kernels
         tracemalloc.start()
-        walls = timed(lambda d=demos: align_demonstrations(d), repeats)
+        walls, cpus = timed(lambda d=demos: align_demonstrations(d), repeats)
         peak = tracemalloc.get_traced_memory()[1]
         tracemalloc.stop()
         samples = sum(d.K for d in demos)
         out[f"{K}x{N}"] = {
-            "median_s": float(np.median(walls)),
-            "walls_s": walls,
+            "wall_s": walls,
+            "cpu_s": cpus,
+            "samples": samples,
             "peak_traced_mb": peak / 2**20,
             "bytes_per_sample": peak / samples,
         }
         print(
-            f"EM (q, v) {K} x {N} samples: median {np.median(walls):.3f} s over {repeats} "
-            f"(all {', '.join(f'{w:.3f}' for w in walls)}), peak traced memory "
+            f"EM (q, v) {K} x {N} samples ({samples} in all): median wall {np.median(walls):.3f} "
+            f"s, CPU {np.median(cpus):.3f} s over {repeats}; peak traced memory "
             f"{peak / 2**20:.1f} MB ({peak / samples:.0f} B per sample)"
         )
-    out["max_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     robot = robots.load("helicopter")
     dynamics = MultibodyDynamics.from_robot(robot, dt=DT)
     heli, _ = airshow_maneuver(dynamics, helicopter.hover_control(robot))
     demos = warped_demonstrations(dynamics.space, heli, DT, np.random.default_rng(args.seed0))
-    ekf, kin = [], []
+    qs = [d.q for d in demos]
+    ekf, kin = ([], []), ([], [])
     for _ in range(args.repeats):  # interleaved
-        ekf += timed(lambda: align_demonstrations(demos, dynamics=dynamics), 1)
-        kin += timed(lambda: align_demonstrations(demos), 1)
-    ratio = float(np.median(ekf) / np.median(kin))
-    out["helicopter"] = {"ekf_s": ekf, "kinematic_s": kin, "ratio": ratio}
+        # the kinematic model on the raw configurations (q only: nv != nq)
+        for store, inputs, options in ((ekf, demos, {"dynamics": dynamics}), (kin, qs, {})):
+            wall, cpu = timed(lambda i=inputs, o=options: align_demonstrations(i, **o), 1)
+            store[0].extend(wall)
+            store[1].extend(cpu)
+    ratio = [float(np.median(e) / np.median(k)) for e, k in zip(ekf, kin, strict=True)]
+    out["helicopter"] = {
+        "ekf": ekf,
+        "kinematic": kin,
+        "ratio_wall": ratio[0],
+        "ratio_cpu": ratio[1],
+    }
+    out["load_average_after"] = os.getloadavg()
     print(
-        f"helicopter airshow, 5 demos: EKF median {np.median(ekf):.2f} s, kinematic "
-        f"{np.median(kin):.2f} s, ratio {ratio:.2f} (load average {out['load_average']})"
+        f"helicopter airshow, 5 demos: EKF median wall {np.median(ekf[0]):.2f} s (CPU "
+        f"{np.median(ekf[1]):.2f}), kinematic {np.median(kin[0]):.2f} s (CPU "
+        f"{np.median(kin[1]):.2f}); ratio {ratio[0]:.2f} wall, {ratio[1]:.2f} CPU"
     )
+    print(f"load average before {out['load_average_before']}, after {out['load_average_after']}")
     return out
 
 

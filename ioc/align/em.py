@@ -126,12 +126,12 @@ def align_demonstrations(
     *,
     dynamics: Any = None,
     dt: float | None = None,
-    max_iter: int = 20,
+    max_iter: int = 30,
     window: int | None = None,
     drift: float | npt.ArrayLike | None = None,
     priors: AlignPriors | None = None,
     horizon: int | None = None,
-    tol: float = 5e-4,
+    tol: float = 1e-3,
     rng: np.random.Generator | None = None,
     callback: Callable[[EMIterationInfo], None] | None = None,
 ) -> AlignResult:
@@ -152,7 +152,8 @@ def align_demonstrations(
             ``priors.start`` / ``end`` are configurations (nq,) or states (nx,).
         dt: Sample period of array demos (default 1: time in samples); ignored for demos with
             ``.t``.
-        max_iter: Maximum number of alternations (a)-(b).
+        max_iter: Maximum number of alternations (a)-(b) (an over-relaxed step that lowers
+            J and is retried counts as one).
         window: Half-width of the band of the time-index DP around the previous alignment, in
             hidden steps; None uses ``max(10, H // 8)`` (``max(10, H // 16)`` with dynamics,
             then twice the last largest shift: each band cell costs a state difference).

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import inspect
 import json
 import sys
 import time
@@ -111,7 +112,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("config", nargs="?", help="optional TOML with robot and an [align] table")
     p.add_argument("--demos", required=True, help="input .npz demo set (two or more demos)")
     p.add_argument("--robot", help="registry name the demos must come from (or the config's)")
-    p.add_argument("--max-iter", type=int, help="EM iterations (default 20 or the config's)")
+    p.add_argument("--max-iter", type=int, help="EM iterations (default the config's or 30)")
     p.add_argument("--plot", metavar="PNG", help="plot the alignment (needs matplotlib)")
     p.add_argument(
         "--out",
@@ -341,9 +342,11 @@ def _align(args) -> None:
         raise CLIError(f"demo file {args.demos!r} does not exist")
     demos = DemoSet.load(args.demos).check_robot(robot)
     options = dict(spec["options"])
-    options["max_iter"] = (
-        args.max_iter if args.max_iter is not None else options.get("max_iter", 20)
-    )
+    if args.max_iter is not None:
+        options["max_iter"] = args.max_iter
+    # the library's default when neither the command line nor the config sets it
+    default = inspect.signature(align_demonstrations).parameters["max_iter"].default
+    options.setdefault("max_iter", default)
     if spec["dynamics"]:
         from ioc.dynamics import MultibodyDynamics
 
@@ -467,8 +470,8 @@ def _experiment(args) -> None:
 
 def _demo(args) -> None:
     import robots
-    from ioc.solvers import ILQR
     from ioc.app.tasks import TWO_LINK_ARM_WEIGHTS, two_link_arm_problem
+    from ioc.solvers import ILQR
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
