@@ -15,15 +15,15 @@ demo has them, the velocity) of ``x_{tau^k_j}``, displaced by its bias ``b^k`` (
     q^k_j (-) q_{tau^k_j} = b^k_{tau^k_j} + e,   v^k_j - v_{tau^k_j} = e'.
 
 Linearization (iterated EKF). Each evaluation linearizes about a nominal ``(xbar_t, ubar_t)``
-and smooths the deviations ``dz_t = (x_t (-) xbar_t, u_t - ubar_t, c_t)`` (``c_t`` the zero-sum
-bias coordinates of :mod:`ioc.align.kinematic`), whose transition is linear:
+and smooths the deviations ``dz_t = (x_t (-) xbar_t, u_t - ubar_t, b_t)`` (``b_t`` the
+biases of :mod:`ioc.align.kinematic`, with the same prior), whose transition is linear:
 
     dx_{t+1} = fx_t dx_t + fu_t du_t + (f(xbar_t, ubar_t) (-) xbar_{t+1}) + G w_t,
 
 (the Jacobian of ``(-) xbar_{t+1}`` is taken as identity: exact on vector spaces, first order
 in the gap on Lie groups). The smoothed deviations move the nominal, ``xbar (+) dx``, so states
 stay on the manifold (unit quaternions on a free-flyer). The chain is block-tridiagonal and
-the smoother O(H d^3), ``d = ndx + nu + nv (K - 1)``.
+the smoother O(H d^3), ``d = ndx + nu + nv K``.
 
 The objective and the alternation are those of :mod:`ioc.align.em`; ``J`` is the marginal
 likelihood of the model linearized about the current nominal, and a step that lowers it is
@@ -44,7 +44,7 @@ import scipy.linalg
 from ioc.align import checks, timing
 from ioc.align.checks import DemoData
 from ioc.align.kalman import Observations, Smoothed, smooth
-from ioc.align.kinematic import RELATIVE_FLOOR
+from ioc.align.kinematic import RELATIVE_FLOOR, bias_shape
 from ioc.align.results import AlignPriors, AlignResult, NoiseLevels
 from ioc.errors import NonFiniteError, ShapeError, ValidationError
 from ioc.types import Array
@@ -110,14 +110,13 @@ class DynamicsModel:
         self.n = nv  # observed tangent size, per demo sample (configuration part)
         self.iu = slice(ndx, ndx + nu)
         self.ib = slice(ndx + nu, None)
-        self.d = d = ndx + nu + nv * (K - 1)
-        self.basis = scipy.linalg.null_space(np.ones((1, K)))
+        self.d = d = ndx + nu + nv * K
         eye = np.eye(nv)
         self.Cq = []
         for k in range(K):
             C = np.zeros((nv, d))
             C[:, :nv] = eye
-            C[:, self.ib] = np.kron(self.basis[k], eye)
+            C[:, ndx + nu + k * nv : ndx + nu + (k + 1) * nv] = eye
             self.Cq.append(C)
         self.Cv = np.zeros((nv, d))
         if self.second_order:
@@ -130,6 +129,7 @@ class DynamicsModel:
         else:
             self.x = list(data.q)
         self.prior_obs: dict[int, list] = {}  # set by build from the priors
+        self.shape = bias_shape(K, AlignPriors())  # likewise
 
     @classmethod
     def build(cls, dynamics, data: DemoData, *, window, drift, priors: AlignPriors, horizon):
@@ -168,6 +168,7 @@ class DynamicsModel:
         model.drift_std = drift_std
         theta = model._initial_noise(tau, xbar, ubar, spread, drift_std)
         model.prior_obs = model._prior_observations(priors)
+        model.shape = bias_shape(model.K, priors)
         model.m0, model.P0 = model._initial_prior(xbar, ubar, spread, bias_std)
         model.x_start, model.u_start = xbar[0].copy(), ubar[0].copy()
         return model, DynamicParams(theta, xbar, ubar), tau
@@ -196,7 +197,7 @@ class DynamicsModel:
         if self.second_order:
             Q[: self.nv, : self.nv] += np.diag(_CONFIGURATION_SLIP * self.h**2 * theta.q_v)
         Q[iu, iu] = np.diag(theta.q_u)
-        Q[ib, ib] = np.diag(np.tile(theta.drift2, self.K - 1))
+        Q[ib, ib] = np.kron(self.shape, np.diag(theta.drift2))
         return Q
 
     def residuals(self, xbar: Array, k: int, rows: npt.NDArray[np.int64], cols) -> Array:
@@ -318,8 +319,7 @@ class DynamicsModel:
 
     def biases(self, sm: Smoothed) -> Array:
         """Per demo and step, the bias ``b^k_t`` (K, H, nv)."""
-        c = sm.means[:, self.ib].reshape(self.H, self.K - 1, self.nv)
-        return np.einsum("kl,tln->ktn", self.basis, c)
+        return sm.means[:, self.ib].reshape(self.H, self.K, self.nv).transpose(1, 0, 2)
 
     def band(self, iteration: int, last_shift: int) -> int:
         """The band shrinks to twice the last shift: each band cell costs a state difference."""
@@ -460,7 +460,8 @@ class DynamicsModel:
             speed = np.sqrt(np.mean(xbar[:, self.nq :] ** 2, axis=0)) + spread
         state_var = np.concatenate([spread**2, (2.0 * np.asarray(speed)) ** 2])[: self.ndx]
         u_var = (2.0 * np.maximum(np.abs(ubar).max(axis=0), 1.0)) ** 2
-        P0 = np.diag(np.concatenate([state_var, u_var, np.tile(bias_std**2, self.K - 1)]))
+        P0 = np.diag(np.concatenate([state_var, u_var]))
+        P0 = scipy.linalg.block_diag(P0, np.kron(self.shape, np.diag(bias_std**2)))
         return m0, P0
 
 

@@ -78,11 +78,7 @@ class KinematicModel:
         # z = (p, s, a): position, velocity, acceleration, driven by white jerk (module docstring)
         self.order = m = _ORDER
         self.d = d = n * (m + K)
-        # the shape of the biases' covariance over the demos (module docstring)
-        rho = priors.mean_bias_ratio
-        if rho is None:
-            rho = 1.0 if (priors.start is not None or priors.end is not None) else _ZERO_MEAN
-        self.shape = np.eye(K) - (1.0 - rho) * np.ones((K, K)) / K
+        self.shape = bias_shape(K, priors)
         eye = np.eye(n)
         chain = np.array(
             [
@@ -314,6 +310,19 @@ class KinematicModel:
             message=message,
             history=tuple(history),
         )
+
+
+def bias_shape(K: int, priors: AlignPriors) -> Array:
+    """The shape of the biases' covariance over the demos, (K, K) (module docstring).
+
+    ``(I - 11^T / K) + rho 11^T / K``, with ``rho`` from ``priors.mean_bias_ratio``.
+    """
+    rho = priors.mean_bias_ratio
+    if rho is None:
+        rho = 1.0 if (priors.start is not None or priors.end is not None) else _ZERO_MEAN
+    if not (np.isfinite(rho) and rho > 0):
+        raise ValidationError(f"priors.mean_bias_ratio must be positive; got {rho!r}")
+    return np.eye(K) - (1.0 - rho) * np.ones((K, K)) / K
 
 
 def resample(y: Array, H: int) -> Array:
