@@ -155,11 +155,15 @@ def align_demonstrations(
         max_iter: Maximum number of alternations (a)-(b) (an over-relaxed step that lowers
             J and is retried counts as one).
         window: Half-width of the band of the time-index DP around the previous alignment, in
-            hidden steps; None uses ``max(10, H // 8)`` (``max(10, H // 16)`` with dynamics,
-            then twice the last largest shift: each band cell costs a state difference).
+            hidden steps, in the first iteration; then twice the last largest shift (at least
+            10, or 4 with dynamics). None uses ``max(10, H // 8)`` (``max(10, H // 16)`` with
+            dynamics), and for demos of more than 400 samples on average a coarse-to-fine
+            start: the decimated demos are aligned first, the full ones in a narrow band.
         drift: Std of the bias random-walk increment per hidden step, scalar or (n,), in data
             units; None uses 1e-4 times the data's spread per dimension.
-        priors: Known start/end states and the initial bias prior (:class:`AlignPriors`).
+        priors: Known start/end states and the biases' prior (:class:`AlignPriors`): with a
+            known start or end the demos' mean bias is free for them to pin, else held near
+            zero.
         horizon: Number H of hidden steps; None uses twice the mean demo length, clipped
             to the feasible range ``[ceil(max N_k / 2), 4 (min N_k - 1) + 1]``.
         tol: Convergence when the objective's relative gain ``dJ / max(|J|, 1)`` is under
