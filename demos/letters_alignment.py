@@ -129,7 +129,10 @@ def _uniform_prediction(result, N):
     steps = np.arange(result.intended.shape[0])
     reads = []
     for tau in result.alignments:
-        position = np.interp(u, np.linspace(0.0, 1.0, tau.size), tau)
+        # the time indices are whole hidden steps: smoothed over a few samples (a positive
+        # kernel keeps them monotone), the map reads the trajectory without stair steps
+        smooth = np.convolve(np.pad(tau.astype(float), 3, mode="edge"), np.ones(7) / 7, "valid")
+        position = np.interp(u, np.linspace(0.0, 1.0, tau.size), smooth)
         reads.append(np.column_stack([np.interp(position, steps, c) for c in result.intended.T]))
     return np.mean(reads, axis=0)
 

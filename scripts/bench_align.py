@@ -265,8 +265,9 @@ def speed(args):
         rng = np.random.default_rng([args.seed0, K, N])
         demos = paced_demonstrations(space, xs, DT, rng, n_demos=K, period=DURATION / N)
         align_demonstrations(demos[:2], max_iter=1)  # compile the kernels
-        tracemalloc.start()
         walls, cpus = timed(lambda d=demos: align_demonstrations(d), repeats)
+        tracemalloc.start()  # a run of its own: tracing slows every allocation
+        result = align_demonstrations(demos)
         peak = tracemalloc.get_traced_memory()[1]
         tracemalloc.stop()
         samples = sum(d.K for d in demos)
@@ -276,11 +277,14 @@ def speed(args):
             "samples": samples,
             "peak_traced_mb": peak / 2**20,
             "bytes_per_sample": peak / samples,
+            "iterations": result.iterations,
+            "status": result.status.name,
         }
         print(
             f"EM (q, v) {K} x {N} samples ({samples} in all): median wall {np.median(walls):.3f} "
-            f"s, CPU {np.median(cpus):.3f} s over {repeats}; peak traced memory "
-            f"{peak / 2**20:.1f} MB ({peak / samples:.0f} B per sample)"
+            f"s, CPU {np.median(cpus):.3f} s over {repeats} ({result.iterations} iterations, "
+            f"{result.status.name}); peak traced memory {peak / 2**20:.1f} MB "
+            f"({peak / samples:.0f} B per sample)"
         )
     robot = robots.load("helicopter")
     dynamics = MultibodyDynamics.from_robot(robot, dt=DT)

@@ -25,18 +25,19 @@ def test_letters_alignment_quick_numbers(capsys):
     (letter,) = summary["letters"]
     result = summary["letters"][letter]
     assert result["folds"] == 3
-    em, dba, naive = summary["em"], summary["dba"], summary["mean"]
-    # Leave-one-out DTW RMSE in tablet units (letters span about 16 units). EM does NOT beat
-    # DBA on this criterion: DBA minimises exactly the DTW cost it is scored with. Full run
-    # (all 13 letters, every fold, seed 0): EM 0.559, DBA 0.529, sample mean 0.582; EM wins 33
-    # of 180 folds. Quick run (letter C, 3 folds, seed 0): EM 0.5625, DBA 0.5490, mean 0.5894.
-    # What holds: EM is within 25 % of DBA and both are well below one unit; EM beats the naive
-    # sample-wise mean here and in 12 of 13 letters (not for every fold choice: --seed 2 of
-    # the quick run has EM 0.472 vs mean 0.455).
-    assert 0.1 < dba < 1.0 and 0.1 < em < 1.0
-    assert em < 1.25 * dba
-    assert em < naive
-    # EM's intended trajectory is smooth (smoother than the demos); DBA's average is jagged
-    # (quick run: roughness EM 0.009, DBA 0.30, demos 0.015; full run 0.026, 0.30, 0.030).
+    # Leave-one-out on letter C, 3 folds, seed 0 (`python demos/letters_alignment.py --quick`),
+    # tablet units (letters span about 16 units):
+    #   DTW RMSE (DBA's criterion)   EM 0.559, DBA 0.549, sample mean 0.589
+    #   uniform-time RMSE (mean's)   EM 1.327, DBA 1.740, sample mean 1.316
+    #   log-likelihood per sample    EM -0.87, the mean's i.i.d. Gaussian -2.85
+    #   roughness                    EM 0.008, DBA 0.303, demos 0.015
+    # Each reference wins its own criterion or comes within 2 % of it: DBA on DTW, the mean on
+    # uniform time (EM does NOT beat it there), EM on the likelihood.
+    assert 0.1 < summary["dtw_dba"] < 1.0 and summary["dtw_em"] < 1.1 * summary["dtw_dba"]
+    assert summary["dtw_em"] < summary["dtw_mean"]
+    assert summary["uniform_em"] < 1.02 * summary["uniform_mean"]
+    assert summary["uniform_em"] < summary["uniform_dba"]
+    assert summary["loglik_em"] > summary["loglik_mean"] + 1.0
+    # EM's references are smooth (as the demos); DBA's average is jagged
     assert summary["roughness_em"] < result["roughness_demos"]
     assert summary["roughness_em"] < 0.2 * summary["roughness_dba"]
