@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import inspect
 import sys
 import time
 from pathlib import Path
@@ -114,7 +115,7 @@ def _parser() -> argparse.ArgumentParser:
         "--robot", help="registry name or PATH.urdf the demos must come from (or the config's)"
     )
     robot_arguments(p)
-    p.add_argument("--max-iter", type=int, help="EM iterations (default 20 or the config's)")
+    p.add_argument("--max-iter", type=int, help="EM iterations (default the config's or 30)")
     p.add_argument("--plot", metavar="PNG", help="plot the alignment (needs matplotlib)")
     p.add_argument(
         "--out",
@@ -374,9 +375,11 @@ def _align(args) -> None:
         raise CLIError(f"demo file {args.demos!r} does not exist")
     demos = DemoSet.load(args.demos).check_robot(robot)
     options = dict(spec["options"])
-    options["max_iter"] = (
-        args.max_iter if args.max_iter is not None else options.get("max_iter", 20)
-    )
+    if args.max_iter is not None:
+        options["max_iter"] = args.max_iter
+    # the library's default when neither the command line nor the config sets it
+    default = inspect.signature(align_demonstrations).parameters["max_iter"].default
+    options.setdefault("max_iter", default)
     if spec["dynamics"]:
         from ioc.dynamics import MultibodyDynamics
 
