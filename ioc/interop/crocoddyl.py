@@ -97,10 +97,10 @@ def from_crocoddyl(shooting_problem: Any, *, control_bounds: bool = False) -> Pr
     terminal = shooting_problem.terminalModel
     first = _euler(running[0], "running model 0")
     dt = float(first.dt)
-    reference = _signature(first, "running model 0", dt)
+    reference = _signature(first, "running model 0", dt, control_bounds)
     for t, model in enumerate(running[1:], start=1):
         where = f"running model {t}"
-        if _signature(_euler(model, where), where, dt) != reference:
+        if _signature(_euler(model, where), where, dt, control_bounds) != reference:
             raise CrocoddylConversionError(
                 f"{where} differs from running model 0 (its dt, dynamics, costs, weights or "
                 "targets); from_crocoddyl needs one running model repeated over the horizon"
@@ -228,7 +228,7 @@ def _dynamics_key(dam: Any) -> tuple:
     )
 
 
-def _signature(model: Any, where: str, dt: float) -> tuple:
+def _signature(model: Any, where: str, dt: float, control_bounds: bool) -> tuple:
     """Everything of a running model that the ioc problem holds once for the horizon."""
     if float(model.dt) != dt:
         raise CrocoddylConversionError(
@@ -238,7 +238,7 @@ def _signature(model: Any, where: str, dt: float) -> tuple:
         (name, float(item.weight), _parameters(item, f"{where}: cost {name!r}"))
         for name, item in _costs(model.differential)
     )
-    bounds = (tuple(np.array(model.u_lb)), tuple(np.array(model.u_ub)))
+    bounds = (tuple(np.array(model.u_lb)), tuple(np.array(model.u_ub))) if control_bounds else ()
     return _dynamics_key(model.differential), costs, bounds
 
 

@@ -204,6 +204,51 @@ def test_every_covered_residual_activation_and_armature(rng):
     np.testing.assert_allclose(np.array(solver.us), result.us, atol=1e-7)
 
 
+def test_a_floating_base(rng, tmp_path):
+    import robots
+
+    text = (DATA / "arm3.urdf").read_text()  # a 2 kg base, so that the flying arm is not stiff
+    inertial = '<inertial><mass value="2"/><inertia ixx="0.02" iyy="0.02" izz="0.02" ixy="0" '
+    inertial += 'ixz="0" iyz="0"/></inertial>'
+    (tmp_path / "flying.urdf").write_text(
+        text.replace('<link name="base_link">', f'<link name="base_link">{inertial}')
+    )
+    robot = robots.from_urdf(
+        tmp_path / "flying.urdf", free_flyer=True, locked_joints=["finger_joint"]
+    )
+    model = robot.model
+    state = crocoddyl.StateMultibody(model)
+    actuation = crocoddyl.ActuationModelFloatingBase(state)
+    cost = crocoddyl.CostModelSum(state, actuation.nu)
+
+    def random_state():
+        q = pin.integrate(model, pin.neutral(model), 0.5 * rng.standard_normal(model.nv))
+        return np.concatenate((q, rng.standard_normal(model.nv)))
+
+    x_ref = random_state()
+    cost.addCost("x_reg", crocoddyl.CostModelResidual(
+        state, crocoddyl.ResidualModelState(state, x_ref, actuation.nu)), 1.0)  # fmt: skip
+    cost.addCost("u_reg", crocoddyl.CostModelResidual(
+        state, crocoddyl.ResidualModelControl(state, actuation.nu)), 0.1)  # fmt: skip
+    dam = crocoddyl.DifferentialActionModelFreeFwdDynamics(state, actuation, cost)
+    running = crocoddyl.IntegratedActionModelEuler(dam, 0.01)
+    final = crocoddyl.CostModelSum(state, actuation.nu)
+    final.addCost("x_reg", cost.costs["x_reg"].cost, 10.0)
+    terminal = crocoddyl.DifferentialActionModelFreeFwdDynamics(state, actuation, final)
+    croc = crocoddyl.ShootingProblem(
+        state.zero(), [running] * 3, crocoddyl.IntegratedActionModelEuler(terminal, 0.0)
+    )
+    problem = from_crocoddyl(croc)
+    assert problem.nu == 3 and problem.dynamics.space.nq == 10
+    for _ in range(3):
+        xs = np.array([random_state() for _ in range(4)])
+        us = rng.standard_normal((3, 3))
+        assert problem.cost.value(xs, us) == pytest.approx(croc.calc(list(xs), list(us)), rel=1e-12)
+        np.testing.assert_allclose(
+            problem.dynamics.step(xs[0], us[0]), croc.runningDatas[0].xnext, atol=1e-10
+        )
+
+
 def test_what_is_not_covered_is_refused_by_name():
     croc, _, arrays = crocoddyl_reaching("ur5", T=4)
     state = croc.runningModels[0].state
