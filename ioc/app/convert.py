@@ -63,6 +63,10 @@ def add_arguments(p: argparse.ArgumentParser, *, robot_options: Callable) -> Non
         "--split-gap", type=float, metavar="SECONDS", help="start a new demo after such a pause"
     )
     p.add_argument(
+        "--estimate-controls", action="store_true",
+        help="no efforts recorded: controls by inverse dynamics of the robot (learners need them)",
+    )  # fmt: skip
+    p.add_argument(
         "--joint-map", action="append", default=[], metavar="RECORDED=JOINT",
         help="rename a recorded joint to the robot's joint (repeatable)",
     )  # fmt: skip
@@ -105,7 +109,8 @@ def convert(args: argparse.Namespace, robot: Any):
         )
     if args.format != "csv" and len(args.files) != 1:
         raise ValidationError(f"convert {args.format} takes one file; got {len(args.files)}")
-    options = {"dt": args.dt, "joint_map": _joint_map(args.joint_map), "split_gap": args.split_gap}
+    options = {"dt": args.dt, "joint_map": _joint_map(args.joint_map), "split_gap": args.split_gap,
+               "estimate_controls": args.estimate_controls}  # fmt: skip
     patterns = {key: getattr(args, key) for key in ("q", "v", "u") if getattr(args, key)}
     if args.format == "csv":
         from ioc.data.csvfile import load_csv

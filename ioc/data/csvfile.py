@@ -58,6 +58,7 @@ def load_csv(
     demo_column: str | None = None,
     joint_map: Mapping[str, str] | None = None,
     split_gap: float | None = None,
+    estimate_controls: bool = False,
 ) -> DemoSet:
     """Reads CSV recordings as demonstrations of a robot (module docstring).
 
@@ -71,6 +72,8 @@ def load_csv(
         demo_column: Column of demo ids splitting a file into demonstrations.
         joint_map: Renames of recorded joints onto the robot's.
         split_gap: Cut demonstrations at pauses longer than this (s).
+        estimate_controls: Controls by inverse dynamics for recordings without efforts
+            (:func:`~ioc.data.recording.to_demo_set`).
 
     Returns:
         The demonstration set.
@@ -91,7 +94,7 @@ def load_csv(
                                   demo_column, prefix)  # fmt: skip
     source = "CSV " + ", ".join(Path(p).name for p in paths)
     return to_demo_set(recordings, robot, dt=dt, joint_map=joint_map, split_gap=split_gap,
-                       source=source)  # fmt: skip
+                       estimate_controls=estimate_controls, source=source)  # fmt: skip
 
 
 def _read(path: Path) -> tuple[list[str], list[list[str]], str]:

@@ -61,6 +61,7 @@ def load_hdf5(
     patterns: Mapping[str, str] | None = None,
     joint_map: Mapping[str, str] | None = None,
     split_gap: float | None = None,
+    estimate_controls: bool = False,
 ) -> DemoSet:
     """Reads an HDF5 file of recordings, one group per demonstration (module docstring).
 
@@ -73,6 +74,8 @@ def load_hdf5(
         patterns: Channel datasets by channel (``{"q": "obs/joint_pos"}`` or ``{"q": "pos_*"}``).
         joint_map: Renames of recorded joints onto the robot's.
         split_gap: Cut demonstrations at pauses longer than this (s).
+        estimate_controls: Controls by inverse dynamics for recordings without efforts
+            (:func:`~ioc.data.recording.to_demo_set`).
 
     Returns:
         The demonstration set.
@@ -124,6 +127,7 @@ def load_hdf5(
             for name in demos
         ]
     return to_demo_set(recordings, robot, dt=dt, joint_map=joint_map, split_gap=split_gap,
+                       estimate_controls=estimate_controls,
                        source=f"HDF5 {path.name}")  # fmt: skip
 
 

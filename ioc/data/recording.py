@@ -18,6 +18,12 @@ joint. :func:`to_demo_set` turns them into a :class:`~ioc.data.DemoSet` of one r
   signals: interpolated linearly onto the new grid (not held, which would turn timing jitter
   into whole-step errors), then sample ``k`` gives ``u[k]`` on ``[t_k, t_{k+1})`` and the last
   sample's effort is dropped.
+- **No efforts.** With ``estimate_controls``, a recording without efforts gets the controls
+  that reproduce its velocities under the robot's dynamics and the solvers' default
+  integrator (semi-implicit Euler): ``a_k = (v_{k+1} - v_k) / dt``,
+  ``tau_k = rnea(q_k, v_k, a_k) + damping v_k`` and ``u_k`` the least-squares solution of
+  ``B u_k = tau_k`` (velocities estimated from ``q`` when not recorded). Learners need controls
+  (their warm starts and feature counts); on motions of the model itself they are exact.
 - **Splitting.** With ``split_gap``, a pause longer than ``split_gap`` seconds between two
   samples starts a new demonstration (``<name>_0``, ``<name>_1``, ...).
 - **Resampling.** Each demonstration's times start at 0 and it is resampled on the uniform
@@ -40,6 +46,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 
 from ioc.data.base import Demonstration, DemoSet
 from ioc.data.io import DemoFileError
@@ -170,6 +177,7 @@ def to_demo_set(
     dt: float | None = None,
     joint_map: Mapping[str, str] | None = None,
     split_gap: float | None = None,
+    estimate_controls: bool = False,
     source: str = "",
 ) -> DemoSet:
     """Recordings as uniformly sampled demonstrations of one robot (module docstring).
@@ -180,6 +188,7 @@ def to_demo_set(
         dt: Sampling step of the demonstrations (s); the recordings' median step when None.
         joint_map: Renames of recorded joints, ``{recorded name: robot joint name}``.
         split_gap: Cut a recording at pauses longer than this (s); never when None.
+        estimate_controls: Give recordings without efforts the controls of inverse dynamics.
         source: Start of the set's ``source`` text (the file).
 
     Returns:
@@ -210,6 +219,8 @@ def to_demo_set(
             if effort is not None:  # a measured signal: linear, then u[k] from sample k
                 u = np.stack([np.interp(demo.t, t, column) for column in effort.T], axis=1)
                 demo = replace(demo, u=u[:-1])
+            elif estimate_controls:
+                demo = replace(demo, u=inverse_dynamics(demo, robot))
         except IOCError as error:
             raise DemoFileError(f"{recording.where}: {error}") from None
         demos.append(demo)
@@ -217,6 +228,19 @@ def to_demo_set(
     note = f"; ignored recorded joints: {', '.join(ignored)}" if ignored else ""
     units = {"t": "s", "q": "rad, m", "v": "rad/s, m/s", "u": "N m, N"}
     return DemoSet(demos, robot=robot.name, dt=dt, units=units, source=f"{source}{note}")
+
+
+def inverse_dynamics(demo: Demonstration, robot: Any) -> Array:
+    """The controls (K - 1, nu) that reproduce a demonstration's velocities (module docstring)."""
+    model = robot.model
+    xs = demo.states(model)
+    q, v = xs[:, : model.nq], xs[:, model.nq :]
+    a = np.diff(v, axis=0) / np.diff(demo.t)[:, None]
+    data = model.createData()
+    tau = np.array([pin.rnea(model, data, q[k], v[k], a[k]) for k in range(a.shape[0])])
+    tau += np.asarray(robot.damping) * v[:-1]
+    u, *_ = np.linalg.lstsq(np.asarray(robot.actuation), tau.T, rcond=None)
+    return u.T
 
 
 class _JointMap:

@@ -47,6 +47,7 @@ def load_rosbag(
     dt: float | None = None,
     split_gap: float | None = None,
     joint_map: Mapping[str, str] | None = None,
+    estimate_controls: bool = False,
 ) -> DemoSet:
     """Reads the joint states of a ROS 1 or ROS 2 bag as demonstrations (module docstring).
 
@@ -56,6 +57,8 @@ def load_rosbag(
         topic: The ``sensor_msgs/JointState`` topic; the bag's only one by default.
         dt: Resampling step (s); the median step of the messages by default.
         split_gap: Cut the recording at pauses longer than this (s); one demonstration when None.
+        estimate_controls: Controls by inverse dynamics for recordings without efforts
+            (:func:`~ioc.data.recording.to_demo_set`).
         joint_map: Renames of recorded joints onto the robot's.
 
     Returns:
@@ -89,8 +92,9 @@ def load_rosbag(
             f"{path}: not a readable ROS bag ({type(error).__name__}: {error})"
         ) from None
     recording = _recording(path.stem if path.is_file() else path.name, where, stamps, samples)
+    source = f"ROS bag {path.name}, topic {topic}"
     return to_demo_set([recording], robot, dt=dt, joint_map=joint_map, split_gap=split_gap,
-                       source=f"ROS bag {path.name}, topic {topic}")  # fmt: skip
+                       estimate_controls=estimate_controls, source=source)  # fmt: skip
 
 
 def _topic(reader, topic: str | None, path: Path):

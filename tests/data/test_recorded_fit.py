@@ -14,6 +14,7 @@ import re
 import numpy as np
 import pytest
 
+from ioc.app import config as config_module
 from ioc.app.cli import main
 from tests.data.arm3 import JOINTS, TRUE_WEIGHTS, motions, refined, write_config
 
@@ -44,7 +45,7 @@ def write_hdf5(path, demos):
             group["q"], group["v"], group["u"] = q, v, u
 
 
-def write_bag(path, demos):
+def write_bag(path, demos, efforts=True):
     pytest.importorskip("rosbags")
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
@@ -61,7 +62,7 @@ def write_bag(path, demos):
                 ns = int(START * 1e9) + offset + round(t * 1e9)
                 message = state(
                     header=header(stamp=stamp(sec=ns // 10**9, nanosec=ns % 10**9), frame_id=""),
-                    name=list(JOINTS), position=q, velocity=v, effort=u,
+                    name=list(JOINTS), position=q, velocity=v, effort=u if efforts else np.zeros(0),
                 )  # fmt: skip
                 writer.write(connection, ns, store.serialize_cdr(message, state.__msgtype__))
             offset += round((demo.t[-1] + 5.0) * 1e9)  # a 5 s pause between demonstrations
@@ -71,6 +72,11 @@ FORMATS = {
     "csv": (write_csv, "rec.csv", ["--demo-column", "demo"]),
     "hdf5": (write_hdf5, "rec.h5", []),
     "rosbag": (write_bag, "bag", ["--split-gap", "1.0"]),
+    "rosbag without efforts": (
+        lambda path, demos: write_bag(path, demos, efforts=False),
+        "bag",
+        ["--split-gap", "1.0", "--estimate-controls"],
+    ),
 }
 
 
@@ -82,8 +88,8 @@ def test_fit_on_a_urdf_robot_from_converted_recordings(tmp_path, capsys, kind):
     recording = tmp_path / name
     write(recording, demos)
     converted, fit = tmp_path / "demos.npz", tmp_path / "fit.json"
-    status = main(["convert", kind, str(recording), "--robot", str(config), "--dt", "0.05",
-                   "--out", str(converted), *options])  # fmt: skip
+    argv = [kind.split()[0], str(recording), "--robot", str(config), "--dt", "0.05"]
+    status = main(["convert", *argv, "--out", str(converted), *options])
     out, err = capsys.readouterr()
     assert status == 0, err
     assert "wrote 3 demonstrations (urdf:arm3@" in out
@@ -97,6 +103,19 @@ def test_fit_on_a_urdf_robot_from_converted_recordings(tmp_path, capsys, kind):
     assert report["status"] == "converged"
     for feature, weight in TRUE_WEIGHTS.items():
         assert report["weights"][feature] == pytest.approx(weight, rel=1e-4)
+
+
+def test_estimated_controls_are_the_models_own(tmp_path):
+    from ioc.data.recording import Recording, to_demo_set
+
+    config = write_config(tmp_path)
+    demos = motions(config)
+    robot = config_module.load(config).robot
+    for demo in demos:
+        channels = {"q": (JOINTS, demo.q), "v": (JOINTS, demo.v)}
+        recording = Recording(demo.name, "test", demo.t, channels)
+        estimated = to_demo_set([recording], robot, dt=0.05, estimate_controls=True)[0]
+        np.testing.assert_allclose(estimated.u, demo.u, rtol=1e-9, atol=1e-9)
 
 
 @pytest.mark.parametrize(
