@@ -9,7 +9,9 @@ Typical use::
 
 :mod:`ioc.data.base` holds the two classes, :mod:`ioc.data.io` the file format and
 :mod:`ioc.data.importers` the readers of recorded data sets (PbDlib letters, ds-opt
-kinesthetic and drawn demonstrations). Synthetic demonstrations are made by the application,
+kinesthetic and drawn demonstrations). Joint recordings of any robot come in through
+:mod:`ioc.data.csvfile`, :mod:`ioc.data.hdf5file` and :mod:`ioc.data.rosbag` (imported on
+their own: h5py and rosbags are optional), mapped and resampled by :mod:`ioc.data.recording`. Synthetic demonstrations are made by the application,
 :mod:`ioc.app.generate`.
 """
 
