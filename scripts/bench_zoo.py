@@ -434,24 +434,32 @@ def _key(noise: float) -> str:
 # Fits
 
 
-def fit_command(method: str, fit_toml: str, demos: str, out: str) -> None:
+LIBRARY_LEARNERS = {"maxent": MaxEntIOC, "inverse_kkt": InverseKKT}
+"""Learners that ``ioc fit --method`` does not offer yet, built with their default options."""
+
+
+def fit_command(method: str, fit_toml: str, demos: str, out: str) -> str:
     """One fit as a user runs it; the one place that names learners.
 
-    The methods of ``ioc fit --method`` go through the command line itself. The others (not yet
-    methods of ``ioc fit`` on this branch) are built here with their default options, fitted on
-    the same configuration and demonstrations, and reported as ``ioc fit`` reports.
+    ``ioc fit fit.toml --demos demos --method M --out out`` itself. Where ``ioc fit`` does not
+    offer the method yet, the learner of :data:`LIBRARY_LEARNERS` is built with its default
+    options and the solver of the configuration, fitted on the same configuration and
+    demonstrations, and reported as ``ioc fit`` reports.
+
+    Returns:
+        How the fit ran: ``"ioc fit"`` or ``"library"``.
 
     Raises:
         RuntimeError: If ``ioc fit`` exits with an error (the message is its one line).
     """
-    if method in config_module.LEARNERS:
-        argv = ["fit", fit_toml, "--demos", demos, "--method", method, "--out", out, "--quiet"]
-        status, message = _run_cli(argv)
-        if status != 0:
-            raise RuntimeError(message)
-        return
+    argv = ["fit", fit_toml, "--demos", demos, "--method", method, "--out", out, "--quiet"]
+    status, message = _run_cli(argv)
+    if status == 0:
+        return "ioc fit"
+    if not ("invalid choice" in message and method in LIBRARY_LEARNERS):
+        raise RuntimeError(message)
     cfg = config_module.load(fit_toml)
-    learner = {"maxent": MaxEntIOC, "inverse_kkt": InverseKKT}[method](cfg.solver)
+    learner = LIBRARY_LEARNERS[method](cfg.solver)
     start = time.perf_counter()
     fit = learner.fit(DemoSet.load(demos).check_robot(cfg.robot), cfg.problem)
     report = {
@@ -465,13 +473,17 @@ def fit_command(method: str, fit_toml: str, demos: str, out: str) -> None:
                    "inner_solves": fit.inner_solves},
     }  # fmt: skip
     write_json(out, report)
+    return "library"
 
 
 def _run_cli(argv: list[str]) -> tuple[int, str]:
     """Runs the ``ioc`` command line in this process; returns its exit status and last line."""
     err = io.StringIO()
     with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
-        status = cli.main(argv)
+        try:
+            status = cli.main(argv)
+        except SystemExit as done:  # argparse rejected the arguments
+            status = done.code if isinstance(done.code, int) else 2
     lines = [line for line in err.getvalue().splitlines() if line.strip()]
     return status, (lines[-1] if lines else "")
 
@@ -487,12 +499,13 @@ def run_cell(problem: dict, noise: float, method: str, folder: str, timeout: flo
     out.parent.mkdir(parents=True, exist_ok=True)
     out.unlink(missing_ok=True)
     row = {"problem": problem["name"], "learner": method, "noise": noise,
-           "status": "exception", "message": "", "time": None, "report": None}  # fmt: skip
+           "status": "exception", "message": "", "time": None, "via": None,
+           "report": None}  # fmt: skip
     start = time.perf_counter()
     try:
         with _alarm(timeout):
-            fit_command(method, problem["files"]["fit"], problem["files"]["demos"][_key(noise)],
-                        str(out))  # fmt: skip
+            row["via"] = fit_command(method, problem["files"]["fit"],
+                                     problem["files"]["demos"][_key(noise)], str(out))  # fmt: skip
         row["time"] = time.perf_counter() - start
         report = json.loads(out.read_text())
         report.pop("history", None)
@@ -520,7 +533,8 @@ def score(row: dict, problem: dict) -> dict:
     counts = np.array([problem["counts"][k] for k in names])
     out = {"problem": row["problem"], "family": problem["family"], "robot": problem["robot"],
            "features": len(names), "demos": problem["demos"], "noise": row["noise"],
-           "learner": row["learner"], "status": row["status"], "message": row["message"],
+           "learner": row["learner"], "via": row.get("via"), "status": row["status"],
+           "message": row["message"],
            "recovered": False, "rel_error": None, "cost_error": None, "cosine": None,
            "time": row["time"], "learn_time": None, "iterations": None, "inner_solves": None,
            "weights": None}  # fmt: skip
@@ -838,7 +852,7 @@ def main(argv=None) -> dict:
     n_problems = args.problems or {"quick": 3, "speed": 3}.get(split, 30)
     noises = args.noise or {"quick": [0.0, 0.01], "speed": [0.01]}.get(split, list(NOISES))
     learners = args.learners or (["dlm"] if split == "speed" else list(LEARNERS))
-    known = set(config_module.LEARNERS) | {"maxent", "inverse_kkt"}
+    known = set(getattr(config_module, "LEARNERS", ())) | set(LIBRARY_LEARNERS)
     unknown = [m for m in learners if m not in known]
     if unknown:
         parser.error(f"unknown learner {unknown[0]!r}; known: {sorted(known)}")

@@ -29,7 +29,7 @@ def test_zoo_quick_subset(zoo, tmp_path, capsys, monkeypatch):
     def broken_maxent(method, *args):
         if method == "maxent":
             raise RuntimeError("broken on purpose")
-        fit_command(method, *args)
+        return fit_command(method, *args)
 
     monkeypatch.setattr(zoo, "fit_command", broken_maxent)
     argv = ["--quick", "--problems", "2", "--noise", "0", "--learners", "dlm", "inverse_kkt",
@@ -59,7 +59,8 @@ def test_zoo_quick_subset(zoo, tmp_path, capsys, monkeypatch):
         assert kkt["status"] == "converged" and kkt["recovered"], kkt  # exact demos: exact fit
         assert kkt["rel_error"] < 1e-3 and kkt["cost_error"] < 1e-3
         assert dlm["time"] > 0 and set(dlm["weights"]) == set(p["features"])
-        assert (tmp_path / "fits" / p["name"] / "dlm_0.json").exists()  # written by ioc fit
+        assert dlm["via"] == "ioc fit" and kkt["via"] in ("ioc fit", "library")
+        assert (tmp_path / "fits" / p["name"] / "dlm_0.json").exists()
         assert maxent["status"] == "exception" and not maxent["recovered"]
         assert maxent["message"] == "RuntimeError: broken on purpose"
 
