@@ -543,19 +543,20 @@ def score(row: dict, problem: dict) -> dict:
         return out
     w = np.array([report["weights"][k] for k in names], dtype=float)
     fixed = names.index(FIXED)
-    error, cost_error, cosine = math.inf, math.inf, math.nan
+    error = cost_error = cosine = None  # no finite weights to score
     if np.all(np.isfinite(w)) and w[fixed] > 0:
         scaled = w * (truth[fixed] / w[fixed])
-        error = float(np.linalg.norm(scaled - truth) / np.linalg.norm(truth))
-        cost_error = float(np.abs(scaled - truth) @ counts / (truth @ counts))
+        error = _json(np.linalg.norm(scaled - truth) / np.linalg.norm(truth))
+        cost_error = _json(np.abs(scaled - truth) @ counts / (truth @ counts))
     if np.all(np.isfinite(w)) and np.linalg.norm(w) > 0:
-        cosine = float(w @ truth / (np.linalg.norm(w) * np.linalg.norm(truth)))
+        cosine = _json(w @ truth / (np.linalg.norm(w) * np.linalg.norm(truth)))
     timing = report.get("timing", {})
     out.update(
-        recovered=bool(error <= RECOVERY_TOL), rel_error=error, cost_error=cost_error,
+        recovered=error is not None and error <= RECOVERY_TOL, rel_error=error,
+        cost_error=cost_error,
         cosine=cosine, learn_time=timing.get("learn", timing.get("total")),
         iterations=report.get("iterations"), inner_solves=timing.get("inner_solves"),
-        weights=dict(zip(names, map(float, w), strict=True)),
+        weights=dict(zip(names, map(_json, w), strict=True)),
     )  # fmt: skip
     return out
 
@@ -603,8 +604,8 @@ def summarize(rows: list[dict], learners, noises) -> list[dict]:
                 "learner": method, "noise": noise, "fits": len(cell),
                 "recovered": sum(r["recovered"] for r in cell),
                 "rate": sum(r["recovered"] for r in cell) / len(cell),
-                "median_error": float(np.median(errors)),
-                "median_cost_error": float(np.median(cost_errors)),
+                "median_error": _json(np.median(errors)),
+                "median_cost_error": _json(np.median(cost_errors)),
                 "median_time": float(np.median(times)) if times else None,
                 "total_time": float(np.sum(times)) if times else None,
                 "silent": sum(r["status"] == "converged" and not r["recovered"] for r in cell),
@@ -627,7 +628,8 @@ def markdown(summary: list[dict], rows: list[dict], problems: list[dict], settin
         statuses = ", ".join(f"{k} {v}" for k, v in s["statuses"].items())
         lines.append(
             f"| {s['learner']} | {s['noise']:g} | {s['fits']} | {s['recovered']} | "
-            f"{s['rate']:.0%} | {s['median_error']:.2e} | {s['median_cost_error']:.2e} | "
+            f"{s['rate']:.0%} | {_number(s['median_error'], '.2e')} | "
+            f"{_number(s['median_cost_error'], '.2e')} | "
             f"{_number(s['median_time'], '.3g')} | "
             f"{_number(s['total_time'], '.4g')} | {s['silent']} | {statuses} |"
         )
@@ -682,6 +684,12 @@ def _inf(value) -> float:
     return math.inf if value is None else value
 
 
+def _json(value) -> float | None:
+    """A float for JSON: None when not finite (JSON has no NaN or infinity)."""
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
 def _number(value, fmt: str) -> str:
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return "-"
@@ -689,25 +697,12 @@ def _number(value, fmt: str) -> str:
 
 
 def write_csv(path: Path, rows: list[dict]) -> None:
+    """One line per fit; the weights as a JSON object."""
     buffer = io.StringIO()
-    fields = [k for k in rows[0] if k != "weights"] + ["weights"]
-    writer = csv.DictWriter(buffer, fieldnames=fields)
+    writer = csv.DictWriter(buffer, fieldnames=list(rows[0]))
     writer.writeheader()
-    for r in rows:
-        weights = r["weights"] or {}
-        writer.writerow({**r, "weights": " ".join(f"{k}={v:.6g}" for k, v in weights.items())})
+    writer.writerows({**r, "weights": json.dumps(r["weights"])} for r in rows)
     write_text(path, buffer.getvalue())
-
-
-def _finite(data):
-    """``data`` with non-finite floats as None (JSON has no NaN or infinity)."""
-    if isinstance(data, dict):
-        return {k: _finite(v) for k, v in data.items()}
-    if isinstance(data, list | tuple):
-        return [_finite(v) for v in data]
-    if isinstance(data, float) and not math.isfinite(data):
-        return None
-    return data
 
 
 def fingerprints(problems: list[dict]) -> tuple[str, str]:
@@ -783,6 +778,7 @@ def _section(v) -> bool:
 def _commit() -> str | None:
     """The checked-out commit of the code measured, ``+dirty`` if ``ioc`` has local changes."""
     root = Path(__file__).resolve().parent.parent
+
     def git(*args) -> str:
         done = subprocess.run(["git", *args], cwd=root, capture_output=True, text=True, check=True)
         return done.stdout.strip()
@@ -908,8 +904,8 @@ def main(argv=None) -> dict:
     write_text(out / "results.md", table)
     if rows:
         write_csv(out / "results.csv", rows)
-    write_json(out / "results.json", _finite({"settings": settings, "summary": summary,
-               "problems": problems, "fits": rows}))  # fmt: skip
+    write_json(out / "results.json", {"settings": settings, "summary": summary,
+               "problems": problems, "fits": rows})  # fmt: skip
     print(table)
     print(f"{len(built)} problems, {len(rows)} fits in {settings['wall']:.0f} s; wrote "
           f"results.{{md,csv,json}} to {out}")  # fmt: skip
