@@ -27,13 +27,14 @@ gets, and every problem can be rerun by hand from its folder.
 - 3 to 8 demonstrations from starts spread by 0.05 to 0.4 rad (``ioc generate --spread``),
   with the noise levels 0, 0.01 and 0.03 drawn from the same seed (same starts).
 
-A draw whose solves do not converge, or whose clean demonstrations do not identify the weights
-(``ioc.identifiability``: a feature without effect, or a separation below ``SEPARATION_MIN``),
-is redrawn with the next ``attempt``; every rejection and its reason is recorded. The problems
-depend only on (split, salt, index): not on ``--learners``, ``--noise``, ``--problems`` or any
-learner setting. ``zoo_fingerprint`` (the true configurations) and ``demos_fingerprint`` (the
-demonstrations at the noise levels run) in ``results.json`` tell whether two runs saw the same
-zoo; ``--resume`` keeps a finished fit only if its configuration and demonstrations are unchanged.
+A draw whose solves do not converge, whose clean demonstrations move more than ``MAX_STEP``
+in one time step, or do not identify the weights (``ioc.identifiability``: a feature without
+effect, or a separation below ``SEPARATION_MIN``), is redrawn with the next ``attempt``; every
+rejection and its reason is recorded. The problems depend only on (split, salt, index): not on
+``--learners``, ``--noise``, ``--problems`` or any learner setting. ``zoo_fingerprint`` (the
+true configurations) and ``demos_fingerprint`` (the demonstrations at the noise levels run) in
+``results.json`` tell whether two runs saw the same zoo; ``--resume`` keeps a finished fit only
+if its configuration and demonstrations are unchanged.
 
 **Splits.** ``dev`` (seeds 0 ..) is for tuning learners; ``test`` (seeds 1,000,000 ..) is what
 the lead reports; ``--salt S`` draws a fresh zoo of the same distribution nobody has seen.
@@ -109,6 +110,10 @@ IMPORTANCE = (-2.0, 2.0)
 SEPARATION_MIN = 1e-6
 """Smallest identifiability separation of a kept problem (the library's own threshold, frozen
 here so that the zoo does not move with it)."""
+MAX_STEP = 0.25
+"""Largest motion of any coordinate in one time step on a kept problem's clean demonstrations
+(rad or m): beyond it the time step does not resolve the motion (a light wrist spun up by the
+optimizer at dt = 0.05 moves several radians per step), and noisy rollouts blow up."""
 ATTEMPTS = 30
 """Draws per problem before it is given up (and reported as unbuilt)."""
 OBSTACLE_PROBABILITY = 0.6
@@ -120,7 +125,7 @@ PLANAR = {"dt": (0.05,), "horizon": (20, 40), "start": 0.4, "target": 0.8}
 FAMILIES = {
     "ur5": {"robot": "ur5", **ARM},
     "panda": {"robot": "panda", **ARM},
-    "kinova": {"robot": "kinova", **ARM},
+    "kinova": {"robot": "kinova", **ARM, "dt": (0.02,)},  # its wrist needs the finer step
     "planar_arm": {"robot": "planar_arm", "links": (2, 4), "gravity": 0.0, **PLANAR},
     "planar_arm_gravity": {"robot": "planar_arm", "links": (2, 4), "gravity": 9.81, **PLANAR},
     "cartpole": {"robot": "cartpole", "dt": (0.05,), "horizon": (30, 50)},
@@ -283,6 +288,9 @@ def _draw(family: dict, rng: np.random.Generator, folder: Path, truth: Path) -> 
     record["files"]["demos"] = {"0": _generate(truth, _demos_file(folder, 0.0), record, 0.0)}
     cfg = config_module.load(files["truth"])
     clean = DemoSet.load(record["files"]["demos"]["0"])
+    step = max(float(np.abs(d.v).max()) for d in clean) * dt
+    if step > MAX_STEP:
+        raise Rejected(f"the demonstrations move {step:.2f} per step > {MAX_STEP:g} (rad or m)")
     counts = sum(cfg.problem.cost.counts(d.to_trajectory()) for d in clean)
     record["counts"] = dict(zip(record["features"], map(float, counts), strict=True))
     report = identifiability(clean, cfg.problem)
