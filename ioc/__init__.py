@@ -7,6 +7,7 @@ from ioc import numdiff
 from ioc.align import AlignResult, align_demonstrations, dtw, dtw_barycenter
 from ioc.checkpoint import CheckpointError
 from ioc.costs import (
+    ApproachLine,
     ControlEffort,
     CostDerivatives,
     FeatureSet,
@@ -14,13 +15,17 @@ from ioc.costs import (
     FramePlacement,
     FramePosition,
     FrameVelocity,
+    GoalProgress,
     JointAcceleration,
     JointLimits,
     JointVelocity,
+    Lift,
     LinearCost,
+    LineDeviation,
     Posture,
     SphereObstacle,
     StateRegularization,
+    ViaRegion,
 )
 from ioc.data import Demonstration, DemoSet
 from ioc.dynamics import (
@@ -37,11 +42,13 @@ from ioc.dynamics import (
 )
 from ioc.errors import IOCError, NonFiniteError, NotConvergedError, ShapeError, ValidationError
 from ioc.learn import (
+    DMP,
     DirectLossMinimization,
     InverseKKT,
     LearnResult,
     MaxEntIOC,
     MaxMarginPlanning,
+    ProMP,
     TaskSpaceLoss,
     TrajectoryLoss,
     identifiability,
@@ -65,7 +72,9 @@ __version__ = "0.1.0"
 
 __all__ = [
     "AlignResult",
+    "ApproachLine",
     "DDP",
+    "DMP",
     "DemoSet",
     "Demonstration",
     "DirectLossMinimization",
@@ -74,6 +83,7 @@ __all__ = [
     "MaxEntIOC",
     "MaxMarginPlanning",
     "ProblemSpec",
+    "ProMP",
     "TaskSpaceLoss",
     "TrajectoryLoss",
     "align_demonstrations",
@@ -90,10 +100,13 @@ __all__ = [
     "FramePlacement",
     "FramePosition",
     "FrameVelocity",
+    "GoalProgress",
     "IterationInfo",
     "JointAcceleration",
     "JointLimits",
     "JointVelocity",
+    "Lift",
+    "LineDeviation",
     "LinearCost",
     "Posture",
     "PrintIterations",
@@ -103,6 +116,7 @@ __all__ = [
     "SphereObstacle",
     "StateRegularization",
     "Status",
+    "ViaRegion",
     "Array",
     "Dynamics",
     "DynamicsDerivatives",

@@ -2,7 +2,7 @@
 
 See :mod:`ioc.costs.base` for the conventions (running and terminal features, no ``dt`` inside
 features, tangent-space derivatives, shared evaluation), :mod:`ioc.costs.basic` and
-:mod:`ioc.costs.multibody` for the features and :mod:`ioc.costs.registry` for features by name.
+:mod:`ioc.costs.multibody` and :mod:`ioc.costs.motion` for the features and :mod:`ioc.costs.registry` for features by name.
 """
 
 from ioc.costs import registry
@@ -19,6 +19,7 @@ from ioc.costs.base import (
     ResidualFeature,
 )
 from ioc.costs.basic import AccelerationRequirement, ControlEffort, JointAcceleration, JointVelocity
+from ioc.costs.motion import ApproachLine, GoalProgress, LineDeviation, Lift, ViaRegion
 from ioc.costs.multibody import (
     FrameOrientation,
     FramePlacement,
@@ -35,6 +36,7 @@ from ioc.costs.multibody import (
 
 __all__ = [
     "AccelerationRequirement",
+    "ApproachLine",
     "ControlEffort",
     "CostDerivatives",
     "EvaluationCache",
@@ -46,12 +48,15 @@ __all__ = [
     "FramePlacement",
     "FramePosition",
     "FrameVelocity",
+    "GoalProgress",
     "JointAcceleration",
     "JointLimits",
     "JointVelocity",
     "Kinematics",
     "KinematicsEvaluator",
     "KinematicsRequirement",
+    "Lift",
+    "LineDeviation",
     "LinearCost",
     "Posture",
     "Requirement",
@@ -59,5 +64,6 @@ __all__ = [
     "ResidualFeature",
     "SphereObstacle",
     "StateRegularization",
+    "ViaRegion",
     "registry",
 ]

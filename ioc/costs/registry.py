@@ -22,6 +22,7 @@ import numpy.typing as npt
 
 from ioc.costs.base import Feature
 from ioc.costs.basic import ControlEffort, JointAcceleration, JointVelocity
+from ioc.costs.motion import ApproachLine, GoalProgress, LineDeviation, Lift, ViaRegion
 from ioc.costs.multibody import (
     FrameOrientation,
     FramePlacement,
@@ -164,6 +165,29 @@ def _sphere_obstacle(
     )
 
 
+def _motion(cls: type) -> Callable[..., Feature]:
+    """The builder of a motion feature of :mod:`ioc.costs.motion` on the robot's frame."""
+
+    def build(robot: Any, dynamics: Any, *, frame: str | None = None, **params: Any) -> Feature:
+        frame = robot.frame if frame is None else frame
+        if "window" in params:
+            params["window"] = tuple(params["window"])
+        return cls(robot.model, frame, **params)
+
+    build.__signature__ = _motion_signature(cls)
+    return build
+
+
+def _motion_signature(cls: type) -> inspect.Signature:
+    """``(robot, dynamics, *, frame=None, <the class's own parameters>)``."""
+    own = list(inspect.signature(cls).parameters.values())[2:]  # after model and frame
+    keyword = [p.replace(kind=inspect.Parameter.KEYWORD_ONLY) for p in own]
+    positional = inspect.Parameter.POSITIONAL_OR_KEYWORD
+    head = [inspect.Parameter("robot", positional), inspect.Parameter("dynamics", positional)]
+    frame = inspect.Parameter("frame", inspect.Parameter.KEYWORD_ONLY, default=None)
+    return inspect.Signature([*head, frame, *keyword])
+
+
 _BUILDERS: MappingProxyType[str, Callable[..., Feature]] = MappingProxyType(
     {
         "control_effort": _control_effort,
@@ -177,6 +201,11 @@ _BUILDERS: MappingProxyType[str, Callable[..., Feature]] = MappingProxyType(
         "frame_velocity": _frame_velocity,
         "joint_limits": _joint_limits,
         "sphere_obstacle": _sphere_obstacle,
+        "goal_progress": _motion(GoalProgress),
+        "line_deviation": _motion(LineDeviation),
+        "approach_line": _motion(ApproachLine),
+        "via_region": _motion(ViaRegion),
+        "lift": _motion(Lift),
     }
 )
 

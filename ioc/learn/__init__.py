@@ -15,11 +15,14 @@ from ioc.learn.inverse_kkt import InverseKKT
 from ioc.learn.losses import BoundedLoss, TaskSpaceLoss, TrajectoryLoss
 from ioc.learn.max_margin import MaxMarginPlanning, bounded_trajectory_loss
 from ioc.learn.maxent import MaxEntIOC
+from ioc.learn.primitives import DMP, DMPModel, ProMP, ProMPModel, anchor, similarity, shift
 
 __all__ = [
     "AffinePolicy",
     "BehaviouralCloning",
     "DAgger",
+    "DMP",
+    "DMPModel",
     "MWAL",
     "AbbeelNgMaxMargin",
     "AbbeelNgProjection",
@@ -33,12 +36,17 @@ __all__ = [
     "LearnIterationInfo",
     "LearnResult",
     "MaxMarginPlanning",
+    "ProMP",
+    "ProMPModel",
     "TaskSpaceLoss",
     "TrajectoryLoss",
+    "anchor",
     "bounded_trajectory_loss",
     "demo_problems",
     "demo_trajectory",
     "identifiability",
     "optimality_matrix",
+    "shift",
+    "similarity",
     "trajectory_loss",
 ]

@@ -1,0 +1,312 @@
+"""Task-general features of a point-to-point motion of a frame: progress, approach, via regions.
+
+Their parameters are the task's, given when the motion is planned (its start ``s`` and goal
+``g``, a via region, an approach direction), never a recorded path. They depend on the phase
+``phi_t = t / T`` of knot ``t`` of a horizon of ``T`` steps, so one feature serves every
+horizon ("time-scaled"). Each is a residual feature (see :mod:`ioc.costs.base`) on the running
+knots ``t = 0..T-1``,
+
+    r_t = sqrt(b(phi_t)) A (p(q_t) - c(phi_t)),    phi = 0.5 sum_t ||r_t||^2_W,
+
+with ``p(q)`` the world position of the frame, a constant matrix ``A`` (m, 3), a reference
+point ``c(phi)`` and the box window ``b(phi) = 1`` for ``phi`` in ``[begin, end]``, else 0:
+
+==================== =========================== ================================ ===========
+feature              ``A``                       ``c(phi)``                       ``m``
+==================== =========================== ================================ ===========
+GoalProgress         ``e^T / L``                 ``s + sigma(phi) (g - s)``       1
+LineDeviation        ``I - e e^T``               ``s``                            3
+ApproachLine         ``I - d d^T``               ``g``                            3
+ViaRegion            ``I``                       ``c``                            3
+Lift                 ``u^T``                     ``s + sigma(phi) (g - s)``       1
+                                                 ``+ h 4 phi (1 - phi) u``
+==================== =========================== ================================ ===========
+
+with ``L = ||g - s||``, ``e = (g - s) / L``, the minimum-jerk profile
+``sigma(phi) = 10 z^3 - 15 z^4 + 6 z^5`` of ``z = (phi - onset) / (offset - onset)`` clipped to
+[0, 1] (Flash & Hogan 1985), the unit approach direction ``d`` and the unit "up" direction
+``u``. ``GoalProgress`` is the time-scaled progress along the motion: the fraction of the
+start-goal distance covered, against the minimum-jerk timing. ``LineDeviation`` measures how far
+the path strays from the straight line, ``ApproachLine`` how far it is from the line through the
+goal along ``d`` near the end, ``ViaRegion`` how far from a via point during a phase window,
+``Lift`` how far its height over the start-goal line is from a bump of height ``h``. The
+residuals are linear in ``p``: the gradient ``J^T W r`` is exact and the Gauss-Newton Hessian is
+exact in ``p`` (``J = sqrt(b) A dp/dq``, the frame's LOCAL_WORLD_ALIGNED linear Jacobian). The
+frame kinematics are shared with the other kinematic features of the cost
+(:class:`~ioc.costs.multibody.KinematicsRequirement`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+import pinocchio as pin
+
+from ioc.costs.base import ResidualFeature, feature_weights
+from ioc.costs.multibody import KinematicsRequirement, frame_index
+from ioc.errors import ValidationError
+from ioc.types import Array, as_vector
+
+MIN_LENGTH = 1e-9
+"""Shortest start-goal distance or direction norm (m) that defines a direction."""
+
+
+def minimum_jerk_profile(phases: npt.ArrayLike, onset: float = 0.0, offset: float = 1.0) -> Array:
+    """``sigma = 10 z^3 - 15 z^4 + 6 z^5`` of ``z = (phi - onset) / (offset - onset)`` in [0, 1].
+
+    Args:
+        phases: Phases ``phi`` in [0, 1], any shape.
+        onset: Phase at which the profile leaves 0.
+        offset: Phase at which it reaches 1 (``> onset``).
+
+    Returns:
+        The profile, same shape as ``phases``.
+    """
+    z = np.clip((np.asarray(phases, dtype=float) - onset) / (offset - onset), 0.0, 1.0)
+    return z**3 * (10.0 - 15.0 * z + 6.0 * z**2)
+
+
+class _PhaseFeature(ResidualFeature):
+    """``r_t = sqrt(b(phi_t)) A (p(q_t) - c(phi_t))`` at the running knots (module docstring).
+
+    Subclasses call :meth:`_setup` and implement :meth:`_reference`.
+    """
+
+    def _setup(self, model: pin.Model, frame: str | int, A: Array, window, name: str) -> None:
+        begin, end = (float(v) for v in window)
+        if not (0.0 <= begin < end <= 1.0):
+            raise ValidationError(f"window must satisfy 0 <= begin < end <= 1; got {window}")
+        self.model, self.frame_id = model, frame_index(model, frame)
+        self.window = (begin, end)
+        self._A = np.array(A, dtype=float).reshape(-1, 3)
+        self._A.setflags(write=False)
+        self.weights = feature_weights(None, self._A.shape[0])
+        self.name = name
+        self.nx, self.ndx = model.nq + model.nv, 2 * model.nv
+        self._x_columns = slice(0, model.nv)
+        self._requirement = KinematicsRequirement(model, frozenset({self.frame_id}))
+        self.requirements = (self._requirement,)
+
+    def _reference(self, phases: Array) -> Array:
+        """``c(phi)`` at the given phases, (n, 3)."""
+        raise NotImplementedError
+
+    def _residual(self, xs, us, rows, cache, jacobians):
+        T = us.shape[0]
+        phases = np.arange(T)[rows] / T
+        begin, end = self.window
+        root_b = ((phases >= begin) & (phases <= end)).astype(float)
+        kin = cache.get(self._requirement.key)
+        offset = kin.position(self.frame_id)[rows] - self._reference(phases)
+        r = root_b[:, None] * (offset @ self._A.T)
+        if not jacobians:
+            return r, None, None
+        Jp = kin.jacobian(self.frame_id)[rows, :3]  # (n, 3, nv)
+        return r, root_b[:, None, None] * (self._A @ Jp), None
+
+
+class GoalProgress(_PhaseFeature):
+    """Progress along the start-goal line against the minimum-jerk timing.
+
+    ``r_t = e . (p_t - s) / L - sigma(phi_t)`` in the phase window (module docstring).
+
+    Args:
+        model: The Pinocchio model.
+        frame: Frame name or index.
+        start: ``s`` (3,), world coordinates (m).
+        goal: ``g`` (3,), at least ``MIN_LENGTH`` from ``s``.
+        onset: Phase at which the reference timing starts to move.
+        offset: Phase at which it arrives (``> onset``).
+        window: Phase interval ``(begin, end)`` where the feature is active.
+        name: Feature name; ``"goal_progress"`` by default.
+
+    Raises:
+        ValidationError: If the start and goal coincide, or a phase is out of range.
+        ValueError: If the model has no such frame.
+    """
+
+    def __init__(
+        self,
+        model: pin.Model,
+        frame: str | int,
+        start: npt.ArrayLike,
+        goal: npt.ArrayLike,
+        *,
+        onset: float = 0.0,
+        offset: float = 1.0,
+        window: tuple[float, float] = (0.0, 1.0),
+        name: str | None = None,
+    ) -> None:
+        self.start, self.goal = _point(start, "start"), _point(goal, "goal")
+        chord = self.goal - self.start
+        length = float(np.linalg.norm(chord))
+        if length < MIN_LENGTH:
+            raise ValidationError(f"start and goal coincide ({self.start}); progress is undefined")
+        if not (0.0 <= onset < offset <= 1.0):
+            raise ValidationError(f"need 0 <= onset < offset <= 1; got {onset}, {offset}")
+        self.onset, self.offset = float(onset), float(offset)
+        self._setup(model, frame, chord / length**2, window, name or "goal_progress")
+
+    def _reference(self, phases: Array) -> Array:
+        sigma = minimum_jerk_profile(phases, self.onset, self.offset)
+        return self.start + sigma[:, None] * (self.goal - self.start)
+
+
+class LineDeviation(_PhaseFeature):
+    """Distance of the frame from the straight start-goal line, ``r_t = (I - e e^T)(p_t - s)``.
+
+    Args:
+        model: The Pinocchio model.
+        frame: Frame name or index.
+        start: ``s`` (3,) (m).
+        goal: ``g`` (3,), at least ``MIN_LENGTH`` from ``s``.
+        window: Phase interval ``(begin, end)`` where the feature is active.
+        name: Feature name; ``"line_deviation"`` by default.
+
+    Raises:
+        ValidationError: If the start and goal coincide or the window is out of range.
+    """
+
+    def __init__(
+        self,
+        model: pin.Model,
+        frame: str | int,
+        start: npt.ArrayLike,
+        goal: npt.ArrayLike,
+        *,
+        window: tuple[float, float] = (0.0, 1.0),
+        name: str | None = None,
+    ) -> None:
+        self.start, self.goal = _point(start, "start"), _point(goal, "goal")
+        e = _unit(self.goal - self.start, "goal - start")
+        self._setup(model, frame, np.eye(3) - np.outer(e, e), window, name or "line_deviation")
+
+    def _reference(self, phases: Array) -> Array:
+        return np.broadcast_to(self.start, (phases.size, 3))
+
+
+class ApproachLine(_PhaseFeature):
+    """Distance from the line through the goal along the approach direction, near the end.
+
+    ``r_t = (I - d d^T)(p_t - g)`` in the window, by default the last 30% of the motion.
+
+    Args:
+        model: The Pinocchio model.
+        frame: Frame name or index.
+        goal: ``g`` (3,) (m).
+        direction: Approach direction (3,), normalised here (the sign does not matter).
+        window: Phase interval ``(begin, end)`` where the feature is active.
+        name: Feature name; ``"approach_line"`` by default.
+
+    Raises:
+        ValidationError: If ``direction`` is zero or the window is out of range.
+    """
+
+    def __init__(
+        self,
+        model: pin.Model,
+        frame: str | int,
+        goal: npt.ArrayLike,
+        direction: npt.ArrayLike,
+        *,
+        window: tuple[float, float] = (0.7, 1.0),
+        name: str | None = None,
+    ) -> None:
+        self.goal = _point(goal, "goal")
+        self.direction = _unit(_point(direction, "direction"), "direction")
+        d = self.direction
+        self._setup(model, frame, np.eye(3) - np.outer(d, d), window, name or "approach_line")
+
+    def _reference(self, phases: Array) -> Array:
+        return np.broadcast_to(self.goal, (phases.size, 3))
+
+
+class ViaRegion(_PhaseFeature):
+    """Distance to a via point during a phase window, ``r_t = p_t - c``.
+
+    Args:
+        model: The Pinocchio model.
+        frame: Frame name or index.
+        center: ``c`` (3,) (m).
+        window: Phase interval ``(begin, end)`` in which the frame should be near ``c``.
+        name: Feature name; ``"via_region"`` by default.
+
+    Raises:
+        ValidationError: If the window is out of range.
+    """
+
+    def __init__(
+        self,
+        model: pin.Model,
+        frame: str | int,
+        center: npt.ArrayLike,
+        *,
+        window: tuple[float, float],
+        name: str | None = None,
+    ) -> None:
+        self.center = _point(center, "center")
+        self._setup(model, frame, np.eye(3), window, name or "via_region")
+
+    def _reference(self, phases: Array) -> Array:
+        return np.broadcast_to(self.center, (phases.size, 3))
+
+
+class Lift(_PhaseFeature):
+    """Height over the start-goal line against a bump of height ``h``.
+
+    ``r_t = u . (p_t - s - sigma(phi_t)(g - s)) - h 4 phi_t (1 - phi_t)``: with ``h = 0`` it
+    keeps the height on the minimum-jerk line, with ``h > 0`` it lifts the frame by up to ``h``
+    in mid-motion. Two of them with heights ``h_1``, ``h_2`` and weights ``w_1``, ``w_2`` sum to
+    one of height ``(w_1 h_1 + w_2 h_2) / (w_1 + w_2)`` (plus a constant): learning their weights
+    learns the lift.
+
+    Args:
+        model: The Pinocchio model.
+        frame: Frame name or index.
+        start: ``s`` (3,) (m).
+        goal: ``g`` (3,) (m).
+        height: ``h`` (m).
+        up: The "up" direction ``u`` (3,), normalised here; world z by default.
+        window: Phase interval ``(begin, end)`` where the feature is active.
+        name: Feature name; ``"lift"`` by default.
+
+    Raises:
+        ValidationError: If ``up`` is zero or the window is out of range.
+    """
+
+    def __init__(
+        self,
+        model: pin.Model,
+        frame: str | int,
+        start: npt.ArrayLike,
+        goal: npt.ArrayLike,
+        *,
+        height: float,
+        up: npt.ArrayLike = (0.0, 0.0, 1.0),
+        window: tuple[float, float] = (0.0, 1.0),
+        name: str | None = None,
+    ) -> None:
+        self.start, self.goal = _point(start, "start"), _point(goal, "goal")
+        if not np.isfinite(height):
+            raise ValidationError(f"height must be finite; got {height!r}")
+        self.height = float(height)
+        self.up = _unit(_point(up, "up"), "up")
+        self._setup(model, frame, self.up, window, name or "lift")
+
+    def _reference(self, phases: Array) -> Array:
+        sigma = minimum_jerk_profile(phases)[:, None]
+        bump = (4.0 * self.height * phases * (1.0 - phases))[:, None]
+        return self.start + sigma * (self.goal - self.start) + bump * self.up
+
+
+def _point(value: npt.ArrayLike, name: str) -> Array:
+    point = as_vector(value, 3, name)
+    point.setflags(write=False)
+    return point
+
+
+def _unit(vector: Array, name: str) -> Array:
+    norm = float(np.linalg.norm(vector))
+    if norm < MIN_LENGTH:
+        raise ValidationError(f"{name} has norm {norm:.3g}; expected a direction")
+    return vector / norm
