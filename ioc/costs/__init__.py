@@ -2,7 +2,8 @@
 
 See :mod:`ioc.costs.base` for the conventions (running and terminal features, no ``dt`` inside
 features, tangent-space derivatives, shared evaluation), :mod:`ioc.costs.basic` and
-:mod:`ioc.costs.multibody` and :mod:`ioc.costs.motion` for the features and :mod:`ioc.costs.registry` for features by name.
+:mod:`ioc.costs.multibody` and :mod:`ioc.costs.motion` for the features and
+:mod:`ioc.costs.registry` for features by name.
 """
 
 from ioc.costs import registry
@@ -19,7 +20,7 @@ from ioc.costs.base import (
     ResidualFeature,
 )
 from ioc.costs.basic import AccelerationRequirement, ControlEffort, JointAcceleration, JointVelocity
-from ioc.costs.motion import ApproachLine, GoalProgress, LineDeviation, Lift, ViaRegion
+from ioc.costs.motion import ApproachLine, GoalProgress, Lift, LineDeviation, ViaRegion
 from ioc.costs.multibody import (
     FrameOrientation,
     FramePlacement,

@@ -22,7 +22,7 @@ import numpy.typing as npt
 
 from ioc.costs.base import Feature
 from ioc.costs.basic import ControlEffort, JointAcceleration, JointVelocity
-from ioc.costs.motion import ApproachLine, GoalProgress, LineDeviation, Lift, ViaRegion
+from ioc.costs.motion import ApproachLine, GoalProgress, Lift, LineDeviation, ViaRegion
 from ioc.costs.multibody import (
     FrameOrientation,
     FramePlacement,

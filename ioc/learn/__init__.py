@@ -15,7 +15,7 @@ from ioc.learn.inverse_kkt import InverseKKT
 from ioc.learn.losses import BoundedLoss, TaskSpaceLoss, TrajectoryLoss
 from ioc.learn.max_margin import MaxMarginPlanning, bounded_trajectory_loss
 from ioc.learn.maxent import MaxEntIOC
-from ioc.learn.primitives import DMP, DMPModel, ProMP, ProMPModel, anchor, similarity, shift
+from ioc.learn.primitives import DMP, DMPModel, ProMP, ProMPModel, anchor, shift, similarity
 
 __all__ = [
     "AffinePolicy",

@@ -334,7 +334,8 @@ class ProMPModel:
         """
         points = np.asarray(points, dtype=float)
         if points.shape != (len(knots), self.dim):
-            raise ShapeError(f"points has shape {points.shape}; expected ({len(knots)}, {self.dim})")
+            expected = f"({len(knots)}, {self.dim})"
+            raise ShapeError(f"points has shape {points.shape}; expected {expected}")
         Psi = self._observation(knots)  # (d n, k d)
         S = noise * np.eye(Psi.shape[1]) + Psi.T @ self.cov @ Psi
         L = np.linalg.solve(S, Psi.T @ self.cov).T
@@ -347,7 +348,7 @@ class ProMPModel:
         return self.promp.basis(self.horizon) @ self.mean.reshape(self.dim, -1).T
 
     def _observation(self, knots: Sequence[int]) -> Array:
-        """``Psi`` (d * n_basis, len(knots) * d): column ``k d + j`` observes dimension j at knot k."""
+        """``Psi`` (d n_basis, len(knots) d): column ``k d + j`` observes dimension j at knot k."""
         Phi = self.promp.basis(self.horizon)[list(knots)]
         n = self.promp.n_basis
         Psi = np.zeros((self.dim * n, len(knots) * self.dim))

@@ -11,8 +11,8 @@ from ioc.costs import (
     ApproachLine,
     FramePosition,
     GoalProgress,
-    LineDeviation,
     Lift,
+    LineDeviation,
     ViaRegion,
     registry,
 )
@@ -70,6 +70,13 @@ def mass():
 
 def _states(positions):
     return np.hstack((positions, np.zeros_like(positions)))
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_motion_feature_hessians_are_exact_on_a_point_mass(mass, kind, rng):
+    robot, dynamics = mass  # p = q: the residuals are linear in the state
+    xs, us = random_trajectory(dynamics.space, robot.nu, rng, horizon=6)
+    check_hessian(make(kind, robot, rng), dynamics.space, xs, us, f"point mass {kind}")
 
 
 def test_features_vanish_on_their_reference_motion(mass):
