@@ -33,7 +33,7 @@ goal along ``d`` near the end, ``ViaRegion`` how far from a via point during a p
 residuals are linear in ``p``: the gradient ``J^T W r`` is exact and the Gauss-Newton Hessian is
 exact in ``p`` (``J = sqrt(b) A dp/dq``, the frame's LOCAL_WORLD_ALIGNED linear Jacobian). The
 frame kinematics are shared with the other kinematic features of the cost
-(:class:`~ioc.costs.multibody.KinematicsRequirement`).
+(:class:`~ioc.costs.kinematics.KinematicsRequirement`).
 """
 
 from __future__ import annotations
@@ -42,8 +42,8 @@ import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
-from ioc.costs.base import ResidualFeature, feature_weights
-from ioc.costs.multibody import KinematicsRequirement, frame_index
+from ioc.costs.kinematics import KinematicsRequirement, frame_index
+from ioc.costs.residual import ResidualFeature, feature_weights
 from ioc.errors import ValidationError
 from ioc.types import Array, as_vector
 
