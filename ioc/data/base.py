@@ -561,9 +561,8 @@ def _as_array(name: str, key: str, value: npt.ArrayLike, ndim: int, expected: st
 
 
 def _check_finite(name: str, key: str, array: Array) -> None:
-    bad = ~np.isfinite(array)
-    if np.any(bad):
-        rows = np.unique(np.nonzero(bad)[0])
+    if not np.isfinite(array).all():
+        rows = np.unique(np.nonzero(~np.isfinite(array))[0])
         raise NonFiniteError(f"demo {name!r}: key {key!r} has non-finite entries in rows {rows}")
 
 

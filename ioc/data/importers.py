@@ -38,8 +38,8 @@ import os
 from pathlib import Path
 
 import numpy as np
-import scipy.io
 
+from ioc.data import matfile
 from ioc.data.base import Demonstration, DemoSet
 from ioc.data.io import DemoFileError
 from ioc.errors import ValidationError
@@ -220,8 +220,8 @@ def load_ds_opt(
 
 
 def _cells(path: Path, variable: str, kind: str, items: str) -> tuple[dict, np.ndarray]:
-    """A MAT file's variables and its non-empty cell array ``variable`` (else DemoFileError)."""
-    content = _loadmat(path)
+    """A MAT file's variables (:func:`ioc.data.matfile.load`) and its cell array ``variable``."""
+    content = matfile.load(path)
     if variable not in content:
         raise DemoFileError(
             f"{path}: no variable {variable!r}; expected {kind} {variable!r} of {items} "
@@ -234,21 +234,6 @@ def _cells(path: Path, variable: str, kind: str, items: str) -> tuple[dict, np.n
             f"expected a non-empty cell array of {items}"
         )
     return content, cells
-
-
-def _loadmat(path: Path) -> dict:
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such file")
-    try:
-        return scipy.io.loadmat(path)
-    except MemoryError:
-        raise DemoFileError(
-            f"{path}: not a readable MATLAB v5 file (it declares more data than fits in memory)"
-        ) from None
-    except Exception as error:  # scipy raises many undocumented types on corrupt bytes
-        raise DemoFileError(
-            f"{path}: not a readable MATLAB v5 file ({type(error).__name__}: {error})"
-        ) from error
 
 
 def _names(content: dict) -> str:

@@ -9,12 +9,13 @@ Layout (readable with ``numpy.load(path, allow_pickle=False)``: no entry may hol
 - for each name ``N``: ``N/t`` and ``N/q`` and/or ``N/p``; optionally ``N/v`` and ``N/u``; no
   other keys.
 
-This module checks the container: the archive and the ``.npy`` header of every entry (an entry
-whose header declares Python objects or more data than the entry holds is refused before any
-data is read, so a corrupt file can neither unpickle nor allocate a declared size), the format
-string and version, the types in ``meta``, the names, which keys exist and that every entry is
-a real numeric array. Shapes, finiteness and monotone
-time are the business of :class:`~ioc.data.base.Demonstration`, which names the demo and key.
+This module checks the container (read by :class:`ioc.npz.Archive`: regular files only, stored
+or deflated entries, every ``.npy`` header checked before its data, inflation bounded, no
+pickle): ``meta`` and ``names`` first, so that a file that is not a demo set is refused before
+its other entries are read, then the format string and version, the types in ``meta``, the
+names, which keys exist and that every entry is a real numeric array. Shapes, finiteness and
+monotone time are the business of :class:`~ioc.data.base.Demonstration`, which names the demo
+and key.
 Writing is atomic: the archive goes to a temporary file in the target's directory, is flushed
 to disk and renamed over the target, so a failure midway leaves any previous file intact.
 """
@@ -24,17 +25,14 @@ from __future__ import annotations
 import json
 import math
 import os
-import struct
-import zipfile
-import zlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import numpy.lib.format as npy_format
 
 from ioc.errors import IOCError
 from ioc.files import write_atomic
+from ioc.npz import Archive
 
 FORMAT = "ioc-demos"
 """Value of ``meta["format"]``."""
@@ -135,9 +133,7 @@ def read_npz(path: str | os.PathLike) -> DemoFile:
             ``names`` are malformed, or a demo's keys are missing or unknown.
     """
     where = os.fspath(path)
-    stored = _read_entries(path, where)
-    meta = check_meta(_parse_meta(stored, where), where)
-    names = _parse_names(stored, where)
+    meta, names, stored = _read_entries(path, where)
     arrays: dict[str, dict[str, np.ndarray]] = {}
     for name in names:
         demo = {key: stored.pop(f"{name}/{key}") for key in KEYS if f"{name}/{key}" in stored}
@@ -155,12 +151,6 @@ def read_npz(path: str | os.PathLike) -> DemoFile:
                     "expected a real numeric array"
                 )
         arrays[name] = demo
-    if stored:
-        extra = sorted(stored)[0]
-        raise DemoFileError(
-            f"{where}: unexpected entry {extra!r}; entries are meta, names and N/"
-            f"{{{','.join(KEYS)}}} for each name N in names"
-        )
     return DemoFile(meta=meta, names=names, arrays=arrays)
 
 
@@ -258,81 +248,24 @@ def _check_names(names: tuple[str, ...], where: str) -> None:
         seen[name] = i
 
 
-_CORRUPT = (
-    ValueError, TypeError, OSError, EOFError, OverflowError, NotImplementedError, RuntimeError,
-    zipfile.BadZipFile, zlib.error, struct.error,
-)  # fmt: skip
-"""What ``zipfile`` and ``numpy.lib.format`` raise on corrupt bytes (bad headers, CRC, EOF,
-unsupported compression or encryption)."""
+def _read_entries(path: str | os.PathLike, where: str) -> tuple[dict, tuple, dict]:
+    """The checked meta, the names and every other entry by name (without ``.npy``).
 
-
-def _read_entries(path: str | os.PathLike, where: str) -> dict[str, np.ndarray]:
-    """Every entry of an ``.npz`` archive by name (without ``.npy``), read without pickle."""
-    with open(path, "rb") as handle:  # FileNotFoundError, IsADirectoryError: the caller's
-        try:
-            archive = zipfile.ZipFile(handle)
-        except _CORRUPT as error:
-            handle.seek(0)
-            if handle.read(len(npy_format.MAGIC_PREFIX)) == npy_format.MAGIC_PREFIX:
-                raise DemoFileError(f"{where}: a single .npy array, not an .npz archive") from None
-            raise DemoFileError(f"{where}: not an .npz archive ({error})") from None
-        with archive:
-            try:
-                members = archive.infolist()
-                stored: dict[str, np.ndarray] = {}
-                for info in members:
-                    if not info.filename.endswith(".npy"):
-                        raise DemoFileError(
-                            f"{where}: entry {info.filename!r} is not an .npy array (an .npz "
-                            "archive holds only NAME.npy entries)"
-                        )
-                    key = info.filename[: -len(".npy")]
-                    if key in stored:
-                        raise DemoFileError(f"{where}: entry {key!r} appears twice")
-                    stored[key] = _read_entry(archive, info, key, where)
-            except DemoFileError:
-                raise
-            except _CORRUPT as error:
-                raise DemoFileError(f"{where}: corrupt archive ({error})") from None
-    return stored
-
-
-def _read_entry(
-    archive: zipfile.ZipFile, info: zipfile.ZipInfo, key: str, where: str
-) -> np.ndarray:
-    """One ``.npy`` entry: the header is checked before any data is read."""
-    with archive.open(info) as member:
-        version = npy_format.read_magic(member)
-        if version == (1, 0):
-            shape, fortran_order, dtype = npy_format.read_array_header_1_0(member)
-        elif version == (2, 0):
-            shape, fortran_order, dtype = npy_format.read_array_header_2_0(member)
-        else:
+    ``meta`` and ``names`` are read and checked first, so that a file that is not a demo set,
+    or holds entries the names do not explain, is refused before anything else is read.
+    """
+    with Archive(path, DemoFileError) as archive:
+        stored = {key: archive.read(key) for key in ("meta", "names") if key in archive.members}
+        meta = check_meta(_parse_meta(stored, where), where)
+        names = _parse_names(stored, where)
+        expected = {f"{name}/{key}" for name in names for key in KEYS} | {"meta", "names"}
+        extra = [key for key in archive.members if key not in expected]
+        if extra:
             raise DemoFileError(
-                f"{where}: entry {key!r} has .npy format version {version}; expected 1.0 or 2.0"
+                f"{where}: unexpected entry {extra[0]!r}; entries are meta, names and "
+                f"N/{{{','.join(KEYS)}}} for each name N in names"
             )
-        if dtype.hasobject:
-            raise DemoFileError(
-                f"{where}: entry {key!r} holds Python objects (pickled data), which the format "
-                "does not allow; files are read with allow_pickle=False"
-            )
-        if dtype.itemsize == 0 or dtype.names or dtype.subdtype or any(n < 0 for n in shape):
-            raise DemoFileError(
-                f"{where}: entry {key!r} declares dtype {dtype} and shape {shape}; expected a "
-                "numeric or string array"
-            )
-        declared = math.prod(shape) * dtype.itemsize
-        held = info.file_size - member.tell()
-        if declared != held:
-            raise DemoFileError(
-                f"{where}: entry {key!r} declares shape {shape} of {dtype} ({declared} bytes) "
-                f"but holds {held} bytes of data (truncated or corrupt file)"
-            )
-        data = member.read()  # to the end, so that zipfile checks the CRC
-    if len(data) != declared:
-        raise DemoFileError(
-            f"{where}: entry {key!r} holds {len(data)} bytes of data; its header declares "
-            f"{declared} (truncated or corrupt file)"
-        )
-    array = np.frombuffer(data, dtype=dtype).reshape(shape, order="F" if fortran_order else "C")
-    return array.copy()
+        for key in archive.members:
+            if key not in stored:
+                stored[key] = archive.read(key)
+    return meta, names, stored

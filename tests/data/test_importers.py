@@ -185,7 +185,7 @@ def test_not_a_mat_file(tmp_path):
     path.write_text("not matlab")
     with pytest.raises(DemoFileError, match=r"A\.mat: not a readable MATLAB"):
         load_pbdlib_letter(path)
-    with pytest.raises(FileNotFoundError, match="no such file"):
+    with pytest.raises(FileNotFoundError, match="No such file"):
         load_ds_opt(tmp_path / "missing.mat")
 
 
