@@ -21,18 +21,20 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import zipfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ioc.errors import IOCError
-from ioc.files import write_atomic, write_json
+from ioc.files import read_regular, write_atomic, write_json
+from ioc.npz import Archive
 
 FORMAT = "ioc-checkpoint"
 VERSION = 1
 MANIFEST = "manifest.json"
+MAX_MANIFEST_BYTES = 256 * 2**20
+"""Largest manifest read (a fit of thousands of batches writes a few megabytes)."""
 
 __all__ = ["CheckpointError", "Journal", "fingerprint", "read_manifest"]
 
@@ -110,14 +112,20 @@ class Journal:
         entries = content.get("entries")
         if not isinstance(entries, list):
             raise CheckpointError(f"{manifest} has no list of entries")
-        for entry in entries:
-            path = self.folder / str(entry.get("file", ""))
-            if not path.is_file() or _sha256(path) != entry.get("sha256"):
+        for i, entry in enumerate(entries):
+            _check_entry(manifest, i, entry)
+            path = self.folder / entry["file"]
+            if path.is_symlink() or not path.is_file() or _sha256(path) != entry["sha256"]:
                 raise CheckpointError(
                     f"checkpoint entry {path.name} is missing, truncated or altered (its SHA-256 "
                     "differs from the manifest's)"
                 )
-        self.state = content.get("state", {})
+        state = content.get("state", {})
+        if not isinstance(state, dict):
+            raise CheckpointError(
+                f"{manifest}: state is a {type(state).__name__}; expected an object"
+            )
+        self.state = state
         return entries
 
     def batch(self, name: str, inputs: str, compute) -> list[dict[str, np.ndarray]]:
@@ -172,11 +180,13 @@ def read_manifest(path: Path, format: str, identity: str) -> dict:
     """A checkpoint's JSON manifest, checked to be of ``format`` and of the run ``identity``.
 
     Raises:
-        CheckpointError: If it is not JSON, of another format, or of another run.
+        CheckpointError: If it is not a regular file of at most :data:`MAX_MANIFEST_BYTES`, not
+            JSON, of another format, or of another run.
     """
+    raw = read_regular(path, MAX_MANIFEST_BYTES, CheckpointError)
     try:
-        content = json.loads(path.read_text())
-    except (UnicodeDecodeError, json.JSONDecodeError) as error:
+        content = json.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as error:
         raise CheckpointError(f"{path} is corrupt or truncated: {error}") from None
     if not isinstance(content, dict) or content.get("format") != format:
         raise CheckpointError(f"{path} is not an ioc checkpoint of this kind ({format})")
@@ -186,6 +196,22 @@ def read_manifest(path: Path, format: str, identity: str) -> dict:
             "problem, demonstrations or initial weights); refusing to resume or overwrite it"
         )
     return content
+
+
+def _check_entry(manifest: Path, i: int, entry: object) -> None:
+    """Checks an entry of the manifest: an object with string fields, its file a plain name."""
+    fields = ("file", "sha256")
+    if not isinstance(entry, dict) or not all(isinstance(entry.get(k), str) for k in fields):
+        raise CheckpointError(
+            f"{manifest}: entry {i} is {str(entry)[:80]!r}; expected an object with the strings "
+            f"{', '.join(fields)}"
+        )
+    file = entry["file"]
+    if file in ("", ".", "..") or Path(file).name != file or "\\" in file or "\0" in file:
+        raise CheckpointError(
+            f"{manifest}: entry {i} names the file {file[:80]!r}; expected a plain file name "
+            "inside the checkpoint folder"
+        )
 
 
 def _sha256(path: Path) -> str:
@@ -206,14 +232,22 @@ def _flatten(outputs: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
 
 
 def _read(path: Path) -> list[dict[str, np.ndarray]]:
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            count = int(data["count"])
-            outputs: list[dict[str, np.ndarray]] = [{} for _ in range(count)]
-            for key in data.files:
-                if key != "count":
-                    i, name = key.split("/", 1)
-                    outputs[int(i)][name] = data[key]
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as error:
-        raise CheckpointError(f"checkpoint entry {path.name} cannot be read: {error}") from None
+    with Archive(path, CheckpointError) as archive:
+        if "count" not in archive.members:
+            raise CheckpointError(f"checkpoint entry {path.name} has no count")
+        count = archive.read("count")
+        if (
+            count.shape != ()
+            or count.dtype.kind not in "iu"
+            or not 0 <= count <= len(archive.members)
+        ):
+            raise CheckpointError(f"checkpoint entry {path.name} has a malformed count")
+        outputs: list[dict[str, np.ndarray]] = [{} for _ in range(int(count))]
+        for key in archive.members:
+            if key == "count":
+                continue
+            i, _, name = key.partition("/")
+            if not (i.isdigit() and int(i) < len(outputs) and name):
+                raise CheckpointError(f"checkpoint entry {path.name} holds a stray array {key!r}")
+            outputs[int(i)][name] = archive.read(key)
     return outputs

@@ -26,6 +26,7 @@ Unknown keys are errors that name the key and the allowed ones.
 
 from __future__ import annotations
 
+import inspect
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -35,9 +36,10 @@ from typing import Any
 import numpy as np
 
 import robots
+from ioc.app import resources
 from ioc.costs import LinearCost, registry
 from ioc.dynamics import RK4, ExplicitEuler, MultibodyDynamics, SemiImplicitEuler
-from ioc.errors import IOCError
+from ioc.errors import IOCError, ValidationError
 from ioc.solvers import DDP, FDDP, ILQR, Problem, quasi_static, zero_controls
 
 
@@ -138,13 +140,16 @@ def load_align(path: str | Path) -> dict:
         if key in table:
             options[key] = _integer(table[key], f"[align] {key}", minimum=1)
     if "tol" in table:
-        options["tol"] = _number(table["tol"], "[align] tol")
+        options["tol"] = _positive(table["tol"], "[align] tol")
     if "drift" in table:
         value = table["drift"]
-        options["drift"] = (
+        drift = (
             _vector(value, "[align] drift") if isinstance(value, list)
             else _number(value, "[align] drift")
         )  # fmt: skip
+        if np.any(np.asarray(drift) < 0):
+            raise ConfigError(f"[align] drift: expected standard deviations >= 0; got {value!r}")
+        options["drift"] = drift
     dynamics = table.get("dynamics", False)
     if not isinstance(dynamics, bool):
         raise ConfigError(f"[align] dynamics: expected true or false, got {dynamics!r}")
@@ -154,8 +159,8 @@ def load_align(path: str | Path) -> dict:
         options["priors"] = AlignPriors(
             start=_vector(priors["start"], "[align.priors] start") if "start" in priors else None,
             end=_vector(priors["end"], "[align.priors] end") if "end" in priors else None,
-            std=_number(priors.get("std", 1e-3), "[align.priors] std"),
-            bias_std=_number(priors["bias_std"], "[align.priors] bias_std")
+            std=_positive(priors.get("std", 1e-3), "[align.priors] std"),
+            bias_std=_positive(priors["bias_std"], "[align.priors] bias_std")
             if "bias_std" in priors
             else None,
         )
@@ -217,15 +222,16 @@ def parse(raw: dict, *, path: Path | None = None) -> Config:
     dt = _number(raw["dt"], "dt")
     if not dt > 0:
         raise ConfigError(f"dt: expected a positive number of seconds; got {raw['dt']!r}")
+    horizon = raw["horizon"]
+    if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
+        raise ConfigError(f"horizon: expected a positive integer (steps); got {horizon!r}")
+    _check_memory(robot, horizon)
     try:
         dynamics = MultibodyDynamics.from_robot(
             robot, dt, integrator=INTEGRATORS[integrator_name]()
         )
     except ValueError as error:
         raise ConfigError(f"dt: {error}") from None
-    horizon = raw["horizon"]
-    if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
-        raise ConfigError(f"horizon: expected a positive integer (steps); got {horizon!r}")
     x0 = _start(raw.get("x0", {}), robot)
     features, weights = [], []
     if not isinstance(raw["features"], list) or not raw["features"]:
@@ -287,11 +293,28 @@ def _start(spec: dict, robot) -> np.ndarray:
     return np.concatenate((q, v))
 
 
+def _check_memory(robot, horizon: int) -> None:
+    """Refuses a robot or horizon whose problem would not fit in memory (before building it)."""
+    nv, nu = robot.model.nv, robot.nu
+    try:
+        resources.check_fits(
+            f"robot {robot.name!r} with nv = {nv} (Pinocchio data grows as nv^3)",
+            resources.DATA_COPIES * resources.pinocchio_data_bytes(nv),
+        )
+        resources.check_fits(
+            f"horizon = {horizon} (steps) with nv = {nv}, nu = {nu}",
+            resources.solve_bytes(horizon, 2 * nv, nu),
+        )
+    except ValidationError as error:
+        raise ConfigError(str(error)) from None
+
+
 def _solver(spec: dict):
     spec = dict(spec)
     method = _string(spec.pop("method", "ilqr"), "[solver] method")
     if method not in SOLVERS:
         raise ConfigError(f"[solver] method: unknown {method!r}; allowed: {sorted(SOLVERS)}")
+    _check_keys(spec, {"method", "warm_start", *_solver_options(SOLVERS[method])}, "[solver]")
     warm_start = _string(spec.pop("warm_start", "static"), "[solver] warm_start")
     if warm_start not in WARM_STARTS:
         raise ConfigError(
@@ -302,6 +325,19 @@ def _solver(spec: dict):
         return SOLVERS[method](**spec)
     except (TypeError, ValueError, OverflowError) as error:
         raise ConfigError(f"[solver]: {error}") from None
+
+
+def _solver_options(cls: type) -> list[str]:
+    """The keyword options of a solver class and its bases (but the warm start's function)."""
+    options = []
+    for klass in cls.__mro__:
+        init = klass.__dict__.get("__init__")
+        if init is None:
+            continue
+        for name, parameter in inspect.signature(init).parameters.items():
+            if parameter.kind is inspect.Parameter.KEYWORD_ONLY and name != "initial_controls":
+                options.append(name)
+    return options
 
 
 def _check_keys(table: Any, allowed: set[str], where: str) -> None:
@@ -333,6 +369,14 @@ def _number(value: Any, where: str) -> float:
         number = math.inf
     if not math.isfinite(number):
         raise ConfigError(f"{where}: expected a finite number, got {value!r}")
+    return number
+
+
+def _positive(value: Any, where: str) -> float:
+    """A finite number > 0 (a standard deviation, a tolerance)."""
+    number = _number(value, where)
+    if not number > 0:
+        raise ConfigError(f"{where}: expected a number > 0; got {value!r}")
     return number
 
 

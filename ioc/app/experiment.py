@@ -12,20 +12,27 @@ The ``[experiment]`` table of a configuration (``ioc.app.config``) sets the grid
     perturbation = 0.45   # initial weights: truth times 1 + U(-p, p)
 
 For every cell the demonstrations are generated from the configuration's (true) weights, each
-learner fits from perturbed weights, and the cell records the relative weight error (after
-matching the scale of the fixed weight), the cosine to the truth, the held-out RMSE of the plans
-and the wall time. ``run_experiment`` writes ``results.json``, ``results.csv``, the resolved
-configuration and, with matplotlib, ``errors.png`` (error against noise per learner) into the
-output folder; every file is written atomically. Finished cells go to ``cells.json`` as they
-finish: ``resume=True`` (``ioc experiment --resume``) continues a killed run, and the cells can
-run on any executor (``--workers N``, ``--scheduler ADDRESS``).
+learner fits from perturbed weights, and the cell records, with the units in the column names:
+``weight_error_percent``, the relative weight error ``|w - w_true| / |w_true|`` in percent
+after matching the scale of the fixed weight; ``cosine`` to the truth; ``held_out_rmse``, the
+RMSE between the states of the learned and the true plans from held-out starts (in the state's
+units: rad and rad/s for revolute joints); ``time_s``, the fit's wall time in seconds;
+``inner_solves`` and the learned weights ``w_<feature>``. Values JSON cannot hold (NaN,
+infinities of a failed fit) are null. ``run_experiment`` writes ``results.json``,
+``results.csv``, the resolved configuration and, with matplotlib, ``errors.png`` (the error of
+every cell per learner and noise level) into the output folder; every file is written
+atomically. Finished cells go to ``cells.json`` as they finish, each with the SHA-256 of its
+row (checked on resuming): ``resume=True`` (``ioc experiment --resume``) continues a killed run,
+and the cells can run on any executor (``--workers N``, ``--scheduler ADDRESS``).
 """
 
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
+import math
 import sys
 import threading
 import time
@@ -35,9 +42,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ioc.checkpoint import CheckpointError, fingerprint, read_manifest
 from ioc.app.config import Config, ConfigError, parse
 from ioc.app.generate import generate
+from ioc.checkpoint import CheckpointError, fingerprint, read_manifest
 from ioc.files import write_atomic, write_json
 from ioc.learn import (
     MWAL,
@@ -71,28 +78,67 @@ class ExperimentResult:
         return f"ExperimentResult(cells={len(self.rows)}, folder={str(self.folder)!r})"
 
 
+MAX_CELLS = 100_000
+"""Largest grid (noise levels x seeds x learners) an experiment may ask for."""
+
+
 def _settings(cfg: Config) -> dict:
+    """The ``[experiment]`` table, checked (each value's type and range) and with defaults."""
     spec = dict(cfg.raw.get("experiment", {}))
     unknown = sorted(set(spec) - EXPERIMENT_KEYS)
     if unknown:
         raise ConfigError(
             f"unknown key {unknown[0]!r} in [experiment]; allowed: {sorted(EXPERIMENT_KEYS)}"
         )
-    settings = {
-        "learners": list(spec.get("learners", ["dlm"])),
-        "noise": [float(v) for v in spec.get("noise", [0.0, 0.01])],
-        "seeds": int(spec.get("seeds", 3)),
-        "starts": int(spec.get("starts", 4)),
-        "held_out": int(spec.get("held_out", 2)),
-        "spread": float(spec.get("spread", 0.3)),
-        "perturbation": float(spec.get("perturbation", 0.45)),
-    }
-    for name in settings["learners"]:
+    learners = spec.get("learners", ["dlm"])
+    if not isinstance(learners, list) or not learners:
+        raise ConfigError(
+            f"[experiment] learners: expected a non-empty list of learner names; got {learners!r}"
+        )
+    for name in learners:
         if name not in LEARNER_NAMES:
             raise ConfigError(
                 f"[experiment] learners: unknown {name!r}; allowed: {list(LEARNER_NAMES)}"
             )
+    noise = spec.get("noise", [0.0, 0.01])
+    if not isinstance(noise, list) or not noise:
+        raise ConfigError(f"[experiment] noise: expected a non-empty list of stds; got {noise!r}")
+    settings = {
+        "learners": list(learners),
+        "noise": [_real(v, "noise", 0.0, math.inf) for v in noise],
+        "seeds": _count(spec, "seeds", 3, 1),
+        "starts": _count(spec, "starts", 4, 1),
+        "held_out": _count(spec, "held_out", 2, 0),
+        "spread": _real(spec.get("spread", 0.3), "spread", 0.0, math.inf),
+        "perturbation": _real(spec.get("perturbation", 0.45), "perturbation", 0.0, 1.0),
+    }
+    cells = len(settings["noise"]) * settings["seeds"] * len(learners)
+    if cells > MAX_CELLS:
+        raise ConfigError(
+            f"[experiment]: {len(settings['noise'])} noise levels x {settings['seeds']} seeds x "
+            f"{len(learners)} learners make {cells} cells; at most {MAX_CELLS}"
+        )
     return settings
+
+
+def _count(spec: dict, key: str, default: int, minimum: int) -> int:
+    value = spec.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, int) or not minimum <= value <= MAX_CELLS:
+        raise ConfigError(
+            f"[experiment] {key}: expected an integer from {minimum} to {MAX_CELLS}; got {value!r}"
+        )
+    return value
+
+
+def _real(value, key: str, low: float, high: float) -> float:
+    """A finite number in ``[low, high)`` (``high`` included when infinite)."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(f"[experiment] {key}: expected a number; got {value!r}")
+    number = float(value)
+    if not (math.isfinite(number) and low <= number and (number < high or high == math.inf)):
+        bound = f">= {low}" if high == math.inf else f"in [{low}, {high})"
+        raise ConfigError(f"[experiment] {key}: expected a finite number {bound}; got {value!r}")
+    return number
 
 
 def _fixed_index(cfg: Config) -> int:
@@ -190,14 +236,21 @@ def run_cell(raw: dict, settings: dict, noise: float, seed: int, name: str) -> d
     for x0, t in zip(held_out, truth, strict=True):
         plan = cfg.solver.solve(cfg.problem.with_x0(x0).with_cost(fit.cost))
         rmse.append(float(np.sqrt(np.mean((plan.xs - t.xs) ** 2))))
+    error = np.linalg.norm(scaled - w_true) / np.linalg.norm(w_true)
     return {
         "learner": name, "noise": noise, "seed": seed, "status": fit.status.name.lower(),
-        "relative_error": float(np.linalg.norm(scaled - w_true) / np.linalg.norm(w_true)),
-        "cosine": float(w @ w_true / (np.linalg.norm(w) * np.linalg.norm(w_true))),
-        "held_out_rmse": float(np.mean(rmse)) if rmse else float("nan"),
-        "time": elapsed, "inner_solves": fit.inner_solves,
-        **{f"w_{n}": float(v) for n, v in zip(cfg.problem.cost.names, w, strict=True)},
+        "weight_error_percent": _json_number(100 * error),
+        "cosine": _json_number(w @ w_true / (np.linalg.norm(w) * np.linalg.norm(w_true))),
+        "held_out_rmse": _json_number(np.mean(rmse)) if rmse else None,
+        "time_s": elapsed, "inner_solves": fit.inner_solves,
+        **{f"w_{n}": _json_number(v) for n, v in zip(cfg.problem.cost.names, w, strict=True)},
     }  # fmt: skip
+
+
+def _json_number(value) -> float | None:
+    """A float, or None for NaN and infinities (which JSON cannot hold)."""
+    value = float(value)
+    return value if math.isfinite(value) else None
 
 
 def run_experiment(
@@ -237,14 +290,16 @@ def run_experiment(
     cells = [(n, s, name) for n in settings["noise"] for s in range(settings["seeds"])
              for name in settings["learners"]]  # fmt: skip
     identity = fingerprint(cfg.raw, settings)
-    done = _finished_cells(folder / CELLS, identity, resume)
+    done = _finished_cells(folder / CELLS, identity, resume, len(cells))
     show = sys.stderr.isatty() if progress is None else progress
     bar = tqdm(total=len(cells), initial=len(done), desc="experiment", disable=not show)
     pending = [i for i in range(len(cells)) if str(i) not in done]
 
     def finish(i: int, row: dict) -> None:
         done[str(i)] = row
-        write_json(folder / CELLS, {"format": CELLS_FORMAT, "identity": identity, "rows": done})
+        digests = {key: _digest(value) for key, value in done.items()}
+        write_json(folder / CELLS, {"format": CELLS_FORMAT, "identity": identity, "rows": done,
+                                    "sha256": digests})  # fmt: skip
         bar.update(1)
 
     if executor is None:
@@ -270,7 +325,8 @@ def run_experiment(
     return ExperimentResult(tuple(rows), folder)
 
 
-def _finished_cells(path: Path, identity: str, resume: bool) -> dict:
+def _finished_cells(path: Path, identity: str, resume: bool, count: int) -> dict:
+    """The finished cells of ``cells.json``, each checked against its SHA-256."""
     if not path.exists():
         return {}
     if not resume:
@@ -279,10 +335,22 @@ def _finished_cells(path: Path, identity: str, resume: bool) -> dict:
             "choose another folder"
         )
     content = read_manifest(path, CELLS_FORMAT, identity)
-    rows = content.get("rows")
-    if not isinstance(rows, dict):
-        raise CheckpointError(f"{path} has no table of rows")
+    rows, digests = content.get("rows"), content.get("sha256")
+    if not isinstance(rows, dict) or not isinstance(digests, dict):
+        raise CheckpointError(f"{path} has no table of rows and digests")
+    for key, row in rows.items():
+        if not (key.isdigit() and int(key) < count and isinstance(row, dict)):
+            raise CheckpointError(f"{path}: cell {key[:20]!r} is not a cell of this grid")
+        if digests.get(key) != _digest(row):
+            raise CheckpointError(
+                f"{path}: cell {key} was altered (its SHA-256 differs from the recorded one)"
+            )
     return rows
+
+
+def _digest(row: dict) -> str:
+    """SHA-256 of a row's canonical JSON (the rows hold only JSON values)."""
+    return hashlib.sha256(json.dumps(row, sort_keys=True).encode()).hexdigest()
 
 
 def _plot(rows, settings, folder: Path) -> None:

@@ -1,8 +1,8 @@
 """Plots of fits, weights, demonstrations against plans, alignments and experiments, as PNG files.
 
 Every function takes library objects, draws one figure, writes it to ``path`` as a PNG
-atomically (rendered in memory, then :func:`ioc.files.write_atomic`: a temporary file in the same
-folder renamed into place) and returns the ``matplotlib.figure.Figure``.
+atomically (:mod:`ioc.app.figures`: rendered in memory, then a temporary file in the same folder
+renamed into place) and returns the ``matplotlib.figure.Figure``.
 
 matplotlib (the ``plot`` extra) is imported only when a function runs, so ``import ioc`` and
 ``import ioc.app.plots`` work without it. Figures are built as ``matplotlib.figure.Figure`` objects
@@ -20,26 +20,26 @@ Jupyter; to draw it elsewhere, ``fig.savefig(...)`` to any format.
 
 from __future__ import annotations
 
-import io
 import os
 from collections.abc import Sequence
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
-import pinocchio as pin
 
 from ioc.align.em import AlignResult
-from ioc.data.base import Demonstration, DemoSet
+from ioc.app.figures import check_path as _check_path
+from ioc.app.figures import color as _color
+from ioc.app.figures import figure as _figure
+from ioc.app.figures import save as _save
+from ioc.app.figures import wants_log as _wants_log
+from ioc.app.trajectory_plots import demos_vs_plans
 from ioc.errors import ShapeError
-from ioc.files import write_atomic
 from ioc.learn.base import LearnIterationInfo, LearnResult
-from ioc.solvers.results import SolveResult
-from ioc.types import Array, Trajectory, as_vector
+from ioc.status import Status
+from ioc.types import as_vector
 
 if TYPE_CHECKING:
-    from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
 __all__ = [
@@ -49,12 +49,6 @@ __all__ = [
     "learning_curve",
     "weights_comparison",
 ]
-
-_INSTALL_HINT = 'ioc.app.plots needs matplotlib, from the `plot` extra: pip install "ioc[plot]"'
-_DPI = 100
-"""Resolution of the written PNG files (dots per inch of the figure sizes below)."""
-_LOG_RATIO = 1e3
-"""Automatic log scale when all values are positive and span more than this ratio."""
 
 
 def learning_curve(
@@ -225,155 +219,13 @@ def weights_comparison(
     return fig
 
 
-def demos_vs_plans(
-    demos: DemoSet | Sequence[Demonstration | Trajectory],
-    plans: Sequence[Trajectory | SolveResult],
-    path: str | os.PathLike,
-    *,
-    robot: Any = None,
-    frame: str | None = None,
-    dt: float | None = None,
-) -> Figure:
-    """Plots demonstrations and the plans that reproduce them, in joint and task space.
-
-    Plan ``k`` reproduces demonstration ``k`` (e.g. ``LearnResult.plans``); both are drawn in
-    colour ``k``, the demonstration solid, the plan dashed. Joint space: one axes per
-    configuration coordinate ``q[i]`` against time. Task space, when ``robot`` is given: the
-    positions of ``frame`` (Pinocchio forward kinematics of every ``q``) projected on the world
-    xy and xz planes. A demonstration without ``q`` appears in task space only, from its ``p``.
-
-    Time: a ``Demonstration`` uses its ``t`` (from ``t[0]``); a ``Trajectory`` or
-    ``SolveResult`` has knots ``k * dt``. Without ``dt``, it is the ``DemoSet``'s ``dt`` or the
-    mean step of the first ``Demonstration``; with only trajectories and no ``dt`` the axis is
-    the knot index.
-
-    Args:
-        demos: A ``DemoSet``, or a sequence of ``Demonstration`` and ``Trajectory``.
-        plans: One ``Trajectory`` or ``SolveResult`` per demonstration.
-        path: PNG file to write (suffix ``.png``; its folder must exist).
-        robot: A ``robots.RobotModel`` (``robots.load("ur5")``), or None for joint space only.
-            It gives ``nq`` (states are ``(q, v)`` with ``nq + nv`` columns) and the joint names.
-            Without it, ``nq`` is the demonstrations' ``q`` columns, or half the state size.
-        frame: Frame whose positions are drawn; ``robot.frame`` by default. Needs ``robot``.
-        dt: Time step of the trajectories in seconds, or None (see above).
-
-    Returns:
-        The figure: ``nq`` joint axes, then, with ``robot``, the xy and xz axes. Each axes holds
-        one line per demonstration (those without ``q`` are missing from the joint axes) and
-        one per plan.
-
-    Raises:
-        TypeError: If an item of ``demos`` or ``plans`` has another type.
-        ValueError: If ``demos`` is empty, ``plans`` has another length, ``frame`` is given
-            without ``robot`` or is not a frame of it, a task-space-only demonstration observes
-            another frame, ``dt`` is not positive, or ``path`` is not a ``.png`` file in an
-            existing folder.
-        ShapeError: If a state or configuration has another size than the robot's (or the
-            demonstrations') ``nq``, ``nq + nv``.
-    """
-    target = _check_path(path)
-    set_dt = demos.dt if isinstance(demos, DemoSet) else None
-    demos = list(demos)
-    plans = list(plans)
-    if not demos:
-        raise ValueError("demos is empty; expected at least one demonstration")
-    for i, demo in enumerate(demos):
-        if not isinstance(demo, Demonstration | Trajectory):
-            raise TypeError(
-                f"demos[{i}] is a {type(demo).__name__}; expected a Demonstration or Trajectory"
-            )
-    for i, plan in enumerate(plans):
-        if not isinstance(plan, Trajectory | SolveResult):
-            raise TypeError(
-                f"plans[{i}] is a {type(plan).__name__}; expected a Trajectory or SolveResult"
-            )
-    if len(plans) != len(demos):
-        raise ValueError(
-            f"plans has {len(plans)} entries; expected one per demonstration ({len(demos)})"
-        )
-    if dt is not None and not (np.isfinite(dt) and dt > 0):
-        raise ValueError(f"dt must be a positive number of seconds; got {dt!r}")
-    if frame is not None and robot is None:
-        raise ValueError(f"frame {frame!r} given without robot; pass robot=robots.load(...)")
-    model = None if robot is None else getattr(robot, "model", None)
-    if robot is not None and not isinstance(model, pin.Model):
-        raise TypeError(
-            f"robot is a {type(robot).__name__}; expected a robots.RobotModel (with .model)"
-        )
-    if robot is not None:
-        frame = robot.frame if frame is None else frame
-        if not model.existFrame(frame):
-            raise ValueError(f"frame {frame!r} is not a frame of robot {robot.name!r}")
-
-    nq, nx, origin = _joint_sizes(demos, plans, model)
-    if dt is None:
-        dt = set_dt
-    if dt is None:
-        first = next((d for d in demos if isinstance(d, Demonstration)), None)
-        dt = None if first is None else float(np.mean(np.diff(first.t)))
-    curves = []  # (times, q or None, name) for the demos, then the plans
-    for i, demo in enumerate(demos):
-        curves.append(_demo_curve(demo, f"demos[{i}]", nq, nx, origin, dt))
-    for i, plan in enumerate(plans):
-        trajectory = plan.trajectory if isinstance(plan, SolveResult) else plan
-        curves.append(_demo_curve(trajectory, f"plans[{i}]", nq, nx, origin, dt))
-
-    labels = _joint_labels(model) if model is not None else [f"q[{i}]" for i in range(nq)]
-    columns = min(nq, 3)
-    rows = -(-nq // columns) + (1 if robot is not None else 0)
-    fig = _figure(figsize=(4 * columns if robot is None else max(4 * columns, 9), 2.8 * rows))
-    grid = fig.add_gridspec(rows, 6)
-    span = 6 // columns
-    joint_axes = [
-        fig.add_subplot(grid[i // columns, (i % columns) * span : (i % columns + 1) * span])
-        for i in range(nq)
-    ]
-    m = len(demos)
-    for k, (times, q, _) in enumerate(curves):
-        if q is None:
-            continue
-        style = {"color": _color(k % m), "ls": "-" if k < m else "--", "lw": 1.5 if k < m else 1}
-        for i, ax in enumerate(joint_axes):
-            ax.plot(times, q[:, i], **style)
-    xlabel = "time (s)" if dt is not None else "knot"
-    for i, ax in enumerate(joint_axes):
-        ax.set(title=labels[i], xlabel=xlabel if i >= nq - columns else "")
-    _style_legend(joint_axes[0])
-
-    if robot is not None:
-        positions = []
-        for k, (_, q, _) in enumerate(curves):
-            if q is not None:
-                positions.append(_frame_positions(model, frame, q))
-            else:
-                demo = demos[k]
-                if demo.frame is not None and demo.frame != frame:
-                    raise ValueError(
-                        f"demos[{k}] ({demo.name!r}) observes frame {demo.frame!r}, not {frame!r}"
-                    )
-                positions.append(demo.p)
-        for j, (a, b) in enumerate(((0, 1), (0, 2))):
-            ax = fig.add_subplot(grid[rows - 1, 3 * j : 3 * (j + 1)])
-            for k, p in enumerate(positions):
-                ax.plot(p[:, a], p[:, b], color=_color(k % m), ls="-" if k < m else "--")
-            axis = "xyz"
-            ax.set(
-                xlabel=f"{axis[a]} (m)",
-                ylabel=f"{axis[b]} (m)",
-                title=f"{frame}: {axis[a]}{axis[b]} projection",
-                aspect="equal",
-                adjustable="datalim",
-            )
-    _save(fig, target)
-    return fig
-
-
 def alignment(
     result: AlignResult,
     demos: Sequence[Any],
     path: str | os.PathLike,
     *,
     debias: bool = False,
+    units: str | None = None,
 ) -> Figure:
     """Plots the demonstrations warped onto the intended trajectory, and their time-index maps.
 
@@ -389,6 +241,8 @@ def alignment(
             objects with ``.q`` (N_k, n) (a ``DemoSet`` or ``Demonstration`` list).
         path: PNG file to write (suffix ``.png``; its folder must exist).
         debias: Subtract each demo's estimated drift (``result.drift``) before drawing it.
+        units: Unit of the positions (e.g. ``"m"``, a ``DemoSet``'s ``units["q"]``), for the
+            axis labels; None leaves them without one.
 
     Returns:
         The figure: n dimension axes (1 + K lines each), then the time-index axes (K lines).
@@ -433,12 +287,18 @@ def alignment(
     fig = _figure(figsize=(4.5 * columns, 3.2 * rows))
     axes = [fig.add_subplot(rows, columns, i + 1) for i in range(n + 1)]
     times = result.times
+    timed = any(isinstance(getattr(demo, "t", None), np.ndarray) for demo in demos)
+    xlabel = "hidden time (s)" if timed else "hidden time (samples)"
     for i in range(n):
         ax = axes[i]
         (intended,) = ax.plot(times, result.intended[:, i], color="k", lw=3, zorder=3)
         for k, (q, tau) in enumerate(zip(qs, result.alignments, strict=True)):
             ax.plot(times[tau], q[:, i], color=_color(k), lw=0.8, alpha=0.8, label=names[k])
-        ax.set(xlabel="hidden time", title=f"dimension {i}" + (" (de-biased)" if debias else ""))
+        ax.set(
+            xlabel=xlabel,
+            ylabel=f"position ({units})" if units else "position",
+            title=f"dimension {i}" + (" (de-biased)" if debias else ""),
+        )
         ax.legend([intended], ["intended"], fontsize="small")
     ax_map = axes[n]
     for k, tau in enumerate(result.alignments):
@@ -446,9 +306,19 @@ def alignment(
     ax_map.set(xlabel="hidden step", ylabel="demo sample", title="time-index maps", xlim=(0, H - 1))
     if K <= 10:
         ax_map.legend(fontsize="small")
-    fig.suptitle(f"alignment: {result.status.name.lower()}, {result.iterations} iterations")
+    fig.suptitle(_alignment_title(result))
     _save(fig, target)
     return fig
+
+
+def _alignment_title(result: AlignResult) -> str:
+    """The suptitle: how EM ended, in words (a run to its iteration budget is no failure)."""
+    n = result.iterations
+    if result.status is Status.CONVERGED:
+        return f"alignment: converged after {n} EM iterations"
+    if result.status is Status.MAX_ITER:
+        return f"alignment: stopped after the {n} EM iterations asked for (max_iter)"
+    return f"alignment after {n} EM iterations: {result.message}"
 
 
 def experiment_errors(
@@ -458,18 +328,23 @@ def experiment_errors(
     learners: Sequence[str] | None = None,
     noise: Sequence[float] | None = None,
 ) -> Figure:
-    """Plots the median relative weight error against the demonstration noise, per learner.
+    """Plots the weight error of every cell: per learner, one column of points per noise level.
+
+    Each seed's error is a point and the median over the seeds a short horizontal bar, so the
+    spread over seeds shows; noise levels are side by side in their own colours (not joined by
+    lines, which would suggest values in between). Cells without an error (a failed fit) are
+    left out. The y axis is logarithmic when every error is positive.
 
     Args:
         rows: Rows of :func:`ioc.app.experiment.run_experiment` (``ExperimentResult.rows``), each
-            with ``learner``, ``noise`` and ``relative_error``.
+            with ``learner``, ``noise`` and ``weight_error_percent``.
         path: PNG file to write (suffix ``.png``; its folder must exist).
         learners: Learners to draw, in order; default those in ``rows``, in order of appearance.
-        noise: Noise levels of the x axis; default the sorted levels in ``rows``.
+        noise: Noise levels, in order; default the sorted levels in ``rows``.
 
     Returns:
-        The figure, one axes with one line per learner (log scale when every median is
-        positive).
+        The figure, one axes with, per learner and noise level that has rows, a scatter of the
+        seeds (``ax.collections``) and a median bar (``ax.lines``).
 
     Raises:
         ValueError: If ``rows`` is empty, a row lacks a key, or ``path`` is not a ``.png`` file
@@ -480,65 +355,40 @@ def experiment_errors(
     if not rows:
         raise ValueError("rows is empty; expected the rows of an experiment")
     for i, row in enumerate(rows):
-        missing = sorted({"learner", "noise", "relative_error"} - set(row))
+        missing = sorted({"learner", "noise", "weight_error_percent"} - set(row))
         if missing:
             raise ValueError(f"rows[{i}] lacks the keys {missing}")
     learners = list(dict.fromkeys(r["learner"] for r in rows)) if learners is None else learners
     noise = sorted({r["noise"] for r in rows}) if noise is None else list(noise)
-    fig = _figure(figsize=(6, 4))
+    fig = _figure(figsize=(max(6.0, 1.1 * len(learners) + 2), 4.5))
     ax = fig.subplots()
-    medians = []
-    for name in learners:
-        values = [
-            [r["relative_error"] for r in rows if r["learner"] == name and r["noise"] == level]
-            for level in noise
-        ]
-        median = [float(np.median(v)) if v else np.nan for v in values]
-        medians.extend(median)
-        ax.plot(noise, median, "o-", label=name)
-    if np.all(np.asarray(medians)[np.isfinite(medians)] > 0):
+    width = 0.7 / max(len(noise), 1)
+    shown = []
+    for j, level in enumerate(noise):
+        for i, name in enumerate(learners):
+            errors = [r["weight_error_percent"] for r in rows
+                      if r["learner"] == name and r["noise"] == level
+                      and r["weight_error_percent"] is not None]  # fmt: skip
+            if not errors:
+                continue
+            x = i + (j - (len(noise) - 1) / 2) * width
+            ax.scatter([x] * len(errors), errors, s=14, color=_color(j), alpha=0.7,
+                       label=f"noise {level:g}" if i == 0 else None, zorder=3)  # fmt: skip
+            ax.plot([x - 0.4 * width, x + 0.4 * width], [np.median(errors)] * 2,
+                    color=_color(j), lw=2.5, zorder=4)  # fmt: skip
+            shown.extend(errors)
+    if shown and min(shown) > 0:
         ax.set_yscale("log")
-    ax.set(xlabel="demonstration noise (std)", ylabel="relative weight error (median)")
-    ax.legend()
+    ax.set_xticks(range(len(learners)), learners, rotation=30 if len(learners) > 4 else 0,
+                  ha="right" if len(learners) > 4 else "center")  # fmt: skip
+    ax.set(
+        ylabel="weight error (%)",
+        title="weight error per cell (points: seeds, bars: median over seeds)",
+    )
+    if shown:
+        ax.legend(title="demonstration noise (std)", fontsize="small")
     _save(fig, target)
     return fig
-
-
-def _figure(**options) -> Figure:
-    """A new pyplot-free figure; ImportError naming the extra without matplotlib."""
-    try:
-        from matplotlib.figure import Figure
-    except ImportError as error:
-        raise ImportError(_INSTALL_HINT) from error
-    return Figure(**options)
-
-
-def _check_path(path: str | os.PathLike) -> Path:
-    """Checked once, before drawing: a ``.png`` file in an existing folder."""
-    if not isinstance(path, str | os.PathLike):
-        raise TypeError(f"path is a {type(path).__name__}; expected a str or os.PathLike")
-    target = Path(path)
-    if target.suffix.lower() != ".png":
-        raise ValueError(f"path {str(path)!r} has suffix {target.suffix!r}; expected '.png'")
-    if not target.parent.is_dir():
-        raise ValueError(f"path {str(path)!r}: folder {str(target.parent)!r} does not exist")
-    return target
-
-
-def _save(fig: Figure, target: Path) -> None:
-    """Renders to memory first, so a drawing error leaves no file, then writes atomically."""
-    fig.tight_layout()
-    png = io.BytesIO()
-    fig.savefig(png, format="png", dpi=_DPI)
-    write_atomic(target, lambda handle: handle.write(png.getvalue()))
-
-
-def _color(k: int) -> str:
-    return f"C{k % 10}"
-
-
-def _wants_log(values: Array) -> bool:
-    return bool(np.all(values > 0) and values.max() / values.min() > _LOG_RATIO)
 
 
 def _names(names: Sequence[str] | None, n: int) -> list[str]:
@@ -563,69 +413,3 @@ def _fixed_index(fixed: int | str, labels: list[str], named: bool) -> int:
     if not -n <= fixed < n:
         raise ValueError(f"fixed = {fixed} is out of range for {n} features")
     return fixed % n
-
-
-def _joint_sizes(demos: list, plans: list, model: pin.Model | None) -> tuple[int, int, str]:
-    """``nq``, the state size ``nx`` and where they come from (for error messages)."""
-    if model is not None:
-        return model.nq, model.nq + model.nv, "for the robot"
-    with_q = next((d for d in demos if isinstance(d, Demonstration) and d.q is not None), None)
-    trajectories = [d for d in demos if isinstance(d, Trajectory)] + plans
-    if with_q is not None:
-        nq, nv = with_q.nq, with_q.nv or with_q.nq
-        return nq, nq + nv, f"(nq = {nq}, nv = {nv}, from demo {with_q.name!r})"
-    first = trajectories[0] if trajectories else None
-    nx = (first.trajectory if isinstance(first, SolveResult) else first).xs.shape[1]
-    if nx % 2:
-        raise ShapeError(f"the states have nx = {nx} (odd) columns; pass robot= to give nq and nv")
-    return nx // 2, nx, "(nq = nv = nx / 2 without a robot)"
-
-
-def _demo_curve(item, where: str, nq: int, nx: int, origin: str, dt: float | None):
-    """``(times, q or None, name)`` of a demonstration or trajectory, sizes checked."""
-    if isinstance(item, Demonstration):
-        if item.q is not None and item.q.shape[1] != nq:
-            raise ShapeError(
-                f"{where} ({item.name!r}) has q of shape {item.q.shape}; expected (K, nq) = "
-                f"({item.K}, {nq}) {origin}"
-            )
-        return item.t - item.t[0], item.q, item.name
-    xs = item.xs
-    if xs.shape[1] != nx:
-        raise ShapeError(
-            f"{where} has xs of shape {xs.shape}; expected (T + 1, nq + nv) = "
-            f"({xs.shape[0]}, {nx}) {origin}"
-        )
-    steps = np.arange(xs.shape[0], dtype=float)
-    return (steps if dt is None else steps * dt), xs[:, :nq], where
-
-
-def _joint_labels(model: pin.Model) -> list[str]:
-    """One label per configuration coordinate: the joint name, indexed for multi-dof joints."""
-    labels = []
-    for j in range(1, model.njoints):
-        name, size = model.names[j], model.joints[j].nq
-        labels += [name] if size == 1 else [f"{name}[{c}]" for c in range(size)]
-    return labels
-
-
-def _frame_positions(model: pin.Model, frame: str, q: Array) -> Array:
-    """World positions (K, 3) of ``frame`` at every configuration (forward kinematics)."""
-    data = model.createData()
-    frame_id = model.getFrameId(frame)
-    out = np.empty((q.shape[0], 3))
-    for k, qk in enumerate(q):
-        pin.forwardKinematics(model, data, qk)
-        out[k] = pin.updateFramePlacement(model, data, frame_id).translation
-    return out
-
-
-def _style_legend(ax: Axes) -> None:
-    """A legend of the two line styles, from proxies that are not added to the axes."""
-    from matplotlib.lines import Line2D
-
-    ax.legend(
-        [Line2D([], [], color="0.3"), Line2D([], [], color="0.3", ls="--")],
-        ["demonstration", "plan"],
-        fontsize="small",
-    )

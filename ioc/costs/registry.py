@@ -224,7 +224,27 @@ def build(name: str, /, *, robot: Any, dynamics: Any = None, **params: Any) -> F
     missing = [key for key, p in allowed.items() if p.default is p.empty and key not in params]
     if missing:
         raise TypeError(f"feature {name!r} needs the parameter {missing[0]!r}")
+    for key, value in params.items():
+        _check_type(name, key, value, allowed[key].default)
     return builder(robot, dynamics, **params)
+
+
+def _check_type(feature: str, key: str, value: Any, default: Any) -> None:
+    """A flag, number or string parameter (by the type of its default) gets a value of its type."""
+    if isinstance(default, bool):
+        expected, ok = "true or false", isinstance(value, bool | np.bool_)
+    elif isinstance(default, int | float):
+        expected = "a number"
+        ok = isinstance(value, int | float | np.number) and not isinstance(value, bool)
+    elif isinstance(default, str):
+        expected, ok = "a string", isinstance(value, str)
+    else:
+        return
+    if not ok:
+        raise TypeError(
+            f"feature {feature!r} parameter {key!r}: expected {expected}; got "
+            f"{type(value).__name__} {value!r}"
+        )
 
 
 def _builder(name: str) -> Callable[..., Feature]:

@@ -27,7 +27,10 @@ from ioc.errors import NonFiniteError, ShapeError
 from ioc.files import write_text
 from ioc.types import Array, Trajectory
 
-_INSTALL_HINT = 'ioc.viz needs meshcat, from the `viz` extra: pip install "ioc[viz]"'
+_INSTALL_HINT = (
+    'ioc.viz needs meshcat, from the `viz` extra: pip install "ioc[viz]" (in a source checkout: '
+    'pip install -e ".[viz]")'
+)
 
 # Tableau 10: trace k gets _COLORS[k % 10]; robot instance k's end-effector marker too.
 _COLORS = (

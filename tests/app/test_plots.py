@@ -11,6 +11,7 @@ from ioc.app import plots
 from ioc.align import align_demonstrations
 from ioc.data import Demonstration, DemoSet
 from ioc.errors import NonFiniteError, ShapeError
+from ioc.types import Trajectory
 from ioc.learn import DirectLossMinimization
 from tests.align.test_em import make_demos
 from tests.learn.arm import SOLVER, W_TRUE, clean_demos, perturbed_weights, template
@@ -103,12 +104,30 @@ def test_demos_vs_plans_in_joint_and_task_space(fit, arm, tmp_path):
     path = tmp_path / "plans.png"
     fig = plots.demos_vs_plans(demos, fit.plans, path, robot=arm)
     check_png(path)
-    assert len(fig.axes) == arm.model.nq + 2  # joints, then the xy and xz projections
+    # joints, then the xy projection only: the planar arm never leaves z = 0 (no empty xz panel)
+    assert len(fig.axes) == arm.model.nq + 1
+    assert fig.axes[-1].get_title() == "tip: xy projection"
     assert all(len(ax.lines) == 2 * len(demos) for ax in fig.axes)
-    assert fig.axes[0].get_title() == "joint1"
-    tip = fig.axes[-2].lines[0].get_xydata()[-1]  # the demo ends at q = (pi / 2, 0): tip (0, 2)
+    assert fig.axes[0].get_title() == "joint1" and fig.axes[0].get_ylabel() == "rad"
+    tip = fig.axes[-1].lines[0].get_xydata()[-1]  # the demo ends at q = (pi / 2, 0): tip (0, 2)
     np.testing.assert_allclose(tip, [0.0, 2.0], atol=0.05)
     assert fig.axes[0].lines[0].get_xdata()[-1] == pytest.approx(DT * len(clean_demos()[0]))
+    demo_line, plan_line = fig.axes[0].lines[0], fig.axes[0].lines[len(demos)]
+    assert plan_line.get_linestyle() == "--" and plan_line.get_zorder() > demo_line.get_zorder()
+    legend = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert legend == ["d0", "d1", "plan (dashed)"]
+
+
+def test_demos_vs_plans_keeps_both_projections_of_a_spatial_arm(tmp_path):
+    ur5 = robots.load("ur5")
+    rng = np.random.default_rng(0)
+    moves = []
+    for _ in range(2):
+        q = ur5.q0 + 0.3 * np.cumsum(rng.standard_normal((6, ur5.nq)), axis=0)
+        moves.append(Trajectory(np.hstack((q, 0 * q)), np.zeros((5, ur5.nu))))
+    fig = plots.demos_vs_plans(moves, moves, tmp_path / "ur5.png", robot=ur5, dt=0.1)
+    titles = [ax.get_title() for ax in fig.axes[-2:]]
+    assert titles == [f"{ur5.frame}: xy projection", f"{ur5.frame}: xz projection"]
 
 
 def test_demos_vs_plans_without_robot_plots_joint_space_per_knot(fit, tmp_path):
@@ -134,25 +153,34 @@ def test_alignment_draws_warped_demos_and_one_time_map_per_demo(aligned, tmp_pat
         np.testing.assert_array_equal(line.get_xdata(), tau)
     warped = fig.axes[0].lines[1].get_xydata()
     np.testing.assert_array_equal(warped[:, 0], result.times[result.alignments[0]])
-    fig = plots.alignment(result, demos, path, debias=True)
+    title = fig.texts[0].get_text()
+    assert "EM iterations" in title and result.status.name.lower() not in title
+    assert fig.axes[0].get_xlabel() == "hidden time (samples)"  # array demos carry no times
+    fig = plots.alignment(result, demos, path, debias=True, units="m")
+    assert fig.axes[0].get_ylabel() == "position (m)"
     np.testing.assert_allclose(
         fig.axes[0].lines[1].get_ydata(), demos[0][:, 0] - result.drift[0][:, 0]
     )
 
 
-def test_experiment_errors_has_a_line_per_learner(tmp_path):
+def test_experiment_errors_shows_every_seed_and_the_median_per_noise_level(tmp_path):
     rows = [
-        {"learner": name, "noise": noise, "seed": seed, "relative_error": 0.1 + noise + seed}
+        {"learner": name, "noise": noise, "seed": seed,
+         "weight_error_percent": 10 * (1 + seed) * (1 + 100 * noise)}
         for name in ("dlm", "max_margin")
         for noise in (0.0, 0.01)
         for seed in (0, 1)
-    ]
+    ]  # fmt: skip
+    rows.append({"learner": "dlm", "noise": 0.0, "seed": 2, "weight_error_percent": None})
     path = tmp_path / "errors.png"
     fig = plots.experiment_errors(rows, path)
     check_png(path)
-    lines = fig.axes[0].lines
-    assert len(lines) == 2
-    np.testing.assert_allclose(lines[0].get_ydata(), [0.6, 0.61])  # medians over the seeds
+    ax = fig.axes[0]
+    assert ax.get_title() and ax.get_yscale() == "log"
+    assert len(ax.collections) == 4 and all(len(c.get_offsets()) == 2 for c in ax.collections)
+    assert len(ax.lines) == 4  # a median bar per learner and noise level, no lines across levels
+    np.testing.assert_allclose(ax.lines[0].get_ydata(), [15.0, 15.0])  # dlm, noise 0: 10 and 20
+    np.testing.assert_allclose(ax.lines[2].get_ydata(), [30.0, 30.0])  # dlm, noise 0.01
 
 
 def test_bad_inputs_raise_clear_errors_and_write_nothing(fit, arm, aligned, tmp_path):
