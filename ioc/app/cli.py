@@ -8,29 +8,36 @@
     ioc experiment CONFIG [--out FOLDER]
     ioc demo [--out FOLDER]
 
-Every command exits with status 0 on success and 2 with a one-line ``ioc: error: ...`` on bad
-input (missing file, unknown robot, feature, method or config key, a demo file of another robot).
+Exit statuses: 0 on success; 1 when a fit ran but its result is not to be trusted (a non-finite
+loss or weight: ``fit.json`` is written with status ``numerical_error``); 2 with a one-line
+``ioc: error: ...`` on bad input or a fault (a missing or unwritable file, an unknown robot,
+feature, method or config key, a demo file of another robot, a lost worker), checked before any
+computation where it can be; 130 on Ctrl-C (``ioc: interrupted; checkpoint kept in DIR`` or
+``nothing written``).
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
 from ioc.app import config as config_module
-from ioc.app.generate import generate
+from ioc.app import paths
+from ioc.app.executors import executor, lost_errors, lost_message
+from ioc.app.generate import generate, random_starts
+from ioc.app.progress import iterations
+from ioc.app.specs import ProblemSpec
+from ioc.checkpoint import MANIFEST
 from ioc.data import DemoSet
 from ioc.errors import IOCError
 from ioc.files import write_json
 from ioc.learn import DirectLossMinimization
-from ioc.app.specs import ProblemSpec
+from ioc.status import Status
 
 EXAMPLES = {
     "solve": "example: ioc solve demos/configs/arm_fit.toml --out plan.npz",
@@ -51,25 +58,59 @@ class CLIError(Exception):
     """A user error reported as one line."""
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its usage errors on one line, as every other error of ``ioc``."""
+
+    def error(self, message: str):
+        print(f"ioc: error: {self.prog}: {_one_line(message)} (see {self.prog} --help)",
+              file=sys.stderr)  # fmt: skip
+        raise SystemExit(2)
+
+
+class _Outputs:
+    """What a command wrote so far and its checkpoint, for the message of an interrupt."""
+
+    def __init__(self) -> None:
+        self.written: list[str] = []
+        self.checkpoint: tuple[str, str] | None = None
+        """The checkpoint folder and the file that marks a checkpoint in it."""
+
+    def wrote(self, *names) -> None:
+        self.written += [str(name) for name in names]
+
+    def kept(self) -> str:
+        if self.checkpoint is not None and (Path(self.checkpoint[0]) / self.checkpoint[1]).exists():
+            return f"checkpoint kept in {self.checkpoint[0]}"
+        return f"wrote {', '.join(self.written)}" if self.written else "nothing written"
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Runs the command line; returns the exit status."""
+    """Runs the command line; returns the exit status (module docstring)."""
     parser = _parser()
     args = parser.parse_args(argv)
     if args.command is None:
-        parser.print_help()
-        return 2
+        parser.error(f"a command is required, one of: {', '.join(EXAMPLES)}")
+    outputs = _Outputs()
     try:
-        args.run(args)
-    except (CLIError, IOCError, config_module.ConfigError, ValueError, TypeError, OSError) as error:
+        return args.run(args, outputs) or 0
+    except KeyboardInterrupt:
+        print(f"ioc: interrupted; {outputs.kept()}", file=sys.stderr)
+        return 130
+    except lost_errors() as error:  # before OSError: Dask's closed connection is one
+        checkpoint = outputs.checkpoint[0] if outputs.checkpoint else None
+        print(f"ioc: error: {lost_message(error, checkpoint)}", file=sys.stderr)
+    except MemoryError:
+        print("ioc: error: out of memory (the problem or the demonstrations need more memory "
+              "than this machine has)", file=sys.stderr)  # fmt: skip
+    except OSError as error:
+        print(f"ioc: error: {_one_line(paths.os_error_text(error))}", file=sys.stderr)
+    except (CLIError, IOCError, ValueError, TypeError) as error:
         print(f"ioc: error: {_one_line(error)}", file=sys.stderr)
-        return 2
-    return 0
+    return 2
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="ioc", description="Inverse optimal control on Pinocchio."
-    )
+    parser = _Parser(prog="ioc", description="Inverse optimal control on Pinocchio.")
     sub = parser.add_subparsers(dest="command")
 
     def command(name, help_, run):
@@ -165,29 +206,9 @@ def _parallel_options(p: argparse.ArgumentParser) -> None:
     )
 
 
-@contextlib.contextmanager
 def _executor(args):
-    """The executor of --workers / --scheduler, shut down at the end; None for serial."""
-    if args.workers is not None:
-        if args.workers < 1:
-            raise CLIError(f"--workers must be >= 1; got {args.workers}")
-        with ProcessPoolExecutor(args.workers) as pool:
-            yield pool
-    elif args.scheduler is not None:
-        try:
-            import distributed
-        except ImportError:
-            raise CLIError(
-                "--scheduler needs Dask: pip install 'ioc[dist]' (dask[distributed])"
-            ) from None
-        try:
-            client = distributed.Client(args.scheduler, timeout=30)
-        except (OSError, TimeoutError) as error:
-            raise CLIError(f"--scheduler {args.scheduler}: cannot connect: {error}") from None
-        with client:
-            yield client.get_executor()
-    else:
-        yield None
+    """The executor of --workers / --scheduler (:mod:`ioc.app.executors`); None for serial."""
+    return executor(args.workers, args.scheduler)
 
 
 def _say(args, *lines):
@@ -196,7 +217,10 @@ def _say(args, *lines):
             print(line)
 
 
-def _solve(args) -> None:
+def _solve(args, outputs) -> None:
+    paths.check_input(args.config, "config")
+    paths.check_output(args.out, "--out")
+    paths.check_distinct({"config": args.config, "--out": args.out})
     cfg = config_module.load(args.config)
     result = cfg.solver.solve(cfg.problem)
     _say(args, f"{result!r}: {result.message}")
@@ -205,31 +229,33 @@ def _solve(args) -> None:
     starts = result.xs[:1]
     demos = generate(cfg.problem, starts, cfg.weights, solver=cfg.solver, robot=cfg.robot.name)
     demos.save(args.out)
+    outputs.wrote(args.out)
     _say(args, f"wrote {args.out}")
 
 
-def _starts(cfg, n: int, spread: float, rng: np.random.Generator) -> np.ndarray:
-    space = cfg.problem.dynamics.space
-    x0 = cfg.problem.x0
-    out = []
-    for _ in range(n):
-        dq = np.zeros(space.ndx)
-        dq[: space.nv] = spread * rng.standard_normal(space.nv)
-        out.append(space.integrate(x0, dq))
-    return np.array(out)
+MAX_STARTS = 100_000
+"""Most demonstrations ``ioc generate`` makes at once."""
 
 
-def _generate(args) -> None:
-    if args.starts < 1:
-        raise CLIError(f"--starts must be >= 1; got {args.starts}")
+def _generate(args, outputs) -> None:
+    if not 1 <= args.starts <= MAX_STARTS:
+        raise CLIError(f"--starts must be from 1 to {MAX_STARTS}; got {args.starts}")
+    for name in ("spread", "noise"):
+        value = getattr(args, name)
+        if not (np.isfinite(value) and value >= 0):
+            raise CLIError(f"--{name} must be a finite number >= 0; got {value}")
+    paths.check_input(args.config, "config")
+    paths.check_output(args.out, "--out")
+    paths.check_distinct({"config": args.config, "--out": args.out})
     cfg = config_module.load(args.config)
     rng = np.random.default_rng(args.seed)
-    starts = _starts(cfg, args.starts, args.spread, rng)
+    starts = random_starts(cfg.problem, args.starts, args.spread, rng)
     demos = generate(
         cfg.problem, starts, cfg.weights, solver=cfg.solver, robot=cfg.robot.name,
         noise=args.noise, rng=rng,
     )  # fmt: skip
     demos.save(args.out)
+    outputs.wrote(args.out)
     _say(args, f"wrote {len(demos)} demonstrations to {args.out}")
 
 
@@ -251,22 +277,9 @@ def _learner(cfg, method: str | None, verbose: bool):
     )
 
 
-def _progress(args, description: str, total: int):
-    """A learner or EM callback drawing a tqdm bar on a terminal; None when quiet or piped."""
-    if args.quiet or args.verbose or not sys.stderr.isatty():
-        return None
-    from tqdm import tqdm
-
-    bar = tqdm(total=total, desc=description, leave=False)
-
-    def update(info) -> None:
-        bar.update(1)
-        if hasattr(info, "loss"):
-            bar.set_postfix(loss=f"{info.loss:.3e}")
-        else:
-            bar.set_postfix(objective=f"{info.objective:.6e}")
-
-    return update
+def _progress(args, description: str, figure: str):
+    """``with`` the callback that shows a learner's or EM's iterations (None: quiet, verbose)."""
+    return iterations(description, figure, enabled=not (args.quiet or args.verbose))
 
 
 def _only(options: dict, allowed: set[str]) -> dict:
@@ -278,29 +291,38 @@ def _only(options: dict, allowed: set[str]) -> dict:
     return options
 
 
-def _fit(args) -> None:
+def _fit(args, outputs) -> int:
+    paths.check_input(args.config, "config")
+    paths.check_input(args.demos, "--demos")
+    paths.check_output(args.out, "--out")
+    if args.plot is not None:
+        paths.check_output(args.plot, "--plot", suffix=".png")
+    if args.resume and args.checkpoint is None:
+        raise CLIError("--resume needs --checkpoint DIR")
+    if args.checkpoint is not None:
+        paths.check_checkpoint(args.checkpoint, MANIFEST, resume=args.resume, what="--checkpoint")
+        outputs.checkpoint = (args.checkpoint, MANIFEST)
+    paths.check_distinct({"config": args.config, "--demos": args.demos, "--out": args.out,
+                          "--plot": args.plot, "--checkpoint": args.checkpoint})  # fmt: skip
     cfg = config_module.load(args.config)
-    if not Path(args.demos).exists():
-        raise CLIError(f"demo file {args.demos!r} does not exist")
     demos = DemoSet.load(args.demos).check_robot(cfg.robot)
     dt = cfg.problem.dynamics.dt
     if demos.dt is not None and not np.isclose(demos.dt, dt):
         demos = DemoSet([d.resample(dt, cfg.robot.model) for d in demos], robot=demos.robot)
-    if args.resume and args.checkpoint is None:
-        raise CLIError("--resume needs --checkpoint DIR")
     name, learner = _learner(cfg, args.method, args.verbose)
     start = time.perf_counter()
-    with _executor(args) as executor:
-        template = cfg.problem if executor is None else ProblemSpec.from_config(cfg.raw)
+    with _executor(args) as pool, _progress(args, "fit", "loss") as callback:
+        template = cfg.problem if pool is None else ProblemSpec.from_config(cfg.raw)
         fit = learner.fit(
-            demos, template, callback=_progress(args, "fit", learner.max_iter),
-            executor=executor, checkpoint=args.checkpoint, resume=args.resume,
+            demos, template, callback=callback,
+            executor=pool, checkpoint=args.checkpoint, resume=args.resume,
         )  # fmt: skip
     elapsed = time.perf_counter() - start
     report = {
         "method": name,
         "weights": dict(zip(cfg.problem.cost.names, map(float, fit.weights), strict=True)),
         "status": fit.status.name.lower(),
+        "message": fit.message,
         "iterations": fit.iterations,
         "loss": float(np.sum(fit.demo_losses)),
         "history": [
@@ -310,9 +332,16 @@ def _fit(args) -> None:
         "timing": {**fit.timing, "wall": elapsed, "inner_solves": fit.inner_solves},
     }
     write_json(args.out, report)
+    outputs.wrote(args.out)
     _say(args, f"{fit!r}", f"wrote {args.out}")
     if args.plot:
         _learning_curve(args, fit)
+        outputs.wrote(args.plot)
+    if fit.status is Status.NUMERICAL_ERROR:
+        print(f"ioc: error: the fit is not to be trusted ({_one_line(fit.message)}); "
+              f"{args.out} says status numerical_error", file=sys.stderr)  # fmt: skip
+        return 1
+    return 0
 
 
 def _learning_curve(args, fit) -> None:
@@ -325,11 +354,27 @@ def _learning_curve(args, fit) -> None:
     _say(args, f"wrote {args.plot}")
 
 
-def _align(args) -> None:
+def _align(args, outputs) -> None:
     import robots
     from ioc.align import align_demonstrations
     from ioc.data import Demonstration
 
+    sidecar = str(Path(args.out).with_suffix(".json"))
+    if args.config is not None:
+        paths.check_input(args.config, "config")
+    paths.check_input(args.demos, "--demos")
+    paths.check_output(args.out, "--out")
+    if sidecar == args.out:
+        raise CLIError(
+            f"--out {args.out}: the result is an .npz demo set and its time indices go to the "
+            f"same name with .json; name it {Path(args.out).with_suffix('.npz')}"
+        )
+    if args.plot is not None:
+        paths.check_output(args.plot, "--plot", suffix=".png")
+    paths.check_distinct({"config": args.config, "--demos": args.demos, "--out": args.out,
+                          "--out's .json": sidecar, "--plot": args.plot})  # fmt: skip
+    if args.max_iter is not None and args.max_iter < 0:
+        raise CLIError(f"--max-iter must be >= 0; got {args.max_iter}")
     spec = {"robot": None, "robot_options": {}, "options": {}, "dynamics": False}
     if args.config is not None:
         spec = config_module.load_align(args.config)
@@ -337,8 +382,6 @@ def _align(args) -> None:
     if name is None:
         raise CLIError("no robot: pass --robot NAME or set robot in the config")
     robot = robots.load(name, **(spec["robot_options"] if name == spec["robot"] else {}))
-    if not Path(args.demos).exists():
-        raise CLIError(f"demo file {args.demos!r} does not exist")
     demos = DemoSet.load(args.demos).check_robot(robot)
     options = dict(spec["options"])
     options["max_iter"] = (
@@ -353,11 +396,11 @@ def _align(args) -> None:
             f"robot {name!r} has nq = {robot.nq} != nv = {robot.nv}; set dynamics = true in the "
             "[align] table to align on its state space"
         )
-    callback = _progress(args, "align (EM)", options["max_iter"])
-    result = align_demonstrations(list(demos), callback=callback, **options)
+    with _progress(args, "align (EM)", "objective") as callback:
+        result = align_demonstrations(list(demos), callback=callback, **options)
     intended = Demonstration("intended", result.times, q=result.intended, v=result.velocities)
     DemoSet([intended], robot=robot.name).save(args.out)
-    sidecar = Path(args.out).with_suffix(".json")
+    outputs.wrote(args.out)
     write_json(
         sidecar,
         {
@@ -370,14 +413,17 @@ def _align(args) -> None:
             "objective": [h.objective for h in result.history],
         },
     )
+    outputs.wrote(sidecar)
     _say(args, f"{result!r}", f"wrote {args.out} and {sidecar}")
     if args.plot:
         from ioc.app import plots
 
+        units = demos.units.get("q") if isinstance(demos.units, dict) else demos.units
         try:
-            plots.alignment(result, list(demos), args.plot)
+            plots.alignment(result, list(demos), args.plot, units=units)
         except ImportError as error:
             raise CLIError(str(error)) from None
+        outputs.wrote(args.plot)
         _say(args, f"wrote {args.plot}")
 
 
@@ -385,29 +431,32 @@ def _median_dt(demos) -> float:
     return float(np.median(np.concatenate([np.diff(d.t) for d in demos])))
 
 
-def _convert(args) -> None:
+def _convert(args, outputs) -> None:
     from ioc.data.importers import load_ds_opt, load_pbdlib_letter
 
-    if not Path(args.file).exists():
-        raise CLIError(f"file {args.file!r} does not exist")
+    paths.check_input(args.file, "file")
+    paths.check_output(args.out, "--out")
+    paths.check_distinct({"file": args.file, "--out": args.out})
     load = load_pbdlib_letter if args.format == "pbdlib" else load_ds_opt
     demos = load(args.file, dt=args.dt)
     demos.save(args.out)
+    outputs.wrote(args.out)
     _say(args, f"wrote {len(demos)} demonstrations ({demos.robot}) to {args.out}")
 
 
-def _view(args) -> None:
+def _view(args, outputs) -> None:
     import robots
 
     try:
         from ioc.viz import replay
     except ImportError as error:
         raise CLIError(str(error)) from None
-    sets = []
     for name in args.files:
-        if not Path(name).exists():
-            raise CLIError(f"demo file {name!r} does not exist")
-        sets.append(DemoSet.load(name))
+        paths.check_input(name, "file")
+    if args.html is not None:
+        paths.check_output(args.html, "--html")
+        paths.check_distinct({**{f"file {name}": name for name in args.files}, "--html": args.html})
+    sets = [DemoSet.load(name) for name in args.files]
     names = {s.robot for s in sets}
     if len(names) != 1:
         raise CLIError(f"the files come from different robots {sorted(names)}; view one at a time")
@@ -416,8 +465,9 @@ def _view(args) -> None:
     demos = [d.check_robot(robot) for d in sets]
     trajectories = [d.q for s in demos for d in s]
     dt = float(np.median([_median_dt(s) for s in demos]))
-    if args.html:
+    if args.html is not None:
         shown = replay(robot, trajectories, dt=dt, html=args.html)
+        outputs.wrote(args.html)
         _say(args, f"wrote {args.html} ({shown.frames} frames, {shown.duration:.2f} s)")
         return
     with replay(robot, trajectories, dt=dt, open_server=True) as shown:
@@ -439,37 +489,33 @@ def _option(text: str) -> tuple[str, object]:
         return key, value
 
 
-def _experiment(args) -> None:
-    from ioc.app.experiment import run_experiment
+def _experiment(args, outputs) -> None:
+    from ioc.app.experiment import CELLS, run_experiment, summary
 
+    paths.check_input(args.config, "config")
+    if args.out is not None:
+        paths.check_checkpoint(args.out, CELLS, resume=args.resume, what="--out")
     cfg = config_module.load(args.config)
     folder = args.out or cfg.output.get("folder")
     if not folder:
         raise CLIError("no output folder: pass --out or set [output] folder in the config")
-    with _executor(args) as executor:
+    if args.out is None:
+        paths.check_checkpoint(folder, CELLS, resume=args.resume, what="[output] folder")
+    outputs.checkpoint = (folder, CELLS)
+    with _executor(args) as pool:
         result = run_experiment(
-            cfg, folder, progress=None if not args.quiet else False, executor=executor,
-            resume=args.resume,
-        )  # fmt: skip
-    learners = sorted({r["learner"] for r in result.rows})
-    for name in learners:
-        rows = [r for r in result.rows if r["learner"] == name]
-        error = np.median([r["relative_error"] for r in rows])
-        cosine = np.median([r["cosine"] for r in rows])
-        rmse = np.median([r["held_out_rmse"] for r in rows])
-        _say(
-            args,
-            f"  {name:<18} median weight error {100 * error:9.3f}%  cosine {cosine:.5f}  "
-            f"held-out RMSE {rmse:.2e}",
+            cfg, folder, progress=not args.quiet, executor=pool, resume=args.resume
         )
+    _say(args, *summary(list(result.rows)))
     _say(args, f"wrote {folder}/results.json, results.csv, config.json and errors.png")
 
 
-def _demo(args) -> None:
+def _demo(args, outputs) -> None:
     import robots
-    from ioc.solvers import ILQR
     from ioc.app.tasks import TWO_LINK_ARM_WEIGHTS, two_link_arm_problem
+    from ioc.solvers import ILQR
 
+    paths.check_folder(args.out, "--out")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     robot = robots.load("planar_arm", n_links=2)
@@ -527,7 +573,7 @@ def _demo(args) -> None:
         plots.demos_vs_plans(demos, list(fit.plans), out / "plans.png", robot=robot)
         _say(args, f"  wrote {out / 'learning.png'}, weights.png and plans.png")
     except ImportError:
-        _say(args, '  (no plots: pip install "ioc[plot]")')
+        _say(args, '  (no plots: pip install -e ".[plot]" in the source checkout)')
     learned_plans = [p.xs for p in fit.plans]
     try:
         from ioc.viz import replay
@@ -535,7 +581,7 @@ def _demo(args) -> None:
         replay(robot, [d.q for d in demos] + learned_plans, dt=0.1, html=out / "replay.html")
         _say(args, f"  wrote {out / 'replay.html'} (demonstrations and learned plans)")
     except ImportError:
-        _say(args, '  (no 3-D replay: pip install "ioc[viz]")')
+        _say(args, '  (no 3-D replay: pip install -e ".[viz]" in the source checkout)')
 
 
 def _one_line(error: Exception) -> str:

@@ -28,6 +28,7 @@ and the cells can run on any executor (``--workers N``, ``--scheduler ADDRESS``)
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import hashlib
 import io
@@ -43,7 +44,8 @@ from pathlib import Path
 import numpy as np
 
 from ioc.app.config import Config, ConfigError, parse
-from ioc.app.generate import generate
+from ioc.app.generate import generate, random_starts
+from ioc.app.progress import Progress
 from ioc.checkpoint import CheckpointError, fingerprint, read_manifest
 from ioc.files import write_atomic, write_json
 from ioc.learn import (
@@ -170,16 +172,6 @@ def _learner(name: str, cfg: Config, fixed: int):
     return InverseKKT(cfg.solver, fixed=fixed)
 
 
-def _starts(cfg: Config, n: int, spread: float, rng: np.random.Generator) -> np.ndarray:
-    space = cfg.problem.dynamics.space
-    out = []
-    for _ in range(n):
-        d = np.zeros(space.ndx)
-        d[: space.nv] = spread * rng.standard_normal(space.nv)
-        out.append(space.integrate(cfg.problem.x0, d))
-    return np.array(out)
-
-
 _LOCAL = threading.local()
 
 
@@ -199,7 +191,8 @@ def _demos(cfg: Config, settings: dict, noise: float, seed: int):
     if key not in cache:
         rng = np.random.default_rng(seed)
         w_true, fixed = cfg.weights, _fixed_index(cfg)
-        starts = _starts(cfg, settings["starts"] + settings["held_out"], settings["spread"], rng)
+        n = settings["starts"] + settings["held_out"]
+        starts = random_starts(cfg.problem, n, settings["spread"], rng)
         demos = generate(cfg.problem, starts[: settings["starts"]], w_true, solver=cfg.solver,
                          robot=cfg.robot.name, noise=noise, rng=rng)  # fmt: skip
         held_out = starts[settings["starts"] :]
@@ -270,7 +263,8 @@ def run_experiment(
     Args:
         cfg: A configuration with an ``[experiment]`` table (defaults otherwise).
         folder: Output folder (created).
-        progress: Show a progress bar; by default only when standard error is a terminal.
+        progress: Show progress (:class:`ioc.app.progress.Progress`: a bar on a terminal, a line
+            every few seconds otherwise); by default only when standard error is a terminal.
         executor: A ``concurrent.futures.Executor`` to run the cells on; serial when None.
         resume: Keep the finished cells of the folder's ``cells.json``.
 
@@ -281,8 +275,6 @@ def run_experiment(
         CheckpointError: If the folder holds cells of a run and ``resume`` is false, or cells of
             another configuration, or a corrupt ``cells.json``.
     """
-    from tqdm import tqdm
-
     settings = _settings(cfg)
     _fixed_index(cfg)  # validates [learner] fixed before any cell runs
     folder = Path(folder)
@@ -292,24 +284,26 @@ def run_experiment(
     identity = fingerprint(cfg.raw, settings)
     done = _finished_cells(folder / CELLS, identity, resume, len(cells))
     show = sys.stderr.isatty() if progress is None else progress
-    bar = tqdm(total=len(cells), initial=len(done), desc="experiment", disable=not show)
     pending = [i for i in range(len(cells)) if str(i) not in done]
+    with Progress("experiment", "cells", total=len(cells), initial=len(done)) if show else (
+        contextlib.nullcontext()
+    ) as bar:  # fmt: skip
 
-    def finish(i: int, row: dict) -> None:
-        done[str(i)] = row
-        digests = {key: _digest(value) for key, value in done.items()}
-        write_json(folder / CELLS, {"format": CELLS_FORMAT, "identity": identity, "rows": done,
-                                    "sha256": digests})  # fmt: skip
-        bar.update(1)
+        def finish(i: int, row: dict) -> None:
+            done[str(i)] = row
+            digests = {key: _digest(value) for key, value in done.items()}
+            write_json(folder / CELLS, {"format": CELLS_FORMAT, "identity": identity,
+                                        "rows": done, "sha256": digests})  # fmt: skip
+            if bar is not None:
+                bar.update(1)
 
-    if executor is None:
-        for i in pending:
-            finish(i, run_cell(cfg.raw, settings, *cells[i]))
-    else:
-        futures = {executor.submit(run_cell, cfg.raw, settings, *cells[i]): i for i in pending}
-        for future in as_completed(futures):
-            finish(futures[future], future.result())
-    bar.close()
+        if executor is None:
+            for i in pending:
+                finish(i, run_cell(cfg.raw, settings, *cells[i]))
+        else:
+            futures = {executor.submit(run_cell, cfg.raw, settings, *cells[i]): i for i in pending}
+            for future in as_completed(futures):
+                finish(futures[future], future.result())
     _LOCAL.__dict__.pop("demos", None)
     rows = [done[str(i)] for i in range(len(cells))]
     w_true = cfg.weights
@@ -346,6 +340,39 @@ def _finished_cells(path: Path, identity: str, resume: bool, count: int) -> dict
                 f"{path}: cell {key} was altered (its SHA-256 differs from the recorded one)"
             )
     return rows
+
+
+def summary(rows: list[dict]) -> list[str]:
+    """The console summary: per learner and noise level, the median over the seeds and range.
+
+    Noise levels are never pooled (an error at noise 0 and one at 0.01 differ by decades).
+    """
+    seeds = len({r["seed"] for r in rows})
+    lines = [
+        f"  median over {seeds} seed(s) per noise level [min, max]: weight error |w - w_true| / "
+        "|w_true| in %, cosine to the truth, held-out RMSE of the plans' states"
+    ]
+    for name in dict.fromkeys(r["learner"] for r in rows):
+        for noise in sorted({r["noise"] for r in rows}):
+            cell = [r for r in rows if r["learner"] == name and r["noise"] == noise]
+            error = _spread(cell, "weight_error_percent", ".3g")
+            lines.append(
+                f"  {name:<18} noise {noise:<7g} weight error {error} %  cosine "
+                f"{_spread(cell, 'cosine', '.5f')}  held-out RMSE "
+                f"{_spread(cell, 'held_out_rmse', '.2e')}"
+            )
+    return lines
+
+
+def _spread(rows: list[dict], key: str, fmt: str) -> str:
+    """``median [min, max]`` of ``key`` over ``rows`` (n/a without a value)."""
+    values = [r[key] for r in rows if r[key] is not None]
+    if not values:
+        return "n/a"
+    median = format(float(np.median(values)), fmt)
+    if len(values) == 1:
+        return median
+    return f"{median} [{format(min(values), fmt)}, {format(max(values), fmt)}]"
 
 
 def _digest(row: dict) -> str:

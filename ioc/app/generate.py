@@ -120,6 +120,28 @@ def generate(
     return DemoSet(demos, robot=robot, dt=dt, units=UNITS, source=source)
 
 
+def random_starts(problem: Problem, n: int, spread: float, rng: np.random.Generator) -> Array:
+    """``n`` starts around ``problem.x0``: its configuration moved by N(0, spread^2) per joint.
+
+    Args:
+        problem: The problem whose start and state space are used.
+        n: Number of starts.
+        spread: Standard deviation of the configuration offsets (rad or m), in the tangent
+            space; the velocities stay those of ``x0``.
+        rng: The random generator (``n`` draws of ``nv`` normal numbers, in order).
+
+    Returns:
+        The starts, shape (n, nx).
+    """
+    space = problem.dynamics.space
+    out = []
+    for _ in range(n):
+        dx = np.zeros(space.ndx)
+        dx[: space.nv] = spread * rng.standard_normal(space.nv)
+        out.append(space.integrate(problem.x0, dx))
+    return np.array(out).reshape(n, -1)
+
+
 def _split(space: Any) -> tuple[int, int]:
     """``(nq, nv)`` of a state space: its own, else halves of ``nx``."""
     nq = getattr(space, "nq", None)

@@ -60,6 +60,16 @@ class LearnResult:
     plans: tuple[Trajectory, ...] = ()
     """The plans from each demonstration's start under the learned weights."""
 
+    def __post_init__(self) -> None:
+        # A loss or weight that is not finite makes the result untrustworthy whatever the outer
+        # optimiser reported (a demo sample of 1e300 gives an infinite loss that never moves).
+        finite = np.all(np.isfinite(self.weights)) and np.all(np.isfinite(self.demo_losses))
+        if not finite and self.status in (Status.CONVERGED, Status.MAX_ITER):
+            object.__setattr__(self, "status", Status.NUMERICAL_ERROR)
+            object.__setattr__(
+                self, "message", f"{self.message}; but the loss or the weights are not finite"
+            )
+
     @property
     def success(self) -> bool:
         """Whether the learner converged."""

@@ -15,6 +15,10 @@ from __future__ import annotations
 import contextlib
 import io
 import os
+import select
+import subprocess
+import sys
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,6 +27,7 @@ from typing import Any
 import numpy as np
 import pinocchio
 
+from ioc import lifeline
 from ioc.errors import NonFiniteError, ShapeError
 from ioc.files import write_text
 from ioc.types import Array, Trajectory
@@ -139,8 +144,14 @@ def replay(
     paths = [_pad(qs, frames) for qs in paths]
     html_path = None if html is None else Path(html)
 
-    with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints its URL on start
-        vis = meshcat.Visualizer()
+    server, zmq_url = _start_server()
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints its URL on start
+            vis = meshcat.Visualizer(zmq_url=zmq_url)
+    except BaseException:
+        _stop(server)
+        raise
+    vis.window.server_proc = server  # stopped with the visualizer (_close_visualizer)
     try:
         animation = meshcat.animation.Animation(default_framerate=1.0 / dt)
         data = model.createData()
@@ -168,6 +179,48 @@ def replay(
         _close_visualizer(vis)
         return Replay(html_path, None, frames, (frames - 1) * dt)
     return Replay(html_path, vis.url(), frames, (frames - 1) * dt, vis)
+
+
+SERVER_TIMEOUT = 60.0
+"""Seconds to wait for the MeshCat server to print its address."""
+
+
+def _start_server() -> tuple[subprocess.Popen, str]:
+    """Starts MeshCat's server as a child that exits with this process (:mod:`ioc.lifeline`).
+
+    meshcat's own ``Visualizer()`` starts the same server in a new session with nothing tying
+    it to its parent, so a killed ``ioc view`` left it running. Here it runs under the
+    lifeline launcher, started as a file with ``-P`` (its folder kept off ``sys.path``) so that
+    the child imports neither ``ioc`` nor a module of ``ioc`` named like a standard one.
+
+    Returns:
+        The server process and its ZeroMQ address.
+
+    Raises:
+        RuntimeError: If the server exits or prints no address within :data:`SERVER_TIMEOUT`.
+    """
+    command = [sys.executable, "-u", "-P", lifeline.__file__, str(os.getpid()),
+               "meshcat.servers.zmqserver"]  # fmt: skip
+    server = subprocess.Popen(
+        command, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, start_new_session=True
+    )
+    deadline = time.monotonic() + SERVER_TIMEOUT
+    line = b""
+    while not line.startswith(b"zmq_url="):
+        ready, _, _ = select.select([server.stdout], [], [], max(0.0, deadline - time.monotonic()))
+        line = server.stdout.readline() if ready else b""
+        if not ready or (not line and server.poll() is not None):
+            _stop(server)
+            raise RuntimeError("the MeshCat server did not start (no address printed)")
+    return server, line.decode().strip().partition("=")[2]
+
+
+def _stop(server: subprocess.Popen) -> None:
+    if server.poll() is None:
+        server.kill()
+        server.wait()
+    if server.stdout is not None:
+        server.stdout.close()
 
 
 def _import_meshcat() -> Any:
@@ -360,7 +413,7 @@ def _place_camera(vis: Any, model: pinocchio.Model, traces: list[Array]) -> None
 
 
 def _close_visualizer(vis: Any) -> None:
-    """Closes the client socket and kills the server subprocess meshcat started (idempotent).
+    """Closes the client socket and kills the server subprocess (idempotent).
 
     meshcat 0.3.2's `Visualizer.close()` calls a `ViewerWindow.close` that does not exist, so
     this stops the pieces directly.
@@ -370,10 +423,5 @@ def _close_visualizer(vis: Any) -> None:
     if socket is not None and not socket.closed:
         socket.close(linger=0)
     process = getattr(window, "server_proc", None)
-    if process is not None and process.poll() is None:
-        process.kill()
-        process.wait()
     if process is not None:
-        for stream in (process.stdout, process.stderr):
-            if stream is not None:
-                stream.close()
+        _stop(process)

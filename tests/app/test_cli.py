@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from ioc.app.cli import main
-from ioc.data import DemoSet
+from ioc.data import DemoSet, shared_data_dir
 
 CONFIG = Path(__file__).resolve().parents[2] / "demos" / "configs" / "arm_fit.toml"
 
@@ -74,7 +74,7 @@ BASE = CONFIG.read_text()
         (('name = "joint_velocity"', 'name = "jerk"'), "unknown feature 'jerk'"),
         (("dt = 0.1", "dt = 0.1\nspeed = 3"), "unknown key 'speed' in the top level; allowed:"),
         (('method = "ilqr"', 'method = "newton"'), "[solver] method: unknown 'newton'"),
-        (("max_iter = 200", "max_iters = 200"), "unexpected keyword argument 'max_iters'"),
+        (("max_iter = 200", "max_iters = 200"), "unknown key 'max_iters' in [solver]; allowed: ["),
         (("q = [0.2, -0.5]", "q = [0.2]"), "[x0]: q has shape (1,)"),
     ],
 )
@@ -159,10 +159,12 @@ def test_experiment_writes_results_csv_and_plot(tmp_path, capsys):
     results = json.loads((tmp_path / "exp" / "results.json").read_text())
     rows = {r["learner"]: r for r in results["rows"]}
     assert set(rows) == {"dlm", "dlm_starts", "inverse_kkt"}
-    assert rows["dlm"]["relative_error"] < 1e-6 and rows["dlm"]["cosine"] > 1 - 1e-12
+    assert rows["dlm"]["weight_error_percent"] < 1e-4 and rows["dlm"]["cosine"] > 1 - 1e-12
     csv_lines = (tmp_path / "exp" / "results.csv").read_text().splitlines()
     assert (
-        csv_lines[0].startswith("learner,noise,seed,status,relative_error") and len(csv_lines) == 4
+        csv_lines[0].startswith("learner,noise,seed,status,weight_error_percent,cosine,")
+        and len(csv_lines) == 4
+        and ",time_s," in csv_lines[0]
     )
     assert (tmp_path / "exp" / "errors.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert json.loads((tmp_path / "exp" / "config.json").read_text())["robot"] == "planar_arm"
@@ -199,7 +201,7 @@ def test_fit_on_workers_with_a_plot_equals_the_serial_fit(tmp_path, capsys):
     assert status == 2 and "--workers must be >= 1; got 0" in err
 
 
-LETTERS = Path(__file__).resolve().parents[3] / "shared" / "data" / "pbdlib_2Dletters"
+LETTERS = (shared_data_dir() or Path("/nonexistent")) / "pbdlib_2Dletters"
 
 
 @pytest.mark.skipif(not LETTERS.is_dir(), reason="no shared pbdlib_2Dletters data")
