@@ -3,8 +3,9 @@
     ioc solve CONFIG --out traj.npz
     ioc generate CONFIG --starts N --noise SIGMA --seed S --out demos.npz
     ioc fit CONFIG --demos demos.npz [--method dlm|max_margin] --out fit.json
-    ioc align --demos demos.npz --robot NAME --out intended.npz
-    ioc view FILE... [--html out.html]
+    ioc align --demos demos.npz --robot NAME|PATH.urdf --out intended.npz
+    ioc convert pbdlib|ds_opt|csv|hdf5|rosbag FILE... [--robot NAME|PATH.urdf] --out demos.npz
+    ioc view FILE... [--html out.html] [--robot PATH.urdf]
     ioc experiment CONFIG [--out FOLDER]
     ioc demo [--out FOLDER]
 
@@ -19,25 +20,19 @@ computation where it can be; 130 on Ctrl-C (``ioc: interrupted; checkpoint kept 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
-from ioc.app import config as config_module
-from ioc.app import paths
-from ioc.app.executors import executor, lost_errors, lost_message
-from ioc.app.generate import generate, random_starts
+from ioc.app import outcome, paths
+from ioc.app.arguments import robot_argument, robot_arguments
+from ioc.app.executors import executor
+from ioc.app.outcome import CLIError, one_line
 from ioc.app.progress import iterations
-from ioc.app.specs import ProblemSpec
-from ioc.checkpoint import MANIFEST
-from ioc.data import DemoSet
-from ioc.errors import IOCError
 from ioc.files import write_json
-from ioc.learn import DirectLossMinimization
-from ioc.status import Status
+
+# numpy and the rest of the library are imported by the commands that need them, so that
+# `ioc --help` and argument errors answer without loading numpy, Pinocchio, numba or SciPy.
 
 EXAMPLES = {
     "solve": "example: ioc solve demos/configs/arm_fit.toml --out plan.npz",
@@ -47,70 +42,25 @@ EXAMPLES = {
     "--out fit.json",
     "align": "example: ioc align demos/configs/align_letters.toml --demos C.npz --out "
     "intended.npz --plot alignment.png",
-    "convert": "example: ioc convert pbdlib ../shared/data/pbdlib_2Dletters/C.mat --out C.npz",
+    "convert": "examples: ioc convert pbdlib ../shared/data/pbdlib_2Dletters/C.mat --out C.npz; "
+    "ioc convert rosbag run.mcap --robot fit.toml --split-gap 1.0 --dt 0.05 --out demos.npz",
     "view": "example: ioc view demos.npz intended.npz --html replay.html",
     "experiment": "example: ioc experiment demos/configs/compare_learners.toml --out results",
     "demo": "example: ioc demo --out ioc-demo",
 }
 
 
-class CLIError(Exception):
-    """A user error reported as one line."""
-
-
-class _Parser(argparse.ArgumentParser):
-    """argparse with its usage errors on one line, as every other error of ``ioc``."""
-
-    def error(self, message: str):
-        print(f"ioc: error: {self.prog}: {_one_line(message)} (see {self.prog} --help)",
-              file=sys.stderr)  # fmt: skip
-        raise SystemExit(2)
-
-
-class _Outputs:
-    """What a command wrote so far and its checkpoint, for the message of an interrupt."""
-
-    def __init__(self) -> None:
-        self.written: list[str] = []
-        self.checkpoint: tuple[str, str] | None = None
-        """The checkpoint folder and the file that marks a checkpoint in it."""
-
-    def wrote(self, *names) -> None:
-        self.written += [str(name) for name in names]
-
-    def kept(self) -> str:
-        if self.checkpoint is not None and (Path(self.checkpoint[0]) / self.checkpoint[1]).exists():
-            return f"checkpoint kept in {self.checkpoint[0]}"
-        return f"wrote {', '.join(self.written)}" if self.written else "nothing written"
-
-
 def main(argv: list[str] | None = None) -> int:
-    """Runs the command line; returns the exit status (module docstring)."""
+    """Runs the command line; returns the exit status (:mod:`ioc.app.outcome`)."""
     parser = _parser()
     args = parser.parse_args(argv)
     if args.command is None:
         parser.error(f"a command is required, one of: {', '.join(EXAMPLES)}")
-    outputs = _Outputs()
-    try:
-        return args.run(args, outputs) or 0
-    except KeyboardInterrupt:
-        print(f"ioc: interrupted; {outputs.kept()}", file=sys.stderr)
-        return 130
-    except lost_errors() as error:  # before OSError: Dask's closed connection is one
-        checkpoint = outputs.checkpoint[0] if outputs.checkpoint else None
-        print(f"ioc: error: {lost_message(error, checkpoint)}", file=sys.stderr)
-    except MemoryError:
-        print("ioc: error: out of memory (the problem or the demonstrations need more memory "
-              "than this machine has)", file=sys.stderr)  # fmt: skip
-    except OSError as error:
-        print(f"ioc: error: {_one_line(paths.os_error_text(error))}", file=sys.stderr)
-    except (CLIError, IOCError, ValueError, TypeError) as error:
-        print(f"ioc: error: {_one_line(error)}", file=sys.stderr)
-    return 2
+    return outcome.run(args.run, args)
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="ioc", description="Inverse optimal control on Pinocchio.")
+    parser = outcome.Parser(prog="ioc", description="Inverse optimal control on Pinocchio.")
     sub = parser.add_subparsers(dest="command")
 
     def command(name, help_, run):
@@ -137,7 +87,7 @@ def _parser() -> argparse.ArgumentParser:
     p = command("fit", "Learn the cost weights from demonstrations.", _fit)
     p.add_argument("config")
     p.add_argument("--demos", required=True, help="input .npz demo set")
-    p.add_argument("--method", choices=config_module.LEARNERS, help="overrides [learner] method")
+    p.add_argument("--method", type=_method, help="overrides [learner] method")
     p.add_argument("--out", required=True, help="output fit.json")
     p.add_argument(
         "--checkpoint", metavar="DIR", help="write a checkpoint to DIR after every inner batch"
@@ -151,7 +101,10 @@ def _parser() -> argparse.ArgumentParser:
     p = command("align", "Infer the intended trajectory of several demonstrations.", _align)
     p.add_argument("config", nargs="?", help="optional TOML with robot and an [align] table")
     p.add_argument("--demos", required=True, help="input .npz demo set (two or more demos)")
-    p.add_argument("--robot", help="registry name the demos must come from (or the config's)")
+    p.add_argument(
+        "--robot", help="registry name or PATH.urdf the demos must come from (or the config's)"
+    )
+    robot_arguments(p)
     p.add_argument("--max-iter", type=int, help="EM iterations (default 20 or the config's)")
     p.add_argument("--plot", metavar="PNG", help="plot the alignment (needs matplotlib)")
     p.add_argument(
@@ -162,23 +115,17 @@ def _parser() -> argparse.ArgumentParser:
     )
 
     p = command("convert", "Convert recorded demonstrations into an .npz demo set.", _convert)
-    p.add_argument("format", choices=("pbdlib", "ds_opt"), help="PbDlib 2Dletters or ds-opt .mat")
-    p.add_argument("file", help="input .mat file")
-    p.add_argument("--dt", type=float, help="sampling period (s); the format's nominal one")
-    p.add_argument("--out", required=True, help="output .npz demo set")
+    from ioc.app.convert import add_arguments  # argparse only: cheap
+
+    add_arguments(p, robot_options=robot_arguments)
 
     p = command(
         "view", "Replay demo sets in MeshCat, live or as a self-contained HTML file.", _view
     )
     p.add_argument("files", nargs="+", help=".npz demo sets of one robot")
     p.add_argument("--html", help="write a standalone animated HTML file instead of serving")
-    p.add_argument(
-        "--robot-option",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="option of robots.load (e.g. n_links=3), for robots built in code",
-    )
+    p.add_argument("--robot", help="PATH.urdf of the robot of URDF demo sets (else the sets')")
+    robot_arguments(p)
 
     p = command("experiment", "Run a learners x noise x seeds grid: JSON, CSV, plots.", _experiment)
     p.add_argument("config")
@@ -192,6 +139,17 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="ioc-demo", help="output folder (plot, replay, fit.json)")
     p.add_argument("--seed", type=int, default=0)
     return parser
+
+
+def _method(name: str) -> str:
+    """A ``--method`` value, checked against the learners when given (not to build the help)."""
+    from ioc.app.config import LEARNERS
+
+    if name not in LEARNERS:
+        raise argparse.ArgumentTypeError(
+            f"invalid choice: {name!r} (choose from {', '.join(map(repr, LEARNERS))})"
+        )
+    return name
 
 
 def _parallel_options(p: argparse.ArgumentParser) -> None:
@@ -221,6 +179,11 @@ def _solve(args, outputs) -> None:
     paths.check_input(args.config, "config")
     paths.check_output(args.out, "--out")
     paths.check_distinct({"config": args.config, "--out": args.out})
+    import numpy as np
+
+    from ioc.app import config as config_module
+    from ioc.app.generate import generate
+
     cfg = config_module.load(args.config)
     result = cfg.solver.solve(cfg.problem)
     _say(args, f"{result!r}: {result.message}")
@@ -238,15 +201,22 @@ MAX_STARTS = 100_000
 
 
 def _generate(args, outputs) -> None:
+    import math
+
     if not 1 <= args.starts <= MAX_STARTS:
         raise CLIError(f"--starts must be from 1 to {MAX_STARTS}; got {args.starts}")
     for name in ("spread", "noise"):
         value = getattr(args, name)
-        if not (np.isfinite(value) and value >= 0):
+        if not (math.isfinite(value) and value >= 0):
             raise CLIError(f"--{name} must be a finite number >= 0; got {value}")
     paths.check_input(args.config, "config")
     paths.check_output(args.out, "--out")
     paths.check_distinct({"config": args.config, "--out": args.out})
+    import numpy as np
+
+    from ioc.app import config as config_module
+    from ioc.app.generate import generate, random_starts
+
     cfg = config_module.load(args.config)
     rng = np.random.default_rng(args.seed)
     starts = random_starts(cfg.problem, args.starts, args.spread, rng)
@@ -260,6 +230,8 @@ def _generate(args, outputs) -> None:
 
 
 def _learner(cfg, method: str | None, verbose: bool):
+    from ioc.learn import DirectLossMinimization
+
     options = dict(cfg.learner)
     method = method or options.pop("method", "dlm")
     options.pop("method", None)
@@ -300,10 +272,17 @@ def _fit(args, outputs) -> int:
     if args.resume and args.checkpoint is None:
         raise CLIError("--resume needs --checkpoint DIR")
     if args.checkpoint is not None:
-        paths.check_checkpoint(args.checkpoint, MANIFEST, resume=args.resume, what="--checkpoint")
-        outputs.checkpoint = (args.checkpoint, MANIFEST)
+        paths.check_checkpoint(args.checkpoint, _MANIFEST, resume=args.resume, what="--checkpoint")
+        outputs.checkpoint = (args.checkpoint, _MANIFEST)
     paths.check_distinct({"config": args.config, "--demos": args.demos, "--out": args.out,
                           "--plot": args.plot, "--checkpoint": args.checkpoint})  # fmt: skip
+    import numpy as np
+
+    from ioc.app import config as config_module
+    from ioc.app.specs import ProblemSpec
+    from ioc.data import DemoSet
+    from ioc.status import Status
+
     cfg = config_module.load(args.config)
     demos = DemoSet.load(args.demos).check_robot(cfg.robot)
     dt = cfg.problem.dynamics.dt
@@ -338,10 +317,14 @@ def _fit(args, outputs) -> int:
         _learning_curve(args, fit)
         outputs.wrote(args.plot)
     if fit.status is Status.NUMERICAL_ERROR:
-        print(f"ioc: error: the fit is not to be trusted ({_one_line(fit.message)}); "
+        print(f"ioc: error: the fit is not to be trusted ({one_line(fit.message)}); "
               f"{args.out} says status numerical_error", file=sys.stderr)  # fmt: skip
         return 1
     return 0
+
+
+_MANIFEST = "manifest.json"
+"""The file that marks a fit checkpoint (``ioc.checkpoint.MANIFEST``, not imported for it)."""
 
 
 def _learning_curve(args, fit) -> None:
@@ -355,10 +338,6 @@ def _learning_curve(args, fit) -> None:
 
 
 def _align(args, outputs) -> None:
-    import robots
-    from ioc.align import align_demonstrations
-    from ioc.data import Demonstration
-
     sidecar = str(Path(args.out).with_suffix(".json"))
     if args.config is not None:
         paths.check_input(args.config, "config")
@@ -375,13 +354,20 @@ def _align(args, outputs) -> None:
                           "--out's .json": sidecar, "--plot": args.plot})  # fmt: skip
     if args.max_iter is not None and args.max_iter < 0:
         raise CLIError(f"--max-iter must be >= 0; got {args.max_iter}")
+    from ioc.align import align_demonstrations
+    from ioc.app import config as config_module
+    from ioc.data import Demonstration, DemoSet
+
     spec = {"robot": None, "robot_options": {}, "options": {}, "dynamics": False}
     if args.config is not None:
         spec = config_module.load_align(args.config)
-    name = args.robot or spec["robot"]
-    if name is None:
-        raise CLIError("no robot: pass --robot NAME or set robot in the config")
-    robot = robots.load(name, **(spec["robot_options"] if name == spec["robot"] else {}))
+    if args.robot is not None and args.robot != spec["robot"]:
+        robot = robot_argument(args.robot, args.robot_option)
+    elif spec["robot"] is not None:
+        robot = config_module.build_robot(spec["robot"], spec["robot_options"])
+    else:
+        raise CLIError("no robot: pass --robot NAME|PATH.urdf or set robot in the config")
+    name = robot.name
     demos = DemoSet.load(args.demos).check_robot(robot)
     options = dict(spec["options"])
     options["max_iter"] = (
@@ -428,40 +414,51 @@ def _align(args, outputs) -> None:
 
 
 def _median_dt(demos) -> float:
+    import numpy as np
+
     return float(np.median(np.concatenate([np.diff(d.t) for d in demos])))
 
 
 def _convert(args, outputs) -> None:
-    from ioc.data.importers import load_ds_opt, load_pbdlib_letter
+    from ioc.app.convert import convert
 
-    paths.check_input(args.file, "file")
+    for file in args.files:  # files, or folders (a ROS 2 bag)
+        if not Path(file).exists():
+            raise CLIError(f"file {file!r} does not exist")
     paths.check_output(args.out, "--out")
-    paths.check_distinct({"file": args.file, "--out": args.out})
-    load = load_pbdlib_letter if args.format == "pbdlib" else load_ds_opt
-    demos = load(args.file, dt=args.dt)
+    paths.check_distinct({**{f"input {file}": file for file in args.files}, "--out": args.out})
+    robot = None if args.robot is None else robot_argument(args.robot, args.robot_option)
+    demos = convert(args, robot)
     demos.save(args.out)
     outputs.wrote(args.out)
-    _say(args, f"wrote {len(demos)} demonstrations ({demos.robot}) to {args.out}")
+    dt = f", dt = {demos.dt:g} s" if demos.dt else ""
+    _say(args, f"wrote {len(demos)} demonstrations ({demos.robot}{dt}) to {args.out}; "
+               f"{demos.source}")  # fmt: skip
 
 
 def _view(args, outputs) -> None:
-    import robots
-
-    try:
-        from ioc.viz import replay
-    except ImportError as error:
-        raise CLIError(str(error)) from None
     for name in args.files:
         paths.check_input(name, "file")
     if args.html is not None:
         paths.check_output(args.html, "--html")
         paths.check_distinct({**{f"file {name}": name for name in args.files}, "--html": args.html})
+    import numpy as np
+
+    import robots
+    from ioc.data import DemoSet
+
+    try:
+        from ioc.viz import replay
+    except ImportError as error:
+        raise CLIError(str(error)) from None
     sets = [DemoSet.load(name) for name in args.files]
     names = {s.robot for s in sets}
     if len(names) != 1:
         raise CLIError(f"the files come from different robots {sorted(names)}; view one at a time")
-    options = dict(_option(o) for o in args.robot_option)
-    robot = robots.load(names.pop(), **options)
+    name = names.pop()
+    if args.robot is None and name.startswith(robots.urdf.NAME_PREFIX):
+        raise CLIError(f"the demos are for the URDF robot {name!r}: pass --robot PATH.urdf")
+    robot = robot_argument(args.robot or name, args.robot_option)
     demos = [d.check_robot(robot) for d in sets]
     trajectories = [d.q for s in demos for d in s]
     dt = float(np.median([_median_dt(s) for s in demos]))
@@ -479,29 +476,20 @@ def _view(args, outputs) -> None:
             pass
 
 
-def _option(text: str) -> tuple[str, object]:
-    key, sep, value = text.partition("=")
-    if not sep:
-        raise CLIError(f"--robot-option expects KEY=VALUE; got {text!r}")
-    try:
-        return key, json.loads(value)
-    except json.JSONDecodeError:
-        return key, value
-
-
 def _experiment(args, outputs) -> None:
-    from ioc.app.experiment import CELLS, run_experiment, summary
-
     paths.check_input(args.config, "config")
     if args.out is not None:
-        paths.check_checkpoint(args.out, CELLS, resume=args.resume, what="--out")
+        paths.check_checkpoint(args.out, _CELLS, resume=args.resume, what="--out")
+    from ioc.app import config as config_module
+    from ioc.app.experiment import run_experiment, summary
+
     cfg = config_module.load(args.config)
     folder = args.out or cfg.output.get("folder")
     if not folder:
         raise CLIError("no output folder: pass --out or set [output] folder in the config")
     if args.out is None:
-        paths.check_checkpoint(folder, CELLS, resume=args.resume, what="[output] folder")
-    outputs.checkpoint = (folder, CELLS)
+        paths.check_checkpoint(folder, _CELLS, resume=args.resume, what="[output] folder")
+    outputs.checkpoint = (folder, _CELLS)
     with _executor(args) as pool:
         result = run_experiment(
             cfg, folder, progress=not args.quiet, executor=pool, resume=args.resume
@@ -510,12 +498,20 @@ def _experiment(args, outputs) -> None:
     _say(args, f"wrote {folder}/results.json, results.csv, config.json and errors.png")
 
 
+_CELLS = "cells.json"
+"""The file of an experiment's finished cells (``ioc.app.experiment.CELLS``, not imported)."""
+
+
 def _demo(args, outputs) -> None:
+    paths.check_folder(args.out, "--out")
+    import numpy as np
+
     import robots
+    from ioc.app.generate import generate
     from ioc.app.tasks import TWO_LINK_ARM_WEIGHTS, two_link_arm_problem
+    from ioc.learn import DirectLossMinimization
     from ioc.solvers import ILQR
 
-    paths.check_folder(args.out, "--out")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     robot = robots.load("planar_arm", n_links=2)
@@ -582,11 +578,6 @@ def _demo(args, outputs) -> None:
         _say(args, f"  wrote {out / 'replay.html'} (demonstrations and learned plans)")
     except ImportError:
         _say(args, '  (no 3-D replay: pip install -e ".[viz]" in the source checkout)')
-
-
-def _one_line(error: Exception) -> str:
-    text = str(error).strip() or type(error).__name__
-    return " ".join(text.split())
 
 
 if __name__ == "__main__":

@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import numpy.typing as npt
 
-from ioc.align.em import AlignResult
+from ioc.align.results import AlignResult
 from ioc.app.figures import check_path as _check_path
 from ioc.app.figures import color as _color
 from ioc.app.figures import figure as _figure
@@ -233,7 +233,9 @@ def alignment(
     the hidden times ``result.times``, and each demo's samples ``q^k_j`` (thin, colour ``k``)
     placed at the times of their hidden steps ``result.times[tau^k_j]``. The last axes draws the
     time-index maps: demo sample index ``j`` against hidden step ``tau^k_j``, one line per demo
-    (the diagonal would be a constant speed).
+    (the diagonal would be a constant speed). The axes after it draw the learned pace: per demo,
+    the expected step ``sum_s s d^k_s(step s)`` of each phase segment (hidden steps per sample;
+    0 is a pause), against the hidden time.
 
     Args:
         result: The alignment (:func:`ioc.align.align_demonstrations`).
@@ -245,7 +247,8 @@ def alignment(
             axis labels; None leaves them without one.
 
     Returns:
-        The figure: n dimension axes (1 + K lines each), then the time-index axes (K lines).
+        The figure: n dimension axes (1 + K lines each), then the time-index axes (K lines)
+        and the pace axes (K lines).
 
     Raises:
         TypeError: If ``result`` is not an ``AlignResult``.
@@ -282,10 +285,10 @@ def alignment(
             )
         qs.append(q - result.drift[k] if debias else q)
 
-    columns = min(n + 1, 3)
-    rows = -(-(n + 1) // columns)
+    columns = min(n + 2, 3)
+    rows = -(-(n + 2) // columns)
     fig = _figure(figsize=(4.5 * columns, 3.2 * rows))
-    axes = [fig.add_subplot(rows, columns, i + 1) for i in range(n + 1)]
+    axes = [fig.add_subplot(rows, columns, i + 1) for i in range(n + 2)]
     times = result.times
     timed = any(isinstance(getattr(demo, "t", None), np.ndarray) for demo in demos)
     xlabel = "hidden time (s)" if timed else "hidden time (samples)"
@@ -306,9 +309,22 @@ def alignment(
     ax_map.set(xlabel="hidden step", ylabel="demo sample", title="time-index maps", xlim=(0, H - 1))
     if K <= 10:
         ax_map.legend(fontsize="small")
+    _pace(axes[n + 1], result, names, xlabel)
     fig.suptitle(_alignment_title(result))
     _save(fig, target)
     return fig
+
+
+def _pace(ax, result: AlignResult, names: list[str], xlabel: str) -> None:
+    """The learned expected step per phase segment of every demo, against the hidden time."""
+    probabilities = np.asarray(result.noise.step_probabilities)  # (K, S, steps)
+    K, S, steps = probabilities.shape
+    pace = probabilities @ np.arange(steps)
+    edges = np.linspace(result.times[0], result.times[-1], S + 1)
+    for k in range(K):
+        ax.stairs(pace[k], edges, color=_color(k), lw=1, label=names[k])
+    ax.set(xlabel=xlabel, ylabel="hidden steps per sample", title="learned pace")
+    ax.set_ylim(bottom=0)
 
 
 def _alignment_title(result: AlignResult) -> str:
