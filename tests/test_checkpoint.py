@@ -157,7 +157,7 @@ def _experiment_config(tmp_path):
 
 
 def _without_time(rows):
-    return [{k: v for k, v in r.items() if k != "time"} for r in rows]
+    return [{k: v for k, v in r.items() if k != "time_s"} for r in rows]
 
 
 def test_experiment_resumes_from_its_finished_cells_and_runs_on_a_pool(tmp_path):
@@ -174,7 +174,7 @@ def test_experiment_resumes_from_its_finished_cells_and_runs_on_a_pool(tmp_path)
     (partial / "cells.json").write_text(json.dumps({**cells, "rows": kept}))
     resumed = run_experiment(cfg, partial, progress=False, resume=True)
     assert _without_time(resumed.rows) == _without_time(full.rows)
-    assert resumed.rows[1]["time"] == full.rows[1]["time"]  # kept, not recomputed
+    assert resumed.rows[1]["time_s"] == full.rows[1]["time_s"]  # kept, not recomputed
 
     with ProcessPoolExecutor(2) as pool:
         pooled = run_experiment(cfg, tmp_path / "pool", progress=False, executor=pool)

@@ -219,7 +219,8 @@ def test_convert_and_align_a_letter_with_the_example_config(tmp_path, capsys):
     assert status == 0, err
     result = DemoSet.load(intended)[0]
     sidecar = json.loads(intended.with_suffix(".json").read_text())
-    assert len(sidecar["time_indices"]) == len(demos) and len(sidecar["objective"]) == 5
+    assert len(sidecar["time_indices"]) == len(demos)
+    assert 1 <= len(sidecar["objective"]) <= 5  # --max-iter 4: at most one per EM iteration + 1
     # the intended letter lies among the demonstrations: start and end within their spread
     starts = np.array([d.q[0] for d in demos])
     assert np.all(np.abs(result.q[0] - starts.mean(axis=0)) < 3 * starts.std(axis=0) + 0.1)
