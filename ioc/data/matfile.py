@@ -155,18 +155,29 @@ class _Checker:
         return word, size, offset + 8
 
     def inflate(self, body: bytes, offset: int) -> bytes:
-        room = MAX_INFLATED_BYTES - self.inflated
+        """The matrix a compressed element holds, its declared size checked before inflating."""
         decompressor = zlib.decompressobj()
         try:
-            element = decompressor.decompress(body, room + 1)
+            head = decompressor.decompress(body, 8)
+            if len(head) < 8:
+                raise self.fail(f"compressed element at byte {offset} holds no matrix tag")
+            (size,) = struct.unpack_from(self.order + "I", head, 4)
+            total = 8 + size
+            if self.inflated + total > MAX_INFLATED_BYTES:
+                raise self.fail(
+                    f"compressed element at byte {offset} declares {total} bytes: the compressed "
+                    f"elements would expand to more than {MAX_INFLATED_BYTES} bytes"
+                )
+            rest = decompressor.decompress(decompressor.unconsumed_tail, total - 8)
         except zlib.error as error:
             raise self.fail(f"compressed element at byte {offset}: {error}") from None
-        if len(element) > room:
-            raise self.fail(f"compressed elements expand to more than {MAX_INFLATED_BYTES} bytes")
-        if not decompressor.eof:
-            raise self.fail(f"compressed element at byte {offset} is truncated")
-        self.inflated += len(element)
-        return element
+        if len(rest) != total - 8 or decompressor.unconsumed_tail:
+            raise self.fail(
+                f"compressed element at byte {offset} inflates to other than the {total} bytes "
+                "its matrix declares"
+            )
+        self.inflated += total
+        return head + rest
 
     def element(self, data, offset: int, end: int, what: str, kinds: set[int]) -> tuple:
         """A data element of one of ``kinds``: ``(type, size, data start, next offset)``."""

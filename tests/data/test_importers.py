@@ -2,12 +2,19 @@
 
 from __future__ import annotations
 
+import os
+import struct
+import tracemalloc
+import zlib
+
 import numpy as np
 import pytest
 import scipy.io
+import scipy.sparse
 
 from ioc.data import DemoFileError, DemoSet
 from ioc.data.importers import load_ds_opt, load_pbdlib_letter, shared_data_dir
+from ioc.files import MAX_INFLATED_BYTES
 
 DATA = shared_data_dir()
 needs_data = pytest.mark.skipif(DATA is None, reason="shared data folder ../shared/data absent")
@@ -194,3 +201,87 @@ def test_shared_data_dir_env_override(tmp_path, monkeypatch):
     assert shared_data_dir() == tmp_path
     monkeypatch.setenv("IOC_SHARED_DATA", str(tmp_path / "absent"))
     assert shared_data_dir() is None
+
+
+# Hardening (issue 19): every MAT element is checked before SciPy parses it.
+
+
+def _inflated(path) -> bytes:
+    """A shared MAT file with its compressed variable inflated (header + one matrix)."""
+    raw = path.read_bytes()
+    kind, size = struct.unpack_from("<II", raw, 128)
+    assert kind == 15  # miCOMPRESSED
+    return raw[:128] + zlib.decompress(raw[136 : 136 + size])
+
+
+def _compressed(inflated: bytes) -> bytes:
+    body = zlib.compress(inflated[128:])
+    return inflated[:128] + struct.pack("<II", 15, len(body)) + body
+
+
+@pytest.mark.skipif(not DS_OPT_FILES, reason="no shared ds-opt data")
+def test_a_matrix_larger_than_its_data_is_refused_before_scipy(tmp_path):
+    """Made like the fuzzed 2D_Lshape.mat that segfaulted scipy.io.loadmat (exit 139).
+
+    The first cell's dimensions (4 x 267 doubles) are raised to 4 x 409: the data element
+    holds 8544 bytes where 13088 are declared. Written compressed, as the shared files are.
+    """
+    raw = bytearray(_inflated(DATA / "ds_opt_demos" / "2D_Lshape.mat"))
+    assert struct.unpack_from("<ii", raw, 208) == (4, 267)
+    raw[212] = 0x99
+    path = tmp_path / "cut.mat"
+    path.write_bytes(_compressed(bytes(raw)))
+    with pytest.raises(DemoFileError, match=r"real part holds 8544 bytes; dimensions \(4, 409\)"):
+        load_ds_opt(path)
+
+
+def test_a_compressed_bomb_is_refused_before_it_is_inflated(tmp_path):
+    """A 522 KB MAT file expanded to 2.4 GB and was accepted: inflation is capped."""
+    count = 2**25  # 256 MiB of doubles, more than the cap
+    name = b"data" + bytes(4)
+    dims = struct.pack("<IIii", 5, 8, 1, count)
+    body = struct.pack("<IIII", 6, 8, 6, 0) + dims + struct.pack("<II", 1, 4) + name
+    body += struct.pack("<II", 9, 8 * count)
+    compressor = zlib.compressobj(9)
+    chunks = [compressor.compress(struct.pack("<II", 14, len(body) + 8 * count) + body)]
+    zeros = bytes(2**22)
+    chunks += [compressor.compress(zeros) for _ in range(8 * count // len(zeros))]
+    stream = b"".join(chunks) + compressor.flush()
+    header = b"MATLAB 5.0 MAT-file".ljust(116) + bytes(8) + struct.pack("<H", 0x0100) + b"IM"
+    path = tmp_path / "bomb.mat"
+    path.write_bytes(header + struct.pack("<II", 15, len(stream)) + stream)
+    assert path.stat().st_size < 1e6
+    tracemalloc.start()
+    try:
+        with pytest.raises(DemoFileError, match="expand to more than"):
+            load_ds_opt(path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 2 * MAX_INFLATED_BYTES
+
+
+@pytest.mark.parametrize(
+    ("variable", "match"),
+    [
+        (scipy.sparse.eye(3).tocsc(), "is a sparse matrix, which no importer reads"),
+        ({"a": np.ones(2)}, None),  # a struct: read, then refused by the layout check
+    ],
+)
+def test_unsupported_classes_are_refused_by_name(tmp_path, variable, match):
+    path = tmp_path / "class.mat"
+    scipy.io.savemat(path, {"data": variable})
+    with pytest.raises(DemoFileError, match=match or "expected a non-empty cell array"):
+        load_ds_opt(path)
+
+
+def test_hdf5_mat_files_and_special_files_are_refused(tmp_path):
+    path = tmp_path / "v73.mat"
+    path.write_bytes(b"MATLAB 7.3 MAT-file, Platform: GLNXA64".ljust(128, b" "))
+    with pytest.raises(DemoFileError, match=r"version 7.3 \(HDF5\) is not supported"):
+        load_pbdlib_letter(path)
+    fifo = tmp_path / "fifo.mat"
+    os.mkfifo(fifo)
+    for special, kind in ((fifo, "FIFO"), ("/dev/zero", "character device")):
+        with pytest.raises(DemoFileError, match=kind):
+            load_pbdlib_letter(special)

@@ -1,6 +1,11 @@
 from __future__ import annotations
 
+import io
 import json
+import os
+import struct
+import tracemalloc
+import zipfile
 
 import numpy as np
 import pytest
@@ -193,3 +198,111 @@ def test_a_failed_save_leaves_the_previous_file_intact(tmp_path, rng, monkeypatc
     assert path.read_bytes() == before
     assert DemoSet.load(path) == original
     assert sorted(p.name for p in tmp_path.iterdir()) == ["demos.npz"], "temporary file removed"
+
+
+# Hardening (issue 19): bounded, pickle-free reading.
+
+META_JSON = json.dumps({"format": "ioc-demos", "version": 1, "robot": "point_mass"})
+
+
+def _npy(array) -> bytes:
+    buffer = io.BytesIO()
+    np.save(buffer, array)
+    return buffer.getvalue()
+
+
+def _npy_header(shape, dtype="<f8") -> bytes:
+    buffer = io.BytesIO()
+    np.lib.format.write_array_header_1_0(
+        buffer, {"descr": dtype, "fortran_order": False, "shape": shape}
+    )
+    return buffer.getvalue()
+
+
+def test_a_header_length_too_short_for_its_text_is_a_demo_file_error(tmp_path):
+    """numpy's header parser raised tokenize.TokenError here (a traceback, exit 1)."""
+    header = _npy_header((5,))
+    short = header[:8] + struct.pack("<H", 20) + header[10:]  # the text is cut inside the dict
+    path = tmp_path / "short.npz"
+    with zipfile.ZipFile(path, "w") as archive:
+        archive.writestr("meta.npy", _npy(np.array(META_JSON)))
+        archive.writestr("names.npy", _npy(np.array(["a"])))
+        archive.writestr("a/t.npy", short + bytes(40))
+    with pytest.raises(DemoFileError, match="entry 'a/t'"):
+        DemoSet.load(path)
+
+
+def test_only_stored_and_deflated_entries_are_read(tmp_path):
+    """A 1 KB bzip2 member meant a 256 MiB read: other compressions are refused unread."""
+    path = tmp_path / "bzip2.npz"
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_BZIP2) as archive:
+        archive.writestr("meta.npy", _npy(np.array(META_JSON)))
+        archive.writestr("names.npy", _npy(np.array(["a"])))
+        archive.writestr("a/t.npy", _npy(np.zeros(2**22)))
+    assert path.stat().st_size < 10_000
+    with pytest.raises(DemoFileError, match="compressed with bzip2; expected stored or deflated"):
+        DemoSet.load(path)
+
+
+def _deflate_bomb(path, meta=True, declared=2**27):
+    """An archive with a deflated entry of ``declared`` float64 zeros (about 1 MB on disk)."""
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+        if meta:
+            archive.writestr("meta.npy", _npy(np.array(META_JSON)))
+            archive.writestr("names.npy", _npy(np.array(["a"])))
+        archive.writestr("a/t.npy" if meta else "x.npy", _npy(np.arange(3.0)))
+        with archive.open("a/q.npy", "w", force_zip64=True) as member:
+            member.write(_npy_header((declared // 2, 2)))
+            chunk = bytes(2**22)
+            for _ in range(declared * 8 // len(chunk)):
+                member.write(chunk)
+
+
+@pytest.fixture(scope="module")
+def bombs(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("bombs")
+    _deflate_bomb(folder / "bomb.npz", declared=2**25)
+    _deflate_bomb(folder / "foreign.npz", meta=False, declared=2**25)
+    return folder
+
+
+def _peak_mb(load, path):
+    tracemalloc.start()
+    try:
+        with pytest.raises(DemoFileError) as caught:
+            load(path)
+        return caught.value, tracemalloc.get_traced_memory()[1] / 1e6
+    finally:
+        tracemalloc.stop()
+
+
+def test_a_deflate_bomb_is_refused_before_it_is_inflated(bombs):
+    """A 1 MB deflate bomb meant 2.39 GB and 44.6 s; here 256 MiB, refused before inflating."""
+    assert (bombs / "bomb.npz").stat().st_size < 1e6
+    error, peak = _peak_mb(DemoSet.load, bombs / "bomb.npz")
+    assert "expand to more than" in str(error) and peak < 20
+
+
+def test_the_meta_is_checked_before_any_other_entry_is_read(bombs):
+    error, peak = _peak_mb(DemoSet.load, bombs / "foreign.npz")
+    assert "missing entry 'meta'" in str(error) and peak < 5
+
+
+def test_special_files_are_refused_without_reading(tmp_path):
+    """/dev/zero read without limit and a FIFO blocked forever: only regular files are read."""
+    fifo = tmp_path / "fifo.npz"
+    os.mkfifo(fifo)
+    for path, kind in ((fifo, "FIFO"), ("/dev/zero", "character device"), (tmp_path, "folder")):
+        with pytest.raises(DemoFileError, match=kind):
+            DemoSet.load(path)
+
+
+def test_a_stored_entry_with_a_wrong_crc_is_refused(tmp_path, rng):
+    path = tmp_path / "set.npz"
+    sample_set(rng).save(path)
+    raw = bytearray(path.read_bytes())
+    at = raw.rindex(b"\x93NUMPY") + 200  # inside the data of the last entry
+    raw[at] ^= 0xFF
+    path.write_bytes(bytes(raw))
+    with pytest.raises(DemoFileError, match="CRC-32"):
+        DemoSet.load(path)
