@@ -317,8 +317,8 @@ def _fit(args, outputs) -> int:
         _learning_curve(args, fit)
         outputs.wrote(args.plot)
     if fit.status is Status.NUMERICAL_ERROR:
-        print(f"ioc: error: the fit is not to be trusted ({one_line(fit.message)}); "
-              f"{args.out} says status numerical_error", file=sys.stderr)  # fmt: skip
+        print(f"ioc: error: the fit is not to be trusted: {one_line(fit.message)}; "
+              f"{args.out} has status numerical_error", file=sys.stderr)  # fmt: skip
         return 1
     return 0
 

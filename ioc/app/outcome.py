@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 
@@ -54,10 +55,17 @@ class Outputs:
 
 
 def run(command: Callable, args: argparse.Namespace) -> int:
-    """Runs ``command(args, outputs)`` and turns how it ended into an exit status."""
+    """Runs ``command(args, outputs)`` and turns how it ended into an exit status.
+
+    Floating-point ``RuntimeWarning``s (overflow in numpy or SciPy on extreme data) are not
+    shown unless ``--verbose``: the command reports a result that is not finite itself.
+    """
     outputs = Outputs()
     try:
-        return command(args, outputs) or 0
+        with warnings.catch_warnings():
+            if not getattr(args, "verbose", False):
+                warnings.simplefilter("ignore", RuntimeWarning)
+            return command(args, outputs) or 0
     except KeyboardInterrupt:
         print(f"ioc: interrupted; {outputs.kept()}", file=sys.stderr)
         return 130

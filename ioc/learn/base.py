@@ -67,7 +67,7 @@ class LearnResult:
         if not finite and self.status in (Status.CONVERGED, Status.MAX_ITER):
             object.__setattr__(self, "status", Status.NUMERICAL_ERROR)
             object.__setattr__(
-                self, "message", f"{self.message}; but the loss or the weights are not finite"
+                self, "message", f"the loss or the weights are not finite ({self.message})"
             )
 
     @property
