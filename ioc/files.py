@@ -48,14 +48,20 @@ def open_regular(path: str | os.PathLike, error: type[IOCError]) -> IO[bytes]:
         The open file (the caller closes it).
 
     Raises:
-        FileNotFoundError: If there is no such file (and other ``OSError`` of ``open``).
-        error: If ``path`` is a folder, a FIFO, a device or a socket; the message names it.
+        FileNotFoundError: If there is no such file.
+        error: If ``path`` is a folder, a FIFO, a device or a socket, or cannot be opened (no
+            permission, a loop of symbolic links); the message names it.
     """
     flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0)
     try:
         fd = os.open(path, flags)
+    except FileNotFoundError:
+        raise
     except IsADirectoryError:
         raise error(f"{os.fspath(path)}: is a folder; expected a file") from None
+    except OSError as cause:  # permission, a symbolic link loop, a socket, a long name
+        reason = (cause.strerror or str(cause)).lower()
+        raise error(f"{os.fspath(path)}: cannot be opened ({reason})") from None
     try:
         mode = os.fstat(fd).st_mode
         if not stat.S_ISREG(mode):

@@ -43,6 +43,7 @@ from ioc.app import resources
 from ioc.costs import LinearCost, registry
 from ioc.dynamics import RK4, ExplicitEuler, MultibodyDynamics, SemiImplicitEuler
 from ioc.errors import IOCError, ValidationError
+from ioc.files import read_regular
 from ioc.solvers import DDP, FDDP, ILQR, Problem, quasi_static, zero_controls
 
 
@@ -281,9 +282,13 @@ def load_align(path: str | Path) -> dict:
             "dynamics": dynamics}  # fmt: skip
 
 
+MAX_CONFIG_BYTES = 2**20
+"""Largest configuration file read (the shipped ones are below 2 kB)."""
+
+
 def _read(path: Path) -> dict:
     try:
-        text = path.read_bytes().decode("utf-8")
+        text = read_regular(path, MAX_CONFIG_BYTES, ConfigError).decode("utf-8")
         return tomllib.loads(text)
     except FileNotFoundError:
         raise ConfigError(f"config file {str(path)!r} does not exist") from None

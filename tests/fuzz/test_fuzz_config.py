@@ -1,7 +1,10 @@
 """Fuzzing the TOML configuration loader with random, truncated and mistyped configurations.
 
 Every input must end either in a :class:`~ioc.app.config.Config` or in a
-:class:`~ioc.app.config.ConfigError` (an ``IOCError``) naming the key, never in another exception.
+:class:`~ioc.app.config.ConfigError` (an ``IOCError``) naming the key, never in another exception,
+within the budget of ``budget.py``. The seeds are the shipped configurations of
+``demos/configs`` (experiment and alignment files). Each test runs a subset by default and ten
+times as many cases under ``-m slow``.
 """
 
 from __future__ import annotations
@@ -9,6 +12,7 @@ from __future__ import annotations
 import copy
 import datetime
 import math
+import os
 import tomllib
 from pathlib import Path
 
@@ -18,17 +22,29 @@ from hypothesis import strategies as st
 
 from ioc.app import config
 from ioc.app.config import Config, ConfigError
+from ioc.app.experiment import _settings
 from ioc.errors import IOCError
+from tests.fuzz.budget import SCALES, case
 
-FUZZ = settings(
-    max_examples=200,
-    deadline=None,
-    derandomize=True,
-    database=None,
-    suppress_health_check=[HealthCheck.too_slow],
-)
-TEXT = (Path(__file__).resolve().parents[2] / "demos" / "configs" / "arm_fit.toml").read_text()
+
+def fuzz(examples: int):
+    """Hypothesis settings of a fuzz test: ``examples`` cases, the same ones every run."""
+    return settings(
+        max_examples=examples,
+        deadline=None,
+        derandomize=True,
+        database=None,
+        suppress_health_check=[HealthCheck.too_slow],
+    )
+
+
+CONFIGS = Path(__file__).resolve().parents[2] / "demos" / "configs"
+TEXT = (CONFIGS / "arm_fit.toml").read_text()
 RAW = tomllib.loads(TEXT)
+SEEDS = [tomllib.loads((CONFIGS / name).read_text())
+         for name in ("arm_fit.toml", "compare_learners.toml")]  # fmt: skip
+ALIGN_TEXT = (CONFIGS / "align_letters.toml").read_text()
+TARGET = "config loader"
 
 
 @pytest.fixture(scope="module")
@@ -37,12 +53,17 @@ def folder(tmp_path_factory):
 
 
 def load_or_error(load, *args, **kwargs):
-    """The Config, or the ConfigError raised; any other exception fails the test."""
-    try:
-        return load(*args, **kwargs)
-    except ConfigError as error:
-        assert isinstance(error, IOCError) and str(error).strip()
-        return error
+    """The Config, or the ConfigError raised, as one budgeted case; anything else fails."""
+    with case(TARGET) as outcome:
+        try:
+            result = load(*args, **kwargs)
+        except ConfigError as error:
+            assert isinstance(error, IOCError) and str(error).strip()
+            assert "\n" not in str(error).strip(), repr(str(error))
+            outcome.refused()
+            return error
+        outcome.result()
+        return result
 
 
 def test_config_error_is_an_ioc_error():
@@ -50,29 +71,48 @@ def test_config_error_is_an_ioc_error():
     assert isinstance(config.parse(copy.deepcopy(RAW)), Config)
 
 
-@FUZZ
-@given(cut=st.integers(0, len(TEXT.encode()) - 1))
-def test_truncated_files_load_or_are_refused(folder, cut):
-    path = folder / "truncated.toml"
-    path.write_bytes(TEXT.encode()[:cut])
-    load_or_error(config.load, path)
+@pytest.mark.parametrize("scale", SCALES)
+def test_truncated_files_load_or_are_refused(folder, scale):
+    @fuzz(40 * scale)
+    @given(cut=st.integers(0, len(TEXT.encode()) - 1), align=st.booleans())
+    def check(cut, align):
+        path = folder / "truncated.toml"
+        text = ALIGN_TEXT if align else TEXT
+        path.write_bytes(text.encode()[: cut % len(text.encode())])
+        load_or_error(config.load_align if align else config.load, path)
+
+    check()
 
 
-@FUZZ
-@given(
-    raw=st.one_of(
-        st.binary(max_size=300),
-        st.text(max_size=300),
-        st.binary(max_size=100).map(lambda b: TEXT.encode() + b),
-        st.integers(1, 3000).map(lambda n: "x = " + "[" * n),
-        st.integers(1, 3000).map(lambda n: "x = " + "[" * n + "]" * n),
-        st.integers(1, 3000).map(lambda n: "x = " + "{a = " * n + "1" + "}" * n),
-    )
+RANDOM = st.one_of(
+    st.binary(max_size=300),
+    st.text(max_size=300),
+    st.binary(max_size=100).map(lambda b: TEXT.encode() + b),
+    st.integers(1, 3000).map(lambda n: "x = " + "[" * n),
+    st.integers(1, 3000).map(lambda n: "x = " + "[" * n + "]" * n),
+    st.integers(1, 3000).map(lambda n: "x = " + "{a = " * n + "1" + "}" * n),
 )
-def test_random_text_and_bytes_are_refused(folder, raw):
-    path = folder / "random.toml"
-    path.write_bytes(raw if isinstance(raw, bytes) else raw.encode("utf-8", "surrogatepass"))
-    assert isinstance(load_or_error(config.load, path), ConfigError | Config)
+
+
+@pytest.mark.parametrize("scale", SCALES)
+def test_random_text_and_bytes_are_refused(folder, scale):
+    @fuzz(40 * scale)
+    @given(raw=RANDOM)
+    def check(raw):
+        path = folder / "random.toml"
+        path.write_bytes(raw if isinstance(raw, bytes) else raw.encode("utf-8", "surrogatepass"))
+        assert isinstance(load_or_error(config.load, path), ConfigError | Config)
+
+    check()
+
+
+def test_special_files_are_refused_without_blocking(folder):
+    """A FIFO as the config blocked forever; /dev/zero read without limit."""
+    fifo = folder / "fifo.toml"
+    os.mkfifo(fifo)
+    for path in (fifo, "/dev/zero", "/dev/urandom"):
+        assert isinstance(load_or_error(config.load, path), ConfigError)
+        assert isinstance(load_or_error(config.load_align, path), ConfigError)
 
 
 def test_invalid_utf8_and_folders_are_config_errors(folder):
@@ -80,7 +120,7 @@ def test_invalid_utf8_and_folders_are_config_errors(folder):
     path.write_bytes(TEXT.encode() + b"\n# caf\xe9\n")
     with pytest.raises(ConfigError, match="not UTF-8"):
         config.load(path)
-    with pytest.raises(ConfigError, match="cannot be read"):
+    with pytest.raises(ConfigError, match="is a folder; expected a regular file"):
         config.load(folder)
     with pytest.raises(ConfigError, match="nested too deeply"):
         path.write_text("x = " + "[" * 5000 + "]" * 5000)
@@ -125,8 +165,8 @@ def paths(raw):
 
 @st.composite
 def mutated(draw):
-    """The example configuration with one to three wrong types, missing or extra keys."""
-    raw = copy.deepcopy(RAW)
+    """A shipped configuration with one to three wrong types, missing or extra keys."""
+    raw = copy.deepcopy(draw(st.sampled_from(SEEDS)))
     for _ in range(draw(st.integers(1, 3))):
         table, key = draw(st.sampled_from(paths(raw)))
         action = draw(st.sampled_from(["value", "drop", "extra", "number"]))
@@ -145,10 +185,19 @@ def mutated(draw):
     return raw
 
 
-@FUZZ
-@given(raw=mutated())
-def test_mistyped_configurations_are_refused_naming_the_key(raw):
-    load_or_error(config.parse, raw)
+@pytest.mark.parametrize("scale", SCALES)
+def test_mistyped_configurations_are_refused_naming_the_key(scale):
+    @fuzz(80 * scale)
+    @given(raw=mutated())
+    def check(raw):
+        result = load_or_error(config.parse, raw)
+        if isinstance(result, Config) and "experiment" in raw:  # the [experiment] table too
+            try:
+                _settings(result)
+            except ConfigError:
+                pass
+
+    check()
 
 
 @pytest.mark.parametrize(

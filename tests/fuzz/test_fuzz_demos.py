@@ -2,7 +2,10 @@
 
 Every input must end either in a valid result or in the library's own error (an ``IOCError``)
 whose message names the file, never in another exception type, a hang, a large allocation or
-an unpickling.
+an unpickling, within the budget of ``budget.py`` (5 s, 500 MB a case). The seeds are the
+library's own files and the shared recorded data (the PbDlib letters and ds-opt files,
+corrupted whole and inside their compressed variables); bombs and special files are cases too.
+Each test runs a subset by default and ten times as many cases under ``-m slow``.
 """
 
 from __future__ import annotations
@@ -10,13 +13,14 @@ from __future__ import annotations
 import io
 import json
 import math
+import os
 import pickle
+import random
 import shutil
-import signal
 import struct
 import tracemalloc
 import zipfile
-from contextlib import contextmanager
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -25,17 +29,33 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import robots
-from ioc.data import DemoFileError, Demonstration, DemoSet, load_ds_opt, load_pbdlib_letter
-from ioc.errors import IOCError
-
-FUZZ = settings(
-    max_examples=200,
-    deadline=None,
-    derandomize=True,
-    database=None,
-    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+from ioc.data import (
+    DemoFileError,
+    Demonstration,
+    DemoSet,
+    load_ds_opt,
+    load_pbdlib_letter,
+    shared_data_dir,
 )
-LETTER = Path(__file__).resolve().parents[3] / "shared" / "data" / "pbdlib_2Dletters" / "A.mat"
+from ioc.errors import IOCError
+from tests.fuzz.budget import SCALES, case
+
+
+def fuzz(examples: int):
+    """Hypothesis settings of a fuzz test: ``examples`` cases, the same ones every run."""
+    return settings(
+        max_examples=examples,
+        deadline=None,
+        derandomize=True,
+        database=None,
+        suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+    )
+
+
+READER, MAT = "demo-set reader", "MAT importers"
+DATA = shared_data_dir()
+MAT_FILES = sorted(DATA.glob("*/*.mat")) if DATA else []
+LETTER = DATA / "pbdlib_2Dletters" / "A.mat" if DATA else None
 T5 = 0.1 * np.arange(5)
 
 
@@ -66,31 +86,21 @@ def folder(tmp_path_factory):
     return tmp_path_factory.mktemp("fuzz_demos")
 
 
-@contextmanager
-def within(seconds: float):
-    """Fails instead of hanging: SIGALRM interrupts the block after ``seconds``."""
+def load_or_error(path, loader=DemoSet.load, target=READER):
+    """The loaded set, or the IOCError raised (checked to name the file), as one budgeted case.
 
-    def timeout(signum, frame):
-        raise AssertionError(f"took more than {seconds} s")
-
-    previous = signal.signal(signal.SIGALRM, timeout)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
-    try:
-        yield
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, previous)
-
-
-def load_or_error(path: Path, loader=DemoSet.load):
-    """The loaded set, or the IOCError raised (checked to name the file); anything else fails."""
-    try:
-        with within(10):
-            return loader(path)
-    except IOCError as error:
-        assert str(path) in str(error), f"message does not name the file: {error}"
-        assert str(error).strip(), "empty message"
-        return error
+    Anything else (another exception, a hang, a large allocation) fails the test.
+    """
+    with case(target) as outcome:
+        try:
+            result = loader(path)
+        except IOCError as error:
+            assert str(path) in str(error), f"message does not name the file: {error}"
+            assert str(error).strip() and "\n" not in str(error).strip(), repr(str(error))
+            outcome.refused()
+            return error
+        outcome.result()
+        return result
 
 
 def sample_set() -> DemoSet:
@@ -137,42 +147,54 @@ def test_the_baseline_file_loads(folder):
     assert DemoSet.load(path) == sample_set()
 
 
-@FUZZ
-@given(data=st.data(), compressed=st.booleans())
-def test_truncated_files_are_refused(folder, data, compressed):
-    raw = COMPRESSED_BYTES if compressed else VALID_BYTES
-    cut = data.draw(st.integers(0, len(raw) - 1), label="cut")
-    path = folder / "truncated.npz"
-    path.write_bytes(raw[:cut])
-    assert isinstance(load_or_error(path), DemoFileError)
+@pytest.mark.parametrize("scale", SCALES)
+def test_truncated_files_are_refused(folder, scale):
+    @fuzz(100 * scale)
+    @given(data=st.data(), compressed=st.booleans())
+    def check(data, compressed):
+        raw = COMPRESSED_BYTES if compressed else VALID_BYTES
+        cut = data.draw(st.integers(0, len(raw) - 1), label="cut")
+        path = folder / "truncated.npz"
+        path.write_bytes(raw[:cut])
+        assert isinstance(load_or_error(path), DemoFileError)
+
+    check()
 
 
-@FUZZ
-@given(
-    raw=st.one_of(
-        st.binary(max_size=600),
-        st.binary(max_size=600).map(lambda b: b"PK\x03\x04" + b),
-        st.binary(max_size=600).map(lambda b: np.lib.format.MAGIC_PREFIX + b),
-        st.binary(max_size=600).map(lambda b: b"\x80\x04" + b),  # a pickle's opening bytes
-    )
+RANDOM_BYTES = st.one_of(
+    st.binary(max_size=600),
+    st.binary(max_size=600).map(lambda b: b"PK\x03\x04" + b),
+    st.binary(max_size=600).map(lambda b: np.lib.format.MAGIC_PREFIX + b),
+    st.binary(max_size=600).map(lambda b: b"\x80\x04" + b),  # a pickle's opening bytes
 )
-def test_random_bytes_are_refused(folder, raw):
-    path = folder / "random.npz"
-    path.write_bytes(raw)
-    assert isinstance(load_or_error(path), DemoFileError)
 
 
-@FUZZ
-@given(data=st.data(), compressed=st.booleans())
-def test_flipped_bytes_load_or_are_refused(folder, data, compressed):
-    raw = bytearray(COMPRESSED_BYTES if compressed else VALID_BYTES)
-    for _ in range(data.draw(st.integers(1, 4), label="flips")):
-        at = data.draw(st.integers(0, len(raw) - 1), label="offset")
-        raw[at] ^= data.draw(st.integers(1, 255), label="mask")
-    path = folder / "flipped.npz"
-    path.write_bytes(bytes(raw))
-    result = load_or_error(path)
-    assert isinstance(result, DemoSet | IOCError)
+@pytest.mark.parametrize("scale", SCALES)
+def test_random_bytes_are_refused(folder, scale):
+    @fuzz(50 * scale)
+    @given(raw=RANDOM_BYTES)
+    def check(raw):
+        path = folder / "random.npz"
+        path.write_bytes(raw)
+        assert isinstance(load_or_error(path), DemoFileError)
+
+    check()
+
+
+@pytest.mark.parametrize("scale", SCALES)
+def test_flipped_bytes_load_or_are_refused(folder, scale):
+    @fuzz(100 * scale)
+    @given(data=st.data(), compressed=st.booleans())
+    def check(data, compressed):
+        raw = bytearray(COMPRESSED_BYTES if compressed else VALID_BYTES)
+        for _ in range(data.draw(st.integers(1, 4), label="flips")):
+            at = data.draw(st.integers(0, len(raw) - 1), label="offset")
+            raw[at] ^= data.draw(st.integers(1, 255), label="mask")
+        path = folder / "flipped.npz"
+        path.write_bytes(bytes(raw))
+        assert isinstance(load_or_error(path), DemoSet | IOCError)
+
+    check()
 
 
 SCALARS = st.one_of(
@@ -273,7 +295,10 @@ def mutated_entries(draw):
                 )
             )  # fmt: skip
         elif action == "time order":
-            t = np.array(arrays.get("full/t", VALID["full/t"]), dtype=float)
+            t = np.array(arrays.get("full/t", VALID["full/t"]))
+            if t.ndim != 1 or t.size < 2 or t.dtype.kind not in "fiu":  # replaced: start again
+                t = np.array(VALID["full/t"])
+            t = t.astype(float)
             i = draw(st.integers(1, len(t) - 1))
             t[i] = t[i - 1] - draw(st.sampled_from([0.0, 1e-12, 1.0]))
             arrays["full/t"] = t
@@ -293,15 +318,19 @@ def mutated_entries(draw):
     return arrays
 
 
-@FUZZ
-@given(arrays=mutated_entries())
-def test_corrupt_content_loads_or_is_refused_naming_the_file(folder, arrays):
-    path = folder / "mutated.npz"
-    path.write_bytes(archive_bytes(arrays))
-    result = load_or_error(path)
-    if isinstance(result, DemoSet):  # accepted: then every entry was used and is valid
-        for demo in result:
-            assert np.all(np.diff(demo.t) > 0) and np.all(np.isfinite(demo.t))
+@pytest.mark.parametrize("scale", SCALES)
+def test_corrupt_content_loads_or_is_refused_naming_the_file(folder, scale):
+    @fuzz(100 * scale)
+    @given(arrays=mutated_entries())
+    def check(arrays):
+        path = folder / "mutated.npz"
+        path.write_bytes(archive_bytes(arrays))
+        result = load_or_error(path)
+        if isinstance(result, DemoSet):  # accepted: then every entry was used and is valid
+            for demo in result:
+                assert np.all(np.diff(demo.t) > 0) and np.all(np.isfinite(demo.t))
+
+    check()
 
 
 def test_each_kind_of_corruption_names_the_entry(folder):
@@ -408,27 +437,30 @@ def test_a_set_for_another_robot_is_refused_by_name(folder):
         DemoSet.load(path).check_robot(robots.load("point_mass"))
 
 
-needs_letter = pytest.mark.skipif(not LETTER.is_file(), reason="no shared PbDlib data")
+needs_letter = pytest.mark.skipif(LETTER is None or not LETTER.is_file(), reason="no shared data")
 
 
 @needs_letter
-@FUZZ
-@given(data=st.data(), how=st.sampled_from(["truncate", "flip", "append"]))
-def test_corrupt_mat_files_load_or_are_refused(folder, data, how):
-    raw = bytearray(LETTER.read_bytes())
-    if how == "truncate":
-        raw = raw[: data.draw(st.integers(0, len(raw) - 1), label="cut")]
-    elif how == "flip":
-        for _ in range(data.draw(st.integers(1, 4), label="flips")):
-            at = data.draw(st.integers(0, len(raw) - 1), label="offset")
-            raw[at] ^= data.draw(st.integers(1, 255), label="mask")
-    else:
-        raw += data.draw(st.binary(min_size=1, max_size=64), label="tail")
-    path = folder / "A.mat"
-    path.write_bytes(bytes(raw))
-    for loader in (load_pbdlib_letter, load_ds_opt):
-        result = load_or_error(path, loader)
-        assert isinstance(result, DemoSet | IOCError)
+@pytest.mark.parametrize("scale", SCALES)
+def test_corrupt_mat_files_load_or_are_refused(folder, scale):
+    @fuzz(50 * scale)
+    @given(data=st.data(), how=st.sampled_from(["truncate", "flip", "append"]))
+    def check(data, how):
+        raw = bytearray(LETTER.read_bytes())
+        if how == "truncate":
+            raw = raw[: data.draw(st.integers(0, len(raw) - 1), label="cut")]
+        elif how == "flip":
+            for _ in range(data.draw(st.integers(1, 4), label="flips")):
+                at = data.draw(st.integers(0, len(raw) - 1), label="offset")
+                raw[at] ^= data.draw(st.integers(1, 255), label="mask")
+        else:
+            raw += data.draw(st.binary(min_size=1, max_size=64), label="tail")
+        path = folder / "A.mat"
+        path.write_bytes(bytes(raw))
+        for loader in (load_pbdlib_letter, load_ds_opt):
+            assert isinstance(load_or_error(path, loader, MAT), DemoSet | IOCError)
+
+    check()
 
 
 @needs_letter
@@ -440,14 +472,210 @@ def test_truncated_mat_file_is_a_demo_file_error(folder):
         load_pbdlib_letter(path)
 
 
-@FUZZ
-@given(
-    raw=st.binary(max_size=400).map(
-        lambda b: b"MATLAB 5.0 MAT-file".ljust(116) + bytes(8) + b"\x00\x01IM" + b
+@pytest.mark.parametrize("scale", SCALES)
+def test_random_mat_bodies_are_refused(folder, scale):
+    @fuzz(25 * scale)
+    @given(
+        raw=st.binary(max_size=400).map(
+            lambda b: b"MATLAB 5.0 MAT-file".ljust(116) + bytes(8) + b"\x00\x01IM" + b
+        )
     )
-)
-def test_random_mat_bodies_are_refused(folder, raw):
-    path = folder / "Z.mat"
-    path.write_bytes(raw)
-    for loader in (load_pbdlib_letter, load_ds_opt):
-        assert isinstance(load_or_error(path, loader), DemoFileError)
+    def check(raw):
+        path = folder / "Z.mat"
+        path.write_bytes(raw)
+        for loader in (load_pbdlib_letter, load_ds_opt):
+            assert isinstance(load_or_error(path, loader, MAT), DemoFileError)
+
+    check()
+
+
+def _inflate(raw: bytes) -> bytes:
+    """A MAT-5 file with every compressed variable inflated in place."""
+    out, offset = bytearray(raw[:128]), 128
+    while offset + 8 <= len(raw):
+        kind, size = struct.unpack_from("<II", raw, offset)
+        body = raw[offset + 8 : offset + 8 + size]
+        out += zlib.decompress(body) if kind == 15 else raw[offset : offset + 8 + size]
+        offset += 8 + size
+    return bytes(out)
+
+
+def _deflate(raw: bytes) -> bytes:
+    """The inverse of :func:`_inflate`: every top-level matrix compressed again."""
+    out, offset = bytearray(raw[:128]), 128
+    while offset + 8 <= len(raw):
+        _, size = struct.unpack_from("<II", raw, offset)
+        body = zlib.compress(raw[offset : offset + 8 + size])
+        out += struct.pack("<II", 15, len(body)) + body
+        offset += 8 + size
+    return bytes(out)
+
+
+def _mutate_mat(raw: bytes, inflated: bytes, rng: random.Random) -> bytes:
+    """A corruption of a shared MAT file, mostly inside its (inflated) variables.
+
+    Flips in the compressed bytes mostly make zlib fail; the crashes of scipy's reader came
+    from sizes and tags inside the variables, so those are corrupted and compressed again.
+    """
+    how = rng.choice(["flip", "truncate", "word", "flip-deflated", "compressed", "cut-deflated"])
+    if how == "compressed":
+        out = bytearray(raw)
+        for _ in range(rng.randint(1, 4)):
+            out[rng.randrange(len(out))] ^= rng.randint(1, 255)
+        return bytes(out)
+    out = bytearray(inflated)
+    end = min(len(out), 2000)
+    if how.endswith("deflated"):
+        out = out[:end]  # the variables' tags and sizes are in the first kilobytes
+    if how in ("flip", "flip-deflated"):
+        for _ in range(rng.randint(1, 4)):
+            out[rng.randrange(128, end)] ^= rng.randint(1, 255)
+    elif how == "word":  # a size or tag field replaced by an extreme value
+        at = rng.randrange(128, end - 4) & ~3
+        values = [0, 1, 7, 8, 576, 2**31 - 1, 2**31, 2**32 - 1, rng.randrange(2**32)]
+        out[at : at + 4] = struct.pack("<I", rng.choice(values))
+    else:
+        out = out[: rng.randrange(129, len(out))]
+    if how.endswith("deflated"):
+        try:
+            return _deflate(bytes(out))
+        except (struct.error, zlib.error):
+            return bytes(out)
+    return bytes(out)
+
+
+needs_shared = pytest.mark.skipif(not MAT_FILES, reason="no shared data")
+
+
+@needs_shared
+@pytest.mark.parametrize("scale", SCALES)
+def test_shared_mat_files_corrupted_inside_their_variables(folder, scale):
+    """Made like the campaign's corruptions of the letters files that segfaulted scipy."""
+    originals = [(raw, _inflate(raw)) for raw in (path.read_bytes() for path in MAT_FILES)]
+    for seed in range(100 * scale):
+        rng = random.Random(seed)
+        path = folder / "corrupt.mat"
+        path.write_bytes(_mutate_mat(*rng.choice(originals), rng))
+        for loader in (load_pbdlib_letter, load_ds_opt):
+            assert isinstance(load_or_error(path, loader, MAT), DemoSet | IOCError)
+
+
+@pytest.fixture(scope="module")
+def shared_sets(folder):
+    """Demo sets of the shared recordings, as the reader's seeds: letters and 3-D task space."""
+    if not MAT_FILES:
+        return []
+    out = []
+    for name, load in (("pbdlib_2Dletters/C.mat", load_pbdlib_letter),
+                       ("ds_opt_demos/3D_sink.mat", load_ds_opt)):  # fmt: skip
+        path = folder / (Path(name).stem + ".npz")
+        load(DATA / name).save(path)
+        out.append(path.read_bytes())
+    return out
+
+
+@needs_shared
+@pytest.mark.parametrize("scale", SCALES)
+def test_demo_sets_of_the_shared_recordings_corrupted(folder, shared_sets, scale):
+    for seed in range(50 * scale):
+        rng = random.Random(seed)
+        raw = bytearray(rng.choice(shared_sets))
+        if rng.random() < 0.3:
+            raw = raw[: rng.randrange(len(raw))]
+        for _ in range(rng.randint(0 if len(raw) < len(shared_sets[0]) else 1, 6)):
+            raw[rng.randrange(len(raw))] ^= rng.randint(1, 255)
+        path = folder / "shared.npz"
+        path.write_bytes(bytes(raw))
+        assert isinstance(load_or_error(path), DemoSet | IOCError)
+
+
+def _npy_header(shape, dtype="<f8") -> bytes:
+    buffer = io.BytesIO()
+    np.lib.format.write_array_header_1_0(
+        buffer, {"descr": dtype, "fortran_order": False, "shape": shape}
+    )
+    return buffer.getvalue()
+
+
+def _zip_with(folder, name, members, compression=zipfile.ZIP_STORED):
+    path = folder / name
+    with zipfile.ZipFile(path, "w", compression=compression, compresslevel=1) as archive:
+        for key, data in members.items():
+            if callable(data):
+                with archive.open(f"{key}.npy", "w", force_zip64=True) as member:
+                    data(member)
+            else:
+                archive.writestr(f"{key}.npy", data)
+    return path
+
+
+def _lying(path, key: str, size: int):
+    """``path`` with the zip's sizes of entry ``key`` replaced by ``size`` (a bomb's claim)."""
+    raw = bytearray(path.read_bytes())
+    name = f"{key}.npy".encode()
+    for offset in (i for i in range(len(raw)) if raw.startswith(name, i)):
+        if raw[offset - 46 : offset - 42] == b"PK\x01\x02":  # central directory: uncompressed
+            raw[offset - 46 + 24 : offset - 46 + 28] = struct.pack("<I", size)
+        elif raw[offset - 30 : offset - 26] == b"PK\x03\x04":  # local header
+            raw[offset - 30 + 22 : offset - 30 + 26] = struct.pack("<I", size)
+    path.write_bytes(bytes(raw))
+    return path
+
+
+def _zeros(shape):
+    """A member writer: an .npy header of ``shape`` float64 followed by its zeros."""
+
+    def write(member):
+        member.write(_npy_header(shape))
+        left = 8 * math.prod(shape)
+        chunk = bytes(min(left, 2**24))
+        while left:
+            member.write(chunk[: min(left, len(chunk))])
+            left -= min(left, len(chunk))
+
+    return write
+
+
+@pytest.fixture(scope="module")
+def hostile(folder):
+    """Bombs, lying sizes and special files: each is one case of both readers."""
+    meta, names = _npy(VALID["meta"]), _npy(np.array(["a"]))
+    base = {"meta": meta, "names": names, "a/t": _npy(np.arange(3.0))}
+    paths = [
+        _zip_with(folder, "bzip2.npz", {**base, "a/q": _npy(np.zeros((2**17, 2)))},
+                  zipfile.ZIP_BZIP2),
+        _zip_with(folder, "lzma.npz", {**base, "a/q": _npy(np.zeros((2**17, 2)))},
+                  zipfile.ZIP_LZMA),
+        _lying(_zip_with(folder, "deflate_bomb.npz",
+                         {**base, "a/q": _npy_header((2**24, 2)) + bytes(2**10)},
+                         zipfile.ZIP_DEFLATED), "a/q", 8 * 2**25 + 128),  # claims 256 MiB
+        _zip_with(folder, "foreign_bomb.npz", {"x": _zeros((2**22,))}, zipfile.ZIP_DEFLATED),
+        _zip_with(folder, "many_names.npz", {"meta": meta, "names": _npy(np.array(
+            [f"d{i}" for i in range(20_000)]))}),
+        _zip_with(folder, "huge_header.npz", {**base, "a/q": _npy_header((10**15, 2))}),
+    ]  # fmt: skip
+    header = b"MATLAB 5.0 MAT-file".ljust(116) + bytes(8) + struct.pack("<H", 0x0100) + b"IM"
+    compressor = zlib.compressobj(1)
+    matrix = struct.pack("<II", 14, 2**28) + bytes(2**10)  # claims 256 MiB: checked first
+    bomb = compressor.compress(matrix) + compressor.flush()
+    mat_bomb = folder / "bomb.mat"
+    mat_bomb.write_bytes(header + struct.pack("<II", 15, len(bomb)) + bomb)
+    cells = struct.pack("<II", 14, 2**31)  # a matrix declaring 2 GB in a 200-byte file
+    mat_liar = folder / "liar.mat"
+    mat_liar.write_bytes(header + cells + bytes(64))
+    fifo = folder / "fifo"
+    os.mkfifo(fifo)
+    loop = folder / "loop.npz"
+    loop.symlink_to(loop)
+    empty = folder / "empty.npz"
+    empty.write_bytes(b"")
+    return [*paths, mat_bomb, mat_liar, fifo, loop, empty, folder, "/dev/zero", "/dev/urandom"]
+
+
+@pytest.mark.parametrize("scale", SCALES)
+def test_bombs_lying_sizes_and_special_files_are_refused(hostile, scale):
+    """A 1 KB bzip2 member, 1 MB deflate and 522 KB MAT bombs, /dev/zero, a FIFO, a folder."""
+    for path in hostile:
+        assert isinstance(load_or_error(path), DemoFileError), path
+        for loader in (load_pbdlib_letter, load_ds_opt):
+            assert isinstance(load_or_error(path, loader, MAT), DemoFileError), path
