@@ -3,7 +3,8 @@
 See :mod:`ioc.costs.base` for the conventions (running and terminal features, no ``dt`` inside
 features, tangent-space derivatives, shared evaluation), :mod:`ioc.costs.residual` for the
 residual form, :mod:`ioc.costs.basic`, :mod:`ioc.costs.state` and :mod:`ioc.costs.frames` for the
-features (frame kinematics in :mod:`ioc.costs.kinematics`) and :mod:`ioc.costs.registry` for
+features, :mod:`ioc.costs.motion` for the task-general features of a point-to-point motion
+(frame kinematics in :mod:`ioc.costs.kinematics`) and :mod:`ioc.costs.registry` for
 features by name.
 """
 
@@ -32,11 +33,13 @@ from ioc.costs.kinematics import (
     KinematicsRequirement,
     frame_positions,
 )
+from ioc.costs.motion import ApproachLine, GoalProgress, Lift, LineDeviation, ViaRegion
 from ioc.costs.residual import Residual, ResidualFeature
 from ioc.costs.state import JointLimits, Posture, StateRegularization
 
 __all__ = [
     "AccelerationRequirement",
+    "ApproachLine",
     "ControlEffort",
     "CostDerivatives",
     "EvaluationCache",
@@ -48,12 +51,15 @@ __all__ = [
     "FramePlacement",
     "FramePosition",
     "FrameVelocity",
+    "GoalProgress",
     "JointAcceleration",
     "JointLimits",
     "JointVelocity",
     "Kinematics",
     "KinematicsEvaluator",
     "KinematicsRequirement",
+    "Lift",
+    "LineDeviation",
     "LinearCost",
     "Posture",
     "Requirement",
@@ -61,6 +67,7 @@ __all__ = [
     "ResidualFeature",
     "SphereObstacle",
     "StateRegularization",
+    "ViaRegion",
     "frame_positions",
     "registry",
 ]

@@ -18,15 +18,6 @@ import time
 from pathlib import Path
 
 SOURCE = Path(__file__).with_name("shooting.cpp")
-FLAGS = (
-    "-O2", "-DNDEBUG", "-std=c++17", "-shared", "-fPIC", "-ffp-contract=off",
-    "-DBOOST_PYTHON_MAX_ARITY=24", "-DPINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION",
-    "-DBOOST_MPL_LIMIT_LIST_SIZE=30", "-DBOOST_MPL_LIMIT_VECTOR_SIZE=30",
-    "-DBOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", "-DBOOST_FUSION_INVOKE_MAX_ARITY=12",
-)  # fmt: skip
-"""Release flags, as the ``pin`` wheel is built (``NDEBUG``: Pinocchio's debug assertions abort
-on the non-finite states of a diverging line-search trial); no FMA contraction, so the arithmetic
-rounds as the numba kernels it replaces."""
 
 
 class BuildError(RuntimeError):
@@ -38,6 +29,18 @@ def _prefix() -> Path:
 
     # .../site-packages/cmeel.prefix/lib/python3.X/site-packages/pinocchio/__init__.py
     return Path(pinocchio.__file__).resolve().parents[4]
+
+
+FLAGS = (
+    "-O2", "-std=c++17", "-shared", "-fPIC", "-ffp-contract=off",
+    # Pinocchio's internal asserts (on in headers without NDEBUG) abort the process on a
+    # diverged trial state; the pin wheel's own library is built with NDEBUG, as is this.
+    "-DNDEBUG",
+    "-DBOOST_PYTHON_MAX_ARITY=24", "-DPINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION",
+    "-DBOOST_MPL_LIMIT_LIST_SIZE=30", "-DBOOST_MPL_LIMIT_VECTOR_SIZE=30",
+    "-DBOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", "-DBOOST_FUSION_INVOKE_MAX_ARITY=12",
+)  # fmt: skip
+"""Compiler flags; part of the cache key, so a change of flags builds a new module."""
 
 
 def cache_dir() -> Path:
@@ -73,8 +76,8 @@ def command(output: Path) -> list[str]:
         if not needed.exists():
             raise BuildError(f"missing {needed} (install cmeel-eigen and pin)")
     return [
-        compiler, *FLAGS, f"-I{include}", f"-I{include / 'eigen3'}",
-        f"-I{sysconfig.get_paths()['include']}",
+        compiler, *FLAGS,
+        f"-I{include}", f"-I{include / 'eigen3'}", f"-I{sysconfig.get_paths()['include']}",
         str(SOURCE), "-o", str(output), f"-L{lib}", "-lpinocchio_default", f"-l{python}",
         f"-Wl,-rpath,{lib}",
     ]  # fmt: skip
