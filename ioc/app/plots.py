@@ -333,7 +333,7 @@ def _alignment_title(result: AlignResult) -> str:
     if result.status is Status.CONVERGED:
         return f"alignment: converged after {n} EM iterations"
     if result.status is Status.MAX_ITER:
-        return f"alignment: stopped after the {n} EM iterations asked for (max_iter)"
+        return f"alignment: stopped after the {n} EM iterations asked for"
     return f"alignment after {n} EM iterations: {result.message}"
 
 
