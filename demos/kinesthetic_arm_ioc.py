@@ -1,44 +1,44 @@
-"""Learn how a person moved a robot arm: IOC on kinesthetic KUKA LWR demonstrations.
+"""Learned costs that generalize: recorded arm motions, planned from new starts to new ends.
 
-The ds-opt 3-D demonstrations (GPL-3.0, read at run time from the shared data folder, never
-shipped with ``ioc``) are end-effector paths of a KUKA LWR 4+ guided by hand, 11-21 per task,
-from different starts to a common target. For each task the demos are placed in the workspace
-of a 7-joint arm (``p' = center + scale * Rz(yaw) (p - c)``, ``c`` the centre of the bounding
-box of all the task's demos, identical for every demo of the task), time-normalised to the
-task's median duration and sampled at the planner's ``dt``, then split (seeded) into training
-and held-out demos.
+The ds-opt demonstrations (GPL-3.0, read at run time from the shared data folder, never shipped
+with ``ioc``): five 3-D tasks of a KUKA LWR guided by hand (end-effector paths, 11-21 demos
+each) and four 2-D shapes drawn with a mouse (3-6 demos each). The 3-D tasks are planned on
+the Panda with gravity compensated (its end effector placed on the demos by inverse
+kinematics), the 2-D ones on a point mass. Every motion is time-normalised to the horizon of
+its fold (the median duration of the training demos at the planner's ``dt``).
 
-The arm is the registry Panda with gravity compensated (its model has zero gravity): a KUKA
-under kinesthetic teaching runs gravity compensation too, and the uncompensated wrist is an
-unstable inverted pendulum at the planner's step. Learning uses the task-space demos directly
-(``TaskSpaceLoss``, partial observations) rather than joint paths from inverse kinematics: the
-person's joint angles were never recorded (and were the KUKA's), and a 7-joint arm reaching a
-3-D point keeps a 4-D null space that inverse kinematics fills with its own posture choice, so
-a joint-space loss would fit the IK's choice, not the person (``loss = "joint"`` learns from
-the IK joint paths instead, for comparison). Inverse kinematics
-(``ioc.data.kinematic``) gives each demo's start configuration (at rest) and the joint path
-that carries a training demo into the learner (its loss compares only the frame positions) or
-is replayed.
+Every method gets the held-out demo's start and end point. The learned cost plans from them:
+its features take their parameters from the task, not from a recorded path (goal, arrival at
+rest, joint acceleration -- fixed weight, it sets the scale --, joint velocity, posture and
+torque on the arm; the time-scaled progress along the start-goal line in three phase windows;
+the deviation from the straight line; the lift over it, as two features of heights 0 and
+``lift`` whose weights set the learned height; the approach line through the goal; and, where
+the training demos agree on a point in mid-motion, a via region there). The cost-free
+baselines move the training demos to the same ends: the nearest demo (by start) shifted,
+anchored (both offsets blended in time) or similarity-transformed, the mean demo (the faded
+mean) anchored or similarity-transformed, the time-warped mean (DTW barycenter) anchored,
+DMP (Ijspeert et al. 2013) and ProMP conditioning (Paraschos et al. 2013), and the
+minimum-jerk line. Direct loss minimisation learns the weights on the training demos only.
 
-Features: terminal frame position to the target (the mean training end point, or with
-``goal = "demo_end"`` the held-out demo's own end), frame position at via phases to the mean
-training path there, joint acceleration (its weight fixed: the scale is not identifiable),
-joint velocity, terminal joint velocity and torque. Direct loss minimisation (exact gradients,
-L-BFGS-B) learns the weights on the training demos; the learned cost then plans from the starts
-of the held-out demos. Per task the table gives the task-space RMSE over the knots and the
-final-point error to the held-out demos (in mm of the demonstrations, i.e. robot-space errors
-divided by ``scale``) of (a) the learned plan, (a0) the plan with the initial weights, (b) a
-straight line from the start to the target with a minimum-jerk time profile, (c) the
-nearest training demo (by start position) shifted to the new start and (d) the mean training
-path with its start offset faded out along the minimum-jerk profile (a movement-primitive-like
-average, the strongest of the non-planning baselines). ``--quick``: one task, 4
-training and 2 held-out demos, 5 learner iterations.
+Protocols: leave-one-demo-out over every demo of a task (the via regions and the approach
+direction are estimated from the training demos of the fold), and leave-one-task-out: weights
+learned on ``task_demos`` demos of each other task of the same dimension plan every demo of
+the held-out task from its start to its goal, with the task-general features only (approach
+from above in 3-D); the baselines then copy the other tasks' demos. Errors are in the units of
+the recordings (mm for the 3-D tasks).
 
-    python demos/kinesthetic_arm_ioc.py [--quick] [--config demos/configs/kinesthetic_arm.toml]
-        [--seed S] [--out DIR] [--plot] [--display]
+Before anything else each 3-D recording has its one gap closed: every 3-D demo jumps by 3-17
+cm between two samples (a pause in the recording, 9-144 times the median step); the gap is
+bridged by a cubic Hermite segment through the recorded positions and velocities at its ends,
+at their mean speed (``gap_factor = 0`` keeps the jumps).
 
-``--out`` writes ``metrics.json``; ``--plot`` ``kinesthetic_arm.png`` and ``--display`` the
-HTML replay ``replay.html`` of one held-out demo and its plan (into ``--out``, default ``.``).
+    python demos/kinesthetic_arm_ioc.py [--quick] [--config FILE] [--seed S] [--out DIR]
+        [--plot] [--display]
+
+``--quick``: one 2-D task (3 demos, leave-one-demo-out) in a few seconds. The full table (the
+default configuration) runs for hours on one core. ``--out`` writes ``metrics.json``, ``--plot``
+``kinesthetic_arm.png`` (each task's first held-out demo against every method), ``--display``
+the HTML replay of one 3-D plan.
 """
 
 from __future__ import annotations
@@ -49,6 +49,7 @@ import dataclasses
 import time
 import tomllib
 import zlib
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -56,69 +57,108 @@ import pinocchio as pin
 
 import robots
 from ioc import (
+    DMP,
     FDDP,
+    ApproachLine,
     ControlEffort,
-    CostDerivatives,
     DirectLossMinimization,
     FramePosition,
+    GoalProgress,
     JointAcceleration,
     JointVelocity,
+    Lift,
     LinearCost,
+    LineDeviation,
     MultibodyDynamics,
+    Posture,
     Problem,
+    ProMP,
     TaskSpaceLoss,
     Trajectory,
     TrajectoryLoss,
+    ViaRegion,
+    dtw,
+    dtw_barycenter,
 )
+from ioc.costs import frame_positions
 from ioc.data.importers import load_ds_opt, shared_data_dir
-from ioc.data.kinematic import frame_positions, inverse_kinematics
+from ioc.data.kinematic import inverse_kinematics
 from ioc.errors import ValidationError
 from ioc.files import write_json
+from ioc.learn import anchor, shift, similarity
+from ioc.learn.primitives import minimum_jerk
 
+TASKS_3D = ["3D-cube-pick", "3D_Cshape_top", "3D_sink", "3D_viapoint_1", "3D_viapoint_2"]
+TASKS_2D = ["2D_Ashape", "2D_Lshape", "2D_messy-snake", "2D_multi-behavior"]
 DEFAULTS = {
-    "robot": "panda",
-    "tasks": ["3D-cube-pick", "3D_Cshape_top", "3D_sink", "3D_viapoint_1", "3D_viapoint_2"],
+    "tasks": TASKS_3D + TASKS_2D,
+    "protocols": ["demo", "task"],
     "dt": 0.1,
-    "train_fraction": 0.5,
-    "max_train": 0,
-    "max_test": 0,
-    "goal": "train_mean",
-    "loss": "task_space",
-    "placement": {"scale": 0.6, "yaw_deg": 180.0, "center": [0.45, 0.0, 0.4]},
+    "folds": 0,
+    "max_train": 8,
+    "task_demos": 4,
+    "arm": False,
+    "gap_factor": 8.0,
+    "placement_3d": {"scale": 0.6, "yaw_deg": 180.0, "center": [0.45, 0.0, 0.4]},
+    "placement_2d": {"scale": 0.1},
     "features": {
         "goal": 100.0,
-        "via": 10.0,
+        "rest": 1.0,
         "acceleration": 0.01,
         "velocity": 0.01,
-        "rest": 1.0,
+        "posture": 0.01,
         "effort": 0.001,
-        "via_phases": [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9],
-        "fixed": "acceleration",
+        "progress": 1.0,
+        "straight": 1.0,
+        "lift": 1.0,
+        "approach": 10.0,
+        "via": 10.0,
     },
-    "solver": {"max_iter": 200, "tol": 1e-9},
-    "learner": {"max_iter": 20},
+    "geometry": {
+        "lift": 0.2,
+        "approach_from": 0.7,
+        "via_max": 2,
+        "via_spread": 0.5,
+        "via_width": 0.1,
+    },
+    "solver": {"max_iter": 100, "tol": 1e-8},
+    "learner": {"max_iter": 60, "tol": 1e-6},
     "quick": {
-        "tasks": ["3D_viapoint_1"],
-        "max_train": 4,
-        "max_test": 2,
-        "learner": {"max_iter": 5},
+        "tasks": ["2D_Lshape"],
+        "protocols": ["demo"],
+        "learner": {"max_iter": 15, "tol": 1e-6},
     },
 }
 """The configuration; equal to ``demos/configs/kinesthetic_arm.toml``."""
-FEATURES = ("goal", "via", "acceleration", "velocity", "rest", "effort")
-METHODS = ("learned", "initial", "line", "nearest", "mean")
+FIXED = "acceleration"
+"""The feature whose weight stays at its initial value (the scale of a cost is not learnable)."""
+PROGRESS_WINDOWS = ((0.0, 1 / 3), (1 / 3, 2 / 3), (2 / 3, 1.0))
+"""Phase windows of the three progress features: the learned weights shape the timing."""
+BASELINES = (
+    "line",
+    "nearest_shift",
+    "nearest_anchor",
+    "nearest_similar",
+    "mean_anchor",
+    "mean_similar",
+    "warped_anchor",
+    "dmp",
+    "promp",
+)
+METHODS = ("learned", "initial", *BASELINES)
 IK_TOL = 1e-3
-"""Largest start-configuration error (m) accepted from inverse kinematics."""
+"""Largest inverse-kinematics error (m) accepted for a start or a demo path."""
+UP = np.array([0.0, 0.0, 1.0])
 
 
 def main(argv: list[str] | None = None) -> dict:
     """Runs the story; returns its summary numbers."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="one task, 4 + 2 demos, 5 iterations")
+    parser.add_argument("--quick", action="store_true", help="one 2-D task, a few seconds")
     parser.add_argument("--config", type=Path, default=None, help="TOML file (see DEFAULTS)")
-    parser.add_argument("--seed", type=int, default=0, help="train/held-out split")
+    parser.add_argument("--seed", type=int, default=0, help="subsampling of demos (if any)")
     parser.add_argument("--out", type=Path, default=None, help="folder of the written files")
-    parser.add_argument("--plot", action="store_true", help="plot demos vs plans (PNG)")
+    parser.add_argument("--plot", action="store_true", help="held-out demos vs methods (PNG)")
     parser.add_argument("--display", action="store_true", help="HTML replay (needs meshcat)")
     args = parser.parse_args(argv)
     config = load_config(args.config, quick=args.quick)
@@ -128,19 +168,28 @@ def main(argv: list[str] | None = None) -> dict:
         print("kinesthetic_arm_ioc: no ds_opt_demos folder (set IOC_SHARED_DATA); skipped")
         return {"skipped": True}
 
-    robot = gravity_compensated(robots.load(config["robot"]))
-    results = {}
-    for task in config["tasks"]:
-        results[task] = run_task(load_ds_opt(folder / f"{task}.mat"), robot, config, args.seed)
-        print(f"{task}: done in {results[task]['metrics']['seconds']:.0f} s")
-    _print_table(results)
+    start = time.perf_counter()
+    tasks = {name: prepare(folder / f"{name}.mat", config) for name in config["tasks"]}
+    results = {"demo": {}, "task": {}}
+    for name, task in tasks.items():
+        if "demo" in config["protocols"]:
+            results["demo"][name] = leave_one_demo_out(task, config, args.seed)
+            _progress("leave-one-demo-out", name, results["demo"][name], start)
+        if "task" in config["protocols"]:
+            others = [t for n, t in tasks.items() if n != name and t.dim == task.dim]
+            if others:
+                results["task"][name] = leave_one_task_out(task, others, config, args.seed)
+                _progress("leave-one-task-out", name, results["task"][name], start)
     summary = {
         "skipped": False,
         "config": config,
         "seed": args.seed,
-        "units": "m, in the demonstrations' frame (robot-space errors divided by scale)",
-        "tasks": {task: r["metrics"] for task, r in results.items()},
+        "units": "the recordings' (m for the 3-D tasks, GUI units for the 2-D ones)",
+        "protocols": {p: {n: r["metrics"] for n, r in res.items()} for p, res in results.items()},
+        "bars": bars(results),
+        "seconds": time.perf_counter() - start,
     }
+    print_table(summary)
     out = args.out if args.out is not None else Path(".")
     if args.out is not None:
         out.mkdir(parents=True, exist_ok=True)
@@ -150,7 +199,7 @@ def main(argv: list[str] | None = None) -> dict:
         out.mkdir(parents=True, exist_ok=True)
         _plot(results, out / "kinesthetic_arm.png")
     if args.display:
-        _replay(robot, results, config["dt"], out / "replay.html")
+        _replay(results, config, out / "replay.html")
     return summary
 
 
@@ -164,134 +213,90 @@ def load_config(path: Path | None = None, *, quick: bool = False) -> dict:
     if path is not None:
         with open(path, "rb") as handle:
             _update(config, tomllib.load(handle), str(path))
+    overrides = config.pop("quick")
     if quick:
-        overrides = config.pop("quick")
         _update(config, overrides, "[quick]")
-    else:
-        config.pop("quick")
-    if config["goal"] not in ("train_mean", "demo_end"):
-        raise ValidationError(f"goal must be 'train_mean' or 'demo_end'; got {config['goal']!r}")
-    if config["loss"] not in ("task_space", "joint"):
-        raise ValidationError(f"loss must be 'task_space' or 'joint'; got {config['loss']!r}")
+    unknown = set(config["protocols"]) - {"demo", "task"}
+    if unknown:
+        raise ValidationError(f"protocols must be 'demo' and/or 'task'; got {sorted(unknown)}")
+    for name in config["tasks"]:
+        if name not in TASKS_3D + TASKS_2D:
+            raise ValidationError(f"unknown task {name!r}; known: {', '.join(DEFAULTS['tasks'])}")
     return config
 
 
-def gravity_compensated(robot):
-    """The robot with zero gravity in its model (torques are on top of gravity compensation)."""
-    model = robot.model.copy()
-    model.gravity = pin.Motion.Zero()
-    return dataclasses.replace(robot, model=model)
+# -- the recordings ----------------------------------------------------------------------------
 
 
-def run_task(demos, robot, config: dict, seed: int) -> dict:
-    """Places, splits, learns and evaluates one task; returns metrics and paths for plots."""
-    start_time = time.perf_counter()
-    name = demos.source.rsplit(": ", 1)[-1].removesuffix(".mat")
-    rng = np.random.default_rng([seed, zlib.crc32(name.encode())])
-    placement = config["placement"]
-    scale = placement["scale"]
-    points = np.concatenate([d.p for d in demos])
-    box_center = 0.5 * (points.min(axis=0) + points.max(axis=0))
-    order = rng.permutation(len(demos))
-    n_train = max(2, round(config["train_fraction"] * len(demos)))
-    train, test = order[:n_train], order[n_train:]
-    if config["max_train"]:
-        train = train[: config["max_train"]]
-    if config["max_test"]:
-        test = test[: config["max_test"]]
-    if len(test) == 0:
-        raise ValidationError(
-            f"{name}: train_fraction = {config['train_fraction']} of {len(demos)} demos leaves "
-            "no held-out demo; lower it"
-        )
-    dt = config["dt"]
-    T = max(2, round(float(np.median([demos[int(i)].duration for i in train])) / dt))
-    paths = [on_grid(place(d.p, box_center, placement), T) for d in demos]
+@dataclasses.dataclass(frozen=True)
+class Task:
+    """One ds-opt task placed in the workspace of its robot."""
 
-    dynamics = MultibodyDynamics.from_robot(robot, dt)
-    train_paths = [paths[i] for i in train]
-    target = np.mean([p[-1] for p in train_paths], axis=0)
-    template = reaching_template(robot, dynamics, train_paths, target, T, config["features"])
-    starts = {int(i): start_state(robot, paths[i][0]) for i in (*train, *test)}
-    solver = FDDP(**config["solver"])
-
-    def loss(problem, trajectory):
-        if config["loss"] == "joint":  # the IK joint path; velocities in rad/s weigh 1 / 100
-            weights = np.concatenate((np.ones(robot.nv), 0.01 * np.ones(robot.nv)))
-            return TrajectoryLoss(problem.dynamics.space, trajectory.xs, state_weights=weights)
-        positions = frame_positions(robot.model, robot.frame, trajectory.xs)
-        return TaskSpaceLoss(robot.model, robot.frame, positions)
-
-    # A demo enters the learner as a trajectory from its start whose positions are the demo's:
-    # its joint path comes from inverse kinematics, warm-started at the start configuration.
-    demo_trajectories = [joint_trajectory(robot, paths[i], starts[int(i)], dt) for i in train]
-    learner = DirectLossMinimization(
-        solver, loss=loss, fixed=config["features"]["fixed"], **config["learner"]
-    )
-    fit = learner.fit(demo_trajectories, template)
-
-    predictions = {method: [] for method in METHODS}
-    reached, converged = [], []  # each learned plan: distance of its end to its target, status
-    for i in test:
-        demo_path = paths[i]
-        goal = target if config["goal"] == "train_mean" else demo_path[-1]
-        problem = template.with_x0(starts[int(i)])
-        if config["goal"] == "demo_end":
-            problem = problem.with_cost(with_goal(template.cost, robot, goal))
-        plans = {
-            "learned": solver.solve(problem.with_cost(problem.cost.with_weights(fit.weights))),
-            "initial": solver.solve(problem),
-        }
-        for method, plan in plans.items():
-            predictions[method].append(frame_positions(robot.model, robot.frame, plan.xs))
-        predictions["line"].append(minimum_jerk_line(demo_path[0], goal, T))
-        nearest = min(train, key=lambda j: np.linalg.norm(paths[j][0] - demo_path[0]))
-        predictions["nearest"].append(paths[nearest] - paths[nearest][0] + demo_path[0])
-        predictions["mean"].append(faded_mean(train_paths, demo_path[0]))
-        if "plan" not in predictions:  # the first held-out demo's plan, for the replay
-            predictions["plan"] = plans["learned"].xs
-        reached.append(np.linalg.norm(predictions["learned"][-1][-1] - goal) / scale)
-        converged.append(plans["learned"].success)
-    held_out = [paths[i] for i in test]
-    metrics = {
-        "demos": len(demos),
-        "train": [demos[int(i)].name for i in train],
-        "held_out": [demos[int(i)].name for i in test],
-        "horizon": T,
-        "dt": dt,
-        "duration": T * dt,
-        "box_center": box_center.tolist(),
-        "weights_initial": dict(zip(FEATURES, template.cost.weights.tolist(), strict=True)),
-        "weights": dict(zip(FEATURES, fit.weights.tolist(), strict=True)),
-        "learn_status": fit.status.name,
-        "learn_iterations": fit.iterations,
-        "train_loss": float(np.sum(fit.demo_losses)),
-        "learned_target_error": float(np.mean(reached)),
-        "learned_plans_converged": int(np.sum(converged)),
-        "seconds": 0.0,
-    }
-    for method in METHODS:
-        rmse = [_rmse(p, d) / scale for p, d in zip(predictions[method], held_out, strict=True)]
-        final = [
-            np.linalg.norm(p[-1] - d[-1]) / scale
-            for p, d in zip(predictions[method], held_out, strict=True)
-        ]
-        metrics[method] = {
-            "rmse": float(np.mean(rmse)),
-            "final": float(np.mean(final)),
-            "rmse_per_demo": [float(x) for x in rmse],
-            "final_per_demo": [float(x) for x in final],
-        }
-    metrics["seconds"] = time.perf_counter() - start_time
-    return {"metrics": metrics, "held_out": held_out, "train": train_paths, **predictions}
+    name: str
+    dim: int
+    """2 or 3: the dimension of the recordings."""
+    paths: tuple
+    """Placed positions (K_i, 3) per demo, at the recording's step (gaps closed), m."""
+    durations: np.ndarray
+    """Durations (s) of the demos (gaps closed)."""
+    scale: float
+    """Robot metres per recording unit."""
+    names: tuple
 
 
-def place(p: np.ndarray, box_center: np.ndarray, placement: dict) -> np.ndarray:
-    """``center + scale * Rz(yaw) (p - box_center)`` for positions (K, 3)."""
-    yaw = np.deg2rad(placement["yaw_deg"])
-    c, s = np.cos(yaw), np.sin(yaw)
-    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    return np.asarray(placement["center"]) + placement["scale"] * (p - box_center) @ R.T
+def prepare(path: Path, config: dict) -> Task:
+    """Loads a ds-opt file, closes each 3-D demo's recording gap and places it (module doc)."""
+    demos = load_ds_opt(path, point_mass=True)  # positions q and velocities v, any dimension
+    dim = demos[0].q.shape[1]
+    closed = [
+        close_gap(d.q, d.v, demos.dt, config["gap_factor"] if dim == 3 else 0.0) for d in demos
+    ]
+    points = np.concatenate(closed)
+    box = 0.5 * (points.min(axis=0) + points.max(axis=0))
+    if dim == 3:
+        placement = config["placement_3d"]
+        yaw = np.deg2rad(placement["yaw_deg"])
+        c, s = np.cos(yaw), np.sin(yaw)
+        R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        offset = np.asarray(placement["center"], dtype=float)
+    else:
+        placement = config["placement_2d"]
+        R, offset = np.eye(3), np.zeros(3)
+        closed = [np.column_stack((p, np.zeros(len(p)))) for p in closed]
+        box = np.append(box, 0.0)
+    scale = float(placement["scale"])
+    paths = tuple(offset + scale * (p - box) @ R.T for p in closed)
+    durations = np.array([demos.dt * (len(p) - 1) for p in paths])
+    return Task(path.stem, dim, paths, durations, scale, tuple(d.name for d in demos))
+
+
+def close_gap(p: np.ndarray, v: np.ndarray, dt: float, factor: float) -> np.ndarray:
+    """Bridges the largest step of a recording when it is ``factor`` times the median step.
+
+    The bridge is the cubic Hermite segment between the two samples with their recorded
+    velocities, its duration the jump over their mean speed, sampled at ``dt``.
+
+    Args:
+        p: Positions (K, d).
+        v: Recorded velocities (K, d).
+        dt: Sampling step (s).
+        factor: Threshold on the step, relative to the median step (0: never bridge).
+
+    Returns:
+        The positions with the bridge inserted (K', d).
+    """
+    steps = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    k = int(steps.argmax())
+    if factor <= 0 or steps[k] < factor * np.median(steps):
+        return p
+    speed = max(0.5 * (np.linalg.norm(v[k]) + np.linalg.norm(v[k + 1])), 1e-9)
+    n = max(2, round(steps[k] / speed / dt))
+    duration = n * dt
+    s = np.linspace(0.0, 1.0, n + 1)[1:-1, None]
+    h00, h10 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s  # the Hermite basis
+    h01, h11 = -2 * s**3 + 3 * s**2, s**3 - s**2
+    bridge = h00 * p[k] + h10 * duration * v[k] + h01 * p[k + 1] + h11 * duration * v[k + 1]
+    return np.vstack((p[: k + 1], bridge, p[k + 1 :]))
 
 
 def on_grid(p: np.ndarray, T: int) -> np.ndarray:
@@ -300,122 +305,432 @@ def on_grid(p: np.ndarray, T: int) -> np.ndarray:
     return np.column_stack([np.interp(knots, s, column) for column in p.T])
 
 
-def minimum_jerk_line(start: np.ndarray, goal: np.ndarray, T: int) -> np.ndarray:
-    """The straight line start -> goal with the minimum-jerk profile (Flash & Hogan 1985)."""
-    tau = np.linspace(0.0, 1.0, T + 1)[:, None]
-    return start + (10 * tau**3 - 15 * tau**4 + 6 * tau**5) * (goal - start)
+# -- the robots --------------------------------------------------------------------------------
 
 
-def faded_mean(train_paths: list, start: np.ndarray) -> np.ndarray:
-    """The mean training path moved to start at ``start``, the offset fading out.
+@dataclasses.dataclass(frozen=True)
+class Body:
+    """The robot that plans a task: the gravity-compensated Panda or the 2-D point mass."""
 
-    The offset fades along the minimum-jerk profile, so the path still ends at the mean
-    training end point.
+    robot: object
+    dynamics: MultibodyDynamics
+    arm: bool
+    """An arm (inverse kinematics, posture and torque features) or the point mass."""
+
+    def start_state(self, position: np.ndarray) -> np.ndarray:
+        """The state at rest with the frame at ``position``."""
+        robot = self.robot
+        if not self.arm:
+            return np.concatenate((position[: robot.nq], np.zeros(robot.nv)))
+        ik = inverse_kinematics(robot.model, robot.frame, position, robot.q0)
+        if ik.max_error > IK_TOL:
+            raise ValidationError(
+                f"start {position} is out of reach of {robot.name!r} (error {ik.max_error:.3g} "
+                "m); change [placement_3d]"
+            )
+        return np.concatenate((ik.q[0], np.zeros(robot.nv)))
+
+    def trajectory(self, path: np.ndarray) -> Trajectory:
+        """A state trajectory through ``path`` (T + 1, 3) from rest (the learner's demo)."""
+        robot, dt = self.robot, self.dynamics.dt
+        x0 = self.start_state(path[0])
+        if self.arm:
+            ik = inverse_kinematics(robot.model, robot.frame, path, x0[: robot.nq], q_ref=robot.q0)
+            if ik.max_error > IK_TOL:
+                raise ValidationError(f"a demo leaves the reach of {robot.name!r}")
+            q = ik.q
+        else:
+            q = path[:, : robot.nq]
+        v = np.gradient(q, dt, axis=0)
+        xs = np.concatenate((q, v), axis=1)
+        xs[0] = x0
+        return Trajectory(xs, np.zeros((path.shape[0] - 1, robot.nu)))
+
+    def loss(self, problem: Problem, demo: Trajectory):
+        """The learner's loss: squared distances of the frame positions to the demo's."""
+        robot = self.robot
+        if self.arm:
+            return PositionLoss(robot.model, robot.frame, self.positions(demo.xs))
+        weights = np.concatenate((np.ones(robot.nv), np.zeros(robot.nv)))  # q is the position
+        return TrajectoryLoss(problem.dynamics.space, demo.xs, state_weights=weights)
+
+    def positions(self, xs: np.ndarray) -> np.ndarray:
+        """Frame positions (T + 1, 3) of a state trajectory."""
+        return frame_positions(self.robot.model, self.robot.frame, xs)
+
+
+class PositionLoss(TaskSpaceLoss):
+    """The task-space loss in residual form, ``r_t = p(q_t) - pd_t``.
+
+    With the residual's Jacobian the learner takes scale-free Gauss-Newton steps
+    (``TaskSpaceLoss`` alone goes to L-BFGS-B).
     """
-    mean = np.mean(train_paths, axis=0)
-    fade = 1.0 - minimum_jerk_line(np.zeros(1), np.ones(1), mean.shape[0] - 1)
-    return mean + fade * (start - mean[0])
+
+    def residual(self, xs: np.ndarray) -> np.ndarray:
+        """Position errors (T + 1, 3)."""
+        return frame_positions(self._model, self._frame, xs) - self.positions
+
+    def residual_jacobian(self, xs: np.ndarray) -> np.ndarray:
+        """Their Jacobians (T + 1, 3, ndx): the frame's linear Jacobian on ``q``, zero on ``v``."""
+        model, data = self._model, self._model.createData()
+        frame = model.getFrameId(self._frame)
+        out = np.zeros((xs.shape[0], 3, 2 * model.nv))
+        for t, q in enumerate(xs[:, : model.nq]):
+            J = pin.computeFrameJacobian(model, data, q, frame, pin.LOCAL_WORLD_ALIGNED)
+            out[t, :, : model.nv] = J[:3]
+        return out
+
+    def __init__(self, model, frame: str, positions: np.ndarray) -> None:
+        super().__init__(model, frame, positions)
+        self._model, self._frame = model, frame
 
 
-def start_state(robot, position: np.ndarray) -> np.ndarray:
-    """The state at rest whose frame is at ``position`` (inverse kinematics from ``q0``)."""
-    ik = inverse_kinematics(robot.model, robot.frame, position, robot.q0)
-    if ik.max_error > IK_TOL:
-        raise ValidationError(
-            f"start {position} is out of reach of {robot.name!r} (error {ik.max_error:.3g} m > "
-            f"{IK_TOL} m); change [placement] scale or center"
+@cache
+def body(dim: int, dt: float, arm: bool = True) -> Body:
+    """The Panda (3-D tasks, unless ``arm`` is False) or the point mass, dynamics at ``dt``."""
+    if dim == 2 or not arm:
+        robot = robots.load("point_mass", dim=dim)
+    else:
+        robot = robots.load("panda")
+        model = robot.model.copy()
+        model.gravity = pin.Motion.Zero()  # kinesthetic teaching runs gravity compensation
+        robot = dataclasses.replace(robot, model=model)
+    return Body(robot, MultibodyDynamics.from_robot(robot, dt), dim == 3 and arm)
+
+
+# -- the cost ----------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class Geometry:
+    """Task parameters beyond the start and goal: approach direction, via regions, lift."""
+
+    approach: np.ndarray | None
+    """Unit approach direction at the goal, or None (no approach feature)."""
+    vias: tuple = ()
+    """``(center (3,), (begin, end))`` of each via region."""
+    lift: float = 0.0
+    """Height (m) of the high lift feature; 0: no lift features (2-D)."""
+    approach_from: float = 0.7
+    """Phase from which the approach feature is active."""
+
+
+def estimate_geometry(paths: list, dim: int, config: dict) -> Geometry:
+    """Approach direction and via regions of a task from its training paths (T + 1, 3).
+
+    The approach direction is the mean direction from each path's position at phase
+    ``approach_from`` to its end. A via region is where the training paths agree in mid-motion:
+    aligned by dynamic time warping to their DTW barycenter, their spread (RMS distance to the
+    barycenter) at each barycenter sample between 15% and 85% of it has local minima where they
+    come together (strictly below the spread just before); those below ``via_spread`` times the
+    largest spread, at most ``via_max`` (the narrowest, 20% of the barycenter apart), are via
+    regions, centred on the barycenter and active within ``via_width`` of the mean phase at
+    which the paths pass there.
+    """
+    geo = config["geometry"]
+    T = paths[0].shape[0] - 1
+    k = round(geo["approach_from"] * T)
+    direction = np.mean([_unit(p[-1] - p[k]) for p in paths], axis=0)
+    center = dtw_barycenter(paths)
+    L = center.shape[0]
+    squares, counts, phases = np.zeros(L), np.zeros(L), np.zeros(L)
+    for p in paths:
+        alignment = dtw(p, center)
+        squares += np.bincount(
+            alignment.index_b,
+            np.sum((p[alignment.index_a] - center[alignment.index_b]) ** 2, axis=1),
+            minlength=L,
         )
-    return np.concatenate((ik.q[0], np.zeros(robot.nv)))
-
-
-def joint_trajectory(robot, path: np.ndarray, x0: np.ndarray, dt: float) -> Trajectory:
-    """A joint trajectory through ``path`` (T + 1, 3) from ``x0``: IK, finite-difference v."""
-    ik = inverse_kinematics(robot.model, robot.frame, path, x0[: robot.nq], q_ref=robot.q0)
-    if ik.max_error > IK_TOL:
-        raise ValidationError(
-            f"a demo path leaves the reach of {robot.name!r} (error {ik.max_error:.3g} m); "
-            "change [placement] scale or center"
-        )
-    v = np.gradient(ik.q, dt, axis=0)
-    v[0] = 0.0
-    xs = np.concatenate((ik.q, v), axis=1)
-    xs[0] = x0
-    return Trajectory(xs, np.zeros((path.shape[0] - 1, robot.nu)))
-
-
-def reaching_template(robot, dynamics, train_paths, target, T: int, weights: dict) -> Problem:
-    """The template problem: features :data:`FEATURES` with the initial weights, from rest."""
-    knots = sorted({min(T, max(1, round(phase * T))) for phase in weights["via_phases"]})
-    model, frame = robot.model, robot.frame
-    features = [
-        FramePosition(model, frame, target, terminal=True, name="goal"),
-        KnotPositions(model, frame, np.mean(train_paths, axis=0), knots, name="via"),
-        JointAcceleration(dynamics, name="acceleration"),
-        JointVelocity(dynamics.space, name="velocity"),
-        JointVelocity(dynamics.space, terminal=True, name="rest"),
-        ControlEffort(robot.nu, ndx=dynamics.space.ndx, name="effort"),
+        counts += np.bincount(alignment.index_b, minlength=L)
+        phases += np.bincount(alignment.index_b, alignment.index_a / T, minlength=L)
+    spread, phase = np.sqrt(squares / counts), phases / counts
+    inner = [
+        j
+        for j in range(max(1, round(0.15 * L)), min(L - 1, round(0.85 * L)))
+        if spread[j] < spread[j - 1]
+        and spread[j] <= spread[j + 1]
+        and spread[j] < geo["via_spread"] * spread.max()
     ]
-    cost = LinearCost(features, [weights[f] for f in FEATURES])
-    return Problem(dynamics, cost, np.concatenate((robot.q0, np.zeros(robot.nv))), T)
+    chosen: list[int] = []
+    for j in sorted(inner, key=lambda j: spread[j]):
+        if len(chosen) < geo["via_max"] and all(abs(j - c) >= 0.2 * L for c in chosen):
+            chosen.append(j)
+    w = geo["via_width"]
+    vias = tuple(
+        (center[j], (max(0.0, phase[j] - w), min(1.0, phase[j] + w))) for j in sorted(chosen)
+    )
+    lift = geo["lift"] if dim == 3 else 0.0
+    return Geometry(_unit(direction), vias, lift, geo["approach_from"])
 
 
-def with_goal(cost: LinearCost, robot, goal: np.ndarray) -> LinearCost:
-    """The cost with the terminal frame-position feature moved to ``goal``."""
-    features = list(cost.features.features)
-    features[0] = FramePosition(robot.model, robot.frame, goal, terminal=True, name="goal")
-    return LinearCost(features, cost.weights)
+def general_geometry(dim: int, config: dict) -> Geometry:
+    """The task-general parameters of the leave-one-task-out: approach from above in 3-D."""
+    geo = config["geometry"]
+    if dim == 3:
+        return Geometry(UP, (), geo["lift"], geo["approach_from"])
+    return Geometry(None)
 
 
-class KnotPositions:
-    """Via points: ``0.5 sum_k ||p(q_k) - pd_k||^2`` of a frame at keyframes ``k``.
+def cost_for(bod: Body, start, goal, geometry: Geometry, weights: dict) -> LinearCost:
+    """The features of a motion from ``start`` to ``goal`` (module docstring) and their weights."""
+    robot, dynamics, space = bod.robot, bod.dynamics, bod.dynamics.space
+    model, frame = robot.model, robot.frame
+    # On the point mass (1 kg, no gravity) the force is the acceleration: the same feature at a
+    # fraction of the cost of the generic one.
+    acceleration = (
+        JointAcceleration(dynamics, name="acceleration")
+        if bod.arm
+        else ControlEffort(robot.nu, ndx=space.ndx, name="acceleration")
+    )
+    features = [
+        FramePosition(model, frame, goal, terminal=True, name="goal"),
+        JointVelocity(space, terminal=True, name="rest"),
+        acceleration,
+        JointVelocity(space, name="velocity"),
+    ]
+    if bod.arm:
+        features += [
+            Posture(space, robot.q0, name="posture"),
+            ControlEffort(robot.nu, ndx=space.ndx, name="effort"),
+        ]
+    for i, window in enumerate(PROGRESS_WINDOWS):
+        features.append(GoalProgress(model, frame, start, goal, window=window, name=f"progress{i}"))
+    features.append(LineDeviation(model, frame, start, goal, name="straight"))
+    if geometry.lift > 0:
+        for height, label in ((0.0, "low"), (geometry.lift, "high")):
+            features.append(Lift(model, frame, start, goal, height=height, name=f"lift_{label}"))
+    if geometry.approach is not None:
+        window = (geometry.approach_from, 1.0)
+        features.append(
+            ApproachLine(model, frame, goal, geometry.approach, window=window, name="approach")
+        )
+    for i, (center, window) in enumerate(geometry.vias):
+        features.append(ViaRegion(model, frame, center, window=window, name=f"via{i}"))
+    return LinearCost(features, [weights[_family(f.name)] for f in features])
 
-    (``TaskSpaceLoss`` with ``knots`` is the same function, but inside a ``LinearCost`` its
-    values ask the shared kinematics for Jacobians, which a values-only evaluation lacks.)
+
+def _family(name: str) -> str:
+    """The initial-weight key of a feature name: ``progress1`` -> ``progress``."""
+    return name.rstrip("0123456789").removesuffix("_low").removesuffix("_high")
+
+
+@dataclasses.dataclass(frozen=True)
+class TaskTemplate(Problem):
+    """A template whose features take each demonstration's own start and end point.
+
+    The learner builds every demonstration's problem with :meth:`for_demonstration`; this one
+    also rebuilds its cost from the demonstration's end points (same names and weights).
+    """
+
+    body: Body | None = None
+    geometry: Geometry | None = None
+    weights: dict | None = None
+    """Initial weights by feature family (``[features]``)."""
+
+    def task_cost(self, start: np.ndarray, goal: np.ndarray) -> LinearCost:
+        """The features of the motion from ``start`` to ``goal``, with the initial weights."""
+        return cost_for(self.body, start, goal, self.geometry, self.weights)
+
+    def for_demonstration(self, demo) -> Problem:
+        """The problem of the demo: its start, horizon, and the features of its end points."""
+        problem = super().for_demonstration(demo)
+        start, goal = self.body.positions(demo.xs[[0, -1]])
+        cost = self.task_cost(start, goal).with_weights(self.cost.weights)
+        return Problem(problem.dynamics, cost, problem.x0, problem.horizon, problem.u_bounds)
+
+
+def template(bod: Body, geometry: Geometry, weights: dict, demo: Trajectory) -> TaskTemplate:
+    """The learner's template, with the features of the first demonstration's end points."""
+    start, goal = bod.positions(demo.xs[[0, -1]])
+    cost = cost_for(bod, start, goal, geometry, weights)
+    return TaskTemplate(
+        bod.dynamics, cost, demo.xs[0], len(demo), body=bod, geometry=geometry, weights=weights
+    )
+
+
+# -- the protocols -----------------------------------------------------------------------------
+
+
+def leave_one_demo_out(task: Task, config: dict, seed: int) -> dict:
+    """Every demo (or ``folds`` of them) held out in turn; the others learn and are copied.
+
+    The learner sees ``max_train`` of the other demos (seeded; all when 0), the baselines copy
+    all of them; the horizon is the median duration of the learner's demos.
+    """
+    rng = np.random.default_rng([seed, zlib.crc32(task.name.encode())])
+    held = np.arange(len(task.paths))
+    if config["folds"]:
+        held = np.sort(rng.permutation(held)[: config["folds"]])
+    folds = []
+    for i in held:
+        others = [j for j in range(len(task.paths)) if j != i]
+        learn = others
+        if config["max_train"]:
+            learn = sorted(rng.permutation(others)[: config["max_train"]].tolist())
+        T = horizon(task.durations[learn], config["dt"])
+        learn_paths = [on_grid(task.paths[j], T) for j in learn]
+        geometry = estimate_geometry(learn_paths, task.dim, config)
+        copies = [on_grid(task.paths[j], T) for j in others]
+        test = on_grid(task.paths[i], T)
+        folds.append(run_fold(task, [test], learn_paths, copies, geometry, config))
+    return summarize(task, folds, [task.names[i] for i in held])
+
+
+def leave_one_task_out(task: Task, others: list, config: dict, seed: int) -> dict:
+    """Weights learned on ``task_demos`` demos of each other task plan this task's demos.
+
+    Each training demo keeps its own task's horizon; the held-out task is planned over the
+    median duration of all the other tasks' demos (nothing of it but its ends is given). The
+    baselines copy the same training demos, resampled to that horizon.
+    """
+    rng = np.random.default_rng([seed, zlib.crc32(task.name.encode()), 1])
+    T = horizon(np.concatenate([o.durations for o in others]), config["dt"])
+    learn_paths, copies = [], []
+    for other in others:
+        chosen = rng.permutation(len(other.paths))[: config["task_demos"]]
+        own = horizon(other.durations, config["dt"])
+        learn_paths += [on_grid(other.paths[j], own) for j in chosen]
+        copies += [on_grid(other.paths[j], T) for j in chosen]
+    held = np.arange(len(task.paths))
+    if config["folds"]:
+        held = np.sort(rng.permutation(held)[: config["folds"]])
+    tests = [on_grid(task.paths[i], T) for i in held]
+    geometry = general_geometry(task.dim, config)
+    fold = run_fold(task, tests, learn_paths, copies, geometry, config)
+    return summarize(task, [fold], [task.names[i] for i in held])
+
+
+def horizon(durations: np.ndarray, dt: float) -> int:
+    """The number of steps of the median duration."""
+    return max(2, round(float(np.median(durations)) / dt))
+
+
+def run_fold(task, tests, learn_paths, copies, geometry, config) -> dict:
+    """Learns on ``learn_paths``, predicts every test path from its ends by every method.
 
     Args:
-        model: Pinocchio model.
-        frame: Frame name.
-        targets: ``pd`` (T + 1, 3), m; rows outside ``knots`` are ignored.
-        knots: Keyframe indices (1..T).
-        name: Feature name.
+        task: The task of the test paths.
+        tests: Held-out paths (T + 1, 3) on the fold's grid.
+        learn_paths: The learner's demos, paths (T_i + 1, 3) on their own grids.
+        copies: The baselines' demos, paths (T + 1, 3) on the fold's grid.
+        geometry: Task parameters of the cost.
+        config: The configuration.
     """
+    T = tests[0].shape[0] - 1
+    bod = body(task.dim, config["dt"], config["arm"])
+    demos = [bod.trajectory(p) for p in learn_paths]
+    tmpl = template(bod, geometry, config["features"], demos[0])
+    solver = FDDP(**config["solver"])
+    learner = DirectLossMinimization(solver, loss=bod.loss, fixed=FIXED, **config["learner"])
+    fit = learner.fit(demos, tmpl)
+    dmp = DMP().fit(copies, config["dt"])
+    promp = ProMP().fit(copies)
+    warped = on_grid(dtw_barycenter(copies), T)
+    predictions = {m: [] for m in METHODS}
+    converged = []
+    for path in tests:
+        s, g = path[0], path[-1]
+        problem = tmpl.task_cost(s, g)
+        base = Problem(bod.dynamics, problem, bod.start_state(s), T)
+        for method, w in (("learned", fit.weights), ("initial", tmpl.cost.weights)):
+            plan = solver.solve(base.with_cost(problem.with_weights(w)))
+            predictions[method].append(bod.positions(plan.xs))
+            if method == "learned":
+                converged.append(plan.success)
+        for method, p in baselines(copies, s, g, dmp, promp, warped).items():
+            predictions[method].append(p)
+    return {
+        "tests": tests,
+        "predictions": predictions,
+        "fit": fit,
+        "converged": converged,
+        "features": tmpl.cost.names,
+        "initial": tmpl.cost.weights,
+        "train": copies,
+        "geometry": geometry,
+    }
 
-    def __init__(self, model, frame, targets, knots, *, name: str) -> None:
-        self.model, self.data = model, model.createData()
-        self.frame_id = model.getFrameId(frame)
-        self.targets, self.knots = np.asarray(targets, dtype=float), np.asarray(knots)
-        self.name = name
 
-    def _residuals(self, xs, jacobians: bool):
-        model, data, nq = self.model, self.data, self.model.nq
-        r, J = [], []
-        for k in self.knots:
-            q = xs[k, :nq]
-            pin.framesForwardKinematics(model, data, q)
-            r.append(data.oMf[self.frame_id].translation - self.targets[k])
-            if jacobians:
-                frame = pin.LOCAL_WORLD_ALIGNED
-                J.append(pin.computeFrameJacobian(model, data, q, self.frame_id, frame)[:3])
-        return r, J
+def baselines(copies, s, g, dmp, promp, warped) -> dict:
+    """The cost-free predictions of the motion from ``s`` to ``g`` (module docstring)."""
+    T = copies[0].shape[0] - 1
+    nearest = min(copies, key=lambda p: np.linalg.norm(p[0] - s))
+    mean = np.mean(copies, axis=0)
+    return {
+        "line": s + minimum_jerk(T)[:, None] * (g - s),
+        "nearest_shift": shift(nearest, s),
+        "nearest_anchor": anchor(nearest, s, g),
+        "nearest_similar": _similar(nearest, s, g),
+        "mean_anchor": anchor(mean, s, g),
+        "mean_similar": _similar(mean, s, g),
+        "warped_anchor": anchor(warped, s, g),
+        "dmp": dmp.rollout(s, g),
+        "promp": promp.condition([0, T], [s, g]).path(),
+    }
 
-    def values(self, xs, us, cache=None):
-        """Per-knot values (T + 1,), zero outside the keyframes."""
-        out = np.zeros(xs.shape[0])
-        out[self.knots] = [0.5 * e @ e for e in self._residuals(xs, False)[0]]
-        return out
 
-    def derivatives(self, xs, us, cache=None):
-        """Gradient and Gauss-Newton Hessian ``J'J`` at the keyframes."""
-        nv = self.model.nv
-        out = CostDerivatives.zeros(us.shape[0], 2 * nv, us.shape[1])
-        for k, e, J in zip(self.knots, *self._residuals(xs, True), strict=True):
-            out.lx[k, :nv] = J.T @ e
-            out.lxx[k, :nv, :nv] = J.T @ J
-        return out
+def _similar(path, s, g):
+    """The similarity of the paths' own plane: in-plane for the 2-D tasks (z = 0)."""
+    if np.allclose(path[:, 2], 0.0) and s[2] == 0.0 and g[2] == 0.0:
+        return np.column_stack((similarity(path[:, :2], s[:2], g[:2]), np.zeros(len(path))))
+    return similarity(path, s, g)
+
+
+def summarize(task: Task, folds: list, held_names: list) -> dict:
+    """Per-method RMSE and final-point error (recording units) and the fits' outcomes."""
+    errors = {m: [] for m in METHODS}
+    finals = {m: [] for m in METHODS}
+    for fold in folds:
+        for m in METHODS:
+            for p, d in zip(fold["predictions"][m], fold["tests"], strict=True):
+                errors[m].append(_rmse(p, d) / task.scale)
+                finals[m].append(float(np.linalg.norm(p[-1] - d[-1])) / task.scale)
+    fits = [f["fit"] for f in folds]
+    metrics = {
+        "held_out": held_names,
+        "horizon": [int(f["tests"][0].shape[0] - 1) for f in folds],
+        "rmse": {m: float(np.mean(v)) for m, v in errors.items()},
+        "final": {m: float(np.mean(v)) for m, v in finals.items()},
+        "rmse_per_demo": errors,
+        "best_baseline": min(BASELINES, key=lambda m: np.mean(errors[m])),
+        "fits": [
+            {
+                "status": f.status.name,
+                "message": f.message,
+                "iterations": f.iterations,
+                "weights": dict(zip(folds[k]["features"], f.weights.tolist(), strict=True)),
+            }
+            for k, f in enumerate(fits)
+        ],
+        "plans_converged": int(sum(sum(f["converged"]) for f in folds)),
+        "plans": int(sum(len(f["converged"]) for f in folds)),
+        "vias": [len(f["geometry"].vias) for f in folds],
+    }
+    return {"metrics": metrics, "first": folds[0], "scale": task.scale, "dim": task.dim}
+
+
+def bars(results: dict) -> dict:
+    """The issue's bars: sets where the learned plans beat every baseline; learning's gain."""
+    out = {}
+    for protocol, res in results.items():
+        rmse = {name: r["metrics"]["rmse"] for name, r in res.items()}
+        best = {name: r["metrics"]["best_baseline"] for name, r in res.items()}
+        wins = [name for name, e in rmse.items() if e["learned"] < e[best[name]]]
+        gains = [1 - e["learned"] / e["initial"] for e in rmse.values()]
+        out[protocol] = {
+            "sets": len(res),
+            "learned_beats_every_baseline": wins,
+            "median_gain_over_initial": float(np.median(gains)) if gains else None,
+        }
+    return out
 
 
 def _rmse(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum((a - b) ** 2, axis=1))))
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / max(float(np.linalg.norm(v)), 1e-12)
 
 
 def _update(config: dict, overrides: dict, where: str) -> None:
@@ -433,25 +748,45 @@ def _update(config: dict, overrides: dict, where: str) -> None:
             config[key] = value
 
 
-def _print_table(results: dict) -> None:
-    print("held-out demos: task-space RMSE / final-point error (mm, demonstration units)")
+def _progress(protocol: str, name: str, result: dict, start: float) -> None:
+    m = result["metrics"]
     print(
-        f"{'task':<15}{'train':>6}{'test':>5}{'T':>5}"
-        + "".join(
-            f"{m:>18}"
-            for m in ("learned", "initial weights", "min-jerk line", "nearest", "faded mean")
-        )
+        f"{protocol} {name}: learned {m['rmse']['learned']:.4g}, best baseline "
+        f"{m['best_baseline']} {m['rmse'][m['best_baseline']]:.4g} "
+        f"({time.perf_counter() - start:.0f} s)",
+        flush=True,
     )
-    for task, r in results.items():
-        m = r["metrics"]
-        cells = "".join(
-            f"{1e3 * m[k]['rmse']:>10.1f} /{1e3 * m[k]['final']:>5.1f}" for k in METHODS
+
+
+def print_table(summary: dict) -> None:
+    """The table of the closing note: held-out RMSE per set and protocol."""
+    for protocol, tasks in summary["protocols"].items():
+        if not tasks:
+            continue
+        title = {"demo": "leave-one-demo-out", "task": "leave-one-task-out"}[protocol]
+        print(f"\n{title}: held-out RMSE (recording units x 1000: mm for 3-D)")
+        print(
+            f"{'task':<19}{'n':>3}{'learned':>9}{'initial':>9}{'best baseline':>26}"
+            f"{'line':>8}{'dmp':>8}{'promp':>8}  fits"
         )
-        print(f"{task:<15}{len(m['train']):>6}{len(m['held_out']):>5}{m['horizon']:>5}{cells}")
-    for task, r in results.items():
-        m = r["metrics"]
-        w = ", ".join(f"{k} {v:.3g}" for k, v in m["weights"].items())
-        print(f"  {task}: learned weights {w} ({m['learn_status']}, {m['seconds']:.0f} s)")
+        for name, m in tasks.items():
+            r = {k: 1e3 * v for k, v in m["rmse"].items()}
+            best = m["best_baseline"]
+            statuses = {}
+            for f in m["fits"]:
+                statuses[f["status"]] = statuses.get(f["status"], 0) + 1
+            fits = ", ".join(f"{v} {k}" for k, v in statuses.items())
+            print(
+                f"{name:<19}{len(m['held_out']):>3}{r['learned']:>9.1f}{r['initial']:>9.1f}"
+                f"{best:>17} {r[best]:>8.1f}{r['line']:>8.1f}{r['dmp']:>8.1f}"
+                f"{r['promp']:>8.1f}  {fits}"
+            )
+        bar = summary["bars"][protocol]
+        print(
+            f"learned beats every baseline on {len(bar['learned_beats_every_baseline'])} of "
+            f"{bar['sets']}; median gain over the initial weights "
+            f"{100 * bar['median_gain_over_initial']:.0f}%"
+        )
 
 
 def _plot(results: dict, path: Path) -> None:
@@ -460,42 +795,52 @@ def _plot(results: dict, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig = plt.figure(figsize=(4.5 * len(results), 4.5))
-    styles = {
-        "learned": ("C0", "-"),
-        "line": ("C1", "--"),
-        "nearest": ("C2", ":"),
-        "mean": ("C3", "-."),
-    }
-    for k, (task, r) in enumerate(results.items()):
-        ax = fig.add_subplot(1, len(results), k + 1, projection="3d")
-        for p in r["train"]:
-            ax.plot(*p.T, color="0.8", lw=0.8)
-        for j, demo in enumerate(r["held_out"]):
-            ax.plot(*demo.T, "k", lw=1.5, label="held-out demo" if j == 0 else None)
-            for method, (color, ls) in styles.items():
-                label = method if j == 0 else None
-                ax.plot(*r[method][j].T, color=color, ls=ls, lw=1.2, label=label)
-        ax.set(title=task, xlabel="x [m]", ylabel="y [m]", zlabel="z [m]")  # robot frame
-    fig.axes[0].legend(loc="upper left", fontsize=8)
+    runs = [(p, n, r) for p, res in results.items() for n, r in res.items()]
+    fig, axes = plt.subplots(len(runs), 1, figsize=(7, 3.2 * len(runs)), squeeze=False)
+    for ax, (protocol, name, r) in zip(axes[:, 0], runs, strict=True):
+        first = r["first"]
+        demo = first["tests"][0]
+        # The plane of the largest spread of the held-out demo.
+        _, _, vt = np.linalg.svd(demo - demo.mean(axis=0), full_matrices=False)
+        basis = vt[:2].T
+        for p in first["train"]:
+            ax.plot(*(p @ basis).T, color="0.85", lw=0.7)
+        for k, method in enumerate(METHODS):
+            ls = "-" if method in ("learned", "initial") else "--"
+            ax.plot(
+                *(first["predictions"][method][0] @ basis).T,
+                ls,
+                lw=1.0,
+                color=f"C{k}",
+                label=method,
+            )
+        ax.plot(*(demo @ basis).T, "k", lw=2.0, label="held-out demo")
+        ax.set_title(f"{name} ({protocol} held out)", fontsize=9)
+        ax.set_aspect("equal")
+    axes[0, 0].legend(fontsize=6, ncol=3, loc="best")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=90)
     plt.close(fig)
     print(f"wrote {path}")
 
 
-def _replay(robot, results: dict, dt: float, path: Path) -> None:
+def _replay(results: dict, config: dict, path: Path) -> None:
     from ioc.viz.meshcat import replay  # never imports meshcat itself: replay() does
 
-    task, r = next(iter(results.items()))
-    plan = r["plan"]
-    demo = joint_trajectory(robot, r["held_out"][0], plan[0], dt)
+    arm = [(n, r) for n, r in results["demo"].items() if r["dim"] == 3]
+    if not arm:
+        print("no 3-D task: no replay")
+        return
+    name, r = arm[0]
+    bod = body(3, config["dt"])
+    demo = bod.trajectory(r["first"]["tests"][0])
+    plan = bod.trajectory(r["first"]["predictions"]["learned"][0])
     try:
-        replay(robot, [demo, plan], dt=dt, html=path)
+        replay(bod.robot, [demo, plan], dt=config["dt"], html=path)
     except ImportError as error:
         print(f"no HTML replay: {error}")
         return
-    print(f"wrote {path} ({task}: held-out demo by inverse kinematics, and the learned plan)")
+    print(f"wrote {path} ({name}: held-out demo and learned plan, by inverse kinematics)")
 
 
 if __name__ == "__main__":

@@ -91,14 +91,26 @@ class _PhaseFeature(ResidualFeature):
         """``c(phi)`` at the given phases, (n, 3)."""
         raise NotImplementedError
 
+    def _grid(self, T: int) -> tuple[Array, Array]:
+        """``sqrt(b)`` (T,) and ``c`` (T, 3) at the running knots of a horizon of ``T`` steps.
+
+        They depend on ``T`` only, and a solver evaluates one horizon many times: the last
+        horizon's are kept.
+        """
+        cached = getattr(self, "_grid_cache", None)
+        if cached is None or cached[0] != T:
+            phases = np.arange(T) / T
+            begin, end = self.window
+            root_b = ((phases >= begin) & (phases <= end)).astype(float)
+            cached = (T, root_b, np.array(self._reference(phases), dtype=float))
+            self._grid_cache = cached
+        return cached[1], cached[2]
+
     def _residual(self, xs, us, rows, cache, jacobians):
-        T = us.shape[0]
-        phases = np.arange(T)[rows] / T
-        begin, end = self.window
-        root_b = ((phases >= begin) & (phases <= end)).astype(float)
+        root_b, reference = self._grid(us.shape[0])
+        root_b, reference = root_b[rows], reference[rows]
         kin = cache.get(self._requirement.key)
-        offset = kin.position(self.frame_id)[rows] - self._reference(phases)
-        r = root_b[:, None] * (offset @ self._A.T)
+        r = root_b[:, None] * ((kin.position(self.frame_id)[rows] - reference) @ self._A.T)
         if not jacobians:
             return r, None, None
         Jp = kin.jacobian(self.frame_id)[rows, :3]  # (n, 3, nv)

@@ -62,7 +62,9 @@ class InnerTask:
         problem = template.for_demonstration(self.demo)
         if self.x0 is not None:
             problem = problem.with_x0(self.x0)
-        problem = problem.with_cost(template.cost.with_weights(self.weights))
+        # The demonstration's own problem carries the features: a template may set them from
+        # the demonstration (its goal, say), keeping their names and order.
+        problem = problem.with_cost(problem.cost.with_weights(self.weights))
         loss = None if self.loss is None else self.loss(problem, self.demo)
         cost = problem.cost
         if self.augment is not None:

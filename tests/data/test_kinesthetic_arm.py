@@ -1,11 +1,10 @@
-"""The kinesthetic-arm story in quick mode: learned plans beat the baselines on held-out demos.
+"""The generalization story: recorded motions planned from held-out starts to held-out ends.
 
-Quick mode (seed 0) learns the weights on 4 demos of ``3D_viapoint_1`` (5 L-BFGS iterations)
-and plans from the starts of 2 held-out ones. The bounds below hold with margins measured on
-that run: RMSE of the learned plans 48.0 mm, initial weights 62.3, nearest shifted demo 61.3,
-minimum-jerk line 140.3; final-point errors 22-34 mm for every method (the target is the mean
-training end point), learned plans within a few mm of that target. The faded mean training path
-(43.7 mm) beats the learned plans in quick mode, so nothing is asserted against it.
+Quick mode (seed 0) is the leave-one-demo-out of ``2D_Lshape`` (3 demos) on the point mass with
+15 learner evaluations. Measured on that run (RMSE in GUI units x 1000): learned plans 353.5,
+initial weights 757.6, minimum-jerk line 1055.8, best baseline (nearest demo, anchored) 168.1.
+The bounds below keep wide margins; nothing is asserted against the copying baselines, which
+win in quick mode (and on most sets: see the story's closing table).
 """
 
 from __future__ import annotations
@@ -13,6 +12,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import math
+import sys
 import tomllib
 from pathlib import Path
 
@@ -35,6 +35,7 @@ needs_data = pytest.mark.skipif(
 def _load():
     spec = importlib.util.spec_from_file_location("kinesthetic_arm_ioc", SCRIPT)
     module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # its dataclasses look their module up
     spec.loader.exec_module(module)
     return module
 
@@ -55,64 +56,109 @@ def test_defaults_equal_the_config_file(story):
     with open(CONFIG, "rb") as handle:
         assert tomllib.load(handle) == story.DEFAULTS
     assert story.load_config(CONFIG) == story.load_config(None)
-    assert story.load_config(CONFIG, quick=True)["tasks"] == ["3D_viapoint_1"]
+    assert story.load_config(CONFIG, quick=True)["tasks"] == ["2D_Lshape"]
 
 
 def test_unknown_config_keys_are_errors(story, tmp_path):
     path = tmp_path / "bad.toml"
-    path.write_text("[placement]\nscal = 0.5\n")
+    path.write_text("[placement_3d]\nscal = 0.5\n")
     with pytest.raises(ValidationError, match="unknown key 'scal'; allowed keys: center"):
         story.load_config(path)
-    path.write_text('goal = "nowhere"\n')
-    with pytest.raises(ValidationError, match="goal must be"):
+    path.write_text('protocols = ["demo", "tasks"]\n')
+    with pytest.raises(ValidationError, match="protocols must be"):
         story.load_config(path)
-    path.write_text('loss = "both"\n')
-    with pytest.raises(ValidationError, match="loss must be 'task_space' or 'joint'"):
+    path.write_text('tasks = ["3D_kitchen"]\n')
+    with pytest.raises(ValidationError, match="unknown task '3D_kitchen'"):
         story.load_config(path)
 
 
-def test_minimum_jerk_line_starts_and_ends_at_rest(story):
-    line = story.minimum_jerk_line(np.zeros(3), np.array([1.0, 2.0, 0.0]), 50)
-    assert line.shape == (51, 3)
-    np.testing.assert_allclose(line[[0, -1]], [[0, 0, 0], [1, 2, 0]])
-    steps = np.linalg.norm(np.diff(line, axis=0), axis=1)
-    assert steps[0] < 1e-3 and steps[-1] < 1e-3 and steps.argmax() in (24, 25)
-    np.testing.assert_allclose(np.cross(line[1:] - line[0], [1.0, 2.0, 0.0]), 0, atol=1e-12)
+def test_a_recording_gap_is_bridged_at_the_recorded_speed(story):
+    dt, speed = 0.01, 0.2
+    t = np.arange(0.0, 1.0, dt)
+    p = np.column_stack((speed * t, np.zeros_like(t)))
+    v = np.tile([speed, 0.0], (t.size, 1))
+    jumped = np.vstack((p[:50], p[50:] + [0.1, 0.0]))  # 10 cm lost: 0.5 s at 0.2 m/s
+    closed = story.close_gap(jumped, v, dt, 8.0)
+    assert closed.shape[0] == t.size + 50  # 51 steps of 0.01 s replace the jump of 10.2 cm
+    steps = np.diff(closed, axis=0)
+    np.testing.assert_allclose(steps, np.tile([speed * dt, 0.0], (len(steps), 1)), atol=1e-12)
+    assert story.close_gap(p, v, dt, 8.0) is p  # no gap: unchanged
+    assert story.close_gap(jumped, v, dt, 0.0) is jumped  # factor 0 keeps the jump
 
 
-def test_placement_is_a_similarity(story):
-    placement = {"scale": 0.5, "yaw_deg": 180.0, "center": [0.4, 0.0, 0.3]}
-    p = np.array([[1.0, 2.0, 3.0], [1.5, 2.0, 3.0]])
-    placed = story.place(p, p[0], placement)
-    np.testing.assert_allclose(placed, [[0.4, 0.0, 0.3], [0.15, 0.0, 0.3]], atol=1e-15)
+def test_via_regions_and_approach_come_from_where_the_demos_agree(story):
+    config = story.load_config(None)
+    T, via, goal = 50, np.array([0.3, 0.0, 0.2]), np.array([0.3, 0.3, 0.0])
+    s = np.linspace(0.0, 1.0, T + 1)[:, None]
+    paths = []
+    for start in ([0.0, -0.2, 0.2], [0.1, -0.3, 0.1], [-0.1, -0.25, 0.3], [0.05, -0.1, 0.25]):
+        first = np.asarray(start) + np.clip(2 * s, 0, 1) * (via - np.asarray(start))
+        paths.append(np.where(s <= 0.5, first, via + np.clip(2 * s - 1, 0, 1) * (goal - via)))
+    geometry = story.estimate_geometry(paths, 3, config)
+    assert len(geometry.vias) == 1
+    center, (begin, end) = geometry.vias[0]
+    np.testing.assert_allclose(center, via, atol=0.02)
+    assert begin < 0.5 < end
+    np.testing.assert_allclose(geometry.approach, (goal - via) / np.linalg.norm(goal - via))
+
+
+def test_each_demonstration_gets_the_features_of_its_own_ends(story):
+    config = story.load_config(None)
+    bod = story.body(2, config["dt"])
+    geometry = story.Geometry(np.array([1.0, 0.0, 0.0]))
+    a = np.column_stack((np.linspace(0, 0.2, 11), np.zeros(11), np.zeros(11)))
+    b = np.column_stack((np.zeros(11), np.linspace(0, -0.3, 11), np.zeros(11)))
+    demos = [bod.trajectory(a), bod.trajectory(b)]
+    template = story.template(bod, geometry, config["features"], demos[0])
+    for demo, path in zip(demos, (a, b), strict=True):
+        problem = template.for_demonstration(demo)
+        goal = problem.cost.features.features[problem.cost.names.index("goal")]
+        np.testing.assert_allclose(goal.target, path[-1])
+        np.testing.assert_array_equal(problem.x0, demo.xs[0])
+        assert problem.cost.names == template.cost.names
 
 
 @needs_data
-def test_quick_story_learned_plans_beat_the_baselines(quick):
+def test_quick_story_learns_and_reports_every_method(quick, story):
     summary, _ = quick
-    assert not summary["skipped"] and list(summary["tasks"]) == ["3D_viapoint_1"]
-    m = summary["tasks"]["3D_viapoint_1"]
-    assert len(m["train"]) == 4 and len(m["held_out"]) == 2
-    assert not set(m["train"]) & set(m["held_out"])
-    for method in ("learned", "initial", "line", "nearest", "mean"):
-        values = [m[method]["rmse"], m[method]["final"], *m[method]["rmse_per_demo"]]
-        assert all(math.isfinite(v) and v >= 0 for v in values)
-    assert all(math.isfinite(w) and w >= 0 for w in m["weights"].values())
-    assert m["learned_target_error"] < 5e-3  # m: the plans reach their target
-    assert m["learned_plans_converged"] == 2
-    assert m["learned"]["final"] < 0.04  # m: the target is the mean training end point
-    assert m["learned"]["rmse"] < 0.9 * m["initial"]["rmse"]  # learning helps
-    assert m["learned"]["rmse"] < 0.9 * m["nearest"]["rmse"]
-    assert m["learned"]["rmse"] < 0.5 * m["line"]["rmse"]
+    assert not summary["skipped"] and list(summary["protocols"]["demo"]) == ["2D_Lshape"]
+    m = summary["protocols"]["demo"]["2D_Lshape"]
+    assert len(m["held_out"]) == 3 and set(m["rmse"]) == set(story.METHODS)
+    assert all(math.isfinite(v) and v > 0 for v in m["rmse"].values())
+    assert m["plans_converged"] == m["plans"] == 3
+    assert all(math.isfinite(w) and w >= 0 for f in m["fits"] for w in f["weights"].values())
+    assert m["rmse"]["learned"] < 0.8 * m["rmse"]["initial"]  # learning helps
+    assert m["rmse"]["learned"] < 0.5 * m["rmse"]["line"]
+    assert m["final"]["learned"] < 0.02  # GUI units: the plans end at the given goal
+    bars = summary["bars"]["demo"]
+    assert bars["sets"] == 1 and bars["median_gain_over_initial"] > 0.2
 
 
 @needs_data
 def test_quick_story_writes_its_metrics(quick):
     summary, out = quick
     written = json.loads((out / "metrics.json").read_text())
-    task = summary["tasks"]["3D_viapoint_1"]
-    assert written["tasks"]["3D_viapoint_1"]["learned"] == task["learned"]
+    assert (
+        written["protocols"]["demo"]["2D_Lshape"]["rmse"]
+        == (summary["protocols"]["demo"]["2D_Lshape"]["rmse"])
+    )
     assert written["config"]["dt"] == 0.1 and written["seed"] == 0
+
+
+@needs_data
+@pytest.mark.slow
+def test_the_arm_plans_a_held_out_3d_task(story, tmp_path):
+    config = tmp_path / "arm.toml"
+    config.write_text(
+        'tasks = ["3D_viapoint_1", "3D_viapoint_2"]\narm = true\nfolds = 1\nmax_train = 3\n'
+        "task_demos = 2\n[learner]\nmax_iter = 4\n"
+    )
+    summary = story.main(["--config", str(config)])
+    for protocol in ("demo", "task"):
+        m = summary["protocols"][protocol]["3D_viapoint_1"]
+        assert all(math.isfinite(v) for v in m["rmse"].values())
+        assert m["rmse"]["learned"] < m["rmse"]["line"]
+        assert m["final"]["learned"] < 0.01  # m: the plans end at the given goal
 
 
 def test_story_skips_without_data(story, monkeypatch, tmp_path, capsys):
