@@ -27,13 +27,14 @@ gets, and every problem can be rerun by hand from its folder.
 - 3 to 8 demonstrations from starts spread by 0.05 to 0.4 rad (``ioc generate --spread``),
   with the noise levels 0, 0.01 and 0.03 drawn from the same seed (same starts).
 
-A draw whose solves do not converge, or whose clean demonstrations do not identify the weights
-(``ioc.identifiability``: a feature without effect, or a separation below ``SEPARATION_MIN``),
-is redrawn with the next ``attempt``; every rejection and its reason is recorded. The problems
-depend only on (split, salt, index): not on ``--learners``, ``--noise``, ``--problems`` or any
-learner setting. ``zoo_fingerprint`` (the true configurations) and ``demos_fingerprint`` (the
-demonstrations at the noise levels run) in ``results.json`` tell whether two runs saw the same
-zoo; ``--resume`` keeps a finished fit only if its configuration and demonstrations are unchanged.
+A draw whose solves do not converge, whose clean demonstrations move more than ``MAX_STEP``
+in one time step, or do not identify the weights (``ioc.identifiability``: a feature without
+effect, or a separation below ``SEPARATION_MIN``), is redrawn with the next ``attempt``; every
+rejection and its reason is recorded. The problems depend only on (split, salt, index): not on
+``--learners``, ``--noise``, ``--problems`` or any learner setting. ``zoo_fingerprint`` (the
+true configurations) and ``demos_fingerprint`` (the demonstrations at the noise levels run) in
+``results.json`` tell whether two runs saw the same zoo; ``--resume`` keeps a finished fit only
+if its configuration and demonstrations are unchanged.
 
 **Splits.** ``dev`` (seeds 0 ..) is for tuning learners; ``test`` (seeds 1,000,000 ..) is what
 the lead reports; ``--salt S`` draws a fresh zoo of the same distribution nobody has seen.
@@ -109,6 +110,10 @@ IMPORTANCE = (-2.0, 2.0)
 SEPARATION_MIN = 1e-6
 """Smallest identifiability separation of a kept problem (the library's own threshold, frozen
 here so that the zoo does not move with it)."""
+MAX_STEP = 0.25
+"""Largest motion of any coordinate in one time step on a kept problem's clean demonstrations
+(rad or m): beyond it the time step does not resolve the motion (a light wrist spun up by the
+optimizer at dt = 0.05 moves several radians per step), and noisy rollouts blow up."""
 ATTEMPTS = 30
 """Draws per problem before it is given up (and reported as unbuilt)."""
 OBSTACLE_PROBABILITY = 0.6
@@ -120,7 +125,7 @@ PLANAR = {"dt": (0.05,), "horizon": (20, 40), "start": 0.4, "target": 0.8}
 FAMILIES = {
     "ur5": {"robot": "ur5", **ARM},
     "panda": {"robot": "panda", **ARM},
-    "kinova": {"robot": "kinova", **ARM},
+    "kinova": {"robot": "kinova", **ARM, "dt": (0.02,)},  # its wrist needs the finer step
     "planar_arm": {"robot": "planar_arm", "links": (2, 4), "gravity": 0.0, **PLANAR},
     "planar_arm_gravity": {"robot": "planar_arm", "links": (2, 4), "gravity": 9.81, **PLANAR},
     "cartpole": {"robot": "cartpole", "dt": (0.05,), "horizon": (30, 50)},
@@ -283,6 +288,9 @@ def _draw(family: dict, rng: np.random.Generator, folder: Path, truth: Path) -> 
     record["files"]["demos"] = {"0": _generate(truth, _demos_file(folder, 0.0), record, 0.0)}
     cfg = config_module.load(files["truth"])
     clean = DemoSet.load(record["files"]["demos"]["0"])
+    step = max(float(np.abs(d.v).max()) for d in clean) * dt
+    if step > MAX_STEP:
+        raise Rejected(f"the demonstrations move {step:.2f} per step > {MAX_STEP:g} (rad or m)")
     counts = sum(cfg.problem.cost.counts(d.to_trajectory()) for d in clean)
     record["counts"] = dict(zip(record["features"], map(float, counts), strict=True))
     report = identifiability(clean, cfg.problem)
@@ -434,24 +442,32 @@ def _key(noise: float) -> str:
 # Fits
 
 
-def fit_command(method: str, fit_toml: str, demos: str, out: str) -> None:
+LIBRARY_LEARNERS = {"maxent": MaxEntIOC, "inverse_kkt": InverseKKT}
+"""Learners that ``ioc fit --method`` does not offer yet, built with their default options."""
+
+
+def fit_command(method: str, fit_toml: str, demos: str, out: str) -> str:
     """One fit as a user runs it; the one place that names learners.
 
-    The methods of ``ioc fit --method`` go through the command line itself. The others (not yet
-    methods of ``ioc fit`` on this branch) are built here with their default options, fitted on
-    the same configuration and demonstrations, and reported as ``ioc fit`` reports.
+    ``ioc fit fit.toml --demos demos --method M --out out`` itself. Where ``ioc fit`` does not
+    offer the method yet, the learner of :data:`LIBRARY_LEARNERS` is built with its default
+    options and the solver of the configuration, fitted on the same configuration and
+    demonstrations, and reported as ``ioc fit`` reports.
+
+    Returns:
+        How the fit ran: ``"ioc fit"`` or ``"library"``.
 
     Raises:
         RuntimeError: If ``ioc fit`` exits with an error (the message is its one line).
     """
-    if method in config_module.LEARNERS:
-        argv = ["fit", fit_toml, "--demos", demos, "--method", method, "--out", out, "--quiet"]
-        status, message = _run_cli(argv)
-        if status != 0:
-            raise RuntimeError(message)
-        return
+    argv = ["fit", fit_toml, "--demos", demos, "--method", method, "--out", out, "--quiet"]
+    status, message = _run_cli(argv)
+    if status == 0:
+        return "ioc fit"
+    if not ("invalid choice" in message and method in LIBRARY_LEARNERS):
+        raise RuntimeError(message)
     cfg = config_module.load(fit_toml)
-    learner = {"maxent": MaxEntIOC, "inverse_kkt": InverseKKT}[method](cfg.solver)
+    learner = LIBRARY_LEARNERS[method](cfg.solver)
     start = time.perf_counter()
     fit = learner.fit(DemoSet.load(demos).check_robot(cfg.robot), cfg.problem)
     report = {
@@ -465,13 +481,17 @@ def fit_command(method: str, fit_toml: str, demos: str, out: str) -> None:
                    "inner_solves": fit.inner_solves},
     }  # fmt: skip
     write_json(out, report)
+    return "library"
 
 
 def _run_cli(argv: list[str]) -> tuple[int, str]:
     """Runs the ``ioc`` command line in this process; returns its exit status and last line."""
     err = io.StringIO()
     with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
-        status = cli.main(argv)
+        try:
+            status = cli.main(argv)
+        except SystemExit as done:  # argparse rejected the arguments
+            status = done.code if isinstance(done.code, int) else 2
     lines = [line for line in err.getvalue().splitlines() if line.strip()]
     return status, (lines[-1] if lines else "")
 
@@ -487,12 +507,13 @@ def run_cell(problem: dict, noise: float, method: str, folder: str, timeout: flo
     out.parent.mkdir(parents=True, exist_ok=True)
     out.unlink(missing_ok=True)
     row = {"problem": problem["name"], "learner": method, "noise": noise,
-           "status": "exception", "message": "", "time": None, "report": None}  # fmt: skip
+           "status": "exception", "message": "", "time": None, "via": None,
+           "report": None}  # fmt: skip
     start = time.perf_counter()
     try:
         with _alarm(timeout):
-            fit_command(method, problem["files"]["fit"], problem["files"]["demos"][_key(noise)],
-                        str(out))  # fmt: skip
+            row["via"] = fit_command(method, problem["files"]["fit"],
+                                     problem["files"]["demos"][_key(noise)], str(out))  # fmt: skip
         row["time"] = time.perf_counter() - start
         report = json.loads(out.read_text())
         report.pop("history", None)
@@ -520,7 +541,8 @@ def score(row: dict, problem: dict) -> dict:
     counts = np.array([problem["counts"][k] for k in names])
     out = {"problem": row["problem"], "family": problem["family"], "robot": problem["robot"],
            "features": len(names), "demos": problem["demos"], "noise": row["noise"],
-           "learner": row["learner"], "status": row["status"], "message": row["message"],
+           "learner": row["learner"], "via": row.get("via"), "status": row["status"],
+           "message": row["message"],
            "recovered": False, "rel_error": None, "cost_error": None, "cosine": None,
            "time": row["time"], "learn_time": None, "iterations": None, "inner_solves": None,
            "weights": None}  # fmt: skip
@@ -529,19 +551,20 @@ def score(row: dict, problem: dict) -> dict:
         return out
     w = np.array([report["weights"][k] for k in names], dtype=float)
     fixed = names.index(FIXED)
-    error, cost_error, cosine = math.inf, math.inf, math.nan
+    error = cost_error = cosine = None  # no finite weights to score
     if np.all(np.isfinite(w)) and w[fixed] > 0:
         scaled = w * (truth[fixed] / w[fixed])
-        error = float(np.linalg.norm(scaled - truth) / np.linalg.norm(truth))
-        cost_error = float(np.abs(scaled - truth) @ counts / (truth @ counts))
+        error = _json(np.linalg.norm(scaled - truth) / np.linalg.norm(truth))
+        cost_error = _json(np.abs(scaled - truth) @ counts / (truth @ counts))
     if np.all(np.isfinite(w)) and np.linalg.norm(w) > 0:
-        cosine = float(w @ truth / (np.linalg.norm(w) * np.linalg.norm(truth)))
+        cosine = _json(w @ truth / (np.linalg.norm(w) * np.linalg.norm(truth)))
     timing = report.get("timing", {})
     out.update(
-        recovered=bool(error <= RECOVERY_TOL), rel_error=error, cost_error=cost_error,
+        recovered=error is not None and error <= RECOVERY_TOL, rel_error=error,
+        cost_error=cost_error,
         cosine=cosine, learn_time=timing.get("learn", timing.get("total")),
         iterations=report.get("iterations"), inner_solves=timing.get("inner_solves"),
-        weights=dict(zip(names, map(float, w), strict=True)),
+        weights=dict(zip(names, map(_json, w), strict=True)),
     )  # fmt: skip
     return out
 
@@ -589,8 +612,8 @@ def summarize(rows: list[dict], learners, noises) -> list[dict]:
                 "learner": method, "noise": noise, "fits": len(cell),
                 "recovered": sum(r["recovered"] for r in cell),
                 "rate": sum(r["recovered"] for r in cell) / len(cell),
-                "median_error": float(np.median(errors)),
-                "median_cost_error": float(np.median(cost_errors)),
+                "median_error": _json(np.median(errors)),
+                "median_cost_error": _json(np.median(cost_errors)),
                 "median_time": float(np.median(times)) if times else None,
                 "total_time": float(np.sum(times)) if times else None,
                 "silent": sum(r["status"] == "converged" and not r["recovered"] for r in cell),
@@ -613,7 +636,8 @@ def markdown(summary: list[dict], rows: list[dict], problems: list[dict], settin
         statuses = ", ".join(f"{k} {v}" for k, v in s["statuses"].items())
         lines.append(
             f"| {s['learner']} | {s['noise']:g} | {s['fits']} | {s['recovered']} | "
-            f"{s['rate']:.0%} | {s['median_error']:.2e} | {s['median_cost_error']:.2e} | "
+            f"{s['rate']:.0%} | {_number(s['median_error'], '.2e')} | "
+            f"{_number(s['median_cost_error'], '.2e')} | "
             f"{_number(s['median_time'], '.3g')} | "
             f"{_number(s['total_time'], '.4g')} | {s['silent']} | {statuses} |"
         )
@@ -668,6 +692,12 @@ def _inf(value) -> float:
     return math.inf if value is None else value
 
 
+def _json(value) -> float | None:
+    """A float for JSON: None when not finite (JSON has no NaN or infinity)."""
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
 def _number(value, fmt: str) -> str:
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return "-"
@@ -675,25 +705,12 @@ def _number(value, fmt: str) -> str:
 
 
 def write_csv(path: Path, rows: list[dict]) -> None:
+    """One line per fit; the weights as a JSON object."""
     buffer = io.StringIO()
-    fields = [k for k in rows[0] if k != "weights"] + ["weights"]
-    writer = csv.DictWriter(buffer, fieldnames=fields)
+    writer = csv.DictWriter(buffer, fieldnames=list(rows[0]))
     writer.writeheader()
-    for r in rows:
-        weights = r["weights"] or {}
-        writer.writerow({**r, "weights": " ".join(f"{k}={v:.6g}" for k, v in weights.items())})
+    writer.writerows({**r, "weights": json.dumps(r["weights"])} for r in rows)
     write_text(path, buffer.getvalue())
-
-
-def _finite(data):
-    """``data`` with non-finite floats as None (JSON has no NaN or infinity)."""
-    if isinstance(data, dict):
-        return {k: _finite(v) for k, v in data.items()}
-    if isinstance(data, list | tuple):
-        return [_finite(v) for v in data]
-    if isinstance(data, float) and not math.isfinite(data):
-        return None
-    return data
 
 
 def fingerprints(problems: list[dict]) -> tuple[str, str]:
@@ -769,6 +786,7 @@ def _section(v) -> bool:
 def _commit() -> str | None:
     """The checked-out commit of the code measured, ``+dirty`` if ``ioc`` has local changes."""
     root = Path(__file__).resolve().parent.parent
+
     def git(*args) -> str:
         done = subprocess.run(["git", *args], cwd=root, capture_output=True, text=True, check=True)
         return done.stdout.strip()
@@ -838,7 +856,7 @@ def main(argv=None) -> dict:
     n_problems = args.problems or {"quick": 3, "speed": 3}.get(split, 30)
     noises = args.noise or {"quick": [0.0, 0.01], "speed": [0.01]}.get(split, list(NOISES))
     learners = args.learners or (["dlm"] if split == "speed" else list(LEARNERS))
-    known = set(config_module.LEARNERS) | {"maxent", "inverse_kkt"}
+    known = set(getattr(config_module, "LEARNERS", ())) | set(LIBRARY_LEARNERS)
     unknown = [m for m in learners if m not in known]
     if unknown:
         parser.error(f"unknown learner {unknown[0]!r}; known: {sorted(known)}")
@@ -894,8 +912,8 @@ def main(argv=None) -> dict:
     write_text(out / "results.md", table)
     if rows:
         write_csv(out / "results.csv", rows)
-    write_json(out / "results.json", _finite({"settings": settings, "summary": summary,
-               "problems": problems, "fits": rows}))  # fmt: skip
+    write_json(out / "results.json", {"settings": settings, "summary": summary,
+               "problems": problems, "fits": rows})  # fmt: skip
     print(table)
     print(f"{len(built)} problems, {len(rows)} fits in {settings['wall']:.0f} s; wrote "
           f"results.{{md,csv,json}} to {out}")  # fmt: skip

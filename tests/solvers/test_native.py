@@ -86,12 +86,16 @@ def test_compiled_and_python_paths_agree_with_gaps_damping_and_explicit_euler(mo
 def test_missing_module_falls_back_with_one_note(monkeypatch, tmp_path, caplog):
     monkeypatch.setattr(native, "_loaded", native._UNSET)
     monkeypatch.setenv("IOC_NATIVE_CACHE", str(tmp_path))
-    monkeypatch.setattr(native, "start_background_build", lambda: False)
     with caplog.at_level(logging.INFO, logger="ioc.native"):
         assert native.kernels() is None
         assert native.kernels() is None  # decided once: one note
+    monkeypatch.setattr(native, "_loaded", native._UNSET)
+    monkeypatch.setenv("CXX", str(tmp_path / "no-such-compiler"))
+    with caplog.at_level(logging.INFO, logger="ioc.native"):
+        assert native.kernels() is None
     notes = [r for r in caplog.records if "Python path" in r.getMessage()]
-    assert len(notes) == 1 and not any(r.exc_info for r in caplog.records)
+    assert len(notes) == 2 and not any(r.exc_info for r in caplog.records)
+    assert notes[1].levelno == logging.WARNING and "no-such-compiler" in notes[1].getMessage()
     problem, _, arrays = reaching_problem("ur5")
     assert ILQR(max_iter=5).solve(problem, us_init=arrays["us_init"]).iterations == 5
 
@@ -103,3 +107,18 @@ def test_failed_build_is_a_clear_error(monkeypatch, tmp_path):
     monkeypatch.setenv("CXX", "false")  # a "compiler" that always fails
     with pytest.raises(build.BuildError, match="compiler failed; see"):
         build.build_module()
+
+
+@compiled
+def test_a_diverging_compiled_rollout_returns_non_finite_states():
+    """A line-search trial may blow up: the compiled loop carries inf and NaN, never aborts."""
+    from ioc.solvers.rollout import feedback_rollout
+
+    problem, _, arrays = reaching_problem("ur5")
+    dynamics, T = problem.dynamics, problem.horizon
+    xs = dynamics.rollout(problem.x0, arrays["us_init"])
+    K = np.full((T, dynamics.nu, dynamics.space.ndx), 1e150)
+    k = np.full((T, dynamics.nu), -1e150)
+    data = dynamics.create_data()
+    xs_try, _ = feedback_rollout(dynamics, data, problem.x0, (xs, arrays["us_init"]), (K, k), 1.0)
+    assert not np.all(np.isfinite(xs_try))
