@@ -20,6 +20,7 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
         "ControlEffort", "CostDerivatives", "FeatureSet", "FrameOrientation", "FramePlacement",
         "FramePosition", "FrameVelocity", "JointAcceleration", "JointLimits", "JointVelocity",
         "LinearCost", "Posture", "SphereObstacle", "StateRegularization",
+        "ApproachLine", "GoalProgress", "Lift", "LineDeviation", "ViaRegion",
     ),
     "ioc.data": ("Demonstration", "DemoSet"),
     "ioc.dynamics": (
@@ -32,7 +33,7 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
     ),
     "ioc.learn": (
         "DirectLossMinimization", "InverseKKT", "LearnResult", "MaxEntIOC", "MaxMarginPlanning",
-        "TaskSpaceLoss", "TrajectoryLoss", "identifiability",
+        "TaskSpaceLoss", "TrajectoryLoss", "identifiability", "DMP", "ProMP",
     ),
     "ioc.solvers": (
         "DDP", "FDDP", "ILQR", "IterationInfo", "PrintIterations", "Problem",

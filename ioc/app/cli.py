@@ -20,6 +20,7 @@ computation where it can be; 130 on Ctrl-C (``ioc: interrupted; checkpoint kept 
 from __future__ import annotations
 
 import argparse
+import inspect
 import sys
 import time
 from pathlib import Path
@@ -105,7 +106,7 @@ def _parser() -> argparse.ArgumentParser:
         "--robot", help="registry name or PATH.urdf the demos must come from (or the config's)"
     )
     robot_arguments(p)
-    p.add_argument("--max-iter", type=int, help="EM iterations (default 20 or the config's)")
+    p.add_argument("--max-iter", type=int, help="EM iterations (default the config's or 30)")
     p.add_argument("--plot", metavar="PNG", help="plot the alignment (needs matplotlib)")
     p.add_argument(
         "--out",
@@ -370,9 +371,11 @@ def _align(args, outputs) -> None:
     name = robot.name
     demos = DemoSet.load(args.demos).check_robot(robot)
     options = dict(spec["options"])
-    options["max_iter"] = (
-        args.max_iter if args.max_iter is not None else options.get("max_iter", 20)
-    )
+    if args.max_iter is not None:
+        options["max_iter"] = args.max_iter
+    # the library's default when neither the command line nor the config sets it
+    default = inspect.signature(align_demonstrations).parameters["max_iter"].default
+    options.setdefault("max_iter", default)
     if spec["dynamics"]:
         from ioc.dynamics import MultibodyDynamics
 
