@@ -74,8 +74,34 @@ def demos_vs_plans(
     """
     target = check_path(path)
     set_dt = demos.dt if isinstance(demos, DemoSet) else None
-    demos = list(demos)
-    plans = list(plans)
+    demos, plans = list(demos), list(plans)
+    _check_items(demos, plans, dt)
+    model, frame = _model_and_frame(robot, frame)
+    nq, nx, origin = _joint_sizes(demos, plans, model)
+    if dt is None:
+        dt = set_dt
+    if dt is None:
+        first = next((d for d in demos if isinstance(d, Demonstration)), None)
+        dt = None if first is None else float(np.mean(np.diff(first.t)))
+    curves = []  # (times, q or None, name) for the demos, then the plans
+    for i, demo in enumerate(demos):
+        curves.append(_demo_curve(demo, f"demos[{i}]", nq, nx, origin, dt))
+    for i, plan in enumerate(plans):
+        trajectory = plan.trajectory if isinstance(plan, SolveResult) else plan
+        curves.append(_demo_curve(trajectory, f"plans[{i}]", nq, nx, origin, dt))
+
+    columns = min(nq, 3)
+    rows = -(-nq // columns) + (1 if model is not None else 0)
+    fig = figure(figsize=(4 * columns if model is None else max(4 * columns, 9), 2.8 * rows))
+    grid = fig.add_gridspec(rows, 6)
+    _joint_axes(fig, grid, curves, len(demos), model, nq, "time (s)" if dt is not None else "knot")
+    if model is not None:
+        _task_axes(fig, grid, rows - 1, curves, demos, model, frame)
+    save(fig, target)
+    return fig
+
+
+def _check_items(demos: list, plans: list, dt: float | None) -> None:
     if not demos:
         raise ValueError("demos is empty; expected at least one demonstration")
     for i, demo in enumerate(demos):
@@ -94,79 +120,70 @@ def demos_vs_plans(
         )
     if dt is not None and not (np.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be a positive number of seconds; got {dt!r}")
-    if frame is not None and robot is None:
-        raise ValueError(f"frame {frame!r} given without robot; pass robot=robots.load(...)")
-    model = None if robot is None else getattr(robot, "model", None)
-    if robot is not None and not isinstance(model, pin.Model):
+
+
+def _model_and_frame(robot: Any, frame: str | None) -> tuple[pin.Model | None, str | None]:
+    """The robot's Pinocchio model and the frame to draw (checked), or None without a robot."""
+    if robot is None:
+        if frame is not None:
+            raise ValueError(f"frame {frame!r} given without robot; pass robot=robots.load(...)")
+        return None, None
+    model = getattr(robot, "model", None)
+    if not isinstance(model, pin.Model):
         raise TypeError(
             f"robot is a {type(robot).__name__}; expected a robots.RobotModel (with .model)"
         )
-    if robot is not None:
-        frame = robot.frame if frame is None else frame
-        if not model.existFrame(frame):
-            raise ValueError(f"frame {frame!r} is not a frame of robot {robot.name!r}")
+    frame = robot.frame if frame is None else frame
+    if not model.existFrame(frame):
+        raise ValueError(f"frame {frame!r} is not a frame of robot {robot.name!r}")
+    return model, frame
 
-    nq, nx, origin = _joint_sizes(demos, plans, model)
-    if dt is None:
-        dt = set_dt
-    if dt is None:
-        first = next((d for d in demos if isinstance(d, Demonstration)), None)
-        dt = None if first is None else float(np.mean(np.diff(first.t)))
-    curves = []  # (times, q or None, name) for the demos, then the plans
-    for i, demo in enumerate(demos):
-        curves.append(_demo_curve(demo, f"demos[{i}]", nq, nx, origin, dt))
-    for i, plan in enumerate(plans):
-        trajectory = plan.trajectory if isinstance(plan, SolveResult) else plan
-        curves.append(_demo_curve(trajectory, f"plans[{i}]", nq, nx, origin, dt))
 
+def _joint_axes(fig, grid, curves: list, m: int, model, nq: int, xlabel: str) -> None:
+    """One axes per configuration coordinate: the ``m`` demos, then their plans dashed."""
     labels = _joint_labels(model) if model is not None else [f"q[{i}]" for i in range(nq)]
     units = _joint_units(model) if model is not None else [""] * nq
     columns = min(nq, 3)
-    rows = -(-nq // columns) + (1 if robot is not None else 0)
-    fig = figure(figsize=(4 * columns if robot is None else max(4 * columns, 9), 2.8 * rows))
-    grid = fig.add_gridspec(rows, 6)
     span = 6 // columns
-    joint_axes = [
+    axes = [
         fig.add_subplot(grid[i // columns, (i % columns) * span : (i % columns + 1) * span])
         for i in range(nq)
     ]
-    m = len(demos)
     for k, (times, q, _) in enumerate(curves):
-        if q is None:
-            continue
-        for i, ax in enumerate(joint_axes):
-            ax.plot(times, q[:, i], **_line_style(k, m))
-    xlabel = "time (s)" if dt is not None else "knot"
-    for i, ax in enumerate(joint_axes):
+        if q is not None:
+            for i, ax in enumerate(axes):
+                ax.plot(times, q[:, i], **_line_style(k, m))
+    for i, ax in enumerate(axes):
         ax.set(title=labels[i], ylabel=units[i], xlabel=xlabel if i >= nq - columns else "")
-    _style_legend(joint_axes[0], [name for _, _, name in curves[:m]])
+    _style_legend(axes[0], [name for _, _, name in curves[:m]])
 
-    if robot is not None:
-        positions = []
-        for k, (_, q, _) in enumerate(curves):
-            if q is not None:
-                positions.append(frame_positions(model, frame, q))
-            else:
-                demo = demos[k]
-                if demo.frame is not None and demo.frame != frame:
-                    raise ValueError(
-                        f"demos[{k}] ({demo.name!r}) observes frame {demo.frame!r}, not {frame!r}"
-                    )
-                positions.append(demo.p)
-        for j, (a, b) in enumerate(_planes(positions)):
-            ax = fig.add_subplot(grid[rows - 1, 3 * j : 3 * (j + 1)])
-            for k, p in enumerate(positions):
-                ax.plot(p[:, a], p[:, b], **_line_style(k, m))
-            axis = "xyz"
-            ax.set(
-                xlabel=f"{axis[a]} (m)",
-                ylabel=f"{axis[b]} (m)",
-                title=f"{frame}: {axis[a]}{axis[b]} projection",
-                aspect="equal",
-                adjustable="datalim",
+
+def _task_axes(fig, grid, row: int, curves: list, demos: list, model, frame: str) -> None:
+    """The frame's positions projected on the planes it moves in, in the last row."""
+    m = len(demos)
+    positions = []
+    for k, (_, q, _) in enumerate(curves):
+        if q is not None:
+            positions.append(frame_positions(model, frame, q))
+            continue
+        demo = demos[k]
+        if demo.frame is not None and demo.frame != frame:
+            raise ValueError(
+                f"demos[{k}] ({demo.name!r}) observes frame {demo.frame!r}, not {frame!r}"
             )
-    save(fig, target)
-    return fig
+        positions.append(demo.p)
+    axis = "xyz"
+    for j, (a, b) in enumerate(_planes(positions)):
+        ax = fig.add_subplot(grid[row, 3 * j : 3 * (j + 1)])
+        for k, p in enumerate(positions):
+            ax.plot(p[:, a], p[:, b], **_line_style(k, m))
+        ax.set(
+            xlabel=f"{axis[a]} (m)",
+            ylabel=f"{axis[b]} (m)",
+            title=f"{frame}: {axis[a]}{axis[b]} projection",
+            aspect="equal",
+            adjustable="datalim",
+        )
 
 
 def _joint_sizes(demos: list, plans: list, model: pin.Model | None) -> tuple[int, int, str]:

@@ -230,21 +230,27 @@ class _Checker:
         elif cls == _STRUCT:
             cursor = self.struct(data, cursor, stop, count, depth, where, base)
         else:
-            parts = 2 if flags & _COMPLEX and cls != _CHAR else 1
-            kinds = _TEXT if cls == _CHAR else _NUMERIC
-            for part in ("real part", "imaginary part")[:parts]:
-                what = f"{where}: {part}"
-                kind, n, _, cursor = self.element(data, cursor, stop, what, kinds)
-                expected = count * _SIZES[kind]
-                if kind in (16, 17) and expected <= n <= 4 * count:  # UTF-8 and UTF-16 text
-                    continue
-                if n != expected:
-                    raise self.fail(
-                        f"{what} holds {n} bytes; dimensions {dims} of type {kind} need {expected}"
-                    )
+            cursor = self.values(data, cursor, stop, cls, flags, dims, where)
         if cursor != stop:
             raise self.fail(f"{where}: its elements end at byte {cursor}, its size at {stop}")
         return stop
+
+    def values(self, data, cursor: int, stop: int, cls: int, flags: int, dims, where) -> int:
+        """The data of a numeric or char matrix: ``prod(dims)`` values of the declared type."""
+        count = math.prod(dims)
+        parts = 2 if flags & _COMPLEX and cls != _CHAR else 1
+        kinds = _TEXT if cls == _CHAR else _NUMERIC
+        for part in ("real part", "imaginary part")[:parts]:
+            what = f"{where}: {part}"
+            kind, n, _, cursor = self.element(data, cursor, stop, what, kinds)
+            expected = count * _SIZES[kind]
+            if kind in (16, 17) and expected <= n <= 4 * count:  # UTF-8 and UTF-16 text
+                continue
+            if n != expected:
+                raise self.fail(
+                    f"{what} holds {n} bytes; dimensions {dims} of type {kind} need {expected}"
+                )
+        return cursor
 
     def struct(
         self, data, cursor: int, stop: int, count: int, depth: int, where: str, base: str
