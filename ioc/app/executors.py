@@ -11,6 +11,7 @@ checkpoint.
 from __future__ import annotations
 
 import contextlib
+import multiprocessing
 import os
 import sys
 from collections.abc import Iterator
@@ -41,7 +42,8 @@ def lost_errors() -> tuple[type[BaseException], ...]:
 def executor(workers: int | None, scheduler: str | None) -> Iterator[Executor | None]:
     """The executor of ``--workers`` or ``--scheduler``, shut down at the end; None for serial.
 
-    On an error or Ctrl-C the pending work is cancelled rather than waited for.
+    On an error the pending work is cancelled rather than waited for; on Ctrl-C the worker
+    processes are also ended (the command's are the process's only multiprocessing children).
 
     Raises:
         ValidationError: If ``workers`` is below 1, Dask is missing or the scheduler is
@@ -54,6 +56,11 @@ def executor(workers: int | None, scheduler: str | None) -> Iterator[Executor | 
         pool = ProcessPoolExecutor(workers, initializer=initializer)
         try:
             yield pool
+        except KeyboardInterrupt:  # stop now: a running task may take minutes to finish
+            for worker in multiprocessing.active_children():
+                worker.terminate()
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
         except BaseException:
             pool.shutdown(wait=False, cancel_futures=True)
             raise
