@@ -33,8 +33,9 @@ effect, or a separation below ``SEPARATION_MIN``), is redrawn with the next ``at
 rejection and its reason is recorded. The problems depend only on (split, salt, index): not on
 ``--learners``, ``--noise``, ``--problems`` or any learner setting. ``zoo_fingerprint`` (the
 true configurations) and ``demos_fingerprint`` (the demonstrations at the noise levels run) in
-``results.json`` tell whether two runs saw the same zoo; ``--resume`` keeps a finished fit only
-if its configuration and demonstrations are unchanged.
+``results.json`` tell whether two runs saw the same zoo. ``--resume`` keeps a finished fit (and
+a built problem) only if the code (``code_fingerprint``: the sources of ``ioc`` and ``robots``),
+its configuration and its demonstrations are unchanged.
 
 **Splits.** ``dev`` (seeds 0 ..) is for tuning learners; ``test`` (seeds 1,000,000 ..) is what
 the lead reports; ``--salt S`` draws a fresh zoo of the same distribution nobody has seen.
@@ -88,6 +89,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+import ioc
 import robots
 from ioc.app import cli
 from ioc.app import config as config_module
@@ -182,11 +184,13 @@ def problem_seed(split: str, index: int) -> int:
     return SPLITS[split] + index
 
 
-def build_problem(split: str, index: int, salt: int, noises, root: Path) -> dict:
+def build_problem(split, index: int, salt: int, noises, root: Path, code=None, reuse=False):
     """Draws problem ``index`` of ``split`` (redrawing unfair draws), writes its files.
 
     What a learner may see (``fit.toml``, the demonstrations) goes to ``root/problems/<name>/``,
-    the true configuration to ``root/truth/<name>.toml``.
+    the true configuration to ``root/truth/<name>.toml``, and with ``code`` (the
+    :func:`code_fingerprint`) the record to ``root/truth/<name>.json``. With ``reuse``, a
+    problem built before by the same code is read back from there if its files are unchanged.
 
     Returns:
         The problem's record: its draw, files, identifiability report and rejected draws; with
@@ -199,6 +203,15 @@ def build_problem(split: str, index: int, salt: int, noises, root: Path) -> dict
     folder, truth = root / "problems" / name, root / "truth" / f"{name}.toml"
     folder.mkdir(parents=True, exist_ok=True)
     truth.parent.mkdir(parents=True, exist_ok=True)
+    cache = root / "truth" / f"{name}.json"
+    if reuse and code is not None and cache.exists():
+        saved = json.loads(cache.read_text())
+        p = saved["problem"]
+        keys = {_key(noise) for noise in noises} | {"0"}
+        if saved["code"] == code and (
+            not p["built"] or keys <= set(p["files"]["demos"]) and _sha256(p) == p["sha256"]
+        ):
+            return p
     rejected = []
     for attempt in range(ATTEMPTS):
         rng = np.random.default_rng([salt, seed, attempt])
@@ -216,11 +229,16 @@ def build_problem(split: str, index: int, salt: int, noises, root: Path) -> dict
                 _generate(record["files"]["truth"], path, record, noise)
                 record["files"]["demos"][_key(noise)] = str(path)
         record["sha256"] = _sha256(record)
-        return {"name": name, "split": split, "index": index, "seed": seed, "salt": salt,
-                "family": family, "attempt": attempt, "built": True, "rejected": rejected,
-                **record}  # fmt: skip
-    return {"name": name, "split": split, "index": index, "seed": seed, "salt": salt,
-            "family": family, "built": False, "rejected": rejected}  # fmt: skip
+        problem = {"name": name, "split": split, "index": index, "seed": seed, "salt": salt,
+                   "family": family, "attempt": attempt, "built": True, "rejected": rejected,
+                   **record}  # fmt: skip
+        break
+    else:
+        problem = {"name": name, "split": split, "index": index, "seed": seed, "salt": salt,
+                   "family": family, "built": False, "rejected": rejected}  # fmt: skip
+    if code is not None:
+        write_json(cache, {"code": code, "problem": problem})
+    return problem
 
 
 def _draw(family: dict, rng: np.random.Generator, folder: Path, truth: Path) -> dict:
@@ -783,6 +801,17 @@ def _section(v) -> bool:
 # Driver
 
 
+def code_fingerprint() -> str:
+    """SHA-256 of the code measured: the ``.py`` and ``.cpp`` files of ``ioc`` and ``robots``."""
+    root = Path(ioc.__file__).resolve().parent.parent
+    digest = hashlib.sha256()
+    for package in ("ioc", "robots"):
+        for path in sorted((root / package).rglob("*")):
+            if path.suffix in (".py", ".cpp") and "__pycache__" not in path.parts:
+                digest.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()
+
+
 def _commit() -> str | None:
     """The checked-out commit of the code measured, ``+dirty`` if ``ioc`` has local changes."""
     root = Path(__file__).resolve().parent.parent
@@ -870,7 +899,8 @@ def main(argv=None) -> dict:
 
     start = time.perf_counter()
     with _pool(args.workers) as executor:
-        tasks = [(split, i, args.salt, noises, out) for i in range(n_problems)]
+        code = code_fingerprint()
+        tasks = [(split, i, args.salt, noises, out, code, args.resume) for i in range(n_problems)]
         problems = _map(executor, build_problem, tasks, log, _describe_problem)
         zoo, demos = fingerprints(problems)
         built = [p for p in problems if p["built"]]
@@ -884,7 +914,7 @@ def main(argv=None) -> dict:
             key = (p["name"], method, noise)
             path = out / "cells" / f"{p['name']}_{method}_{_key(noise)}.json"
             saved = json.loads(path.read_text()) if args.resume and path.exists() else {}
-            inputs = [p["sha256"]["truth"], p["sha256"]["demos"][_key(noise)]]
+            inputs = [code, p["sha256"]["truth"], p["sha256"]["demos"][_key(noise)]]
             if saved.get("inputs") == inputs:
                 done[key] = saved["row"]
             else:
@@ -893,7 +923,7 @@ def main(argv=None) -> dict:
         def finish(row):
             key = (row["problem"], row["learner"], row["noise"])
             p = by_name[row["problem"]]
-            inputs = [p["sha256"]["truth"], p["sha256"]["demos"][_key(row["noise"])]]
+            inputs = [code, p["sha256"]["truth"], p["sha256"]["demos"][_key(row["noise"])]]
             write_json(todo[key], {"inputs": inputs, "row": row})
             done[key] = row
             return _describe_row(score(row, by_name[row["problem"]]))
@@ -907,6 +937,7 @@ def main(argv=None) -> dict:
                 "noise": noises, "learners": learners, "timeout": args.timeout,
                 "workers": args.workers, "recovery_tol": RECOVERY_TOL,
                 "zoo_fingerprint": zoo, "demos_fingerprint": demos, "commit": _commit(),
+                "code_fingerprint": code,
                 "wall": time.perf_counter() - start}  # fmt: skip
     table = markdown(summary, rows, problems, settings)
     write_text(out / "results.md", table)
