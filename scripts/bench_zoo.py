@@ -188,8 +188,8 @@ def build_problem(split, index: int, salt: int, noises, root: Path, code=None, r
     """Draws problem ``index`` of ``split`` (redrawing unfair draws), writes its files.
 
     What a learner may see (``fit.toml``, the demonstrations) goes to ``root/problems/<name>/``,
-    the true configuration to ``root/truth/<name>.toml``, and with ``code`` (the
-    :func:`code_fingerprint`) the record to ``root/truth/<name>.json``. With ``reuse``, a
+    the true configuration to ``root/truth/<name>.toml``, and with ``code`` (a fingerprint of
+    the library and of this script) the record to ``root/truth/<name>.json``. With ``reuse``, a
     problem built before by the same code is read back from there if its files are unchanged.
 
     Returns:
@@ -900,7 +900,9 @@ def main(argv=None) -> dict:
     start = time.perf_counter()
     with _pool(args.workers) as executor:
         code = code_fingerprint()
-        tasks = [(split, i, args.salt, noises, out, code, args.resume) for i in range(n_problems)]
+        generator = f"{code} {hashlib.sha256(Path(__file__).read_bytes()).hexdigest()}"
+        tasks = [(split, i, args.salt, noises, out, generator, args.resume)
+                 for i in range(n_problems)]  # fmt: skip
         problems = _map(executor, build_problem, tasks, log, _describe_problem)
         zoo, demos = fingerprints(problems)
         built = [p for p in problems if p["built"]]
