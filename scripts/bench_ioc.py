@@ -21,14 +21,14 @@ import time
 import numpy as np
 
 import robots
-from ioc.learn import registry
-from ioc.solvers import ILQR
 from ioc.app.tasks import (
     OBSTACLE_REACHING_WEIGHTS,
     TWO_LINK_ARM_WEIGHTS,
     obstacle_reaching_benchmark,
     two_link_arm_problem,
 )
+from ioc.learn import registry
+from ioc.solvers import ILQR
 from ioc.types import Trajectory
 
 SOLVER = ILQR(max_iter=300, tol=1e-12)

@@ -28,10 +28,10 @@ import numpy as np
 from bench_solvers import build as reaching  # the Crocoddyl reaching problem, quasi-static start
 
 import robots
-from ioc.learn import DirectLossMinimization, Runner
-from ioc.solvers import ILQR
 from ioc.app.specs import ProblemSpec
 from ioc.app.tasks import OBSTACLE_REACHING_WEIGHTS
+from ioc.learn import DirectLossMinimization, Runner
+from ioc.solvers import ILQR
 from ioc.types import Trajectory
 
 SOLVER = ILQR(max_iter=300, tol=1e-12)

@@ -42,12 +42,12 @@ import numpy as np
 
 import robots
 from ioc.app.generate import generate
+from ioc.app.tasks import obstacle_reaching_benchmark, reaching_problem, two_link_arm_problem
 from ioc.errors import NotConvergedError
 from ioc.files import write_atomic, write_json, write_text
 from ioc.learn import registry
 from ioc.learn.base import split_weights
 from ioc.solvers import ILQR, Problem
-from ioc.app.tasks import obstacle_reaching_benchmark, reaching_problem, two_link_arm_problem
 
 SOLVER = ILQR(max_iter=300, tol=1e-12)
 HELD_OUT = 3

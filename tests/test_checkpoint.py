@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 from ioc.app import config as config_module
-from ioc.checkpoint import CheckpointError
 from ioc.app.experiment import run_experiment
+from ioc.checkpoint import CheckpointError
 from ioc.learn import BlackBox, DirectLossMinimization, Runner
 from tests.learn.arm import SOLVER, noisy_demos, perturbed_weights, template
 
@@ -52,12 +52,18 @@ def test_a_stopped_fit_resumes_to_the_uninterrupted_result(tmp_path):
     full, w0 = _uninterrupted()
     folder = tmp_path / "checkpoint"
     stopped = _blackbox().fit(
-        _demos(), template(), weights_init=w0, runner=Runner(checkpoint=folder), callback=_stop_after(2)
+        _demos(),
+        template(),
+        weights_init=w0,
+        runner=Runner(checkpoint=folder),
+        callback=_stop_after(2),
     )
     assert stopped.iterations == 2
     manifest = json.loads((folder / "manifest.json").read_text())
     assert manifest["state"]["iteration"] == 2
-    resumed = _blackbox().fit(_demos(), template(), weights_init=w0, runner=Runner(checkpoint=folder, resume=True))
+    resumed = _blackbox().fit(
+        _demos(), template(), weights_init=w0, runner=Runner(checkpoint=folder, resume=True)
+    )
     np.testing.assert_array_equal(resumed.weights, full.weights)  # CMA-ES's random state too
     assert resumed.iterations == full.iterations
     assert resumed.inner_solves == full.inner_solves  # replayed solves are counted
@@ -71,7 +77,12 @@ def test_checkpoints_are_refused_unless_they_are_this_fits_and_intact(tmp_path):
     with pytest.raises(CheckpointError, match="already holds a checkpoint; resume it"):
         learner.fit(_demos(), template(), weights_init=w0, runner=Runner(checkpoint=folder))
     with pytest.raises(CheckpointError, match="checkpoint of another run"):
-        learner.fit(_demos(), template(), weights_init=1.1 * w0, runner=Runner(checkpoint=folder, resume=True))
+        learner.fit(
+            _demos(),
+            template(),
+            weights_init=1.1 * w0,
+            runner=Runner(checkpoint=folder, resume=True),
+        )
     with pytest.raises(CheckpointError, match="checkpoint of another run"):
         DirectLossMinimization(SOLVER, max_iter=4).fit(
             _demos(), template(), weights_init=w0, runner=Runner(checkpoint=folder, resume=True)
@@ -80,12 +91,16 @@ def test_checkpoints_are_refused_unless_they_are_this_fits_and_intact(tmp_path):
     content = entry.read_bytes()
     entry.write_bytes(content[: len(content) // 2])
     with pytest.raises(CheckpointError, match=f"{entry.name} is missing, truncated or altered"):
-        learner.fit(_demos(), template(), weights_init=w0, runner=Runner(checkpoint=folder, resume=True))
+        learner.fit(
+            _demos(), template(), weights_init=w0, runner=Runner(checkpoint=folder, resume=True)
+        )
     entry.write_bytes(content)
     manifest = folder / "manifest.json"
     manifest.write_bytes(manifest.read_bytes()[:100])
     with pytest.raises(CheckpointError, match="corrupt or truncated"):
-        learner.fit(_demos(), template(), weights_init=w0, runner=Runner(checkpoint=folder, resume=True))
+        learner.fit(
+            _demos(), template(), weights_init=w0, runner=Runner(checkpoint=folder, resume=True)
+        )
 
 
 def _ioc(*args, **kwargs):
@@ -157,7 +172,7 @@ def _experiment_config(tmp_path):
 
 
 def _without_time(rows):
-    return [{k: v for k, v in r.items() if not k.endswith("time")} for r in rows]
+    return [{k: v for k, v in r.items() if not k.endswith("time_s")} for r in rows]
 
 
 def test_experiment_resumes_from_its_finished_cells_and_runs_on_a_pool(tmp_path):
@@ -174,7 +189,7 @@ def test_experiment_resumes_from_its_finished_cells_and_runs_on_a_pool(tmp_path)
     (partial / "cells.json").write_text(json.dumps({**cells, "rows": kept}))
     resumed = run_experiment(cfg, partial, progress=False, resume=True)
     assert _without_time(resumed.rows) == _without_time(full.rows)
-    assert resumed.rows[1]["time"] == full.rows[1]["time"]  # kept, not recomputed
+    assert resumed.rows[1]["time_s"] == full.rows[1]["time_s"]  # kept, not recomputed
 
     with ProcessPoolExecutor(2) as pool:
         pooled = run_experiment(cfg, tmp_path / "pool", progress=False, executor=pool)

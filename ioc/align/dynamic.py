@@ -15,15 +15,15 @@ demo has them, the velocity) of ``x_{tau^k_j}``, displaced by its bias ``b^k`` (
     q^k_j (-) q_{tau^k_j} = b^k_{tau^k_j} + e,   v^k_j - v_{tau^k_j} = e'.
 
 Linearization (iterated EKF). Each evaluation linearizes about a nominal ``(xbar_t, ubar_t)``
-and smooths the deviations ``dz_t = (x_t (-) xbar_t, u_t - ubar_t, c_t)`` (``c_t`` the zero-sum
-bias coordinates of :mod:`ioc.align.kinematic`), whose transition is linear:
+and smooths the deviations ``dz_t = (x_t (-) xbar_t, u_t - ubar_t, b_t)`` (``b_t`` the
+biases of :mod:`ioc.align.kinematic`, with the same prior), whose transition is linear:
 
     dx_{t+1} = fx_t dx_t + fu_t du_t + (f(xbar_t, ubar_t) (-) xbar_{t+1}) + G w_t,
 
 (the Jacobian of ``(-) xbar_{t+1}`` is taken as identity: exact on vector spaces, first order
 in the gap on Lie groups). The smoothed deviations move the nominal, ``xbar (+) dx``, so states
 stay on the manifold (unit quaternions on a free-flyer). The chain is block-tridiagonal and
-the smoother O(H d^3), ``d = ndx + nu + nv (K - 1)``.
+the smoother O(H d^3), ``d = ndx + nu + nv K``.
 
 The objective and the alternation are those of :mod:`ioc.align.em`; ``J`` is the marginal
 likelihood of the model linearized about the current nominal, and a step that lowers it is
@@ -43,8 +43,8 @@ import scipy.linalg
 
 from ioc.align import checks, timing
 from ioc.align.checks import DemoData
-from ioc.align.kalman import Observations, Smoothed, smooth, transition_second_moment
-from ioc.align.kinematic import RELATIVE_FLOOR
+from ioc.align.kalman import Observations, Smoothed, smooth
+from ioc.align.kinematic import RELATIVE_FLOOR, bias_shape
 from ioc.align.results import AlignPriors, AlignResult, NoiseLevels
 from ioc.errors import NonFiniteError, ShapeError, ValidationError
 from ioc.types import Array
@@ -86,22 +86,6 @@ class DynamicParams:
 
 
 @dataclass(frozen=True)
-class DynamicFit:
-    """The smoothed deviations about a nominal, with the linearization used."""
-
-    smoothed: Smoothed
-    A: Array
-    """Transitions of the deviations (H - 1, d, d)."""
-    c: Array
-    """Transition offsets (H - 1, d)."""
-
-    @property
-    def loglik(self) -> float:
-        """Marginal log-likelihood of the linearized model."""
-        return self.smoothed.loglik
-
-
-@dataclass(frozen=True)
 class _Floors:
     q_v: Array
     q_u: Array
@@ -126,14 +110,13 @@ class DynamicsModel:
         self.n = nv  # observed tangent size, per demo sample (configuration part)
         self.iu = slice(ndx, ndx + nu)
         self.ib = slice(ndx + nu, None)
-        self.d = d = ndx + nu + nv * (K - 1)
-        self.basis = scipy.linalg.null_space(np.ones((1, K)))
+        self.d = d = ndx + nu + nv * K
         eye = np.eye(nv)
         self.Cq = []
         for k in range(K):
             C = np.zeros((nv, d))
             C[:, :nv] = eye
-            C[:, self.ib] = np.kron(self.basis[k], eye)
+            C[:, ndx + nu + k * nv : ndx + nu + (k + 1) * nv] = eye
             self.Cq.append(C)
         self.Cv = np.zeros((nv, d))
         if self.second_order:
@@ -146,6 +129,7 @@ class DynamicsModel:
         else:
             self.x = list(data.q)
         self.prior_obs: dict[int, list] = {}  # set by build from the priors
+        self.shape = bias_shape(K, AlignPriors())  # likewise
 
     @classmethod
     def build(cls, dynamics, data: DemoData, *, window, drift, priors: AlignPriors, horizon):
@@ -163,11 +147,11 @@ class DynamicsModel:
         h = float(dynamics.dt)
         if horizon is None:
             natural = round(data.period * float(np.mean(lengths - 1)) / h) + 1
-            lo, hi = int(lengths.max()), int(3 * (lengths.min() - 1) + 1)
+            lo, hi = checks.horizon_range(lengths)
             if not lo <= natural <= hi:
                 raise ValidationError(
                     f"dynamics.dt = {h} gives {natural} hidden steps over the demos' mean "
-                    f"duration; the time-index steps 1-3 need between {lo} and {hi} (pick dt "
+                    f"duration; the time-index steps 0-4 need between {lo} and {hi} (pick dt "
                     f"about half the demos' sample period {data.period}, or pass horizon)"
                 )
             horizon = natural
@@ -184,6 +168,7 @@ class DynamicsModel:
         model.drift_std = drift_std
         theta = model._initial_noise(tau, xbar, ubar, spread, drift_std)
         model.prior_obs = model._prior_observations(priors)
+        model.shape = bias_shape(model.K, priors)
         model.m0, model.P0 = model._initial_prior(xbar, ubar, spread, bias_std)
         model.x_start, model.u_start = xbar[0].copy(), ubar[0].copy()
         return model, DynamicParams(theta, xbar, ubar), tau
@@ -212,7 +197,7 @@ class DynamicsModel:
         if self.second_order:
             Q[: self.nv, : self.nv] += np.diag(_CONFIGURATION_SLIP * self.h**2 * theta.q_v)
         Q[iu, iu] = np.diag(theta.q_u)
-        Q[ib, ib] = np.diag(np.tile(theta.drift2, self.K - 1))
+        Q[ib, ib] = np.kron(self.shape, np.diag(theta.drift2))
         return Q
 
     def residuals(self, xbar: Array, k: int, rows: npt.NDArray[np.int64], cols) -> Array:
@@ -273,7 +258,7 @@ class DynamicsModel:
             out[t] = [(C, y, np.full(size, r))]
         return out
 
-    def evaluate(self, params: DynamicParams, tau) -> DynamicFit:
+    def evaluate(self, params: DynamicParams, tau) -> Smoothed:
         """Linearizes about the nominal and smooths the deviations."""
         # the prior on the start is fixed in absolute terms: re-expressed about each nominal
         xbar, ubar = params.xbar, params.ubar
@@ -282,7 +267,7 @@ class DynamicsModel:
         m0[self.iu] = self.u_start - ubar[0]
         return self.smooth_about(params, tau, m0, self.P0)
 
-    def smooth_about(self, params: DynamicParams, tau, m0: Array, P0: Array) -> DynamicFit:
+    def smooth_about(self, params: DynamicParams, tau, m0: Array, P0: Array) -> Smoothed:
         """The smoothed deviations about the nominal of ``params``, prior ``N(m0, P0)``."""
         A, c = self.linearize(params.xbar, params.ubar)
         moving = self.ndx + self.nu  # the biases are random walks
@@ -294,32 +279,30 @@ class DynamicsModel:
             P0,
             self._observations(params.xbar, tau, params.noise),
         )
-        return DynamicFit(sm, A, c)
+        return sm
 
-    def m_step(self, fit: DynamicFit, params: DynamicParams, tau) -> DynamicParams:
-        """EM update of ``q_v``, ``q_u``, ``r_q``, ``r_v`` (Shumway & Stoffer 1982), new nominal."""
-        nv, ndx, sm, floors, theta = self.nv, self.ndx, fit.smoothed, self.floors, params.noise
-        M = transition_second_moment(sm, fit.A, fit.c, slice(0, ndx + self.nu))
-        diag = np.diag(M)
-        total_q, total_v, count = np.zeros(nv), np.zeros(nv), 0
+    def m_step(self, fit: Smoothed, params: DynamicParams, tau, relaxation=1.0) -> DynamicParams:
+        """EM update of ``q_v``, ``q_u``, ``r_q``, ``r_v`` (Shumway & Stoffer 1982), new nominal.
+
+        Plain EM whatever ``relaxation``: the nominal moves with the noise levels.
+        """
+        nv, ndx, sm, floors, theta = self.nv, self.ndx, fit, self.floors, params.noise
+        diag = np.diag(sm.moment)[: ndx + self.nu]
+        total, count, row = 0.0, 0, 0
         for k, tk in enumerate(tau):
             res = self.residuals(params.xbar, k, np.arange(len(tk)), tk)
-            blocks = [(self.Cq[k], slice(0, nv))] + ([(self.Cv, slice(nv, None))] * self.use_v)
-            for i, (C, block) in enumerate(blocks):
-                e = res[:, block] - sm.means[tk] @ C.T
-                var = np.einsum("tid,id->ti", C @ sm.covs[tk], C)
-                part = (e**2 + var).sum(axis=0)
-                if i == 0:
-                    total_q += part
-                else:
-                    total_v += part
+            C = np.vstack([self.Cq[k], self.Cv]) if self.use_v else self.Cq[k]
+            e = res - sm.means[tk] @ C.T
+            var = sm.row_variances[row : row + e.size].reshape(e.shape)
+            total = total + (e**2 + var).sum(axis=0)
             count += len(tk)
+            row += e.size
         noise = replace(
             theta,
             q_v=np.maximum(diag[ndx - nv : ndx], floors.q_v),
             q_u=np.maximum(diag[ndx:], floors.q_u),
-            r_q=np.maximum(total_q / count, floors.r_q),
-            r_v=np.maximum(total_v / count, floors.r_v) if self.use_v else theta.r_v,
+            r_q=np.maximum(total[:nv] / count, floors.r_q),
+            r_v=np.maximum(total[nv:] / count, floors.r_v) if self.use_v else theta.r_v,
         )
         xbar, ubar = self.moved(sm, params.xbar, params.ubar)
         return DynamicParams(noise, xbar, ubar)
@@ -336,14 +319,13 @@ class DynamicsModel:
 
     def biases(self, sm: Smoothed) -> Array:
         """Per demo and step, the bias ``b^k_t`` (K, H, nv)."""
-        c = sm.means[:, self.ib].reshape(self.H, self.K - 1, self.nv)
-        return np.einsum("kl,tln->ktn", self.basis, c)
+        return sm.means[:, self.ib].reshape(self.H, self.K, self.nv).transpose(1, 0, 2)
 
     def band(self, iteration: int, last_shift: int) -> int:
         """The band shrinks to twice the last shift: each band cell costs a state difference."""
         return self.W if iteration == 1 else min(self.W, max(_MIN_BAND, 2 * last_shift))
 
-    def band_log_likelihoods(self, fit: DynamicFit, params: DynamicParams, k, tau_k, W):
+    def band_log_likelihoods(self, fit: Smoothed, params: DynamicParams, k, tau_k, W):
         """``ll`` (N, 2W + 1) of sample j at the hidden steps ``tau_k[j] - W + c``, and ``lo``.
 
         About the new nominal of ``params``, with the biases of ``fit``.
@@ -354,7 +336,7 @@ class DynamicsModel:
         valid = (cols >= 0) & (cols <= H - 1)
         rows, cs = np.nonzero(valid)
         res = self.residuals(params.xbar, k, rows, cols[rows, cs])
-        res[:, :nv] -= self.biases(fit.smoothed)[k][cols[rows, cs]]
+        res[:, :nv] -= self.biases(fit)[k][cols[rows, cs]]
         scale = self._variances(params.noise)
         ll = np.full(cols.shape, -np.inf)
         ll[rows, cs] = -0.5 * (res**2 / scale).sum(axis=1)
@@ -362,10 +344,10 @@ class DynamicsModel:
         ll[N - 1, cols[N - 1] != H - 1] = -np.inf
         return ll, lo
 
-    def result(self, fit: DynamicFit, params: DynamicParams, tau, steps, status, message, history):
+    def result(self, fit: Smoothed, params: DynamicParams, tau, steps, status, message, history):
         """The :class:`AlignResult` of the final state, with states and controls."""
         space, H, nq, nv, h = self.space, self.H, self.nq, self.nv, self.h
-        sm, theta = fit.smoothed, params.noise
+        sm, theta = fit, params.noise
         states, controls = self.moved(sm, params.xbar, params.ubar)
         biases = self.biases(sm)
         drifts = tuple(biases[k][tk].copy() for k, tk in enumerate(tau))
@@ -478,7 +460,8 @@ class DynamicsModel:
             speed = np.sqrt(np.mean(xbar[:, self.nq :] ** 2, axis=0)) + spread
         state_var = np.concatenate([spread**2, (2.0 * np.asarray(speed)) ** 2])[: self.ndx]
         u_var = (2.0 * np.maximum(np.abs(ubar).max(axis=0), 1.0)) ** 2
-        P0 = np.diag(np.concatenate([state_var, u_var, np.tile(bias_std**2, self.K - 1)]))
+        P0 = np.diag(np.concatenate([state_var, u_var]))
+        P0 = scipy.linalg.block_diag(P0, np.kron(self.shape, np.diag(bias_std**2)))
         return m0, P0
 
 

@@ -2,6 +2,9 @@
 
     robot = "planar_arm"                 # registry name
     robot_options = { n_links = 2 }      # keyword options of robots.load (optional)
+    # or any robot from a URDF (robots.from_urdf); paths are relative to this file:
+    # robot = { urdf = "arm.urdf", package_dirs = ["meshes"], frame = "tool0",
+    #           q0 = [0, 0, 0], locked_joints = ["finger"], free_flyer = false }
     dt = 0.1
     horizon = 35
     integrator = "explicit_euler"        # semi_implicit_euler (default), explicit_euler, rk4
@@ -27,6 +30,7 @@ Unknown keys are errors that name the key and the allowed ones.
 
 from __future__ import annotations
 
+import inspect
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -36,9 +40,11 @@ from typing import Any
 import numpy as np
 
 import robots
+from ioc.app import resources
 from ioc.costs import LinearCost, registry
 from ioc.dynamics import RK4, ExplicitEuler, MultibodyDynamics, SemiImplicitEuler
-from ioc.errors import IOCError
+from ioc.errors import IOCError, ValidationError
+from ioc.files import read_regular
 from ioc.learn import registry as learners
 from ioc.solvers import DDP, FDDP, ILQR, Problem, quasi_static, zero_controls
 
@@ -90,11 +96,118 @@ class Config:
 def load(path: str | Path) -> Config:
     """Reads and validates a TOML configuration file.
 
+    The paths of a URDF ``robot`` table are resolved against the file's folder, in
+    ``Config.raw`` too (so that the raw table builds the same problem anywhere).
+
     Raises:
         ConfigError: On a missing file, a TOML syntax error or an invalid key or value.
     """
     path = Path(path)
-    return parse(_read(path), path=path)
+    return parse(_resolve_paths(_read(path), path.parent), path=path)
+
+
+def load_robot(path: str | Path) -> Any:
+    """The robot of a configuration file (its ``robot`` and ``robot_options``, nothing else).
+
+    Raises:
+        ConfigError: On a missing file, invalid TOML, no ``robot`` key or an invalid robot.
+    """
+    path = Path(path)
+    raw = _resolve_paths(_read(path), path.parent)
+    if "robot" not in raw:
+        raise ConfigError(f"{path}: no 'robot' key")
+    return build_robot(raw["robot"], _check_table(raw.get("robot_options", {}), "robot_options"))
+
+
+URDF_KEYS = {"urdf", "package_dirs", "frame", "q0", "locked_joints", "free_flyer"}
+"""Keys of a ``robot = { urdf = ... }`` table: the arguments of ``robots.from_urdf``."""
+
+
+def build_robot(value: Any, options: dict | None = None) -> Any:
+    """The robot of a ``robot`` value: a registry name or a URDF table (module docstring).
+
+    Args:
+        value: The ``robot`` value of a configuration (paths already resolved).
+        options: ``robot_options`` (registry robots only).
+
+    Returns:
+        The ``robots.RobotModel``.
+
+    Raises:
+        ConfigError: On an unknown robot, option or key, a value of the wrong type, or a URDF
+            that cannot be loaded (missing file, bad XML, unknown frame or joint).
+    """
+    options = options or {}
+    if isinstance(value, dict):
+        if options:
+            raise ConfigError(
+                "robot_options apply to registry robots; a URDF robot takes its options in "
+                f"the robot table ({', '.join(sorted(URDF_KEYS))})"
+            )
+        return _urdf_robot(value)
+    name = _string(value, "robot")
+    for key, option in options.items():
+        if (
+            isinstance(option, int)
+            and not isinstance(option, bool)
+            and abs(option) > MAX_ROBOT_OPTION
+        ):
+            raise ConfigError(
+                f"robot_options {key}: {option} exceeds {MAX_ROBOT_OPTION}, the largest size a "
+                "configuration may ask for"
+            )
+    if name.lower().endswith(".urdf"):
+        raise ConfigError(f'robot: {name!r} is a file; write robot = {{ urdf = "{name}" }}')
+    try:
+        return robots.load(name, **options)
+    except (ValueError, TypeError, OverflowError) as error:
+        raise ConfigError(f"robot: {error}") from None
+
+
+def _urdf_robot(table: dict) -> Any:
+    _check_keys(table, URDF_KEYS, "the robot table")
+    if "urdf" not in table:
+        raise ConfigError(
+            "the robot table needs 'urdf', the path of a URDF file (or write robot = \"name\" "
+            "for a registry robot)"
+        )
+    options: dict[str, Any] = {}
+    if "package_dirs" in table:
+        options["package_dirs"] = _strings(table["package_dirs"], "robot package_dirs")
+    if "locked_joints" in table:  # names, or a table of name = value (checked by from_urdf)
+        value = table["locked_joints"]
+        locked = value if isinstance(value, dict) else _strings(value, "robot locked_joints")
+        options["locked_joints"] = locked
+    if "frame" in table:
+        options["frame"] = _string(table["frame"], "robot frame")
+    if "q0" in table:
+        options["q0"] = _vector(table["q0"], "robot q0")
+    if "free_flyer" in table:
+        if not isinstance(table["free_flyer"], bool):
+            raise ConfigError(
+                f"robot free_flyer: expected true or false; got {table['free_flyer']!r}"
+            )
+        options["free_flyer"] = table["free_flyer"]
+    try:
+        return robots.from_urdf(_string(table["urdf"], "robot urdf"), **options)
+    except (ValueError, TypeError, OSError) as error:
+        raise ConfigError(f"robot: {error}") from None
+
+
+def _resolve_paths(raw: dict, base: Path) -> dict:
+    """``raw`` with the paths of a URDF robot table made absolute from ``base``."""
+    table = raw.get("robot")
+    if not isinstance(table, dict):
+        return raw
+    table = dict(table)
+    if isinstance(table.get("urdf"), str):
+        table["urdf"] = str(base / Path(table["urdf"]).expanduser())
+    if isinstance(table.get("package_dirs"), list):
+        table["package_dirs"] = [
+            str(base / Path(d).expanduser()) if isinstance(d, str) else d
+            for d in table["package_dirs"]
+        ]
+    return {**raw, "robot": table}
 
 
 ALIGN_TOP_KEYS = {"robot", "robot_options", "align"}
@@ -120,7 +233,8 @@ def load_align(path: str | Path) -> dict:
         bias_std = 0.01        # prior std of the initial biases
 
     Returns:
-        ``{"robot": name or None, "robot_options": {...}, "options": keyword arguments of
+        ``{"robot": name, URDF table (paths resolved) or None, "robot_options": {...},
+        "options": keyword arguments of
         align_demonstrations (priors as an ioc.align.AlignPriors), "dynamics": bool}``.
 
     Raises:
@@ -138,13 +252,16 @@ def load_align(path: str | Path) -> dict:
         if key in table:
             options[key] = _integer(table[key], f"[align] {key}", minimum=1)
     if "tol" in table:
-        options["tol"] = _number(table["tol"], "[align] tol")
+        options["tol"] = _positive(table["tol"], "[align] tol")
     if "drift" in table:
         value = table["drift"]
-        options["drift"] = (
+        drift = (
             _vector(value, "[align] drift") if isinstance(value, list)
             else _number(value, "[align] drift")
         )  # fmt: skip
+        if np.any(np.asarray(drift) < 0):
+            raise ConfigError(f"[align] drift: expected standard deviations >= 0; got {value!r}")
+        options["drift"] = drift
     dynamics = table.get("dynamics", False)
     if not isinstance(dynamics, bool):
         raise ConfigError(f"[align] dynamics: expected true or false, got {dynamics!r}")
@@ -154,20 +271,24 @@ def load_align(path: str | Path) -> dict:
         options["priors"] = AlignPriors(
             start=_vector(priors["start"], "[align.priors] start") if "start" in priors else None,
             end=_vector(priors["end"], "[align.priors] end") if "end" in priors else None,
-            std=_number(priors.get("std", 1e-3), "[align.priors] std"),
-            bias_std=_number(priors["bias_std"], "[align.priors] bias_std")
+            std=_positive(priors.get("std", 1e-3), "[align.priors] std"),
+            bias_std=_positive(priors["bias_std"], "[align.priors] bias_std")
             if "bias_std" in priors
             else None,
         )
-    robot = _string(raw["robot"], "robot") if "robot" in raw else None
     robot_options = _check_table(raw.get("robot_options", {}), "robot_options")
-    return {"robot": robot, "robot_options": robot_options, "options": options,
+    return {"robot": _resolve_paths(raw, path.parent).get("robot"),
+            "robot_options": robot_options, "options": options,
             "dynamics": dynamics}  # fmt: skip
+
+
+MAX_CONFIG_BYTES = 2**20
+"""Largest configuration file read (the shipped ones are below 2 kB)."""
 
 
 def _read(path: Path) -> dict:
     try:
-        text = path.read_bytes().decode("utf-8")
+        text = read_regular(path, MAX_CONFIG_BYTES, ConfigError).decode("utf-8")
         return tomllib.loads(text)
     except FileNotFoundError:
         raise ConfigError(f"config file {str(path)!r} does not exist") from None
@@ -198,17 +319,7 @@ def parse(raw: dict, *, path: Path | None = None) -> Config:
                 "experiment"):  # fmt: skip
         if key in raw:
             _check_table(raw[key], f"[{key}]" if key != "robot_options" else key)
-    robot_name = _string(raw["robot"], "robot")
-    for key, value in raw.get("robot_options", {}).items():
-        if isinstance(value, int) and not isinstance(value, bool) and abs(value) > MAX_ROBOT_OPTION:
-            raise ConfigError(
-                f"robot_options {key}: {value} exceeds {MAX_ROBOT_OPTION}, the largest size a "
-                "configuration may ask for"
-            )
-    try:
-        robot = robots.load(robot_name, **raw.get("robot_options", {}))
-    except (ValueError, TypeError, OverflowError) as error:
-        raise ConfigError(f"robot: {error}") from None
+    robot = build_robot(raw["robot"], raw.get("robot_options", {}))
     integrator_name = _string(raw.get("integrator", "semi_implicit_euler"), "integrator")
     if integrator_name not in INTEGRATORS:
         raise ConfigError(
@@ -217,15 +328,16 @@ def parse(raw: dict, *, path: Path | None = None) -> Config:
     dt = _number(raw["dt"], "dt")
     if not dt > 0:
         raise ConfigError(f"dt: expected a positive number of seconds; got {raw['dt']!r}")
+    horizon = raw["horizon"]
+    if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
+        raise ConfigError(f"horizon: expected a positive integer (steps); got {horizon!r}")
+    _check_memory(robot, horizon)
     try:
         dynamics = MultibodyDynamics.from_robot(
             robot, dt, integrator=INTEGRATORS[integrator_name]()
         )
     except ValueError as error:
         raise ConfigError(f"dt: {error}") from None
-    horizon = raw["horizon"]
-    if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
-        raise ConfigError(f"horizon: expected a positive integer (steps); got {horizon!r}")
     x0 = _start(raw.get("x0", {}), robot)
     features, weights = [], []
     if not isinstance(raw["features"], list) or not raw["features"]:
@@ -256,7 +368,8 @@ def parse(raw: dict, *, path: Path | None = None) -> Config:
 
 def _learner(spec: dict) -> dict:
     """The ``[learner]`` table: ``method`` (a registry name) and options of any learner, the
-    chosen learner's checked here (the others when a learner that takes them is chosen)."""
+    chosen learner's checked here (the others when a learner that takes them is chosen).
+    """
     _check_keys(spec, {"method"} | learners.all_options(), "[learner]")
     learner = dict(spec)
     method = _string(learner.get("method", "dlm"), "[learner] method")
@@ -311,11 +424,28 @@ def _start(spec: dict, robot) -> np.ndarray:
     return np.concatenate((q, v))
 
 
+def _check_memory(robot, horizon: int) -> None:
+    """Refuses a robot or horizon whose problem would not fit in memory (before building it)."""
+    nv, nu = robot.model.nv, robot.nu
+    try:
+        resources.check_fits(
+            f"robot {robot.name!r} with nv = {nv} (Pinocchio data grows as nv^3)",
+            resources.DATA_COPIES * resources.pinocchio_data_bytes(nv),
+        )
+        resources.check_fits(
+            f"horizon = {horizon} (steps) with nv = {nv}, nu = {nu}",
+            resources.solve_bytes(horizon, 2 * nv, nu),
+        )
+    except ValidationError as error:
+        raise ConfigError(str(error)) from None
+
+
 def _solver(spec: dict):
     spec = dict(spec)
     method = _string(spec.pop("method", "ilqr"), "[solver] method")
     if method not in SOLVERS:
         raise ConfigError(f"[solver] method: unknown {method!r}; allowed: {sorted(SOLVERS)}")
+    _check_keys(spec, {"method", "warm_start", *_solver_options(SOLVERS[method])}, "[solver]")
     warm_start = _string(spec.pop("warm_start", "static"), "[solver] warm_start")
     if warm_start not in WARM_STARTS:
         raise ConfigError(
@@ -326,6 +456,19 @@ def _solver(spec: dict):
         return SOLVERS[method](**spec)
     except (TypeError, ValueError, OverflowError) as error:
         raise ConfigError(f"[solver]: {error}") from None
+
+
+def _solver_options(cls: type) -> list[str]:
+    """The keyword options of a solver class and its bases (but the warm start's function)."""
+    options = []
+    for klass in cls.__mro__:
+        init = klass.__dict__.get("__init__")
+        if init is None:
+            continue
+        for name, parameter in inspect.signature(init).parameters.items():
+            if parameter.kind is inspect.Parameter.KEYWORD_ONLY and name != "initial_controls":
+                options.append(name)
+    return options
 
 
 def _check_keys(table: Any, allowed: set[str], where: str) -> None:
@@ -360,10 +503,25 @@ def _number(value: Any, where: str) -> float:
     return number
 
 
+def _positive(value: Any, where: str) -> float:
+    """A finite number > 0 (a standard deviation, a tolerance)."""
+    number = _number(value, where)
+    if not number > 0:
+        raise ConfigError(f"{where}: expected a number > 0; got {value!r}")
+    return number
+
+
 def _integer(value: Any, where: str, *, minimum: int) -> int:
     """An int (not a bool) of at least ``minimum``."""
     if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
         raise ConfigError(f"{where}: expected an integer >= {minimum}; got {value!r}")
+    return value
+
+
+def _strings(value: Any, where: str) -> list[str]:
+    """A list of strings."""
+    if not isinstance(value, list) or not all(isinstance(item, str) for item in value):
+        raise ConfigError(f"{where}: expected a list of strings; got {value!r}")
     return value
 
 

@@ -1,8 +1,10 @@
 """Cost features evaluated over whole horizons, and the linear cost ``weights @ phi``.
 
 See :mod:`ioc.costs.base` for the conventions (running and terminal features, no ``dt`` inside
-features, tangent-space derivatives, shared evaluation), :mod:`ioc.costs.basic` and
-:mod:`ioc.costs.multibody` for the features, :mod:`ioc.costs.imitation` for the imitation
+features, tangent-space derivatives, shared evaluation), :mod:`ioc.costs.residual` for the
+residual form, :mod:`ioc.costs.basic`, :mod:`ioc.costs.state` and :mod:`ioc.costs.frames` for the
+features, :mod:`ioc.costs.motion` for the task-general features of a point-to-point motion
+(frame kinematics in :mod:`ioc.costs.kinematics`), :mod:`ioc.costs.imitation` for the imitation
 losses (features too, for loss-augmented plans) and :mod:`ioc.costs.registry` for features by name.
 """
 
@@ -16,27 +18,29 @@ from ioc.costs.base import (
     FeatureSum,
     LinearCost,
     Requirement,
-    Residual,
-    ResidualFeature,
 )
 from ioc.costs.basic import AccelerationRequirement, ControlEffort, JointAcceleration, JointVelocity
-from ioc.costs.imitation import BoundedLoss, ResidualJacobian, TaskSpaceLoss, TrajectoryLoss
-from ioc.costs.multibody import (
+from ioc.costs.frames import (
     FrameOrientation,
     FramePlacement,
     FramePosition,
     FrameVelocity,
-    JointLimits,
+    SphereObstacle,
+)
+from ioc.costs.imitation import BoundedLoss, ResidualJacobian, TaskSpaceLoss, TrajectoryLoss
+from ioc.costs.kinematics import (
     Kinematics,
     KinematicsEvaluator,
     KinematicsRequirement,
-    Posture,
-    SphereObstacle,
-    StateRegularization,
+    frame_positions,
 )
+from ioc.costs.motion import ApproachLine, GoalProgress, Lift, LineDeviation, ViaRegion
+from ioc.costs.residual import Residual, ResidualFeature
+from ioc.costs.state import JointLimits, Posture, StateRegularization
 
 __all__ = [
     "AccelerationRequirement",
+    "ApproachLine",
     "BoundedLoss",
     "ControlEffort",
     "CostDerivatives",
@@ -49,12 +53,15 @@ __all__ = [
     "FramePlacement",
     "FramePosition",
     "FrameVelocity",
+    "GoalProgress",
     "JointAcceleration",
     "JointLimits",
     "JointVelocity",
     "Kinematics",
     "KinematicsEvaluator",
     "KinematicsRequirement",
+    "Lift",
+    "LineDeviation",
     "LinearCost",
     "Posture",
     "Requirement",
@@ -65,5 +72,7 @@ __all__ = [
     "StateRegularization",
     "TaskSpaceLoss",
     "TrajectoryLoss",
+    "ViaRegion",
+    "frame_positions",
     "registry",
 ]

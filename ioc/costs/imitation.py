@@ -28,7 +28,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ioc.costs.base import CostDerivatives, EvaluationCache
-from ioc.costs.multibody import FramePosition
+from ioc.costs.frames import FramePosition
 from ioc.errors import ShapeError
 from ioc.types import Array, as_matrix
 
@@ -330,7 +330,8 @@ class BoundedLoss:
 
     def residual_jacobian(self, xs: Array, us: Array) -> ResidualJacobian:
         """Jacobian of :meth:`residual`: ``g J + 2 g'(s) r (r'J)`` per knot, where ``s_t`` sums
-        both parts of knot ``t``, so that each part also moves with the other's variable."""
+        both parts of knot ``t``, so that each part also moves with the other's variable.
+        """
         g, dg = self._scale(xs, us)
         state, control = self.loss.residual_parts(xs, us)
         inner = self.loss.residual_jacobian(xs, us)

@@ -22,16 +22,15 @@ import numpy.typing as npt
 
 from ioc.costs.base import Feature
 from ioc.costs.basic import ControlEffort, JointAcceleration, JointVelocity
-from ioc.costs.multibody import (
+from ioc.costs.frames import (
     FrameOrientation,
     FramePlacement,
     FramePosition,
     FrameVelocity,
-    JointLimits,
-    Posture,
     SphereObstacle,
-    StateRegularization,
 )
+from ioc.costs.motion import ApproachLine, GoalProgress, Lift, LineDeviation, ViaRegion
+from ioc.costs.state import JointLimits, Posture, StateRegularization
 from ioc.spaces.multibody import MultibodySpace
 
 Vector = npt.ArrayLike | None
@@ -164,6 +163,29 @@ def _sphere_obstacle(
     )
 
 
+def _motion(cls: type) -> Callable[..., Feature]:
+    """The builder of a motion feature of :mod:`ioc.costs.motion` on the robot's frame."""
+
+    def build(robot: Any, dynamics: Any, *, frame: str | None = None, **params: Any) -> Feature:
+        frame = robot.frame if frame is None else frame
+        if "window" in params:
+            params["window"] = tuple(params["window"])
+        return cls(robot.model, frame, **params)
+
+    build.__signature__ = _motion_signature(cls)
+    return build
+
+
+def _motion_signature(cls: type) -> inspect.Signature:
+    """``(robot, dynamics, *, frame=None, <the class's own parameters>)``."""
+    own = list(inspect.signature(cls).parameters.values())[2:]  # after model and frame
+    keyword = [p.replace(kind=inspect.Parameter.KEYWORD_ONLY) for p in own]
+    positional = inspect.Parameter.POSITIONAL_OR_KEYWORD
+    head = [inspect.Parameter("robot", positional), inspect.Parameter("dynamics", positional)]
+    frame = inspect.Parameter("frame", inspect.Parameter.KEYWORD_ONLY, default=None)
+    return inspect.Signature([*head, frame, *keyword])
+
+
 _BUILDERS: MappingProxyType[str, Callable[..., Feature]] = MappingProxyType(
     {
         "control_effort": _control_effort,
@@ -177,6 +199,11 @@ _BUILDERS: MappingProxyType[str, Callable[..., Feature]] = MappingProxyType(
         "frame_velocity": _frame_velocity,
         "joint_limits": _joint_limits,
         "sphere_obstacle": _sphere_obstacle,
+        "goal_progress": _motion(GoalProgress),
+        "line_deviation": _motion(LineDeviation),
+        "approach_line": _motion(ApproachLine),
+        "via_region": _motion(ViaRegion),
+        "lift": _motion(Lift),
     }
 )
 
@@ -224,7 +251,27 @@ def build(name: str, /, *, robot: Any, dynamics: Any = None, **params: Any) -> F
     missing = [key for key, p in allowed.items() if p.default is p.empty and key not in params]
     if missing:
         raise TypeError(f"feature {name!r} needs the parameter {missing[0]!r}")
+    for key, value in params.items():
+        _check_type(name, key, value, allowed[key].default)
     return builder(robot, dynamics, **params)
+
+
+def _check_type(feature: str, key: str, value: Any, default: Any) -> None:
+    """A flag, number or string parameter (by the type of its default) gets a value of its type."""
+    if isinstance(default, bool):
+        expected, ok = "true or false", isinstance(value, bool | np.bool_)
+    elif isinstance(default, int | float):
+        expected = "a number"
+        ok = isinstance(value, int | float | np.number) and not isinstance(value, bool)
+    elif isinstance(default, str):
+        expected, ok = "a string", isinstance(value, str)
+    else:
+        return
+    if not ok:
+        raise TypeError(
+            f"feature {feature!r} parameter {key!r}: expected {expected}; got "
+            f"{type(value).__name__} {value!r}"
+        )
 
 
 def _builder(name: str) -> Callable[..., Feature]:

@@ -492,8 +492,15 @@ class DemoSet:
             ShapeError: If a demo's q, v or u columns differ from the robot's nq, nv or nu.
         """
         if self.robot is not None and self.robot != robot.name:
+            same_urdf = self.robot.split("@")[0] == robot.name.split("@")[0]
+            hint = (
+                " (the same URDF robot with other joints: its locked joints, free_flyer or "
+                "joint names differ)"
+                if same_urdf and self.robot.startswith("urdf:")
+                else ""
+            )
             raise ValidationError(
-                f"the demonstrations are for robot {self.robot!r}; got robot {robot.name!r}"
+                f"the demonstrations are for robot {self.robot!r}; got robot {robot.name!r}{hint}"
             )
         model = robot.model
         for demo in self.demos:
@@ -561,9 +568,8 @@ def _as_array(name: str, key: str, value: npt.ArrayLike, ndim: int, expected: st
 
 
 def _check_finite(name: str, key: str, array: Array) -> None:
-    bad = ~np.isfinite(array)
-    if np.any(bad):
-        rows = np.unique(np.nonzero(bad)[0])
+    if not np.isfinite(array).all():
+        rows = np.unique(np.nonzero(~np.isfinite(array))[0])
         raise NonFiniteError(f"demo {name!r}: key {key!r} has non-finite entries in rows {rows}")
 
 

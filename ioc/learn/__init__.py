@@ -6,7 +6,7 @@ in :mod:`ioc.learn.registry`.
 """
 
 from ioc.costs.imitation import BoundedLoss, TaskSpaceLoss, TrajectoryLoss
-from ioc.learn.base import LearnIterationInfo, LearnResult, Learner, demo_problems, demo_trajectory
+from ioc.learn.base import Learner, LearnIterationInfo, LearnResult, demo_problems, demo_trajectory
 from ioc.learn.baselines import AffinePolicy, BehaviouralCloning, DAgger, PolicyResult
 from ioc.learn.dlm import (
     BlackBox,
@@ -34,9 +34,12 @@ from ioc.learn.max_margin import (
 )
 from ioc.learn.maxent import FittedTemperature, FixedTemperature, MaxEntIOC
 from ioc.learn.multistart import MultiStart
+from ioc.learn.primitives import DMP, DMPModel, ProMP, ProMPModel, anchor, shift, similarity
 from ioc.learn.runner import Runner
 
 __all__ = [
+    "DMP",
+    "DMPModel",
     "AbbeelNgMaxMargin",
     "AbbeelNgProjection",
     "AffinePolicy",
@@ -67,12 +70,17 @@ __all__ = [
     "PrintLearnIterations",
     "Runner",
     "Subgradient",
+    "ProMP",
+    "ProMPModel",
     "TaskSpaceLoss",
     "TrajectoryLoss",
+    "anchor",
     "bounded_trajectory_loss",
     "demo_problems",
     "demo_trajectory",
     "identifiability",
     "optimality_matrix",
+    "shift",
+    "similarity",
     "trajectory_loss",
 ]

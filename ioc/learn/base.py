@@ -78,6 +78,16 @@ class LearnResult(Outcome):
     """Why the result may not be trustworthy (empty when nothing is suspicious); the message
     repeats them."""
 
+    def __post_init__(self) -> None:
+        # A loss or weight that is not finite makes the result untrustworthy whatever the outer
+        # optimiser reported (a demo sample of 1e300 gives an infinite loss that never moves).
+        finite = np.all(np.isfinite(self.weights)) and np.all(np.isfinite(self.demo_losses))
+        if not finite and self.status in (Status.CONVERGED, Status.MAX_ITER):
+            object.__setattr__(self, "status", Status.NUMERICAL_ERROR)
+            object.__setattr__(
+                self, "message", f"the loss or the weights are not finite ({self.message})"
+            )
+
     @property
     def loss(self) -> float:
         """Total imitation loss of the final plans."""
@@ -205,7 +215,8 @@ def template_problem(template) -> Problem:
 
 def json_values(value):
     """``value`` (dicts, lists, numbers) with non-finite floats as None: JSON has no NaN or
-    infinity."""
+    infinity.
+    """
     if isinstance(value, dict):
         return {k: json_values(v) for k, v in value.items()}
     if isinstance(value, list):

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ioc.costs.imitation import TrajectoryLoss
-from ioc.learn.base import LearnIterationInfo, json_values, demo_problems, template_problem
+from ioc.learn.base import LearnIterationInfo, demo_problems, json_values, template_problem
 from ioc.solvers import Problem
 from ioc.status import Outcome, Status
 from ioc.types import Array, Trajectory

@@ -48,8 +48,15 @@ import scipy.optimize
 
 from ioc.learn.base import FitStopped, Status
 from ioc.learn.fit import BaseLearner, Fit, dynamics_defects, lbfgs_status, trajectory_loss
+from ioc.learn.inner import (
+    InnerTask,
+    PlanRecord,
+    as_feature,
+    loss_gradient,
+    plan,
+    residual_jacobian,
+)
 from ioc.learn.inverse_kkt import InverseKKT
-from ioc.learn.inner import InnerTask, PlanRecord, as_feature, loss_gradient, plan, residual_jacobian
 from ioc.solvers import Problem
 from ioc.types import Array
 
@@ -312,7 +319,8 @@ class _Run(Fit):
     def _noise_ratio(self, w: Array) -> float | None:
         """``sigma_x^2 / sigma_u^2`` of the plans' residuals at ``w``: the weight of the
         controls in the maximum-likelihood loss; None when the plans match the demonstrations
-        to :data:`DOUBT_FLOOR` (nothing to weigh)."""
+        to :data:`DOUBT_FLOOR` (nothing to weigh).
+        """
         xs2 = us2 = nx = nu = 0.0
         for (task, record), demo in zip(self.plans(w), self.demos, strict=True):
             dx = np.array([self.space.difference(a, b) for a, b in zip(demo.xs, record.xs,

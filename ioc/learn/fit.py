@@ -84,7 +84,8 @@ it reached the optimum that neutral weights reach."""
 
 def trajectory_loss(problem: Problem, demo, *, control_weight: float = 0.0) -> TrajectoryLoss:
     """Squared tangent-space distance to every demonstrated state, plus ``control_weight``
-    times the squared distance to the demonstrated controls (none by default)."""
+    times the squared distance to the demonstrated controls (none by default).
+    """
     if control_weight > 0:
         return TrajectoryLoss(problem.dynamics.space, demo.xs, demo.us,
                               control_weight=control_weight)  # fmt: skip
@@ -188,7 +189,8 @@ class Fit:
 
     def weights(self, theta: Array) -> Array:
         """The weights of the parameters ``theta``: the logarithms of the free weights (their
-        values without ``nonnegative``); entries past the free weights are the learner's own."""
+        values without ``nonnegative``); entries past the free weights are the learner's own.
+        """
         w = self.w0.copy()
         theta = theta[: len(self.free)]
         w[self.free] = np.exp(theta) if self.log else theta
@@ -211,7 +213,8 @@ class Fit:
 
     def theta_bounds(self, n: int) -> Array | None:
         """Bounds (n, 2) of ``n`` free parameters: :data:`WEIGHT_RANGE` around the fixed weight
-        (None without ``nonnegative``)."""
+        (None without ``nonnegative``).
+        """
         if not self.log:
             return None
         center, width = np.log(self.w0[self.fixed]), np.log(WEIGHT_RANGE)
@@ -219,7 +222,8 @@ class Fit:
 
     def chain(self, w: Array, g: Array) -> Array:
         """A derivative with respect to the free weights (last axis) as one with respect to the
-        parameters."""
+        parameters.
+        """
         return g * w[self.free] if self.log else g
 
     def tasks(self, w: Array, **fields) -> list:
@@ -277,7 +281,8 @@ class Fit:
     def _best_scale(self, w: Array) -> tuple[Array, float, float]:
         """The multiple ``10^k`` of the free weights with the lowest objective (a coarse search
         of at most :data:`SCALE_STEPS` steps from ``k = 0``): the weights, their objective and
-        the factor."""
+        the factor.
+        """
         def value(k: int) -> float:
             if k not in tried:
                 try:
@@ -304,13 +309,15 @@ class Fit:
 
     def stopped(self, stop: FitStopped) -> tuple[Array, Status, str]:
         """What a stopped fit returns: the last iteration's weights (or the initial ones) and
-        the reason it stopped."""
+        the reason it stopped.
+        """
         w = self.history[-1].weights.copy() if self.history else self.w0.copy()
         return w, stop.status, stop.message
 
     def final_plans(self, w: Array) -> list[PlanRecord]:
         """The plans under the learned weights (from the demonstrations' controls, with the
-        default loss); none without a solver."""
+        default loss); none without a solver.
+        """
         if getattr(self.learner, "solver", None) is None:
             return []
         return self.solve_plans(w, loss=trajectory_loss, us_init=[d.us for d in self.demos])
@@ -430,7 +437,8 @@ class BaseLearner:
 
 def problem_identity(problem: Problem, demos) -> list:
     """A problem by value: its cost and grid, and what its features and dynamics give on the
-    demonstrations (the same whether it was built here or from a spec on a worker)."""
+    demonstrations (the same whether it was built here or from a spec on a worker).
+    """
     cost, dynamics = problem.cost, problem.dynamics
     bounds = None if problem.u_bounds is None else list(problem.u_bounds)
     return [
@@ -476,7 +484,8 @@ def describe(value, depth: int = 0) -> object:
 def positive_estimate(estimate, w0: Array, fixed: int) -> Array | None:
     """An estimate of the weights as a start: rescaled to ``w0``'s fixed weight, its zero (or
     negative) entries set to :data:`ZERO_ESTIMATE` of its typical ratio to ``w0``; None if it
-    has no positive entry or a non-positive fixed weight."""
+    has no positive entry or a non-positive fixed weight.
+    """
     w = np.array(estimate, dtype=float)
     if not np.all(np.isfinite(w)) or not w[fixed] > 0:
         return None
@@ -492,7 +501,8 @@ def lbfgs_status(out) -> Status:
     """The status of a ``scipy.optimize.minimize(method="L-BFGS-B")`` result: an abnormal line
     search is reported as such, not as an iteration limit, unless it happened at a stationary
     point (gradient below :data:`STATIONARY` of the objective), where rounding alone stops
-    the descent."""
+    the descent.
+    """
     if out.success:
         return Status.CONVERGED
     message = str(out.message).upper()
@@ -509,7 +519,8 @@ def lbfgs_status(out) -> Status:
 def dynamics_defects(problem: Problem, demos) -> float:
     """How far the demonstrations are off the dynamics: the RMS per tangent coordinate of
     ``f(x_t, u_t) (-) x_{t+1}`` over every step (0 for exact rollouts; about ``sqrt(2)`` times
-    the noise for states with white noise)."""
+    the noise for states with white noise).
+    """
     dynamics, space = problem.dynamics, problem.dynamics.space
     squares, count = 0.0, 0
     for demo in demos:

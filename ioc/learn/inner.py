@@ -37,7 +37,8 @@ class Record:
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         """The record as named arrays (None fields left out): canonical, so equal records give
-        equal arrays whether computed or read back from a checkpoint."""
+        equal arrays whether computed or read back from a checkpoint.
+        """
         out = {}
         for f in fields(self):
             value = getattr(self, f.name)
@@ -177,7 +178,9 @@ class InnerTask:
         problem = template.for_demonstration(self.demo)
         if self.x0 is not None:
             problem = problem.with_x0(self.x0)
-        problem = problem.with_cost(template.cost.with_weights(self.weights))
+        # The demonstration's own problem carries the features: a template may set them from
+        # the demonstration (its goal, say), keeping their names and order.
+        problem = problem.with_cost(problem.cost.with_weights(self.weights))
         loss = None if self.loss is None else self.loss(problem, self.demo)
         cost = problem.cost
         if self.augment is not None:
@@ -205,7 +208,8 @@ iterations than the solver's limit."""
 def plan(task: InnerTask) -> PlanRecord:
     """Solves the task's problem (with the appended feature, if any) from ``us_init``, or from
     the solver's own warm start where that diverges, continuing a solve that reached its
-    iteration limit (:data:`PLAN_CONTINUATIONS`)."""
+    iteration limit (:data:`PLAN_CONTINUATIONS`).
+    """
     problem, loss, cost = task.build()
     problem = problem.with_cost(cost)
     start = time.perf_counter()

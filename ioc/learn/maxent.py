@@ -177,7 +177,8 @@ class _Demo:
     def _hessian_scale(self, luu: Array, lxx: Array) -> float:
         """The size of the Hessian's entries, from which the regularisation starts: the
         controls' own curvature and the states' curvature seen through ``fu`` (a cost without a
-        control term still has a Hessian), never below :data:`REG_SCALE_FLOOR`."""
+        control term still has a Hessian), never below :data:`REG_SCALE_FLOOR`.
+        """
         through_states = float(np.abs(lxx).max()) * float(np.abs(self.fu).max()) ** 2
         return max(float(np.abs(luu).max()), through_states, REG_SCALE_FLOOR)
 
@@ -222,7 +223,8 @@ class FittedTemperature:
 @dataclass(frozen=True)
 class FixedTemperature:
     """The weights enter the likelihood as they are: the fixed weight sets the temperature (the
-    paper's formulation; biased towards large weights unless that scale matches the noise)."""
+    paper's formulation; biased towards large weights unless that scale matches the noise).
+    """
 
     floor: float = 0.0
 

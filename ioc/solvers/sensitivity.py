@@ -198,7 +198,8 @@ def _clamped(problem: Problem, us: Array) -> Array:
 
 def _without_clamped(clamped: Array, fu: Array, lux: Array, luu: Array):
     """The LQR data with the clamped controls removed: ``fu`` columns and ``lux`` rows zero,
-    ``luu`` rows and columns those of the identity (so ``k`` and ``K`` vanish on them)."""
+    ``luu`` rows and columns those of the identity (so ``k`` and ``K`` vanish on them).
+    """
     fu, lux, luu = fu.copy(), lux.copy(), luu.copy()
     t, j = np.nonzero(clamped)
     fu[t, :, j] = 0.0

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import robots
-from ioc.costs import ControlEffort, LinearCost, StateRegularization
 from ioc.app.generate import generate
+from ioc.costs import ControlEffort, LinearCost, StateRegularization
 from ioc.data import DemoSet
 from ioc.dynamics import MultibodyDynamics
 from ioc.errors import NotConvergedError

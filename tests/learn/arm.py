@@ -7,8 +7,8 @@ from functools import cache, lru_cache
 import numpy as np
 
 import robots
-from ioc.solvers import ILQR
 from ioc.app.tasks import TWO_LINK_ARM_WEIGHTS, two_link_arm_problem
+from ioc.solvers import ILQR
 from ioc.types import Trajectory
 
 STARTS = np.array([[0.2, -0.5, 0, 0], [-0.4, 0.8, 0, 0], [1.0, 1.2, 0, 0], [-1.0, -0.3, 0, 0]])

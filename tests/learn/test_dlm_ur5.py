@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 import robots
+from ioc.app.tasks import OBSTACLE_REACHING_WEIGHTS, obstacle_reaching_benchmark
 from ioc.learn import DirectLossMinimization
 from ioc.solvers import ILQR
-from ioc.app.tasks import OBSTACLE_REACHING_WEIGHTS, obstacle_reaching_benchmark
 from ioc.types import Trajectory
 
 SOLVER = ILQR(max_iter=300, tol=1e-12)

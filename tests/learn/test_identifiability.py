@@ -2,8 +2,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ioc.learn.identifiability import identifiability
 from ioc.app.tasks import two_link_arm_problem
+from ioc.learn.identifiability import identifiability
 from tests.learn.arm import W_TRUE, clean_demos, template
 
 

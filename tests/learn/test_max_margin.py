@@ -4,10 +4,11 @@ import numpy as np
 import pytest
 
 import robots
+from ioc.app.tasks import TWO_LINK_ARM_WEIGHTS, two_link_arm_problem
 from ioc.costs import LinearCost
+from ioc.costs.imitation import BoundedLoss, TrajectoryLoss
 from ioc.errors import ShapeError
 from ioc.learn.base import Status
-from ioc.costs.imitation import BoundedLoss, TrajectoryLoss
 from ioc.learn.max_margin import (
     ConstraintGeneration,
     MaxMarginPlanning,
@@ -17,7 +18,6 @@ from ioc.learn.max_margin import (
 )
 from ioc.numdiff import jacobian
 from ioc.solvers import ILQR
-from ioc.app.tasks import TWO_LINK_ARM_WEIGHTS, two_link_arm_problem
 from ioc.types import Trajectory
 from tests.helpers import assert_jacobian_close
 

@@ -119,8 +119,8 @@ def test_callback_stops_the_fit():
 def test_fitted_temperature_recovers_the_ur5_obstacle_weights():
     """Measured: cosine 1 - 1e-10 on exact demos (fixed temperature: 0.434)."""
     import robots
-    from ioc.solvers import ILQR
     from ioc.app.tasks import OBSTACLE_REACHING_WEIGHTS, obstacle_reaching_benchmark
+    from ioc.solvers import ILQR
 
     robot = robots.load("ur5")
     template_ur5 = obstacle_reaching_benchmark(robot)

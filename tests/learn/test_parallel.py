@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ioc.learn import DirectLossMinimization, MaxMarginPlanning, Runner
 from ioc.app.specs import ProblemSpec, SpecError
 from ioc.app.tasks import two_link_arm_problem
+from ioc.learn import DirectLossMinimization, MaxMarginPlanning, Runner
 from ioc.types import Trajectory
 from tests.learn.arm import HELD_OUT, SOLVER, STARTS, W_TRUE, perturbed_weights
 

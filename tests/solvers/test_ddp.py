@@ -150,3 +150,44 @@ def test_warm_start_shapes_are_validated(rng):
         FDDP().solve(problem, xs_init=np.zeros((T, 4)))
     with pytest.raises(ValueError, match="u_bounds: lower > upper"):
         Problem(dynamics, cost, x0, T, u_bounds=(np.ones(2), np.zeros(2)))
+
+
+def test_problem_goes_to_a_process_pool_as_it_is():
+    """A problem pickles with no workspace inside: a worker process solves it bit for bit."""
+    import multiprocessing
+    import pickle
+    from concurrent.futures import ProcessPoolExecutor
+
+    from tests.solvers.reaching import reaching_problem
+
+    problem, _, arrays = reaching_problem("ur5")
+    solver = FDDP(max_iter=200)
+    here = solver.solve(problem, us_init=arrays["us_init"])
+    assert len(pickle.dumps(problem)) < 100_000  # models and arrays only, no pinocchio.Data
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("fork")) as pool:
+        there = pool.submit(solver.solve, problem, arrays["us_init"]).result()
+    np.testing.assert_array_equal(there.xs, here.xs)
+    assert there.iterations == here.iterations
+
+
+def test_ddp_with_exact_cost_hessians_converges_superlinearly_to_the_ilqr_optimum():
+    """With the cost's full Hessians DDP's step is Newton's: the tail is no longer linear.
+
+    With the Gauss-Newton cost Hessians (the default) each iteration divides the expected
+    decrease by a roughly constant factor instead.
+    """
+    import robots
+    from ioc.app.tasks import reaching_problem as build
+    from ioc.costs import frame_positions
+
+    robot = robots.load("ur5")
+    goal = frame_positions(robot.model, robot.frame, robot.q0[None])[0] + [-0.2, 0.1, -0.15]
+    problem = build(robot, goal, horizon=40)
+    ilqr = ILQR(max_iter=200).solve(problem)
+    ddp = DDP(max_iter=200, exact_cost_hessians=True).solve(problem)
+    assert ddp.success, ddp.message
+    assert ddp.cost <= ilqr.cost * (1 + 1e-9)
+    stops = [h.grad_norm for h in ddp.history]
+    assert stops[-1] < 1e-2 * stops[-2] and stops[-2] < 1e-1 * stops[-3]
+    gauss_newton = [h.grad_norm for h in DDP(max_iter=200).solve(problem).history]
+    assert all(b > 1e-3 * a for a, b in zip(gauss_newton[-4:-1], gauss_newton[-3:], strict=True))

@@ -5,8 +5,8 @@ import pinocchio as pin
 import pytest
 
 import robots
-from ioc.solvers import FDDP, ILQR, SolutionSensitivity
 from ioc.app.tasks import reaching_problem
+from ioc.solvers import FDDP, ILQR, SolutionSensitivity
 
 
 def _problem(name="ur5", T=30):

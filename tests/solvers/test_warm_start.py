@@ -5,8 +5,16 @@ import pinocchio as pin
 import pytest
 
 import robots
-from ioc import ILQR, ControlEffort, FramePosition, JointVelocity, LinearCost, Problem
-from ioc import LinearActuation, MultibodyDynamics
+from ioc import (
+    ILQR,
+    ControlEffort,
+    FramePosition,
+    JointVelocity,
+    LinearActuation,
+    LinearCost,
+    MultibodyDynamics,
+    Problem,
+)
 from ioc.solvers import quasi_static, zero_controls
 
 Q0 = np.array([0.0, -1.2, 1.5, -1.9, -1.57, 0.0])
