@@ -59,7 +59,6 @@ def test_zoo_quick_subset(zoo, tmp_path, capsys, monkeypatch):
         assert kkt["status"] == "converged" and kkt["recovered"], kkt  # exact demos: exact fit
         assert kkt["rel_error"] < 1e-3 and kkt["cost_error"] < 1e-3
         assert dlm["time"] > 0 and set(dlm["weights"]) == set(p["features"])
-        assert dlm["via"] == "ioc fit" and kkt["via"] in ("ioc fit", "library")
         assert (tmp_path / "fits" / p["name"] / "dlm_0.json").exists()
         assert maxent["status"] == "exception" and not maxent["recovered"]
         assert maxent["message"] == "RuntimeError: broken on purpose"

@@ -273,7 +273,11 @@ class Fit:
         name = min(found, key=lambda k: found[k][1])
         w, value, scale = found[name]
         if not np.isfinite(value):
-            raise FitStopped(Status.NUMERICAL_ERROR, "the plans diverge from every starting weight")
+            raise FitStopped(
+                Status.NUMERICAL_ERROR,
+                "the loss is not finite from every starting weight (diverging plans, or "
+                "demonstrations too large to square)",
+            )
         others = ", ".join(f"{k} {v[1]:.3e}" for k, v in found.items() if k != name)
         return w, (f"started from {name} with the free weights x {scale:g} (objective "
                    f"{value:.3e}; {others})")  # fmt: skip
