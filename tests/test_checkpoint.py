@@ -48,6 +48,7 @@ def _stop_after(n):
     return callback
 
 
+@pytest.mark.slow
 def test_a_stopped_fit_resumes_to_the_uninterrupted_result(tmp_path):
     full, w0 = _uninterrupted()
     folder = tmp_path / "checkpoint"
@@ -116,6 +117,7 @@ def _finish(process, timeout=300):
     return out
 
 
+@pytest.mark.slow
 def test_sigkilled_cli_fit_resumes_to_the_uninterrupted_weights(tmp_path):
     demos = tmp_path / "demos.npz"
     _finish(_ioc("generate", ARM, "--starts", 4, "--noise", 0.02, "--seed", 1, "--out", demos))

@@ -70,6 +70,7 @@ def test_exact_route_recovers_true_weights_from_exact_demos(seed):
     assert fit.weights[-1] == W_TRUE[-1]  # the fixed scale
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("noise, bound", [(0.01, 0.015), (0.03, 0.045)])
 def test_exact_route_with_noisy_demos(noise, bound):
     """Median over seeds within the stated bar (1% at 0.01, 3% at 0.03); each seed within bound."""
@@ -123,6 +124,7 @@ def test_task_space_and_keyframe_demos():
             pin.framesForwardKinematics(robot_model, data, x[:2])
             positions.append(data.oMf[robot_model.getFrameId("tip")].translation.copy())
         tip.append(np.array(positions))
+
     def task_space(problem, demo):  # the loss is a function of the demonstration
         i = next(i for i, d in enumerate(clean_demos()) if np.array_equal(d.xs, demo.xs))
         return TaskSpaceLoss(robot_model, "tip", tip[i])
@@ -178,6 +180,7 @@ def test_fit_from_a_saved_demo_set(tmp_path):
     assert len(fit.plans) == len(loaded) and fit.demo_losses.shape == (len(loaded),)
 
 
+@pytest.mark.slow
 def test_refining_the_starts_removes_the_bias_of_noisy_recorded_starts():
     plain, refined = [], []
     for seed in range(5):

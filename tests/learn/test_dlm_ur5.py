@@ -52,6 +52,7 @@ def test_dlm_recovers_ur5_weights_and_generalizes(task):
         assert np.sqrt(np.mean((learned.xs - true.xs) ** 2)) < 1e-3
 
 
+@pytest.mark.slow
 def test_dlm_with_refined_starts_on_noisy_ur5_demos(task):
     template, demos, _ = task
     errors = []

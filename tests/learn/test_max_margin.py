@@ -87,7 +87,9 @@ def fits(template, demos):
     return fit
 
 
-@pytest.fixture(params=["subgradient", "constraint_generation"])
+@pytest.fixture(
+    params=[pytest.param("subgradient", marks=pytest.mark.slow), "constraint_generation"]
+)
 def fitted(request, fits):
     return fits(request.param)
 
@@ -163,7 +165,9 @@ def test_max_margin_plans_from_held_out_starts_match_true_plans(fitted, template
         assert np.sqrt(np.mean((learned.xs - true.xs) ** 2)) < 1e-2
 
 
-@pytest.mark.parametrize("method", ["subgradient", "constraint_generation"])
+@pytest.mark.parametrize(
+    "method", [pytest.param("subgradient", marks=pytest.mark.slow), "constraint_generation"]
+)
 def test_max_margin_tolerates_a_suboptimal_demo(method, template, inconsistent_demos):
     mmp = learner(method)
     result = mmp.fit(inconsistent_demos, template, weights_init=W_INIT)

@@ -156,6 +156,7 @@ def dask_cluster(tmp_path):
                 process.kill()
 
 
+@pytest.mark.slow
 def test_dask_cluster_gives_the_serial_fit(dask_cluster):
     fit, w0 = serial_fit()
     assert len(dask_cluster.scheduler_info()["workers"]) == 2

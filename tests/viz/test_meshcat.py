@@ -226,6 +226,7 @@ def differing_pixels(a, b, threshold=30):
     return int((np.abs(pixels(a) - pixels(b)).sum(axis=-1) > threshold).sum())
 
 
+@pytest.mark.slow
 def test_exported_page_renders_and_animates_in_headless_chromium(tmp_path):
     chromium = chromium_binary()
     if chromium is None:
