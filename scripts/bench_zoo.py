@@ -464,12 +464,15 @@ def _key(noise: float) -> str:
 def fit_command(method: str, fit_toml: str, demos: str, out: str) -> None:
     """One fit as a user runs it: ``ioc fit fit.toml --demos ... --method M``.
 
+    Exit status 1 (the fit ran, but its ``fit.json`` says it is not to be trusted) is a result:
+    the row takes the status of ``fit.json``.
+
     Raises:
         RuntimeError: If ``ioc fit`` exits with an error (the message is its one line).
     """
     argv = ["fit", fit_toml, "--demos", demos, "--method", method, "--out", out, "--quiet"]
     status, message = _run_cli(argv)
-    if status != 0:
+    if status not in (0, 1) or (status == 1 and not Path(out).is_file()):
         raise RuntimeError(message)
 
 

@@ -349,7 +349,7 @@ class _Run(Fit):
             noise = self.defects / np.sqrt(2.0)
             if rms > DOUBT_RATIO * max(noise, DOUBT_FLOOR):
                 out.append(f"the plans miss the demonstrations by {rms:.1e} RMS, "
-                           f"{rms / max(noise, DOUBT_FLOOR):.0f}x the noise they show "
+                           f"{rms / max(noise, DOUBT_FLOOR):.3g}x the noise they show "
                            f"({noise:.1e}): a local optimum, or features that cannot "
                            "explain them")  # fmt: skip
         return out
