@@ -19,7 +19,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from ioc.data.base import Demonstration, DemoSet
+from ioc.data.base import Demonstration
+from ioc.data.demoset import DemoSet
 from ioc.errors import NotConvergedError, ShapeError
 from ioc.solvers.problem import Problem
 from ioc.types import Array, as_matrix

@@ -11,7 +11,8 @@ import pinocchio as pin
 
 from ioc.app.figures import check_path, color, figure, save
 from ioc.costs.kinematics import frame_positions
-from ioc.data.base import Demonstration, DemoSet
+from ioc.data.base import Demonstration
+from ioc.data.demoset import DemoSet
 from ioc.errors import ShapeError
 from ioc.solvers.results import SolveResult
 from ioc.types import Array, Trajectory

@@ -7,7 +7,7 @@ Typical use::
     xs = demos[0].states(robot.model)  # (K, nq + nv); v estimated if missing
     demos.save("demos.npz")  # atomic; the format of DESIGN.md section 4
 
-:mod:`ioc.data.base` holds the two classes, :mod:`ioc.data.io` the file format and
+:mod:`ioc.data.base` holds a demonstration, :mod:`ioc.data.demoset` a set, :mod:`ioc.data.io` the file format and
 :mod:`ioc.data.importers` the readers of recorded data sets (PbDlib letters, ds-opt
 kinesthetic and drawn demonstrations). Joint recordings of any robot come in through
 :mod:`ioc.data.csvfile`, :mod:`ioc.data.hdf5file` and :mod:`ioc.data.rosbag` (imported on
@@ -15,7 +15,8 @@ their own: h5py and rosbags are optional), mapped and resampled by :mod:`ioc.dat
 :mod:`ioc.app.generate`.
 """
 
-from ioc.data.base import Demonstration, DemoSet
+from ioc.data.base import Demonstration
+from ioc.data.demoset import DemoSet
 from ioc.data.importers import load_ds_opt, load_pbdlib_letter, shared_data_dir
 from ioc.data.io import FORMAT, VERSION, DemoFileError
 

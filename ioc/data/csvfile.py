@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from ioc.data.base import DemoSet
+from ioc.data.demoset import DemoSet
 from ioc.data.io import DemoFileError
 from ioc.data.recording import (
     CHANNELS,

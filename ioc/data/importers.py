@@ -40,7 +40,8 @@ from pathlib import Path
 import numpy as np
 
 from ioc.data import matfile
-from ioc.data.base import Demonstration, DemoSet
+from ioc.data.base import Demonstration
+from ioc.data.demoset import DemoSet
 from ioc.data.io import DemoFileError
 from ioc.errors import ValidationError
 

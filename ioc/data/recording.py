@@ -48,7 +48,8 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from ioc.data.base import Demonstration, DemoSet
+from ioc.data.base import Demonstration
+from ioc.data.demoset import DemoSet
 from ioc.data.io import DemoFileError
 from ioc.errors import IOCError, ValidationError
 from ioc.types import Array

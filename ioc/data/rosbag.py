@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from ioc.data.base import DemoSet
+from ioc.data.demoset import DemoSet
 from ioc.data.io import DemoFileError
 from ioc.data.recording import MAX_SAMPLES, Recording, to_demo_set
 
