@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import inspect
+import os
 import sys
 import time
 from pathlib import Path
@@ -563,5 +564,23 @@ def _demo(args, outputs) -> None:
         _say(args, '  (no 3-D replay: pip install -e ".[viz]" in the source checkout)')
 
 
+def console_main() -> None:
+    """The ``ioc`` program: :func:`main`, then the process's exit with its status.
+
+    After Ctrl-C (status 130, its line printed, the checkpoint and every file complete: they
+    are written atomically) the process ends at once, without the interpreter's finalization:
+    a library interrupted in the middle of a call must not change the status. On CPython 3.11
+    an interrupt that surfaced inside an extension's nested evaluation is taken as unhandled
+    and the process then kills itself with SIGINT at exit (status -2, once in six runs here),
+    and a segmentation fault in the finalization followed an interrupt once in a loaded run.
+    """
+    status = main()
+    if status == 130:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(130)
+    sys.exit(status)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console_main()

@@ -79,7 +79,9 @@ def _value(option: str, rng: random.Random, files: dict, command: str, i: int) -
                    str(outputs / "x.json")]  # fmt: skip
         suffix = {"--plot": ".png", "--html": ".html", "--checkpoint": ""}.get(option, ".npz")
         valid = str(outputs / f"case{i}_{option[2:]}{suffix}")
-        if command == "demo" or rng.random() < 0.5:  # a valid ioc demo would run the quickstart
+        if command == "demo":  # never a folder: a valid ioc demo would run the quickstart
+            return rng.choice(["/dev/null", "", files["demos"]])
+        if rng.random() < 0.5:
             return rng.choice(invalid)
         return valid
     if option in ("--demos", "--robot"):
