@@ -205,6 +205,16 @@ the learners' gradients need optima, and a plan from a poor warm start may need 
 iterations than the solver's limit."""
 
 
+def _better(a, b):
+    """Of two solves of one problem: the finite one, then the converged one, then the cheaper."""
+    def rank(result) -> tuple:
+        finite = _finite(result)
+        return (not finite, result.status is not Status.CONVERGED,
+                float(result.cost) if finite else np.inf)  # fmt: skip
+
+    return a if rank(a) <= rank(b) else b
+
+
 def plan(task: InnerTask) -> PlanRecord:
     """Solves the task's problem (with the appended feature, if any) from ``us_init``, or from
     the solver's own warm start where that diverges, continuing a solve that reached its
@@ -214,10 +224,13 @@ def plan(task: InnerTask) -> PlanRecord:
     problem = problem.with_cost(cost)
     start = time.perf_counter()
     result = task.solver.solve(problem, us_init=task.us_init)
-    if task.us_init is not None and not _finite(result):
-        # noisy demonstrated controls can make an unstable robot's open-loop rollout diverge:
-        # start again from the solver's own warm start (quasi-static by default)
-        result = task.solver.solve(problem)
+    if task.us_init is not None and (
+        not _finite(result) or result.status not in (Status.CONVERGED, Status.MAX_ITER)
+    ):
+        # noisy demonstrated controls can make an unstable robot's open-loop rollout diverge
+        # (to 1e58 on a kinova arm of the zoo, where the solve then fails at once): start again
+        # from the solver's own warm start (quasi-static by default) and keep the better plan
+        result = _better(task.solver.solve(problem), result)
     for _ in range(PLAN_CONTINUATIONS):
         if result.status is not Status.MAX_ITER or not np.all(np.isfinite(result.us)):
             break
