@@ -621,7 +621,16 @@ def run_fold(task, tests, learn_paths, copies, geometry, config) -> dict:
     demos = [bod.trajectory(p) for p in learn_paths]
     tmpl = template(bod, geometry, config["features"], demos[0])
     solver = FDDP(**config["solver"])
-    learner = DirectLossMinimization(solver, loss=bod.loss, fixed=FIXED, **config["learner"])
+    # The demos are recorded paths without torques: their controls are placeholders (zeros)
+    # and their velocities finite differences, so they are off the dynamics by construction,
+    # not by noise. Hence no start refinement: every start is known exactly (at rest on the
+    # recorded start, as the held-out plans start), and refining it (what the learner does by
+    # default for demos off their dynamics) fits the training demos by moving their starts
+    # instead of by the weights. And no inverse-KKT initialisation: it reads optimality from
+    # the demonstrated controls, which are not there. The fit starts from [features].
+    learner = DirectLossMinimization(
+        solver, loss=bod.loss, fixed=FIXED, refine_starts=False, init=None, **config["learner"]
+    )
     fit = learner.fit(demos, tmpl)
     dmp = DMP().fit(copies, config["dt"])
     promp = ProMP().fit(copies)

@@ -1,8 +1,9 @@
 """The generalization story: recorded motions planned from held-out starts to held-out ends.
 
 Quick mode (seed 0) is the leave-one-demo-out of ``2D_Lshape`` (3 demos) on the point mass with
-15 learner evaluations. Measured on that run (RMSE in GUI units x 1000): learned plans 353.5,
-initial weights 757.6, minimum-jerk line 1055.8, best baseline (nearest demo, anchored) 168.1.
+15 learner evaluations. Measured on that run (RMSE in GUI units x 1000): learned plans 214.3,
+initial weights 427.1, minimum-jerk line 1055.8, best baseline (nearest demo, anchored) 168.1,
+ProMP 215.0, DMP 227.9; final-point error of the learned plans 4.1.
 The bounds below keep wide margins; nothing is asserted against the copying baselines, which
 win in quick mode (and on most sets: see the story's closing table).
 """
@@ -127,6 +128,8 @@ def test_quick_story_learns_and_reports_every_method(quick, story):
     assert all(math.isfinite(v) and v > 0 for v in m["rmse"].values())
     assert m["plans_converged"] == m["plans"] == 3
     assert all(math.isfinite(w) and w >= 0 for f in m["fits"] for w in f["weights"].values())
+    # Recorded paths without torques: the starts are exact, not refined (see run_fold).
+    assert all("starts taken as exact" in f["message"] for f in m["fits"])
     assert m["rmse"]["learned"] < 0.8 * m["rmse"]["initial"]  # learning helps
     assert m["rmse"]["learned"] < 0.5 * m["rmse"]["line"]
     assert m["final"]["learned"] < 0.02  # GUI units: the plans end at the given goal
