@@ -350,39 +350,13 @@ class Body:
         """The learner's loss: squared distances of the frame positions to the demo's."""
         robot = self.robot
         if self.arm:
-            return PositionLoss(robot.model, robot.frame, self.positions(demo.xs))
+            return TaskSpaceLoss(robot.model, robot.frame, self.positions(demo.xs))
         weights = np.concatenate((np.ones(robot.nv), np.zeros(robot.nv)))  # q is the position
         return TrajectoryLoss(problem.dynamics.space, demo.xs, state_weights=weights)
 
     def positions(self, xs: np.ndarray) -> np.ndarray:
         """Frame positions (T + 1, 3) of a state trajectory."""
         return frame_positions(self.robot.model, self.robot.frame, xs)
-
-
-class PositionLoss(TaskSpaceLoss):
-    """The task-space loss in residual form, ``r_t = p(q_t) - pd_t``.
-
-    With the residual's Jacobian the learner takes scale-free Gauss-Newton steps
-    (``TaskSpaceLoss`` alone goes to L-BFGS-B).
-    """
-
-    def residual(self, xs: np.ndarray) -> np.ndarray:
-        """Position errors (T + 1, 3)."""
-        return frame_positions(self._model, self._frame, xs) - self.positions
-
-    def residual_jacobian(self, xs: np.ndarray) -> np.ndarray:
-        """Their Jacobians (T + 1, 3, ndx): the frame's linear Jacobian on ``q``, zero on ``v``."""
-        model, data = self._model, self._model.createData()
-        frame = model.getFrameId(self._frame)
-        out = np.zeros((xs.shape[0], 3, 2 * model.nv))
-        for t, q in enumerate(xs[:, : model.nq]):
-            J = pin.computeFrameJacobian(model, data, q, frame, pin.LOCAL_WORLD_ALIGNED)
-            out[t, :, : model.nv] = J[:3]
-        return out
-
-    def __init__(self, model, frame: str, positions: np.ndarray) -> None:
-        super().__init__(model, frame, positions)
-        self._model, self._frame = model, frame
 
 
 @cache
