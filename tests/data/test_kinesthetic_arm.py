@@ -1,8 +1,9 @@
 """The generalization story: recorded motions planned from held-out starts to held-out ends.
 
 Quick mode (seed 0) is the leave-one-demo-out of ``2D_Lshape`` (3 demos) on the point mass with
-15 learner evaluations. Measured on that run (RMSE in GUI units x 1000): learned plans 353.5,
-initial weights 757.6, minimum-jerk line 1055.8, best baseline (nearest demo, anchored) 168.1.
+15 learner evaluations. Measured on that run (RMSE in GUI units x 1000): learned plans 214.3,
+initial weights 427.1, minimum-jerk line 1055.8, best baseline (nearest demo, anchored) 168.1,
+ProMP 215.0, DMP 227.9; final-point error of the learned plans 4.1.
 The bounds below keep wide margins; nothing is asserted against the copying baselines, which
 win in quick mode (and on most sets: see the story's closing table).
 """
@@ -127,6 +128,8 @@ def test_quick_story_learns_and_reports_every_method(quick, story):
     assert all(math.isfinite(v) and v > 0 for v in m["rmse"].values())
     assert m["plans_converged"] == m["plans"] == 3
     assert all(math.isfinite(w) and w >= 0 for f in m["fits"] for w in f["weights"].values())
+    # Recorded paths without torques: the starts are exact, not refined (see run_fold).
+    assert all("starts taken as exact" in f["message"] for f in m["fits"])
     assert m["rmse"]["learned"] < 0.8 * m["rmse"]["initial"]  # learning helps
     assert m["rmse"]["learned"] < 0.5 * m["rmse"]["line"]
     assert m["final"]["learned"] < 0.02  # GUI units: the plans end at the given goal
@@ -157,8 +160,13 @@ def test_the_arm_plans_a_held_out_3d_task(story, tmp_path):
     for protocol in ("demo", "task"):
         m = summary["protocols"][protocol]["3D_viapoint_1"]
         assert all(math.isfinite(v) for v in m["rmse"].values())
-        assert m["rmse"]["learned"] < m["rmse"]["line"]
+        assert m["rmse"]["learned"] < m["rmse"]["initial"]  # learning helps, on a new task too
         assert m["final"]["learned"] < 0.01  # m: the plans end at the given goal
+    # On a held-out demo the learned plans beat the straight line (on every set of the full
+    # run); on a held-out task they need not: in the full run the line wins on 3D_sink, and
+    # here (4 learner iterations, 2 demos per training task) 116 mm against 126 mm.
+    m = summary["protocols"]["demo"]["3D_viapoint_1"]
+    assert m["rmse"]["learned"] < m["rmse"]["line"]
 
 
 def test_story_skips_without_data(story, monkeypatch, tmp_path, capsys):
