@@ -14,6 +14,7 @@ DEMOS = sorted((Path(__file__).parent.parent / "demos").glob("*.py"))
 def _load(path: Path):
     spec = importlib.util.spec_from_file_location(path.stem, path)
     module = importlib.util.module_from_spec(spec)
+    sys.modules[path.stem] = module  # dataclasses of the story look their module up there
     spec.loader.exec_module(module)
     return module
 
