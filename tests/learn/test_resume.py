@@ -175,7 +175,9 @@ def test_sigkilled_fits_resume_to_the_uninterrupted_weights(tmp_path, case):
         resume = ["--resume"] if k else []
         process = _ioc(*fit, "--out", tmp_path / "killed.json", "--checkpoint", folder, *resume)
         _kill_after(process, manifest, entries)
-    assert not (tmp_path / "killed.json").exists()
+    # MaxEnt records only its final plans, and writes its result right after them: the kill
+    # may come too late (a race seen once in two slow runs); the resume must agree either way.
+    assert case == "maxent" or not (tmp_path / "killed.json").exists()
     _finish(_ioc(*fit, "--out", tmp_path / "resumed.json", "--checkpoint", folder, "--resume",
                  "--workers", 2))  # fmt: skip
     full = json.loads((tmp_path / "full.json").read_text())
