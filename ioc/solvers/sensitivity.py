@@ -28,6 +28,7 @@ from __future__ import annotations
 import numpy as np
 
 from ioc.dynamics.finite_difference import second_derivatives
+from ioc.numdiff import gradient_jacobians
 from ioc.solvers.lq import LQProblem, RiccatiSolution, riccati
 from ioc.solvers.problem import Problem
 from ioc.solvers.results import SolveResult
@@ -221,24 +222,6 @@ def _costates(fx: Array, lx: Array) -> Array:
 
 def _cost_hessians(cost, space, xs: Array, us: Array) -> tuple[Array, Array, Array]:
     """Full cost Hessians by central differences of the analytic gradients, all knots at once."""
-    h = HESSIAN_STEP
-    T, nu = us.shape
-    ndx = space.ndx
-    lxx = np.empty((T + 1, ndx, ndx))
-    lux = np.empty((T, nu, ndx))
-    luu = np.empty((T, nu, nu))
-    e = np.zeros(ndx)
-    for j in range(ndx):
-        e[j] = h
-        plus = cost.derivatives(np.array([space.integrate(x, e) for x in xs]), us, check=False)
-        minus = cost.derivatives(np.array([space.integrate(x, -e) for x in xs]), us, check=False)
-        e[j] = 0.0
-        lxx[:, :, j] = (plus.lx - minus.lx) / (2 * h)
-        lux[:, :, j] = (plus.lu - minus.lu) / (2 * h)
-    for c in range(nu):
-        du = np.zeros(nu)
-        du[c] = h
-        plus = cost.derivatives(xs, us + du, check=False)
-        minus = cost.derivatives(xs, us - du, check=False)
-        luu[:, :, c] = (plus.lu - minus.lu) / (2 * h)
-    return 0.5 * (lxx + lxx.transpose(0, 2, 1)), lux, 0.5 * (luu + luu.transpose(0, 2, 1))
+    return gradient_jacobians(
+        lambda x, u: cost.derivatives(x, u, check=False), space, xs, us, step=HESSIAN_STEP
+    )
