@@ -195,7 +195,11 @@ class _Run(Fit):
         super().__init__(*args)
         learner = self.learner
         self.auto_loss = learner.loss is None
-        self.loss = learner.loss or functools.partial(trajectory_loss, control_weight=1.0)
+        self.control_weight = 1.0
+        """The weight of the controls in the default loss (reweighted by the noise ratio)."""
+        self.loss = learner.loss or functools.partial(
+            trajectory_loss, control_weight=self.control_weight
+        )
         self.residual_form = all(
             hasattr(self.loss(self.template.for_demonstration(d), d), "residual_jacobian")
             for d in self.demos
@@ -306,13 +310,14 @@ class _Run(Fit):
         notes = [note, self._starts_note()]
         for _ in range(REWEIGHTINGS if self.auto_loss else 0):
             ratio = self._noise_ratio(self.weights(theta))
-            if ratio is None or abs(np.log(ratio / self.loss.keywords["control_weight"])) < 0.3:
+            if ratio is None or abs(np.log(ratio / self.control_weight)) < 0.3:
                 break
+            self.control_weight = ratio
             self.loss = functools.partial(trajectory_loss, control_weight=ratio)
             self._cache_key = None
             theta, status, message = minimise(self, theta)
         if self.auto_loss:
-            notes.append(f"controls weighted {self.loss.keywords['control_weight']:.3g} "
+            notes.append(f"controls weighted {self.control_weight:.3g} "
                          "against the states (the noise ratio of the residuals)")  # fmt: skip
         return self.weights(theta), status, "; ".join(n for n in [message, *notes] if n)
 
