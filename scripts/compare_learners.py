@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 import robots
-from ioc.app.generate import generate
+from ioc.app.generate import generate, random_starts
 from ioc.app.tasks import obstacle_reaching_benchmark, reaching_problem, two_link_arm_problem
 from ioc.errors import NotConvergedError
 from ioc.files import write_atomic, write_json, write_text
@@ -120,17 +120,11 @@ class CountingSolver:
         return repr(self.solver)
 
 
-def random_starts(task: Task, n: int, rng: np.random.Generator) -> np.ndarray:
+def task_starts(task: Task, n: int, rng: np.random.Generator) -> np.ndarray:
     """``n`` starts at rest, configurations ``spread``-perturbed around the template's."""
-    space = task.template.dynamics.space
-    out = []
-    for _ in range(n):
-        dx = np.zeros(space.ndx)
-        dx[: space.nv] = task.spread * rng.standard_normal(space.nv)
-        x = space.integrate(task.template.x0, dx)
-        x[space.nq :] = 0.0
-        out.append(x)
-    return np.array(out)
+    starts = random_starts(task.template, n, task.spread, rng)
+    starts[:, task.template.dynamics.space.nq :] = 0.0
+    return starts
 
 
 def _rmse(a: np.ndarray, b: np.ndarray) -> float:
@@ -190,8 +184,8 @@ def run(tasks, learners, noises, n_demos, seeds, quick, log=print) -> tuple[list
     for task in tasks:
         w_true = task.template.cost.weights
         for seed in range(seeds):
-            starts = random_starts(task, max(n_demos), np.random.default_rng([seed, 0]))
-            held_out = random_starts(task, HELD_OUT, np.random.default_rng([seed, 1]))
+            starts = task_starts(task, max(n_demos), np.random.default_rng([seed, 0]))
+            held_out = task_starts(task, HELD_OUT, np.random.default_rng([seed, 1]))
             truth = [SOLVER.solve(task.template.with_x0(x0)) for x0 in held_out]
             rng = np.random.default_rng([seed, 2])
             w0 = w_true * (1 + rng.uniform(-PERTURBATION, PERTURBATION, w_true.size))
