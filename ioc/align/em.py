@@ -19,14 +19,16 @@ earlier version used, leaves them decoupled by O(h a) (a kinematic residual of 1
 Sample ``j`` of demo ``k`` observes the hidden state at the unknown step ``tau^k_j``:
 
     q^k_j = p_{tau^k_j} + b^k_{tau^k_j} + e,   e ~ N(0, diag(r_q)),
-    v^k_j = s_{tau^k_j} + e',                  e' ~ N(0, diag(r_v)),
+    v^k_j = rate^k_j s_{tau^k_j} + e',         e' ~ N(0, diag(r_v)),
 
 with ``tau^k_0 = 0``, ``tau^k_{N_k - 1} = H - 1`` and steps ``tau^k_{j+1} - tau^k_j`` in
 {0, .., 4} drawn with probabilities ``d^k_s`` per demo and phase segment (the paper's
 time-index model, section 3.2, with pauses, fast segments and pacing that changes along the
 maneuver: :mod:`ioc.align.timing`). The biases ``b^k_t`` (n,) are a constant offset plus a slow
 drift: random walks, ``b^k_{t+1} = b^k_t + eta``, ``eta ~ N(0, drift^2)``, from
-``b^k_0 ~ N(0, bias_std^2)``.
+``b^k_0 ~ N(0, bias_std^2)``. The velocities are in the demo's own time: ``rate^k_j`` is the
+slope of its time map (hidden seconds per demo second, from the current alignment), so the
+velocities are unbiased by the pace and see no bias.
 
 Identifiability. A bias common to every demo cannot be told from the intended trajectory by the
 demos alone. The biases' prior holds their mean over the demos near zero, unless a known start
@@ -160,7 +162,9 @@ def align_demonstrations(
             dynamics), and for demos of more than 400 samples on average a coarse-to-fine
             start: the decimated demos are aligned first, the full ones in a narrow band.
         drift: Std of the bias random-walk increment per hidden step, scalar or (n,), in data
-            units; None uses 1e-4 times the data's spread per dimension.
+            units, held fixed; None learns it by EM when velocities are observed (kinematic
+            model; from 1e-3 times the data's spread per dimension), else uses 1e-4 times the
+            spread.
         priors: Known start/end states and the biases' prior (:class:`AlignPriors`): with a
             known start or end the demos' mean bias is free for them to pin, else held near
             zero.

@@ -80,6 +80,9 @@ class Smoothed:
     moment: Array
     """``mean_t E[e_t e_t^T | y]`` of the transition residuals ``e_t = x_{t+1} - A_t x_t - c_t``
     of the first k (moving) coordinates, (k, k)."""
+    random_walk_moment: Array
+    """The same of the other (random-walk) coordinates, ``e_t = x_{t+1} - x_t - c_t``,
+    (d - k, d - k)."""
     loglik: float
     """Marginal log-likelihood of the observations."""
 
@@ -102,7 +105,7 @@ def smooth(A: Array, c: Array, Q: Array, m0: Array, P0: Array, obs: Observations
     H = A.shape[0] + 1
     order = np.argsort(obs.steps, kind="stable")
     offsets = np.searchsorted(obs.steps[order], np.arange(H + 1))
-    means, sorted_variances, moment, loglik = _smooth_kernel(
+    means, sorted_variances, moment, walk_moment, loglik = _smooth_kernel(
         np.ascontiguousarray(A, dtype=float),
         np.ascontiguousarray(c, dtype=float),
         np.ascontiguousarray(Q, dtype=float),
@@ -115,7 +118,7 @@ def smooth(A: Array, c: Array, Q: Array, m0: Array, P0: Array, obs: Observations
     )
     row_variances = np.empty_like(sorted_variances)
     row_variances[order] = sorted_variances
-    return Smoothed(means, row_variances, moment, float(loglik))
+    return Smoothed(means, row_variances, moment, walk_moment, float(loglik))
 
 
 @numba.njit(cache=True)
@@ -172,6 +175,7 @@ def _smooth_kernel(A, c, Q, m0, P0, offsets, C, y, r):
     Ps_next = Pf[H - 1].copy()
     _row_variances(C, Ps_next, offsets[H - 1], offsets[H], variances)
     moment = np.zeros((k, k))
+    walk_moment = np.zeros((d - k, d - k))
     AP = np.empty((d, d))
     for t in range(H - 2, -1, -1):
         AP[:k] = A[t] @ Pf[t, :k]
@@ -185,8 +189,10 @@ def _smooth_kernel(A, c, Q, m0, P0, offsets, C, y, r):
         Ps = 0.5 * (Ps + Ps.T)
         _row_variances(C, Ps, offsets[t], offsets[t + 1], variances)
         _add_transition_moment(moment, A[t], c[t], ms[t], ms[t + 1], Ps, Ps_next, cross)
+        _add_walk_moment(walk_moment, k, c[t], ms[t], ms[t + 1], Ps, Ps_next, cross)
         Ps_next = Ps
-    return ms, variances, moment / max(H - 1, 1), loglik
+    steps = max(H - 1, 1)
+    return ms, variances, moment / steps, walk_moment / steps, loglik
 
 
 @numba.njit(cache=True)
@@ -222,6 +228,23 @@ def _add_transition_moment(moment, F, c, m_t, m_next, P_t, P_next, cross):
     moment += (
         np.outer(e, e) + P_next[:k, :k] - XF - XF.T + F @ np.ascontiguousarray(P_t[:k, :k]) @ F.T
     )
+
+
+@numba.njit(cache=True)
+def _add_walk_moment(moment, k, c, m_t, m_next, P_t, P_next, cross):
+    """Adds ``E[e e^T]`` of ``e = x_{t+1}[k:] - x_t[k:] - c[k:]`` to ``moment`` (d - k, d - k).
+
+    ``E[e e^T] = ebar ebar^T + P_{t+1} - X - X^T + P_t`` on those coordinates, with ``X =
+    Cov(x_{t+1}, x_t | y)``.
+    """
+    d = m_t.shape[0]
+    for a in range(k, d):
+        ea = m_next[a] - m_t[a] - c[a]
+        for b in range(k, d):
+            eb = m_next[b] - m_t[b] - c[b]
+            moment[a - k, b - k] += (
+                ea * eb + P_next[a, b] - cross[a, b] - cross[b, a] + P_t[a, b]
+            )
 
 
 @numba.njit(cache=True)

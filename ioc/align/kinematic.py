@@ -6,12 +6,19 @@ with ``w_t ~ N(0, Q0 (x) diag(q_a))``, and the biases ``b^k_t`` (n each): a cons
 ``x_t = (z_t, b^1_t, .., b^K_t)`` of size ``d = n (K + 3)``.
 
 The biases' prior. Per dimension, the K offsets have the covariance
-``bias_std^2 ((I - 11^T / K) + rho 11^T / K)`` and the drift increments the same shape scaled
-by ``drift^2``: the part common to all demos (their mean) has the variance ``rho`` times that
-of independent demos. A common bias cannot be told from the intended trajectory by the demos
-alone; with ``rho`` small (the default without start/end priors) the mean bias is held near
-zero, as a hard zero-mean constraint would, and with a known start or end (``rho = 1``) the
-priors pin it: the mean offset, and the mean drift where the ends reach.
+``bias_std^2 ((I - 11^T / K) + rho 11^T / K)``: the part common to all demos (their mean) has
+the variance ``rho`` times that of independent demos. A common offset cannot be told from the
+intended trajectory by the demos' positions alone; with ``rho`` small (the default without
+start/end priors) the mean offset is held near zero, as a hard zero-mean constraint would, and
+with a known start or end (``rho = 1``) the priors pin it. The drift increments have the same
+shape scaled by ``drift^2`` without velocities; with velocities they are independent
+(``drift^2 I``): the velocities see no bias, so they pin the slow change of the mean bias, which
+the positions alone cannot tell from the intended motion. ``drift^2`` is learned by EM (the
+random-walk moment of the smoother) with velocities, unless the caller fixes it.
+
+The velocities are in each demo's own time: sample j observes ``rate^k_j s_{tau_j}``, the rate
+of its time map (hidden seconds per demo second, from the current time indices:
+:func:`ioc.align.timing.local_rates`), so that a demo flown faster shows larger velocities.
 :class:`KinematicModel` implements :class:`ioc.align.em.AlignModel`.
 """
 
@@ -37,6 +44,13 @@ _ORDER = 3
 _ZERO_MEAN = 1e-6
 """Default ratio ``rho`` of the mean bias's prior variance without start/end priors: a soft
 zero-mean constraint."""
+_INITIAL_DRIFT = 1e-3
+"""Default initial std of the bias drift per hidden step, relative to the data's spread, when
+it is learned (with velocities)."""
+_FIXED_DRIFT = 1e-4
+"""Default fixed std of the bias drift per hidden step, relative to the data's spread, without
+velocities: the mean drift is then held near zero with the mean offset, and a learned drift
+trades with the time warps (no gain on the benchmark, offsets recovered less well)."""
 _MIN_BAND = 10
 """Smallest half-width of the time-index band after the first iteration (hidden steps)."""
 RELATIVE_FLOOR = 1e-4
@@ -46,7 +60,7 @@ so that noise-free data cannot drive a variance to zero and the covariances stay
 
 @dataclass(frozen=True)
 class KinematicNoise:
-    """The learned variances of the kinematic model (and the fixed drift)."""
+    """The learned variances of the kinematic model."""
 
     q_a: Array
     """Jerk spectral density per dimension (n,)."""
@@ -55,12 +69,14 @@ class KinematicNoise:
     r_v: Array | None
     """Velocity observation variance (n,), or None without velocities."""
     drift2: Array
-    """Variance of the bias random-walk increment per hidden step (n,)."""
+    """Variance of the bias random-walk increment per hidden step (n,) (learned unless the
+    caller fixed it)."""
 
 
 @dataclass(frozen=True)
 class _Floors:
     q_a: Array
+    drift2: Array
     r_q: Array
     r_v: Array
 
@@ -70,7 +86,7 @@ class KinematicModel:
 
     def __init__(
         self, data: DemoData, *, H: int, h: float, W: int, spread: Array, bias_std: Array,
-        priors: AlignPriors,
+        priors: AlignPriors, learn_drift: bool,
     ) -> None:  # fmt: skip
         self.data = data
         self.K, self.n = K, n = len(data.q), data.q[0].shape[1]
@@ -79,6 +95,10 @@ class KinematicModel:
         self.order = m = _ORDER
         self.d = d = n * (m + K)
         self.shape = bias_shape(K, priors)
+        # the velocities see no bias: they pin the slow change of the demos' mean bias, whose
+        # drift is then free (the mean offset stays held by ``shape``)
+        self.drift_shape = np.eye(K) if self.use_v else self.shape
+        self.learn_drift = learn_drift
         eye = np.eye(n)
         chain = np.array(
             [
@@ -114,7 +134,9 @@ class KinematicModel:
         self.prior_obs = self._prior_observations(priors)
         self.m0, self.P0 = self._initial_prior(bias_std)
         floor = (RELATIVE_FLOOR * spread) ** 2
-        self.floors = _Floors(q_a=1e-4 * floor / h ** (2 * m - 1), r_q=floor, r_v=floor / h**2)
+        self.floors = _Floors(
+            q_a=1e-4 * floor / h ** (2 * m - 1), drift2=1e-4 * floor, r_q=floor, r_v=floor / h**2
+        )
 
     @classmethod
     def build(cls, data: DemoData, *, window, drift, priors: AlignPriors, horizon):
@@ -127,12 +149,17 @@ class KinematicModel:
         allq = np.concatenate(data.q)
         spread = allq.std(axis=0)
         spread = np.where(spread > 1e-12, spread, max(float(np.abs(allq).max()), 1.0))
-        drift_std = checks.per_dim(drift, 1e-4 * spread, n, "drift")
+        learn = drift is None and data.v is not None
+        initial = (_INITIAL_DRIFT if learn else _FIXED_DRIFT) * spread
+        drift_std = checks.per_dim(drift, initial, n, "drift")
         if priors.bias_std is None:
             bias_std = spread
         else:
             bias_std = checks.per_dim(priors.bias_std, None, n, "bias")
-        model = cls(data, H=H, h=h, W=W, spread=spread, bias_std=bias_std, priors=priors)
+        model = cls(
+            data, H=H, h=h, W=W, spread=spread, bias_std=bias_std, priors=priors,
+            learn_drift=learn,
+        )  # fmt: skip
         tau = timing.linear_time_indices(lengths, H)
         return model, model._initial_noise(drift_std), tau
 
@@ -204,25 +231,36 @@ class KinematicModel:
         n, m = self.n, self.order
         Q = np.zeros((self.d, self.d))
         Q[: m * n, : m * n] = np.kron(self.Q0, np.diag(theta.q_a))
-        Q[m * n :, m * n :] = np.kron(self.shape, np.diag(theta.drift2))
+        Q[m * n :, m * n :] = np.kron(self.drift_shape, np.diag(theta.drift2))
         return Q
 
-    def _rows(self, k: int, theta: KinematicNoise) -> tuple[Array, Array, Array]:
-        """Observation rows C, data y and variances r of demo k."""
+    def _rows(self, k: int, theta: KinematicNoise, tau_k) -> tuple[Array, Array, Array, Array]:
+        """Observation rows C (m, d), data y (N_k, m), variances r (m,) and scales (N_k, m).
+
+        Sample j observes ``scale[j] * (C x_{tau_j})``: the positions as they are, the
+        velocities (in the demo's time) times the rate of its time map at j, hidden seconds
+        per demo second (:func:`ioc.align.timing.local_rates`).
+        """
         data = self.data
         if self.use_v:
             C = np.vstack([self.Cq[k], self.Cv])
             y = np.hstack([data.q[k], data.v[k]])
             r = np.concatenate([theta.r_q, theta.r_v])
-            return C, y, r
-        return self.Cq[k], data.q[k], theta.r_q
+            rate = timing.local_rates(tau_k) * (self.h / data.period)
+            scale = np.ones_like(y)
+            scale[:, self.n :] = rate[:, None]
+            return C, y, r, scale
+        return self.Cq[k], data.q[k], theta.r_q, np.ones_like(data.q[k])
 
     def _observations(self, tau, theta: KinematicNoise) -> Observations:
-        """Rows ``Cq[k]`` (and ``Cv``) of every sample at its step tau^k_j, then the priors."""
+        """Rows ``Cq[k]`` (and the scaled ``Cv``) of every sample at its step tau^k_j, then the
+        priors."""
         parts = []
         for k, tk in enumerate(tau):
-            C, y, r = self._rows(k, theta)
-            parts.append(Observations.repeated(tk, C, y, r))
+            C, y, r, scale = self._rows(k, theta, tk)
+            N, m = y.shape
+            rows = (scale[:, :, None] * C[None]).reshape(N * m, self.d)
+            parts.append(Observations(np.repeat(tk, m), rows, y.ravel(), np.tile(r, N)))
         for t, items in self.prior_obs.items():
             parts += [Observations.repeated(np.array([t]), C, y[None], r) for C, y, r in items]
         return Observations.stack(parts)
@@ -244,11 +282,17 @@ class KinematicModel:
         blocks = M.reshape(m, n, m, n)[:, np.arange(n), :, np.arange(n)]  # (n, m, m)
         q_a = np.einsum("ij,kji->k", self.Q0_inv, blocks) / m
         r = self._residual(sm, tau, theta)
+        drift2 = theta.drift2
+        if self.learn_drift:  # the same update for ``drift2 (x) drift_shape``
+            K = self.K
+            walk = sm.random_walk_moment.reshape(K, n, K, n)[:, np.arange(n), :, np.arange(n)]
+            drift2 = np.einsum("ij,kji->k", np.linalg.inv(self.drift_shape), walk) / K
         relax = lambda old, new, floor: np.maximum(old * (new / old) ** relaxation, floor)  # noqa: E731
         return replace(
             theta,
             q_a=relax(theta.q_a, np.maximum(q_a, floors.q_a), floors.q_a),
             r_q=relax(theta.r_q, np.maximum(r[:n], floors.r_q), floors.r_q),
+            drift2=relax(theta.drift2, np.maximum(drift2, floors.drift2), floors.drift2),
             r_v=relax(theta.r_v, np.maximum(r[n:], floors.r_v), floors.r_v)
             if self.use_v
             else theta.r_v,
@@ -258,8 +302,8 @@ class KinematicModel:
         """Mean ``E[(y - C x)^2 | y]`` per observed column (n,) or (2n,) over all samples."""
         total, count, row = 0.0, 0, 0
         for k, tk in enumerate(tau):
-            C, y, _ = self._rows(k, theta)
-            res = y - sm.means[tk] @ C.T
+            C, y, _, scale = self._rows(k, theta, tk)
+            res = y - scale * (sm.means[tk] @ C.T)
             var = sm.row_variances[row : row + y.size].reshape(y.shape)
             total = total + (res**2 + var).sum(axis=0)
             count += y.shape[0]
@@ -274,9 +318,9 @@ class KinematicModel:
         self, sm: Smoothed, theta: KinematicNoise, k: int, tau_k, W: int
     ) -> tuple[Array, npt.NDArray[np.int64]]:
         """``ll`` (N_k, 2W + 1) of demo k's samples at the steps ``tau_k - W + c``, and ``lo``."""
-        C, y, var = self._rows(k, theta)
+        C, y, var, scale = self._rows(k, theta, tau_k)
         lo = tau_k - W
-        return timing.band_log_likelihoods(y, sm.means @ C.T, var, lo, 2 * W + 1), lo
+        return timing.band_log_likelihoods(y, sm.means @ C.T, var, lo, 2 * W + 1, scale), lo
 
     def result(self, sm: Smoothed, theta: KinematicNoise, tau, steps, status, message, history):
         """The :class:`AlignResult` of the final state."""

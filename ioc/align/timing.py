@@ -24,6 +24,9 @@ STEPS = 5
 """Time-index steps are 0 to 4 hidden steps."""
 SEGMENTS = 6
 """Number of phase segments with their own step distribution (about two per maneuver phase)."""
+RATE_WIDTH = 7
+"""Samples over which :func:`local_rates` measures the slope of a time map (a box of 7 beat
+Gaussians of std 3 and 5 and boxes of 11 and 15 on the bench's development seeds)."""
 _DIRICHLET_PSEUDO_COUNT = 1.0
 """Pseudo-count per step of the Dirichlet prior on d^k_s: keeps every step possible."""
 
@@ -63,14 +66,34 @@ def log_prior(tau: list[npt.NDArray[np.int64]], steps: Array, segment) -> float:
     return total
 
 
-@numba.njit(cache=True)
-def band_log_likelihoods(y, pred, var, lo, B):
+def local_rates(tau_k: npt.NDArray[np.int64], width: int = RATE_WIDTH) -> Array:
+    """The slope of a time map, hidden steps per sample (N_k,), over ``width`` samples.
+
+    The steps are whole hidden steps (0-4): the slope is that of the map smoothed by a box of
+    ``width`` samples, the ends extended by point reflection (linearly).
+    """
+    N = tau_k.shape[0]
+    half = min(width // 2, N - 1)
+    padded = np.pad(tau_k.astype(float), half, mode="reflect", reflect_type="odd")
+    smooth = np.convolve(padded, np.ones(2 * half + 1) / (2 * half + 1), mode="valid")
+    return np.gradient(smooth)
+
+
+def band_log_likelihoods(y, pred, var, lo, B, scale=None):
     """Gaussian log-likelihoods, up to a constant, of the samples in the band of the DP.
 
-    ``ll[j, c] = -0.5 sum_i (y[j, i] - pred[t, i])^2 / var[i]`` at the hidden step ``t = lo[j] +
-    c``, for ``y`` (N, m), ``pred`` (H, m) and ``var`` (m,); -inf at steps outside [0, H) and,
-    for the first and last sample, at steps other than 0 and H - 1. Returns ``ll`` (N, B).
+    ``ll[j, c] = -0.5 sum_i (y[j, i] - scale[j, i] pred[t, i])^2 / var[i]`` at the hidden step
+    ``t = lo[j] + c``, for ``y`` (N, m), ``pred`` (H, m), ``var`` (m,) and ``scale`` (N, m)
+    (default ones); -inf at steps outside [0, H) and, for the first and last sample, at steps
+    other than 0 and H - 1. Returns ``ll`` (N, B).
     """
+    scale = np.ones_like(y) if scale is None else np.ascontiguousarray(scale, dtype=float)
+    return _band_kernel(y, pred, var, lo, B, scale)
+
+
+@numba.njit(cache=True)
+def _band_kernel(y, pred, var, lo, B, scale):
+    """:func:`band_log_likelihoods` compiled (the loops over samples and band cells)."""
     N, m = y.shape
     H = pred.shape[0]
     ll = np.full((N, B), -np.inf)
@@ -81,7 +104,7 @@ def band_log_likelihoods(y, pred, var, lo, B):
                 continue
             total = 0.0
             for i in range(m):
-                e = y[j, i] - pred[t, i]
+                e = y[j, i] - scale[j, i] * pred[t, i]
                 total += e * e / var[i]
             ll[j, c] = -0.5 * total
     return ll

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from ioc import Status
-from ioc.align import AlignPriors, align_demonstrations, dtw, dtw_barycenter
+from ioc.align import AlignPriors, align_demonstrations, dtw, dtw_barycenter, timing
 from ioc.errors import NonFiniteError, NotConvergedError, ShapeError
 
 
@@ -225,3 +225,42 @@ def test_long_demos_are_aligned_coarse_to_fine():
     errors = pairwise_time_errors(result.alignments, maps)
     assert np.median(errors) < 2.0, np.median(errors)
     assert retimed_rmse(result.intended, loop(np.linspace(0, 1, 4000))) < 0.01
+
+
+def loop_rate(s):
+    """d loop / ds."""
+    a = 2 * np.pi * s
+    return np.column_stack(
+        [2 * np.pi * (np.cos(a) + 0.6 * np.cos(2 * a)), -2 * np.pi * np.sin(a) + 0.2]
+    )
+
+
+def test_velocities_in_demo_time_remove_a_common_drift():
+    # every demo drifts by the same ramp, which its positions alone cannot tell from the intended
+    # motion; its velocities (in its own time: the warp rate scales them) see no drift
+    rng = np.random.default_rng(14)
+    demos, maps = make_demos(rng, K=4, noise=0.005)
+    ramp = np.array([0.12, -0.08])
+    objects = []
+    for k, (q, s) in enumerate(zip(demos, maps, strict=True)):
+        t = 0.01 * np.arange(len(q))
+        v = loop_rate(s) * np.gradient(s, t)[:, None] + 0.1 * rng.standard_normal(q.shape)
+        objects.append(SimpleNamespace(name=f"d{k}", t=t, q=q + s[:, None] * ramp, v=v))
+    truth = loop(np.linspace(0, 1, 2000))
+    positions = align_demonstrations([o.q for o in objects])
+    both = align_demonstrations(objects)
+    assert retimed_rmse(positions.intended, truth) > 0.04  # the ramp, 0.07 on average
+    assert retimed_rmse(both.intended, truth) < 0.8 * retimed_rmse(positions.intended, truth)
+    # the pace is modelled: the learned velocity noise (the true 0.1 plus the error of rates
+    # read off whole time steps) is a few % of the speed (about 8), not the 30 % of a pace
+    # that changes 0.7-1.4x
+    assert np.all(both.noise.velocity_observation < 0.4), both.noise.velocity_observation
+
+
+def test_local_rates_of_a_linear_map_are_its_slope():
+    tau = np.rint(np.arange(50) * 2.5).astype(np.int64)
+    rates = timing.local_rates(tau)  # of whole steps: within 1/7 inside, 2/7 at the ends
+    np.testing.assert_allclose(rates[5:-5], 2.5, atol=0.08)
+    np.testing.assert_allclose(rates, 2.5, atol=0.3)
+    pause = np.r_[np.arange(20), np.full(15, 20), np.arange(21, 40)]
+    assert np.all(timing.local_rates(pause)[24:31] == 0.0)  # inside the pause

@@ -58,4 +58,5 @@ def test_smoother_matches_the_dense_gaussian_posterior(rng):
         e = E @ post_mean - c[t]
         moment += np.outer(e, e) + E @ post_cov @ E.T
     np.testing.assert_allclose(sm.moment, moment[:k, :k] / (H - 1), atol=1e-10)
+    np.testing.assert_allclose(sm.random_walk_moment, moment[k:, k:] / (H - 1), atol=1e-10)
     assert sm.loglik == pytest.approx(loglik, rel=1e-12)
