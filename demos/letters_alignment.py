@@ -9,15 +9,19 @@ naive reference. Three leave-one-out criteria, in tablet units, and what each me
 
 - **DTW RMSE**: RMSE per warping-path sample of the DTW match of the held-out demo to the
   reference. DBA minimises exactly this criterion over the training demos. EM is scored here
-  with its intended trajectory (resampled to 200 samples).
+  with its intended trajectory plus the demos' mean bias (resampled to 200 samples).
 - **Uniform RMSE**: RMSE after uniform time normalisation (both resampled to 200 samples, no
   warping). The sample mean minimises this criterion over the training demos. EM is scored
-  with its prediction of a new demo on the uniform clock: the intended trajectory read
-  through each training demo's learned time map, averaged (the predictive mean under the
-  learned time model, with the training maps as its samples).
+  with the predictive mean of a new demo on the uniform clock under its learned model,
+  ``E[p(tau(u)) + b(tau(u))]``: the intended trajectory plus the demos' mean bias (a new
+  demo's bias is exchangeable with theirs, and the velocities leave their mean drift free),
+  read through each training demo's learned time map (the samples of a new map), averaged.
+  It differs from the sample mean by the demos' residuals about the model (the noise, each
+  demo's bias beyond the mean), which it averages out.
 - **Held-out log-likelihood** per sample: EM maximises the likelihood of its model (time
   warps, noise, offsets). The held-out demo is scored under the learned intended trajectory and
-  noise at its best time indices (steps 0-3 with the learned step probabilities) and offset;
+  noise at its best time indices (steps 0-4 with the learned step probabilities) and offset,
+  its drift about the offset marginalised per sample;
   the sample mean under an i.i.d. Gaussian of its training residual variance. DBA has none.
 
 The roughness (RMS second difference per sample of a reference, tablet units) shows that DBA
@@ -104,7 +108,7 @@ def _fold(held, others):
     """The criteria of one held-out demo against the references of the others."""
     result = align_demonstrations(list(others))
     N = held.shape[0]
-    intended = _resample(result.intended, N)
+    intended = _resample(_centre(result), N)
     predicted = _uniform_prediction(result, N)
     barycenter = dtw_barycenter([d.q for d in others])
     mean = np.mean([_resample(d.q, N) for d in others], axis=0)
@@ -123,23 +127,49 @@ def _fold(held, others):
     }
 
 
+def _centre(result):
+    """The intended trajectory plus the demos' mean bias, (H, n): what a new demo follows."""
+    steps = np.arange(result.intended.shape[0])
+    mean_bias = np.mean(
+        [
+            np.column_stack([np.interp(steps, tau, b) for b in drift.T])
+            for tau, drift in zip(result.alignments, result.drift, strict=True)
+        ],
+        axis=0,
+    )
+    return result.intended + mean_bias
+
+
 def _uniform_prediction(result, N):
-    """The intended trajectory read through each training demo's time map, averaged (N, n)."""
+    """The predictive mean of a new demo on the uniform clock (N, n) (module docstring).
+
+    Under the model, a new demo is ``p(tau(u)) + b(tau(u)) + e``: its time map is drawn like
+    the training ones (their learned maps are the samples), its bias is exchangeable with
+    theirs (the demos' mean bias is its expectation: the mean of the drifts, which the
+    velocities leave free, is not zero) and the noise has zero mean.
+    """
     u = np.linspace(0.0, 1.0, N)
     steps = np.arange(result.intended.shape[0])
+    centre = _centre(result)
     reads = []
     for tau in result.alignments:
         # the time indices are whole hidden steps: smoothed over a few samples (a positive
         # kernel keeps them monotone), the map reads the trajectory without stair steps
         smooth = np.convolve(np.pad(tau.astype(float), 3, mode="edge"), np.ones(7) / 7, "valid")
         position = np.interp(u, np.linspace(0.0, 1.0, tau.size), smooth)
-        reads.append(np.column_stack([np.interp(position, steps, c) for c in result.intended.T]))
+        reads.append(np.column_stack([np.interp(position, steps, c) for c in centre.T]))
     return np.mean(reads, axis=0)
 
 
 def _held_out_loglik(result, held):
-    """Log p(held | learned model) per sample at its best time indices and offset."""
-    H, var = result.intended.shape[0], result.noise.observation**2
+    """Log p(held | learned model) per sample at its best time indices and offset.
+
+    The held-out demo's drift about its offset is marginalised per sample (its correlation
+    ignored): its variance is that of the training demos' drifts about their offsets, added
+    to the observation noise.
+    """
+    drift_var = np.mean([np.var(b, axis=0) for b in result.drift], axis=0)
+    H, var = result.intended.shape[0], result.noise.observation**2 + drift_var
     logd = np.log(result.noise.step_probabilities.mean(axis=0))
     segment = timing.segments(H, logd.shape[0])
     N, offset = held.shape[0], np.zeros(held.shape[1])

@@ -27,10 +27,10 @@ def test_letters_alignment_quick_numbers(capsys):
     assert result["folds"] == 3
     # Leave-one-out on letter C, 3 folds, seed 0 (`python demos/letters_alignment.py --quick`),
     # tablet units (letters span about 16 units):
-    #   DTW RMSE (DBA's criterion)   EM 0.559, DBA 0.549, sample mean 0.589
-    #   uniform-time RMSE (mean's)   EM 1.327, DBA 1.740, sample mean 1.316
-    #   log-likelihood per sample    EM -0.87, the mean's i.i.d. Gaussian -2.85
-    #   roughness                    EM 0.008, DBA 0.303, demos 0.015
+    #   DTW RMSE (DBA's criterion)   EM 0.562, DBA 0.549, sample mean 0.589
+    #   uniform-time RMSE (mean's)   EM 1.323, DBA 1.740, sample mean 1.316
+    #   log-likelihood per sample    EM -1.12, the mean's i.i.d. Gaussian -2.85
+    #   roughness                    EM 0.009, DBA 0.303, demos 0.015
     # Each reference wins its own criterion or comes within 2 % of it: DBA on DTW, the mean on
     # uniform time (EM does NOT beat it there), EM on the likelihood.
     assert 0.1 < summary["dtw_dba"] < 1.0 and summary["dtw_em"] < 1.1 * summary["dtw_dba"]

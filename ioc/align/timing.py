@@ -74,8 +74,10 @@ def local_rates(tau_k: npt.NDArray[np.int64], width: int = RATE_WIDTH) -> Array:
     """
     N = tau_k.shape[0]
     half = min(width // 2, N - 1)
-    padded = np.pad(tau_k.astype(float), half, mode="reflect", reflect_type="odd")
-    smooth = np.convolve(padded, np.ones(2 * half + 1) / (2 * half + 1), mode="valid")
+    t = tau_k.astype(float)
+    padded = np.concatenate([2 * t[0] - t[half:0:-1], t, 2 * t[-1] - t[-2 : -half - 2 : -1]])
+    total = np.r_[0.0, np.cumsum(padded)]
+    smooth = (total[2 * half + 1 :] - total[: -2 * half - 1]) / (2 * half + 1)
     return np.gradient(smooth)
 
 
