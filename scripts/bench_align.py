@@ -16,7 +16,9 @@ Metrics: RMSE of the estimate to the true path after the best monotone re-timing
 dense sampling of the truth), its ratio to the best tslearn barycenter's, the kinematic residual
 (RMS of velocity minus central position differences, relative to the RMS velocity; EM only),
 the share of EM runs reporting CONVERGED and the median wall time. ``floor`` is the error of the
-truth plus the demos' mean bias, which no method can remove without priors. Baselines: naive
+truth plus the demos' mean bias, which no method can remove from positions alone without
+priors; the velocities see no bias and pin its slow part (its mean offset stays), so EM (q, v)
+can go below it. Baselines: naive
 resample-and-average, the medoid demo, DBA (ioc), tslearn DBA and soft-DTW barycenters at three
 gammas (``pip install -e .[bench]``).
 
