@@ -238,13 +238,13 @@ def _add_walk_moment(moment, k, c, m_t, m_next, P_t, P_next, cross):
     Cov(x_{t+1}, x_t | y)``.
     """
     d = m_t.shape[0]
+    e = m_next[k:] - m_t[k:] - c[k:]
     for a in range(k, d):
-        ea = m_next[a] - m_t[a] - c[a]
-        for b in range(k, d):
-            eb = m_next[b] - m_t[b] - c[b]
-            moment[a - k, b - k] += (
-                ea * eb + P_next[a, b] - cross[a, b] - cross[b, a] + P_t[a, b]
-            )
+        for b in range(a, d):
+            value = e[a - k] * e[b - k] + P_next[a, b] - cross[a, b] - cross[b, a] + P_t[a, b]
+            moment[a - k, b - k] += value
+            if b > a:
+                moment[b - k, a - k] += value
 
 
 @numba.njit(cache=True)
