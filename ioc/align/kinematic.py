@@ -253,8 +253,7 @@ class KinematicModel:
         return self.Cq[k], data.q[k], theta.r_q, np.ones_like(data.q[k])
 
     def _observations(self, tau, theta: KinematicNoise) -> Observations:
-        """Rows ``Cq[k]`` (and the scaled ``Cv``) of every sample at its step tau^k_j, then the
-        priors."""
+        """Rows ``Cq[k]`` (and scaled ``Cv``) of every sample at its step tau^k_j; the priors."""
         parts = []
         for k, tk in enumerate(tau):
             C, y, r, scale = self._rows(k, theta, tk)
