@@ -52,3 +52,52 @@ def add_diagonal(g: Array, H: Array, r: Array, W: Array) -> None:  # pragma: no 
         for i in range(m):
             g[t, i] += W[i] * r[t, i]
             H[t, i, i] += W[i]
+
+
+@numba.njit(cache=True)
+def frames_from_joints(
+    start, stop, joint_p, joint_R, J, frame_joint, ipf, iRf, support, positions, rotations,
+    jacobians,
+):  # pragma: no cover
+    """Frame placements and LOCAL_WORLD_ALIGNED Jacobians from their parent joints' at knots
+    ``start..stop-1`` (:class:`ioc.costs.kinematics.KinematicsEvaluator`).
+
+    ``p_f = R_j ip_f + p_j``, ``R_f = R_j iR_f``; with the WORLD joint Jacobian ``J = (v; w)``
+    masked to the frame's supporting columns, the frame's is ``(v - [p_f] w; w)`` (the velocity
+    of the point ``p_f`` is ``v_O + w x p_f``). ``jacobians`` is written when ``J`` has knots.
+
+    Args:
+        joint_p, joint_R: Joint placements (N, nj, 3), (N, nj, 3, 3).
+        J: Joint Jacobians (N, 6, nv), or (0, 6, nv) for values only.
+        frame_joint: Slot of each frame's parent joint (F,).
+        ipf, iRf: Frame placements in their joints (F, 3), (F, 3, 3).
+        support: 1 on the columns of each frame's supporting joints, else 0 (F, nv).
+        positions, rotations, jacobians: Outputs (N, F, 3), (N, F, 3, 3), (N, F, 6, nv).
+    """
+    F, nv = support.shape
+    with_jacobians = J.shape[0] > 0
+    for t in range(start, stop):
+        for f in range(F):
+            j = frame_joint[f]
+            for a in range(3):
+                s = joint_p[t, j, a]
+                for b in range(3):
+                    s += joint_R[t, j, a, b] * ipf[f, b]
+                positions[t, f, a] = s
+                for c in range(3):
+                    s = 0.0
+                    for b in range(3):
+                        s += joint_R[t, j, a, b] * iRf[f, b, c]
+                    rotations[t, f, a, c] = s
+            if not with_jacobians:
+                continue
+            p0, p1, p2 = positions[t, f, 0], positions[t, f, 1], positions[t, f, 2]
+            for c in range(nv):
+                m = support[f, c]
+                w0, w1, w2 = m * J[t, 3, c], m * J[t, 4, c], m * J[t, 5, c]
+                jacobians[t, f, 0, c] = m * J[t, 0, c] + (p2 * w1 - p1 * w2)
+                jacobians[t, f, 1, c] = m * J[t, 1, c] + (p0 * w2 - p2 * w0)
+                jacobians[t, f, 2, c] = m * J[t, 2, c] + (p1 * w0 - p0 * w1)
+                jacobians[t, f, 3, c] = w0
+                jacobians[t, f, 4, c] = w1
+                jacobians[t, f, 5, c] = w2

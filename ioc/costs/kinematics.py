@@ -29,8 +29,8 @@ import numpy.typing as npt
 import pinocchio as pin
 
 from ioc import native
+from ioc.costs import _kernels
 from ioc.errors import ShapeError
-from ioc.lie import skew
 from ioc.types import Array
 
 __all__ = [
@@ -95,7 +95,7 @@ class Kinematics:
     """World rotations of the frames, (T + 1, n_frames, 3, 3)."""
     jacobians: Array | None
     """LOCAL_WORLD_ALIGNED frame Jacobians (linear rows ``dp/dq``, then angular), (T + 1,
-    n_frames, 6, nv); None in values-only evaluations."""
+    n_frames, 6, nv); None in values-only evaluations (except where they come free)."""
     velocities: Array | None
     """Spatial velocities (linear, angular), (T + 1, n_velocities, 6); None if none needed."""
     velocity_dq: Array | None = None
@@ -150,7 +150,6 @@ class KinematicsEvaluator:
             for j in model.supports[joint][1:]:
                 start = model.joints[j].idx_v
                 self._support[s, start : start + model.joints[j].nv] = 1.0
-        self._full_support = bool(self._support.all())
         self._live = self._views_are_live()
         self._last: tuple | None = None  # see _joint_kinematics
 
@@ -191,32 +190,28 @@ class KinematicsEvaluator:
         dVq = np.zeros((N, G, 6, nv)) if G and derivatives else None
         dVv = np.zeros((N, G, 6, nv)) if G and derivatives else None
         # Only Pinocchio calls and copies into stacked arrays in the per-knot loops.
-        if G or not self._live or nj != 1:
-            joint_p, joint_R = np.zeros((N, nj, 3)), np.zeros((N, nj, 3, 3))
-            J = np.zeros((N, 6, nv)) if derivatives else None
-            self._general_loop(knots, qs, vs, derivatives, J, joint_p, joint_R, V, dVq, dVv)
-        else:
-            joint_p, joint_R, J = self._joint_kinematics(qs, knots)
-            J = J if derivatives else None
-        positions, rotations, jacobians = self._frames_from_joints(
-            slice(knots.start, knots.stop), joint_p, joint_R, J
-        )
+        if not (G or not self._live or nj != 1):
+            return self._joint_kinematics(qs, knots)
+        joint_p, joint_R = np.zeros((N, nj, 3)), np.zeros((N, nj, 3, 3))
+        J = np.zeros((N, 6, nv)) if derivatives else None
+        self._general_loop(knots, qs, vs, derivatives, J, joint_p, joint_R, V, dVq, dVv)
+        positions, rotations, jacobians = self._frames_from_joints(knots, joint_p, joint_R, J)
         return Kinematics(
             self._frame_slot, self._velocity_slot, positions, rotations, jacobians, V, dVq, dVv
         )
 
-    def _joint_kinematics(self, qs: Array, knots: range) -> tuple[Array, Array, Array]:
+    def _joint_kinematics(self, qs: Array, knots: range) -> Kinematics:
         """The common case (one parent joint, no velocities) in the tightest loop.
 
-        Placements of the parent joint (N, 1, 3), (N, 1, 3, 3) and joint Jacobians (N, 6, nv)
-        come from one ``computeJointJacobians`` per knot, Jacobians included even for values: a
-        solver evaluates the cost of a trial trajectory and, once it accepts it, the derivatives
-        at the same configurations, which then reuse this pass (kept until the next one).
+        Placements and Jacobians come from one ``computeJointJacobians`` per knot, Jacobians
+        included even for values: a solver evaluates the cost of a trial trajectory and, once it
+        accepts it, the derivatives at the same configurations, which then reuse this evaluation
+        (kept until the next one).
         """
         needed = qs[knots.start : knots.stop]
         last = self._last
         if last is not None and last[0] == qs.shape[0] and np.array_equal(last[1], needed):
-            return last[2:]
+            return last[2]
         model, data = self.model, self._data
         N, nv = qs.shape[0], model.nv
         joint_p, joint_R, J = np.zeros((N, 1, 3)), np.zeros((N, 1, 3, 3)), np.zeros((N, 6, nv))
@@ -235,8 +230,10 @@ class KinematicsEvaluator:
                 J[t] = J_view
                 p_out[t] = p_view
                 R_out[t] = R_view
-        self._last = (N, needed.copy(), joint_p, joint_R, J)
-        return joint_p, joint_R, J
+        frames = self._frames_from_joints(knots, joint_p, joint_R, J)
+        kinematics = Kinematics(self._frame_slot, self._velocity_slot, *frames, None)
+        self._last = (N, needed.copy(), kinematics)
+        return kinematics
 
     def _general_loop(
         self,
@@ -277,24 +274,18 @@ class KinematicsEvaluator:
                     dVq[t, s], dVv[t, s] = velocity_derivatives(model, data, f, rf)
 
     def _frames_from_joints(
-        self, rows: slice, joint_p: Array, joint_R: Array, J: Array | None
+        self, knots: range, joint_p: Array, joint_R: Array, J: Array | None
     ) -> tuple[Array, Array, Array | None]:
         N, F, nv = joint_p.shape[0], len(self._frames), self.model.nv
         positions, rotations = np.zeros((N, F, 3)), np.zeros((N, F, 3, 3))
         jacobians = np.zeros((N, F, 6, nv)) if J is not None else None
-        if F == 0:
-            return positions, rotations, jacobians
-        Rj = joint_R[rows][:, self._frame_joint]  # (n, F, 3, 3)
-        p = (Rj @ self._ipf[..., None])[..., 0] + joint_p[rows][:, self._frame_joint]
-        positions[rows] = p
-        rotations[rows] = Rj @ self._iRf
-        if J is not None:
-            Jf = J[rows][:, None]  # (n, 1 or F, 6, nv), WORLD
-            if not self._full_support:
-                Jf = Jf * self._support[None, :, None, :]
-            # The velocity of the point p_f is v_O + w x p_f = v_O - [p_f] w.
-            jacobians[rows, :, 3:] = Jf[:, :, 3:]
-            jacobians[rows, :, :3] = Jf[:, :, :3] + skew(-p) @ Jf[:, :, 3:]
+        if F:
+            _kernels.frames_from_joints(
+                knots.start, knots.stop, joint_p, joint_R,
+                J if J is not None else np.zeros((0, 6, nv)), self._frame_joint, self._ipf,
+                self._iRf, self._support, positions, rotations,
+                jacobians if jacobians is not None else np.zeros((0, F, 6, nv)),
+            )  # fmt: skip
         return positions, rotations, jacobians
 
 
