@@ -13,6 +13,7 @@ step so that both reach the same optimum in the same number of iterations:
   by it after a step of at most ``0.01`` (or when ``Quu`` is not positive definite);
 - convergence when the trajectory is feasible and ``|d0 + d1 / 2| < tol``.
 
+``DDP`` switches from ILQR's Gauss-Newton step to Newton's near the optimum (see :class:`DDP`).
 ``ILQR`` rolls the dynamics out in full at every trial step (single shooting), so any warm start
 becomes feasible after the first accepted step. ``FDDP`` keeps the gaps ``f(x_t, u_t) (-) x_{t+1}``
 and closes them by the fraction ``alpha`` per step, so it accepts an infeasible warm start such as
@@ -56,7 +57,8 @@ class ShootingSolver:
     multiple_shooting = False
     second_order = False
     accept_ratio_infeasible = 0.0  # used by multiple shooting only (FDDP)
-    exact_cost_hessians = False  # an option of DDP
+    exact_cost_hessians = False  # options of DDP
+    newton_from_start = False
 
     def __init__(
         self,
@@ -134,35 +136,51 @@ class ILQR(ShootingSolver):
 
 
 class DDP(ShootingSolver):
-    """Differential dynamic programming with the dynamics' second-order terms, single shooting.
+    """Differential dynamic programming: Gauss-Newton's step far from an optimum, Newton's near it.
 
-    The Q-function Hessians gain ``sum_i Vx'_i d^2 f_i`` (Mayne 1966; Tassa et al. 2012). With the
-    cost's Gauss-Newton Hessians (the default) the step is still not Newton's: the residual
-    features' ``r d^2 r`` terms are missing, which is why the tail of the convergence is linear.
-    With ``exact_cost_hessians=True`` the cost's full Hessians replace them and the tail becomes
-    superlinear (quadratic up to the differencing noise); far from an optimum that Newton step
-    can be worse than Gauss-Newton's (indefinite Hessians), so it is an option, not the default.
+    Newton's step adds to the Q-function Hessians the dynamics' second-order terms
+    ``sum_i Vx'_i d^2 f_i`` (Mayne 1966; Tassa et al. 2012) and uses the cost's full Hessians
+    (the residual features' ``r d^2 r`` terms included). Far from an optimum that Hessian can be
+    indefinite and its model poor, while Gauss-Newton's is positive semi-definite; near a strict
+    local minimum it is positive definite and Newton's convergence is quadratic, where
+    Gauss-Newton's is only linear, at the rate the neglected curvature sets. So DDP iterates as
+    :class:`ILQR` until a step is accepted at the regularisation floor (the local model is
+    trusted, Levenberg-Marquardt does not damp it) with an expected decrease below
+    ``NEWTON_SWITCH * tol`` (:mod:`ioc.solvers.shooting`), then takes Newton's steps; it returns
+    to Gauss-Newton's when Newton's ``Quu`` is not positive definite (the model has no minimum
+    there), or when a step is rejected or taken with a larger regularisation. From the
+    quasi-static start it takes no more iterations than ILQR on the reaching problems.
+
     On a linear-quadratic problem DDP equals :class:`ILQR`. The second derivatives are central
-    differences of the analytic first derivatives (``2 (ndx + nu)`` extra linearizations, and as
-    many cost gradients with the exact Hessians, per iteration). On manifolds the dynamics tensor
-    is taken in the tangent coordinates at each knot without transport terms: exact on vector
-    spaces, an approximation elsewhere.
+    differences of the analytic first derivatives (``2 (ndx + nu)`` extra linearizations and as
+    many cost gradients per Newton iteration). On manifolds the dynamics tensor is taken in the
+    tangent coordinates at each knot without transport terms: exact on vector spaces, an
+    approximation elsewhere.
 
     Args:
         fd_step: Step of the central differences of ``fx``, ``fu`` and the cost gradients.
-        exact_cost_hessians: Use the cost's full Hessians (central differences of its analytic
-            gradients) instead of the Gauss-Newton ones. The other options are those of
-            :class:`ShootingSolver`.
+        exact_cost_hessians: Newton's step with the cost's full Hessians (the default); False
+            keeps the cost's Gauss-Newton Hessians with the dynamics' second-order terms (the
+            classic DDP of Tassa et al., whose tail is linear).
+        newton_from_start: Take the second-order step from the first iteration, raising the
+            regularisation where ``Quu`` is not positive definite, instead of switching from
+            Gauss-Newton's. The other options are those of :class:`ShootingSolver`.
     """
 
     second_order = True
 
     def __init__(
-        self, *, fd_step: float = 1e-5, exact_cost_hessians: bool = False, **options
+        self,
+        *,
+        fd_step: float = 1e-5,
+        exact_cost_hessians: bool = True,
+        newton_from_start: bool = False,
+        **options,
     ) -> None:
         super().__init__(**options)
         self.fd_step = float(fd_step)
         self.exact_cost_hessians = bool(exact_cost_hessians)
+        self.newton_from_start = bool(newton_from_start)
 
 
 class FDDP(ShootingSolver):

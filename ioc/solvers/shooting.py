@@ -36,6 +36,8 @@ STEP_DECREASE_REG = 0.5
 """After a step longer than this, the regularisation decreases (Crocoddyl's th_stepdec)."""
 STEP_INCREASE_REG = 0.01
 """After a step of at most this, the regularisation increases (Crocoddyl's th_stepinc)."""
+NEWTON_SWITCH = 1e5
+"""DDP takes Newton's step once the expected decrease is below this multiple of ``tol``."""
 TH_GRAD = 1e-12
 """Below this expected decrease any step is accepted: the gradient vanishes (th_grad)."""
 
@@ -96,6 +98,8 @@ class ShootingRun:
         self.recalc = True
         self.was_feasible = False
         self.lq: LQProblem | None = None
+        # Whether the next direction is Newton's (DDP) rather than Gauss-Newton's.
+        self.newton = solver.second_order and solver.newton_from_start
 
     # -- the three steps ------------------------------------------------------------------------
 
@@ -120,6 +124,10 @@ class ShootingRun:
                 self.recalc = False
             if riccati(self._with_bounds(self.lq), self.reg, self.sweep) < 0:
                 return None
+            if self.newton and not solver.newton_from_start:
+                # Not a minimum of Newton's model here: take Gauss-Newton's step instead.
+                self.newton, self.recalc = False, True
+                continue
             if self.reg >= solver.reg_max:
                 return self._result(
                     Status.LINE_SEARCH_FAILED,
@@ -184,6 +192,7 @@ class ShootingRun:
             search = self.try_step()
             self._update_regularisation(search.alpha)
             stop = abs(search.d0 + 0.5 * search.d1)
+            self._update_newton(search, stop, used_reg)
             info = self._record(iteration, search, stop, used_reg)
             try:
                 for callback in self.callbacks:
@@ -215,13 +224,13 @@ class ShootingRun:
         xs, us, ddata = self.xs, self.us, self.data.dynamics
         d = self.dynamics.linearize(xs, us, check=False, data=ddata)
         second = None
-        if self.solver.second_order:
+        if self.newton:
             second = second_derivatives(
                 self.dynamics, xs[: self.T], us, step=self.solver.fd_step, data=ddata
             )
         cd = self._cost_derivatives(xs, us)
         hessians = (cd.lxx, cd.lux, cd.luu)
-        if self.solver.second_order and self.solver.exact_cost_hessians:  # Newton's step
+        if self.newton and self.solver.exact_cost_hessians:  # Newton's step
             hessians = gradient_jacobians(
                 self._cost_derivatives, self.space, xs, us, step=self.solver.fd_step
             )
@@ -294,6 +303,16 @@ class ShootingRun:
         with np.errstate(all="ignore"):
             cost = float(self._cost_value(xs_try, us_try))
         return xs_try, us_try, cost
+
+    def _update_newton(self, search: LineSearch, stop: float, used_reg: float) -> None:
+        """DDP's switch between Gauss-Newton's and Newton's step (see ``ioc.solvers.ddp.DDP``)."""
+        solver = self.solver
+        if not solver.second_order or solver.newton_from_start:
+            return
+        trusted = search.accepted and used_reg <= solver.reg_min and self.feasible
+        newton = trusted and stop < NEWTON_SWITCH * solver.tol
+        if newton != self.newton:
+            self.newton, self.recalc = newton, True
 
     def _update_regularisation(self, alpha: float) -> None:
         solver = self.solver

@@ -170,10 +170,10 @@ def test_problem_goes_to_a_process_pool_as_it_is():
     assert there.iterations == here.iterations
 
 
-def test_ddp_with_exact_cost_hessians_converges_superlinearly_to_the_ilqr_optimum():
-    """With the cost's full Hessians DDP's step is Newton's: the tail is no longer linear.
+def test_ddp_switches_to_newton_near_the_optimum_and_converges_quadratically():
+    """DDP iterates as ILQR, then takes Newton's step: fewer iterations, a quadratic tail.
 
-    With the Gauss-Newton cost Hessians (the default) each iteration divides the expected
+    With the Gauss-Newton cost Hessians (classic DDP) each iteration divides the expected
     decrease by a roughly constant factor instead.
     """
     import robots
@@ -184,10 +184,12 @@ def test_ddp_with_exact_cost_hessians_converges_superlinearly_to_the_ilqr_optimu
     goal = frame_positions(robot.model, robot.frame, robot.q0[None])[0] + [-0.2, 0.1, -0.15]
     problem = build(robot, goal, horizon=40)
     ilqr = ILQR(max_iter=200).solve(problem)
-    ddp = DDP(max_iter=200, exact_cost_hessians=True).solve(problem)
+    ddp = DDP(max_iter=200).solve(problem)
     assert ddp.success, ddp.message
+    assert ddp.iterations <= ilqr.iterations
     assert ddp.cost <= ilqr.cost * (1 + 1e-9)
     stops = [h.grad_norm for h in ddp.history]
     assert stops[-1] < 1e-2 * stops[-2] and stops[-2] < 1e-1 * stops[-3]
-    gauss_newton = [h.grad_norm for h in DDP(max_iter=200).solve(problem).history]
+    classic = DDP(max_iter=200, exact_cost_hessians=False, newton_from_start=True)
+    gauss_newton = [h.grad_norm for h in classic.solve(problem).history]
     assert all(b > 1e-3 * a for a, b in zip(gauss_newton[-4:-1], gauss_newton[-3:], strict=True))
