@@ -40,6 +40,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 import numpy.typing as npt
 
+from ioc.costs.fused import FusedPlan
 from ioc.errors import NonFiniteError, ShapeError
 from ioc.types import Array, Trajectory, as_matrix
 from ioc.workspace import ThreadDefaultData
@@ -198,6 +199,7 @@ class FeatureSet(ThreadDefaultData):
         self.features = features
         self.names = names
         self.nx, self.ndx, self.nu = (_common_size(features, size) for size in ("nx", "ndx", "nu"))
+        self._fused = FusedPlan.of(features)
 
     def __len__(self) -> int:
         return len(self.features)
@@ -297,6 +299,8 @@ class FeatureSet(ThreadDefaultData):
         if check:
             xs, us = self.check(xs, us)
         cache = self._cache(xs, us, data, False)
+        if self._fused is not None:
+            return self._fused.values(xs, us, weights, cache)
         total = np.zeros(us.shape[0] + 1)
         for feature, weight in zip(self.features, weights, strict=True):
             if weight != 0.0:
@@ -325,6 +329,9 @@ class FeatureSet(ThreadDefaultData):
         ndx = self.ndx if self.ndx is not None else xs.shape[1]
         out = CostDerivatives.zeros(T, ndx, us.shape[1])
         cache = self._cache(xs, us, data, True)
+        if self._fused is not None:
+            self._fused.add_derivatives(xs, us, weights, cache, out)
+            return out
         for feature, weight in zip(self.features, weights, strict=True):
             if weight == 0.0:
                 continue

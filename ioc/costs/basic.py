@@ -24,6 +24,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ioc.costs.base import CostDerivatives, EvaluationCache, Requirement
+from ioc.costs.fused import CONTROL, STATE, FusedTerm
 from ioc.costs.residual import (
     ResidualFeature,
     add_diagonal,
@@ -63,6 +64,10 @@ class ControlEffort(ResidualFeature):
         self.reference.setflags(write=False)
         self.weights = feature_weights(weights, self.nu)
         self.name = name or "control_effort"
+
+    def fused_term(self) -> FusedTerm:
+        """This feature in the fused evaluation of :mod:`ioc.costs.fused`."""
+        return FusedTerm(CONTROL, False, self.weights, self.reference)
 
     def _residual(self, xs, us, rows, cache, jacobians):
         r = us - self.reference
@@ -114,6 +119,11 @@ class JointVelocity(ResidualFeature):
         self.terminal = bool(terminal)
         self.name = name or default_name("joint_velocity", self.terminal)
         self._x_columns = slice(self.nv, 2 * self.nv)
+
+    def fused_term(self) -> FusedTerm:
+        """This feature in the fused evaluation of :mod:`ioc.costs.fused`."""
+        zero = np.zeros(self.nv)
+        return FusedTerm(STATE, self.terminal, self.weights, zero, offset=self.nq, column=self.nv)
 
     def _residual(self, xs, us, rows, cache, jacobians):
         r = xs[rows, self.nq :]

@@ -31,6 +31,7 @@ import numpy.typing as npt
 import pinocchio as pin
 
 from ioc.costs.base import EvaluationCache
+from ioc.costs.fused import FRAME_POSITION, FusedTerm
 from ioc.costs.kinematics import Kinematics, KinematicsRequirement, frame_index
 from ioc.costs.residual import (
     ResidualFeature,
@@ -111,6 +112,13 @@ class FramePosition(_KinematicFeature):
         self.weights = feature_weights(weights, 3)
         self.name = name or default_name("frame_position", terminal)
         self._setup(model, (self.frame_id,), terminal)
+
+    def fused_term(self) -> FusedTerm:
+        """This feature in the fused evaluation of :mod:`ioc.costs.fused`."""
+        return FusedTerm(
+            FRAME_POSITION, self.terminal, self.weights, self.target, frame=self.frame_id,
+            requirement=self._requirement,
+        )  # fmt: skip
 
     def _residual(self, xs, us, rows, cache, jacobians):
         kin = self._kinematics(cache)

@@ -20,6 +20,7 @@ import numpy.typing as npt
 import pinocchio as pin
 
 from ioc.costs.base import CostDerivatives, EvaluationCache
+from ioc.costs.fused import STATE, FusedTerm
 from ioc.costs.residual import (
     ResidualFeature,
     add_diagonal,
@@ -76,6 +77,12 @@ class StateRegularization(ResidualFeature):
             if isinstance(space, MultibodySpace) and not self._euclidean
             else None
         )
+
+    def fused_term(self) -> FusedTerm | None:
+        """This feature in the fused evaluation of :mod:`ioc.costs.fused` (Euclidean spaces)."""
+        if not self._euclidean or self.nx != self.ndx:
+            return None
+        return FusedTerm(STATE, self.terminal, self.weights, self.reference)
 
     def _residual(self, xs, us, rows, cache, jacobians):
         x = xs[rows]

@@ -190,3 +190,40 @@ def test_cost_derivatives_zeros_shapes():
     d = CostDerivatives.zeros(4, 12, 6)
     assert d.lx.shape == (5, 12) and d.lu.shape == (4, 6) and d.lxx.shape == (5, 12, 12)
     assert d.lux.shape == (4, 6, 12) and d.luu.shape == (4, 6, 6)
+
+
+@pytest.mark.parametrize("name", ["ur5", "panda"])
+def test_fused_evaluation_equals_the_features_own(name, rng):
+    """The one-kernel pass of ioc.costs.fused against the feature-by-feature evaluation."""
+    from ioc.costs import JointVelocity
+
+    robot, dynamics = robot_and_dynamics(name)
+    space = dynamics.space
+    frames = [robot.frame, robot.model.frames[robot.model.nframes - 2].name]
+    features = [
+        FramePosition(robot.model, frames[0], rng.uniform(-0.5, 0.5, 3), rng.uniform(0, 2, 3)),
+        FramePosition(robot.model, frames[1], rng.uniform(-0.5, 0.5, 3), terminal=True),
+        StateRegularization(space, space.random(rng), rng.uniform(0, 2, space.ndx)),
+        StateRegularization(space, space.random(rng), terminal=True),
+        ControlEffort(robot.nu, rng.standard_normal(robot.nu), rng.uniform(0, 2, robot.nu)),
+        JointVelocity(space, terminal=True, name="v"),
+    ]
+    fused = FeatureSet(features)
+    assert fused._fused is not None
+    plain = FeatureSet(features)
+    plain._fused = None
+    xs, us = random_trajectory(space, robot.nu, rng, horizon=7)
+    weights = np.append(rng.uniform(0.1, 3.0, len(features) - 1), 0.0)
+    np.testing.assert_allclose(
+        fused.weighted_values(xs, us, weights), plain.weighted_values(xs, us, weights),
+        rtol=1e-13, atol=1e-13,
+    )  # fmt: skip
+    got, want = (s.weighted_derivatives(xs, us, weights) for s in (fused, plain))
+    for a, b in zip(got._arrays(), want._arrays(), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13)
+
+
+def test_a_feature_without_a_fused_form_keeps_the_set_feature_by_feature():
+    robot, dynamics, features = _reaching()
+    assert FeatureSet(features)._fused is None  # FrameVelocity, JointAcceleration
+    assert FeatureSet(features[:5])._fused is not None

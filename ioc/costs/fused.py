@@ -1,0 +1,179 @@
+"""One compiled pass for the weighted values and derivatives of the common residual features.
+
+A solver evaluates ``w @ phi`` and its derivatives at every iteration; feature by feature, the
+numpy calls of a handful of small residuals cost more than their arithmetic at these sizes. The
+features whose residual is a selection of the trajectory minus a reference, with an identity
+Jacobian (:class:`~ioc.costs.state.StateRegularization` on a Euclidean space,
+:class:`~ioc.costs.basic.ControlEffort`, :class:`~ioc.costs.basic.JointVelocity`), or a frame
+position (:class:`~ioc.costs.frames.FramePosition`, whose Jacobian is the linear rows of the
+shared frame Jacobian) describe themselves by a :class:`FusedTerm`; when every feature of a
+:class:`~ioc.costs.base.FeatureSet` does, the set evaluates them all in one numba kernel over the
+knots (:class:`FusedPlan`) with the same formulas as the features' own methods (values
+``0.5 ||r||^2_W``, gradients ``J^T W r``, Gauss-Newton Hessians ``J^T W J``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numba
+import numpy as np
+
+from ioc.types import Array
+
+STATE, CONTROL, FRAME_POSITION = 0, 1, 2
+"""Kinds of :class:`FusedTerm`."""
+
+
+@dataclass(frozen=True, eq=False)
+class FusedTerm:
+    """A feature ``0.5 ||r||^2_W`` in one of the fused forms.
+
+    - ``STATE``: ``r = xs[t, offset : offset + m] - reference``, identity Jacobian on the tangent
+      columns ``column .. column + m``;
+    - ``CONTROL``: ``r = us[t] - reference``, identity Jacobian on the controls;
+    - ``FRAME_POSITION``: ``r = p_frame(q_t) - reference`` (m = 3), Jacobian the linear rows of
+      the frame's LOCAL_WORLD_ALIGNED Jacobian on the configuration columns, from the shared
+      kinematics of ``requirement`` (a ``KinematicsRequirement``).
+    """
+
+    kind: int
+    terminal: bool
+    weights: Array
+    reference: Array
+    offset: int = 0
+    column: int = 0
+    frame: int = -1
+    requirement: Any = None
+
+
+class FusedPlan:
+    """The fused evaluation of a feature set whose features all have a :class:`FusedTerm`."""
+
+    def __init__(self, terms: Sequence[FusedTerm]) -> None:
+        K, M = len(terms), max(t.weights.size for t in terms)
+        # The kinematics' key is the model's id, so it is looked up at each call (a plan may
+        # come through pickle).
+        self._requirement = next((t.requirement for t in terms if t.kind == FRAME_POSITION), None)
+        self._frames = tuple(t.frame for t in terms)
+        self._kind = np.array([t.kind for t in terms], dtype=np.int64)
+        self._terminal = np.array([t.terminal for t in terms], dtype=np.bool_)
+        self._size = np.array([t.weights.size for t in terms], dtype=np.int64)
+        self._offset = np.array([t.offset for t in terms], dtype=np.int64)
+        self._column = np.array([t.column for t in terms], dtype=np.int64)
+        self._W, self._reference = np.zeros((K, M)), np.zeros((K, M))
+        for k, t in enumerate(terms):
+            self._W[k, : t.weights.size] = t.weights
+            self._reference[k, : t.reference.size] = t.reference
+
+    @classmethod
+    def of(cls, features: Sequence[Any]) -> FusedPlan | None:
+        """The plan of these features, or None unless each has a term (one kinematics at most)."""
+        terms = [getattr(f, "fused_term", lambda: None)() for f in features]
+        if not terms or any(t is None for t in terms):
+            return None
+        if len({t.requirement.key for t in terms if t.kind == FRAME_POSITION}) > 1:
+            return None
+        return cls(terms)
+
+    def _kinematics(self, cache: Any) -> tuple[Array, Array, Array]:
+        """Frame positions (T + 1, F, 3), Jacobians (T + 1, F, 6, nv) (or none) and slots."""
+        if self._requirement is None:
+            return _NO_POSITIONS, _NO_JACOBIANS, _slots(self._frames, {})
+        kin = cache.get(self._requirement.key)
+        jacobians = _NO_JACOBIANS if kin.jacobians is None else kin.jacobians
+        return kin.positions, jacobians, _slots(self._frames, kin.frame_slot)
+
+    def values(self, xs: Array, us: Array, weights: Array, cache: Any) -> Array:
+        """Per-knot values of ``weights @ phi``, (T + 1,)."""
+        positions, _, slots = self._kinematics(cache)
+        out = np.zeros(us.shape[0] + 1)
+        _values(
+            xs, us, np.asarray(weights, dtype=float), self._kind, self._terminal, self._size,
+            self._offset, self._W, self._reference, slots, positions, out,
+        )  # fmt: skip
+        return out
+
+    def add_derivatives(self, xs: Array, us: Array, weights: Array, cache: Any, out: Any) -> None:
+        """Adds the derivatives of ``weights @ phi`` to ``out`` (a ``CostDerivatives``)."""
+        positions, jacobians, slots = self._kinematics(cache)
+        _derivatives(
+            xs, us, np.asarray(weights, dtype=float), self._kind, self._terminal, self._size,
+            self._offset, self._column, self._W, self._reference, slots, positions, jacobians,
+            out.lx, out.lu, out.lxx, out.luu,
+        )  # fmt: skip
+
+
+_NO_POSITIONS = np.zeros((0, 1, 3))
+_NO_JACOBIANS = np.zeros((0, 1, 6, 1))
+
+
+def _slots(frames: Sequence[int], frame_slot: dict[int, int]) -> Array:
+    return np.array([frame_slot.get(f, -1) for f in frames], dtype=np.int64)
+
+
+@numba.njit(cache=True, inline="always")
+def _residual(xs, us, positions, kind, offset, slot, reference, t, i):  # pragma: no cover
+    if kind == STATE:
+        return xs[t, offset + i] - reference[i]
+    if kind == CONTROL:
+        return us[t, i] - reference[i]
+    return positions[t, slot, i] - reference[i]
+
+
+@numba.njit(cache=True)
+def _values(
+    xs, us, weights, kind, terminal, size, offset, W, reference, slots, positions, out
+):  # pragma: no cover
+    """``out[t] += weights[k] 0.5 ||r_k(t)||^2_W`` for every term ``k`` and knot of it."""
+    T = us.shape[0]
+    for k in range(kind.shape[0]):
+        w = weights[k]
+        if w == 0.0:
+            continue
+        start, stop = (T, T + 1) if terminal[k] else (0, T)
+        for t in range(start, stop):
+            s = 0.0
+            for i in range(size[k]):
+                r = _residual(xs, us, positions, kind[k], offset[k], slots[k], reference[k], t, i)
+                s += r * r * W[k, i]
+            out[t] += w * (0.5 * s)
+
+
+@numba.njit(cache=True)
+def _derivatives(
+    xs, us, weights, kind, terminal, size, offset, column, W, reference, slots, positions,
+    jacobians, lx, lu, lxx, luu,
+):  # pragma: no cover
+    """Adds ``weights[k] J^T W r`` and ``weights[k] J^T W J`` of every term to the derivatives.
+
+    A numba kernel over three residual kinds, above the complexity bound of 15 for one compiled
+    pass.
+    """
+    T, nv = us.shape[0], jacobians.shape[3]
+    for k in range(kind.shape[0]):
+        w = weights[k]
+        if w == 0.0:
+            continue
+        start, stop = (T, T + 1) if terminal[k] else (0, T)
+        for t in range(start, stop):
+            for i in range(size[k]):
+                r = _residual(xs, us, positions, kind[k], offset[k], slots[k], reference[k], t, i)
+                wW = w * W[k, i]
+                if kind[k] == STATE:
+                    c = column[k] + i
+                    lx[t, c] += wW * r
+                    lxx[t, c, c] += wW
+                elif kind[k] == CONTROL:
+                    lu[t, i] += wW * r
+                    luu[t, i, i] += wW
+                else:
+                    J = jacobians[t, slots[k], i]
+                    for a in range(nv):
+                        if J[a] != 0.0:
+                            lx[t, a] += J[a] * (wW * r)
+                            wJ = wW * J[a]
+                            for b in range(nv):
+                                lxx[t, a, b] += wJ * J[b]
