@@ -54,10 +54,11 @@ class FusedPlan:
 
     def __init__(self, terms: Sequence[FusedTerm]) -> None:
         K, M = len(terms), max(t.weights.size for t in terms)
+        self._frames = tuple(t.frame for t in terms)
         # The kinematics' key is the model's id, so it is looked up at each call (a plan may
         # come through pickle).
         self._requirement = next((t.requirement for t in terms if t.kind == FRAME_POSITION), None)
-        self._frames = tuple(t.frame for t in terms)
+        self._slots = ({}, _slots(self._frames, {}))  # the frames' slots in the last kinematics
         self._kind = np.array([t.kind for t in terms], dtype=np.int64)
         self._terminal = np.array([t.terminal for t in terms], dtype=np.bool_)
         self._size = np.array([t.weights.size for t in terms], dtype=np.int64)
@@ -81,10 +82,13 @@ class FusedPlan:
     def _kinematics(self, cache: Any) -> tuple[Array, Array, Array]:
         """Frame positions (T + 1, F, 3), Jacobians (T + 1, F, 6, nv) (or none) and slots."""
         if self._requirement is None:
-            return _NO_POSITIONS, _NO_JACOBIANS, _slots(self._frames, {})
+            return _NO_POSITIONS, _NO_JACOBIANS, self._slots[1]
         kin = cache.get(self._requirement.key)
         jacobians = _NO_JACOBIANS if kin.jacobians is None else kin.jacobians
-        return kin.positions, jacobians, _slots(self._frames, kin.frame_slot)
+        cached = self._slots  # read once: another thread may replace it
+        if cached[0] is not kin.frame_slot:  # an evaluator keeps its dict
+            cached = self._slots = (kin.frame_slot, _slots(self._frames, kin.frame_slot))
+        return kin.positions, jacobians, cached[1]
 
     def values(self, xs: Array, us: Array, weights: Array, cache: Any) -> Array:
         """Per-knot values of ``weights @ phi``, (T + 1,)."""

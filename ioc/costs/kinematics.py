@@ -208,9 +208,10 @@ class KinematicsEvaluator:
         accepts it, the derivatives at the same configurations, which then reuse this evaluation
         (kept until the next one).
         """
-        needed = qs[knots.start : knots.stop]
+        # The same bits give the same kinematics: a bytes key is exact and cheaper than a compare.
+        needed = np.ascontiguousarray(qs[knots.start : knots.stop]).tobytes()
         last = self._last
-        if last is not None and last[0] == qs.shape[0] and np.array_equal(last[1], needed):
+        if last is not None and last[0] == qs.shape[0] and last[1] == needed:
             return last[2]
         model, data = self.model, self._data
         N, nv = qs.shape[0], model.nv
@@ -232,7 +233,7 @@ class KinematicsEvaluator:
                 R_out[t] = R_view
         frames = self._frames_from_joints(knots, joint_p, joint_R, J)
         kinematics = Kinematics(self._frame_slot, self._velocity_slot, *frames, None)
-        self._last = (N, needed.copy(), kinematics)
+        self._last = (N, needed, kinematics)
         return kinematics
 
     def _general_loop(

@@ -105,8 +105,9 @@ class RiccatiSolution:
         On a feasible trajectory a step ``alpha`` is expected to decrease the cost by
         ``alpha (dg + alpha dq / 2)``.
         """
-        dg = float(np.einsum("ti,ti->", self.Qu, self.k))
-        dq = -float(np.einsum("ti,ti->", self.k, self.Quuk))
+        k = self.k.ravel()
+        dg = float(self.Qu.ravel() @ k)
+        dq = -float(k @ self.Quuk.ravel())
         return dg, dq
 
 
