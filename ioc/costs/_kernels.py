@@ -58,21 +58,27 @@ def add_diagonal(g: Array, H: Array, r: Array, W: Array) -> None:  # pragma: no 
 def frames_from_joints(
     start, stop, joint_p, joint_R, J, frame_joint, ipf, iRf, support, positions, rotations,
     jacobians,
-):  # pragma: no cover
-    """Frame placements and LOCAL_WORLD_ALIGNED Jacobians from their parent joints' at knots
-    ``start..stop-1`` (:class:`ioc.costs.kinematics.KinematicsEvaluator`).
+):  # pragma: no cover  # fmt: skip
+    """Frame placements and LOCAL_WORLD_ALIGNED Jacobians from their parent joints'.
 
     ``p_f = R_j ip_f + p_j``, ``R_f = R_j iR_f``; with the WORLD joint Jacobian ``J = (v; w)``
     masked to the frame's supporting columns, the frame's is ``(v - [p_f] w; w)`` (the velocity
-    of the point ``p_f`` is ``v_O + w x p_f``). ``jacobians`` is written when ``J`` has knots.
+    of the point ``p_f`` is ``v_O + w x p_f``); see
+    :class:`ioc.costs.kinematics.KinematicsEvaluator`.
 
     Args:
-        joint_p, joint_R: Joint placements (N, nj, 3), (N, nj, 3, 3).
+        start: First knot.
+        stop: One past the last knot.
+        joint_p: Joint positions (N, nj, 3).
+        joint_R: Joint rotations (N, nj, 3, 3).
         J: Joint Jacobians (N, 6, nv), or (0, 6, nv) for values only.
         frame_joint: Slot of each frame's parent joint (F,).
-        ipf, iRf: Frame placements in their joints (F, 3), (F, 3, 3).
+        ipf: Frame positions in their joints (F, 3).
+        iRf: Frame rotations in their joints (F, 3, 3).
         support: 1 on the columns of each frame's supporting joints, else 0 (F, nv).
-        positions, rotations, jacobians: Outputs (N, F, 3), (N, F, 3, 3), (N, F, 6, nv).
+        positions: Output frame positions (N, F, 3).
+        rotations: Output frame rotations (N, F, 3, 3).
+        jacobians: Output frame Jacobians (N, F, 6, nv), written when ``J`` has knots.
     """
     F, nv = support.shape
     with_jacobians = J.shape[0] > 0

@@ -118,13 +118,25 @@ def _slots(frames: Sequence[int], frame_slot: dict[int, int]) -> Array:
     return np.array([frame_slot.get(f, -1) for f in frames], dtype=np.int64)
 
 
-@numba.njit(cache=True, inline="always")
-def _residual(xs, us, positions, kind, offset, slot, reference, t, i):  # pragma: no cover
-    if kind == STATE:
-        return xs[t, offset + i] - reference[i]
-    if kind == CONTROL:
-        return us[t, i] - reference[i]
-    return positions[t, slot, i] - reference[i]
+@numba.njit(cache=True)
+def _residuals(
+    xs, us, kind, terminal, size, offset, reference, slots, positions, k, r
+):  # pragma: no cover
+    """The residuals of term ``k`` at its knots into ``r`` (T + 1, M); returns its knots."""
+    T = us.shape[0]
+    start, stop = (T, T + 1) if terminal[k] else (0, T)
+    m, ref, c = size[k], reference[k], offset[k]
+    for t in range(start, stop):
+        if kind[k] == STATE:
+            for i in range(m):
+                r[t, i] = xs[t, c + i] - ref[i]
+        elif kind[k] == CONTROL:
+            for i in range(m):
+                r[t, i] = us[t, i] - ref[i]
+        else:
+            for i in range(m):
+                r[t, i] = positions[t, slots[k], i] - ref[i]
+    return start, stop
 
 
 @numba.njit(cache=True)
@@ -132,17 +144,18 @@ def _values(
     xs, us, weights, kind, terminal, size, offset, W, reference, slots, positions, out
 ):  # pragma: no cover
     """``out[t] += weights[k] 0.5 ||r_k(t)||^2_W`` for every term ``k`` and knot of it."""
-    T = us.shape[0]
+    r = np.empty((us.shape[0] + 1, W.shape[1]))
     for k in range(kind.shape[0]):
         w = weights[k]
         if w == 0.0:
             continue
-        start, stop = (T, T + 1) if terminal[k] else (0, T)
+        start, stop = _residuals(
+            xs, us, kind, terminal, size, offset, reference, slots, positions, k, r
+        )
         for t in range(start, stop):
             s = 0.0
             for i in range(size[k]):
-                r = _residual(xs, us, positions, kind[k], offset[k], slots[k], reference[k], t, i)
-                s += r * r * W[k, i]
+                s += r[t, i] * r[t, i] * W[k, i]
             out[t] += w * (0.5 * s)
 
 
@@ -150,34 +163,36 @@ def _values(
 def _derivatives(
     xs, us, weights, kind, terminal, size, offset, column, W, reference, slots, positions,
     jacobians, lx, lu, lxx, luu,
-):  # pragma: no cover
+):  # pragma: no cover  # fmt: skip
     """Adds ``weights[k] J^T W r`` and ``weights[k] J^T W J`` of every term to the derivatives.
 
     A numba kernel over three residual kinds, above the complexity bound of 15 for one compiled
     pass.
     """
-    T, nv = us.shape[0], jacobians.shape[3]
+    nv = jacobians.shape[3]
+    r = np.empty((us.shape[0] + 1, W.shape[1]))
     for k in range(kind.shape[0]):
         w = weights[k]
         if w == 0.0:
             continue
-        start, stop = (T, T + 1) if terminal[k] else (0, T)
+        start, stop = _residuals(
+            xs, us, kind, terminal, size, offset, reference, slots, positions, k, r
+        )
         for t in range(start, stop):
             for i in range(size[k]):
-                r = _residual(xs, us, positions, kind[k], offset[k], slots[k], reference[k], t, i)
                 wW = w * W[k, i]
                 if kind[k] == STATE:
                     c = column[k] + i
-                    lx[t, c] += wW * r
+                    lx[t, c] += wW * r[t, i]
                     lxx[t, c, c] += wW
                 elif kind[k] == CONTROL:
-                    lu[t, i] += wW * r
+                    lu[t, i] += wW * r[t, i]
                     luu[t, i, i] += wW
                 else:
-                    J = jacobians[t, slots[k], i]
                     for a in range(nv):
-                        if J[a] != 0.0:
-                            lx[t, a] += J[a] * (wW * r)
-                            wJ = wW * J[a]
+                        Ja = jacobians[t, slots[k], i, a]
+                        if Ja != 0.0:
+                            lx[t, a] += Ja * (wW * r[t, i])
+                            wJ = wW * Ja
                             for b in range(nv):
-                                lxx[t, a, b] += wJ * J[b]
+                                lxx[t, a, b] += wJ * jacobians[t, slots[k], i, b]
