@@ -92,26 +92,31 @@ class FusedPlan:
 
     def values(self, xs: Array, us: Array, weights: Array, cache: Any) -> Array:
         """Per-knot values of ``weights @ phi``, (T + 1,)."""
-        positions, _, slots = self._kinematics(cache)
+        positions, jacobians, slots = self._kinematics(cache)
         out = np.zeros(us.shape[0] + 1)
-        _values(
-            xs, us, np.asarray(weights, dtype=float), self._kind, self._terminal, self._size,
-            self._offset, self._W, self._reference, slots, positions, out,
-        )  # fmt: skip
+        self._run(xs, us, weights, slots, positions, jacobians, False, out, *_NO_DERIVATIVES)
         return out
 
     def add_derivatives(self, xs: Array, us: Array, weights: Array, cache: Any, out: Any) -> None:
         """Adds the derivatives of ``weights @ phi`` to ``out`` (a ``CostDerivatives``)."""
         positions, jacobians, slots = self._kinematics(cache)
-        _derivatives(
+        self._run(
+            xs, us, weights, slots, positions, jacobians, True, _NO_VALUES, out.lx, out.lu,
+            out.lxx, out.luu,
+        )  # fmt: skip
+
+    def _run(self, xs, us, weights, slots, positions, jacobians, derivatives, *outputs) -> None:
+        _evaluate(
             xs, us, np.asarray(weights, dtype=float), self._kind, self._terminal, self._size,
             self._offset, self._column, self._W, self._reference, slots, positions, jacobians,
-            out.lx, out.lu, out.lxx, out.luu,
+            derivatives, *outputs,
         )  # fmt: skip
 
 
 _NO_POSITIONS = np.zeros((0, 1, 3))
 _NO_JACOBIANS = np.zeros((0, 1, 6, 1))
+_NO_VALUES = np.zeros(0)
+_NO_DERIVATIVES = (np.zeros((0, 1)), np.zeros((0, 1)), np.zeros((0, 1, 1)), np.zeros((0, 1, 1)))
 
 
 def _slots(frames: Sequence[int], frame_slot: dict[int, int]) -> Array:
@@ -140,33 +145,14 @@ def _residuals(
 
 
 @numba.njit(cache=True)
-def _values(
-    xs, us, weights, kind, terminal, size, offset, W, reference, slots, positions, out
-):  # pragma: no cover
-    """``out[t] += weights[k] 0.5 ||r_k(t)||^2_W`` for every term ``k`` and knot of it."""
-    r = np.empty((us.shape[0] + 1, W.shape[1]))
-    for k in range(kind.shape[0]):
-        w = weights[k]
-        if w == 0.0:
-            continue
-        start, stop = _residuals(
-            xs, us, kind, terminal, size, offset, reference, slots, positions, k, r
-        )
-        for t in range(start, stop):
-            s = 0.0
-            for i in range(size[k]):
-                s += r[t, i] * r[t, i] * W[k, i]
-            out[t] += w * (0.5 * s)
-
-
-@numba.njit(cache=True)
-def _derivatives(
+def _evaluate(
     xs, us, weights, kind, terminal, size, offset, column, W, reference, slots, positions,
-    jacobians, lx, lu, lxx, luu,
+    jacobians, derivatives, values, lx, lu, lxx, luu,
 ):  # pragma: no cover  # fmt: skip
-    """Adds ``weights[k] J^T W r`` and ``weights[k] J^T W J`` of every term to the derivatives.
+    """Adds ``weights[k] 0.5 ||r_k||^2_W`` of every term ``k`` at its knots to ``values``.
 
-    A numba kernel over three residual kinds, above the complexity bound of 15 for one compiled
+    With ``derivatives``, adds ``weights[k] J^T W r`` and ``weights[k] J^T W J`` to ``lx .. luu``
+    instead. A numba kernel over three residual kinds, above the complexity bound of 15 for one compiled
     pass.
     """
     nv = jacobians.shape[3]
@@ -179,6 +165,12 @@ def _derivatives(
             xs, us, kind, terminal, size, offset, reference, slots, positions, k, r
         )
         for t in range(start, stop):
+            if not derivatives:
+                s = 0.0
+                for i in range(size[k]):
+                    s += r[t, i] * r[t, i] * W[k, i]
+                values[t] += w * (0.5 * s)
+                continue
             for i in range(size[k]):
                 wW = w * W[k, i]
                 if kind[k] == STATE:
