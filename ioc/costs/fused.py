@@ -152,8 +152,8 @@ def _evaluate(
     """Adds ``weights[k] 0.5 ||r_k||^2_W`` of every term ``k`` at its knots to ``values``.
 
     With ``derivatives``, adds ``weights[k] J^T W r`` and ``weights[k] J^T W J`` to ``lx .. luu``
-    instead. A numba kernel over three residual kinds, above the complexity bound of 15 for one compiled
-    pass.
+    instead. A numba kernel over three residual kinds, above the complexity bound of 15 for one
+    compiled pass.
     """
     nv = jacobians.shape[3]
     r = np.empty((us.shape[0] + 1, W.shape[1]))
