@@ -10,6 +10,7 @@ the iteration logs (ours: history; Crocoddyl: tests/data reference logs, T = 100
     python scripts/bench_solvers.py [--crocoddyl-python .venv/bin/python]
         [--robots ur5 talos_arm panda] [--horizons 50 100] [--scaling 200 400] [--rounds 5]
         [--json out.json]
+    python scripts/bench_solvers.py --ddp     # DDP against ILQR: iterations, tail (no timing)
 
 Crocoddyl 3.2.1 runs on pin 4.0.0, so on pin 4.0.0 one environment holds both (the default is this
 interpreter). The first line says whether our side runs the compiled kernels (ioc.native) or the
@@ -32,7 +33,7 @@ import pinocchio as pin
 import robots
 from ioc import native
 from ioc.app.tasks import reaching_problem
-from ioc.solvers import FDDP, ILQR
+from ioc.solvers import DDP, FDDP, ILQR
 
 ROOT = Path(__file__).resolve().parent.parent
 DATA = ROOT / "tests" / "data"
@@ -146,7 +147,12 @@ def main(argv=None):
         help="wall time, or each process's CPU time (less disturbed by other load)",
     )
     parser.add_argument("--json")
+    parser.add_argument(
+        "--ddp", action="store_true", help="DDP's iterations and last expected decreases only"
+    )
     args = parser.parse_args(argv)
+    if args.ddp:
+        return ddp_tails(args.robots, args.horizons)
     have_croco = (
         Path(args.crocoddyl_python).exists()
         and subprocess.run([args.crocoddyl_python, "-c", "import crocoddyl"]).returncode == 0
@@ -218,6 +224,22 @@ def main(argv=None):
         print(_format(row), flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2))
+
+
+def ddp_tails(names, horizons):
+    """DDP against ILQR from the quasi-static start: iterations, costs, last expected decreases."""
+    for T in horizons:
+        for name in names:
+            problem, us_init, _ = build(name, T, False)
+            ilqr = ILQR(max_iter=200).solve(problem, us_init=us_init)
+            ddp = DDP(max_iter=200).solve(problem, us_init=us_init)
+            tail = ", ".join(f"{h.grad_norm:.1e}" for h in ddp.history[-5:])
+            print(
+                f"{name:<10} T={T:<4} ILQR {ilqr.iterations:3d} it | DDP {ddp.iterations:3d} it "
+                f"{ddp.status.value}, cost - ILQR's {ddp.cost - ilqr.cost:+.1e} | "
+                f"last |d0 + d1/2|: {tail}",
+                flush=True,
+            )
 
 
 def _format(r):

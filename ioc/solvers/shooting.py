@@ -298,9 +298,9 @@ class ShootingRun:
             (self.sweep.K, self.sweep.k), alpha, u_bounds=self.u_bounds,
             fs=self.fs if closing_gaps else None,
         )  # fmt: skip
-        if not math.isfinite(float(np.add.reduce(xs_try, axis=None))):  # as in _linearize
-            return xs_try, us_try, math.nan
         with np.errstate(all="ignore"):
+            if not math.isfinite(float(np.add.reduce(xs_try, axis=None))):  # as in _linearize
+                return xs_try, us_try, math.nan
             cost = float(self._cost_value(xs_try, us_try))
         return xs_try, us_try, cost
 
