@@ -193,3 +193,35 @@ def test_ddp_switches_to_newton_near_the_optimum_and_converges_quadratically():
     classic = DDP(max_iter=200, exact_cost_hessians=False, newton_from_start=True)
     gauss_newton = [h.grad_norm for h in classic.solve(problem).history]
     assert all(b > 1e-3 * a for a, b in zip(gauss_newton[-4:-1], gauss_newton[-3:], strict=True))
+
+
+def test_ddp_falls_back_to_gauss_newton_where_newtons_model_is_not_convex(monkeypatch):
+    """Forced to try Newton's step after every trusted step, DDP meets indefinite Hessians near
+    the start: it takes Gauss-Newton's step there instead of raising the regularisation."""
+    import robots
+    from ioc.app.tasks import reaching_problem as build
+    from ioc.costs import frame_positions
+    from ioc.solvers import shooting
+
+    robot = robots.load("ur5")
+    goal = frame_positions(robot.model, robot.frame, robot.q0[None])[0] + [-0.2, 0.1, -0.15]
+    problem = build(robot, goal, horizon=20)
+    failed = []
+    riccati = shooting.riccati
+
+    def counting(lq, reg, out):
+        knot = riccati(lq, reg, out)
+        if knot >= 0 and lq.second_order is not None:
+            failed.append(knot)
+        return knot
+
+    monkeypatch.setattr(shooting, "riccati", counting)
+    monkeypatch.setattr(shooting, "NEWTON_SWITCH", np.inf)
+    ddp = DDP(max_iter=200).solve(problem)
+    assert failed, "Newton's model was convex at every try: the fallback went untested"
+    assert ddp.success, ddp.message
+    assert max(h.reg for h in ddp.history) == DDP().reg_min
+    assert ddp.cost <= ILQR(max_iter=200).solve(problem).cost * (1 + 1e-9)
+    failed.clear()
+    from_start = DDP(max_iter=200, newton_from_start=True).solve(problem)
+    assert failed and max(h.reg for h in from_start.history) > DDP().reg_min
