@@ -89,10 +89,14 @@ def second_derivatives(
     fux = np.empty((T, ndx, nu, ndx))
     fuu = np.empty((T, ndx, nu, nu))
     e = np.zeros(ndx)
+    euclidean = getattr(space, "euclidean", False)
     for b in range(ndx):
         e[b] = h
-        plus = np.array([space.integrate(x, e) for x in xs])
-        minus = np.array([space.integrate(x, -e) for x in xs])
+        if euclidean:  # integrate is the sum
+            plus, minus = xs + e, xs - e
+        else:
+            plus = np.array([space.integrate(x, e) for x in xs])
+            minus = np.array([space.integrate(x, -e) for x in xs])
         e[b] = 0.0
         dp = dynamics.linearize(plus, us, check=False, data=data)
         dm = dynamics.linearize(minus, us, check=False, data=data)
