@@ -178,6 +178,9 @@ class Feature(Protocol):
 class FeatureSet(ThreadDefaultData):
     """An ordered set of features evaluated together, sharing one evaluation per call.
 
+    When every feature has a fused form (``fused_term``), the weighted values and derivatives
+    run in one compiled pass over the knots (:mod:`ioc.costs.fused`).
+
     Args:
         features: The features; their names must be distinct.
 
