@@ -170,10 +170,10 @@ def test_problem_goes_to_a_process_pool_as_it_is():
     assert there.iterations == here.iterations
 
 
-def test_ddp_with_exact_cost_hessians_converges_superlinearly_to_the_ilqr_optimum():
-    """With the cost's full Hessians DDP's step is Newton's: the tail is no longer linear.
+def test_ddp_switches_to_newton_near_the_optimum_and_converges_quadratically():
+    """DDP iterates as ILQR, then takes Newton's step: fewer iterations, a quadratic tail.
 
-    With the Gauss-Newton cost Hessians (the default) each iteration divides the expected
+    With the Gauss-Newton cost Hessians (classic DDP) each iteration divides the expected
     decrease by a roughly constant factor instead.
     """
     import robots
@@ -184,10 +184,44 @@ def test_ddp_with_exact_cost_hessians_converges_superlinearly_to_the_ilqr_optimu
     goal = frame_positions(robot.model, robot.frame, robot.q0[None])[0] + [-0.2, 0.1, -0.15]
     problem = build(robot, goal, horizon=40)
     ilqr = ILQR(max_iter=200).solve(problem)
-    ddp = DDP(max_iter=200, exact_cost_hessians=True).solve(problem)
+    ddp = DDP(max_iter=200).solve(problem)
     assert ddp.success, ddp.message
+    assert ddp.iterations <= ilqr.iterations
     assert ddp.cost <= ilqr.cost * (1 + 1e-9)
     stops = [h.grad_norm for h in ddp.history]
     assert stops[-1] < 1e-2 * stops[-2] and stops[-2] < 1e-1 * stops[-3]
-    gauss_newton = [h.grad_norm for h in DDP(max_iter=200).solve(problem).history]
+    classic = DDP(max_iter=200, exact_cost_hessians=False, newton_from_start=True)
+    gauss_newton = [h.grad_norm for h in classic.solve(problem).history]
     assert all(b > 1e-3 * a for a, b in zip(gauss_newton[-4:-1], gauss_newton[-3:], strict=True))
+
+
+def test_ddp_falls_back_to_gauss_newton_where_newtons_model_is_not_convex(monkeypatch):
+    """Forced to try Newton's step after every trusted step, DDP meets indefinite Hessians near
+    the start: it takes Gauss-Newton's step there instead of raising the regularisation."""
+    import robots
+    from ioc.app.tasks import reaching_problem as build
+    from ioc.costs import frame_positions
+    from ioc.solvers import shooting
+
+    robot = robots.load("ur5")
+    goal = frame_positions(robot.model, robot.frame, robot.q0[None])[0] + [-0.2, 0.1, -0.15]
+    problem = build(robot, goal, horizon=20)
+    failed = []
+    riccati = shooting.riccati
+
+    def counting(lq, reg, out):
+        knot = riccati(lq, reg, out)
+        if knot >= 0 and lq.second_order is not None:
+            failed.append(knot)
+        return knot
+
+    monkeypatch.setattr(shooting, "riccati", counting)
+    monkeypatch.setattr(shooting, "NEWTON_SWITCH", np.inf)
+    ddp = DDP(max_iter=200).solve(problem)
+    assert failed, "Newton's model was convex at every try: the fallback went untested"
+    assert ddp.success, ddp.message
+    assert max(h.reg for h in ddp.history) == DDP().reg_min
+    assert ddp.cost <= ILQR(max_iter=200).solve(problem).cost * (1 + 1e-9)
+    failed.clear()
+    from_start = DDP(max_iter=200, newton_from_start=True).solve(problem)
+    assert failed and max(h.reg for h in from_start.history) > DDP().reg_min
