@@ -30,8 +30,9 @@ seven demonstrations, noise 0.01, fitted from the true weights) the relative wei
 
 The weights are identifiable only up to scale: one weight (``fixed``) keeps its initial value.
 Weights stay non-negative (bounds, or the log parametrisation). Every inner solve starts from the
-demonstration's controls (``warm_start=DemoControls()``), so that ``F`` is a function of ``w``
-alone; starting from the previous plan of the same demonstration (:class:`PreviousPlan`) makes
+demonstration's controls around its states (``warm_start=DemoControls()``: the solver's first
+pass is a closed loop around the demonstration, :meth:`ioc.learn.fit.Fit.around_demos`), so that
+``F`` is a function of ``w`` alone; starting from the previous plan of the same demonstration (:class:`PreviousPlan`) makes
 the solves follow the optimiser's path, and on the UR5 reaching task (3 exact demonstrations)
 that path led into a worse local optimum of the inner problem: relative weight error 0.99
 against 6e-4.
@@ -91,20 +92,21 @@ __all__ = [
 
 @dataclass(frozen=True)
 class DemoControls:
-    """Every inner solve starts from the demonstration's controls (``F`` depends on ``w`` alone)."""
+    """Every inner solve starts from the demonstration's controls around its states (``F``
+    depends on ``w`` alone)."""
 
-    def controls(self, run: _Run) -> list[Array]:
-        """The warm starts of the next batch of plans."""
-        return [d.us for d in run.demos]
+    def warm_starts(self, run: _Run) -> dict[str, list[Array]]:
+        """The warm starts of the next batch of plans (``us_init``, ``xs_init``)."""
+        return run.around_demos()
 
 
 @dataclass(frozen=True)
 class PreviousPlan:
     """Every inner solve starts from the last plan of the same demonstration."""
 
-    def controls(self, run: _Run) -> list[Array]:
-        """The warm starts of the next batch of plans."""
-        return list(run.warm)
+    def warm_starts(self, run: _Run) -> dict[str, list[Array]]:
+        """The warm starts of the next batch of plans (``us_init``)."""
+        return {"us_init": list(run.warm)}
 
 
 @dataclass(frozen=True)
@@ -218,6 +220,8 @@ class _Run(Fit):
             self.refine = refinable and self.defects > REFINE_ABOVE
         self.warm = [None] * len(self.demos)
         self._cache_key, self._cache = None, None
+        self._size, self.rejected = None, 0
+        """The number of residuals (known after the first evaluation), the rejected trials."""
 
     # -- evaluation -------------------------------------------------------------------------
 
@@ -233,7 +237,7 @@ class _Run(Fit):
         """Solves every demonstration's problem at ``w`` (cached for the last w and starts)."""
         key = w.tobytes() + self.deltas.tobytes()
         if key != self._cache_key:
-            tasks = self.tasks(w, us_init=self.learner.warm_start.controls(self))
+            tasks = self.tasks(w, **self.learner.warm_start.warm_starts(self))
             records = self.runner.map(plan, tasks)
             for i, record in enumerate(records):
                 if not record.finite:
@@ -368,10 +372,30 @@ class _Run(Fit):
             return -np.inf, np.inf
         return bounds[:, 0], bounds[:, 1]
 
+    def trial_residuals(self, theta: Array) -> Array:
+        """The residuals at a trial point of the least squares; infinite where an inner solve
+        diverges or does not converge, which the trust region treats as a failed step (it
+        shrinks and tries again). At the first point they are what they are: the Jacobian there
+        then stops the fit and says why.
+        """
+        self._set_starts(theta)
+        w = self.weights(theta)
+        first = self._size is None
+        try:
+            solved = self.plans(w)
+        except FitStopped:
+            if first:
+                raise
+            solved = None
+        if not first and (solved is None or not all(r.converged for _, r in solved)):
+            self.rejected += 1
+            return np.full(self._size, np.inf)
+        residuals = self.residuals(w)
+        self._size = residuals.size
+        return residuals
+
     def least_squares(self, theta0: Array) -> tuple[Array, Status, str]:
-        def fun(theta):
-            self._set_starts(theta)
-            return self.residuals(self.weights(theta))
+        fun, self._size = self.trial_residuals, None
 
         def jac(theta):
             self._set_starts(theta)
@@ -397,7 +421,11 @@ class _Run(Fit):
         )  # fmt: skip
         self._set_starts(out.x)
         status = Status.CONVERGED if out.status > 0 else Status.MAX_ITER
-        return out.x[: len(self.free)], status, f"least squares: {out.message}"
+        message = f"least squares: {out.message}"
+        if self.rejected:
+            message += (f" ({self.rejected} trial steps rejected: an inner solve diverged or did "
+                        "not converge)")  # fmt: skip
+        return out.x[: len(self.free)], status, message
 
     def _set_starts(self, theta: Array) -> None:
         if self.refine:
@@ -494,7 +522,7 @@ class DirectLossMinimization(BaseLearner):
                 f"BlackBox(sigma, population, seed); got {gradient!r}"
             )
         self.warm_start = DemoControls() if warm_start is None else warm_start
-        if not callable(getattr(self.warm_start, "controls", None)):
+        if not callable(getattr(self.warm_start, "warm_starts", None)):
             raise TypeError(f"warm_start must be DemoControls() or PreviousPlan(); got {warm_start!r}")
         self.fixed, self.nonnegative = fixed, bool(nonnegative)
         self.max_iter, self.tol = int(max_iter), float(tol)

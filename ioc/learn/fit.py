@@ -230,6 +230,17 @@ class Fit:
         """One inner task per demonstration at ``w`` with the learner's solver."""
         return tasks_for(self.source, self.learner.solver, self.demos, w, **fields)
 
+    def around_demos(self) -> dict[str, list[Array]]:
+        """The warm start of plans from the demonstrations: their controls around their states.
+
+        An open-loop rollout of noisy demonstrated controls drifts away on an unstable robot
+        (a panda of the development zoo at noise 0.01: to 1e7 rad, where iLQR then ends at its
+        iteration limit at the true weights); with the states too, the solver's first pass is a
+        closed loop around the demonstration (``xs_init``), and on that problem every solve
+        converged, to the cost of the solve from the solver's own warm start.
+        """
+        return {"us_init": [d.us for d in self.demos], "xs_init": [d.xs for d in self.demos]}
+
     def solve_plans(self, w: Array, **fields) -> list[PlanRecord]:
         """Plans at ``w`` from every demonstration's start, through the runner.
 
@@ -324,7 +335,7 @@ class Fit:
         """
         if getattr(self.learner, "solver", None) is None:
             return []
-        return self.solve_plans(w, loss=trajectory_loss, us_init=[d.us for d in self.demos])
+        return self.solve_plans(w, loss=trajectory_loss, **self.around_demos())
 
     def doubts(self, w: Array, records: list[PlanRecord]) -> list[str]:
         """Why the result may not be trustworthy: weights at an end of their range."""

@@ -155,6 +155,8 @@ class InnerTask:
         demo: The demonstration (on the template's grid).
         weights: Weights of the template's features (K,).
         us_init: Warm start (T, nu), or None.
+        xs_init: States of the warm start (T + 1, nx), or None (the rollout of ``us_init``):
+            a demonstration's states make the solver's first pass a closed loop around it.
         loss: ``loss(problem, demo)`` factory of the learner's loss, or None.
         augment: ``augment(loss) -> feature`` appended to the cost with weight
             ``augment_weight`` (a loss-augmented plan), or None.
@@ -167,6 +169,7 @@ class InnerTask:
     demo: Trajectory
     weights: Array
     us_init: Array | None = None
+    xs_init: Array | None = None
     loss: Callable | None = None
     augment: Callable | None = None
     augment_weight: float = 0.0
@@ -190,7 +193,7 @@ class InnerTask:
 
     def digest(self) -> tuple:
         """What the outputs depend on, beyond the template, solver and factories."""
-        return (self.demo.xs, self.demo.us, self.weights, self.us_init,
+        return (self.demo.xs, self.demo.us, self.weights, self.us_init, self.xs_init,
                 float(self.augment_weight), self.x0)  # fmt: skip
 
 
@@ -216,14 +219,15 @@ def _better(a, b):
 
 
 def plan(task: InnerTask) -> PlanRecord:
-    """Solves the task's problem (with the appended feature, if any) from ``us_init``, or from
-    the solver's own warm start where that diverges, continuing a solve that reached its
-    iteration limit (:data:`PLAN_CONTINUATIONS`).
+    """Solves the task's problem (with the appended feature, if any) from ``us_init`` (around
+    ``xs_init`` when given), or from the solver's own warm start where that diverges,
+    continuing a solve that reached its iteration limit (:data:`PLAN_CONTINUATIONS`).
     """
     problem, loss, cost = task.build()
     problem = problem.with_cost(cost)
     start = time.perf_counter()
-    result = task.solver.solve(problem, us_init=task.us_init)
+    around = {} if task.xs_init is None else {"xs_init": task.xs_init}
+    result = task.solver.solve(problem, us_init=task.us_init, **around)
     if task.us_init is not None and (
         not _finite(result) or result.status not in (Status.CONVERGED, Status.MAX_ITER)
     ):

@@ -320,7 +320,7 @@ class _Run(Fit):
         return f"{message}; slacks at the returned weights: max {zeta.max():.3e}"
 
     def final_plans(self, w: Array) -> list[PlanRecord]:
-        return self.solve_plans(w, loss=self.learner.loss, us_init=[d.us for d in self.demos])
+        return self.solve_plans(w, loss=self.learner.loss, **self.around_demos())
 
 
 class MaxMarginPlanning(BaseLearner):

@@ -25,7 +25,7 @@ class _Run(Fit):
         return w
 
     def objective(self, w: Array) -> float:
-        plans = self.solve_plans(w, loss=trajectory_loss, us_init=[d.us for d in self.demos])
+        plans = self.solve_plans(w, loss=trajectory_loss, **self.around_demos())
         return float(sum(p.loss for p in plans))
 
     def learn(self) -> tuple[Array, Status, str]:
