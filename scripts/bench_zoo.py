@@ -50,6 +50,11 @@ statuses (``silent`` counts the fits that report ``converged`` but did not recov
 The relative error is dominated by the largest weights, in whatever units the features have; the
 ``cost error`` weighs each weight's error by its feature's count on the clean demonstrations
 (the share of the demonstrations' cost the learned weights misattribute) and is reported beside.
+A learner that reports standard errors (DLM, ``fit.json``'s ``standard_errors``) also gets the
+standard error of its relative error (``std_error``), whether its error is within three of them
+(``within_3se``: the calibration of the standard errors), and the count of the fits that
+recovered the weights *or* are within three standard errors (``recovered_or_noise``: what the
+noise lets any estimator do), beside the strict count, which it never replaces.
 A fit that raises is a row with status ``exception`` and the one-line message; with
 ``--timeout`` a fit still running is stopped and counted as ``timeout``.
 
@@ -535,6 +540,7 @@ def score(row: dict, problem: dict) -> dict:
            "learner": row["learner"], "status": row["status"],
            "message": row["message"],
            "recovered": False, "rel_error": None, "cost_error": None, "cosine": None,
+           "std_error": None, "within_3se": None, "recovered_or_noise": False,
            "time": row["time"], "learn_time": None, "iterations": None, "inner_solves": None,
            "weights": None}  # fmt: skip
     report = row.get("report")
@@ -549,16 +555,31 @@ def score(row: dict, problem: dict) -> dict:
         cost_error = _json(np.abs(scaled - truth) @ counts / (truth @ counts))
     if np.all(np.isfinite(w)) and np.linalg.norm(w) > 0:
         cosine = _json(w @ truth / (np.linalg.norm(w) * np.linalg.norm(truth)))
+    std_error = _std_error(report.get("standard_errors"), names, w, fixed)
+    within = None if error is None or std_error is None else error <= 3.0 * std_error
+    recovered = error is not None and error <= RECOVERY_TOL
     timing = report.get("timing", {})
     out.update(
-        recovered=error is not None and error <= RECOVERY_TOL, rel_error=error,
-        cost_error=cost_error,
+        recovered=recovered, rel_error=error, cost_error=cost_error, std_error=std_error,
+        within_3se=within, recovered_or_noise=recovered or bool(within),
         cosine=cosine, learn_time=timing.get("learn", timing.get("total")),
         iterations=report.get("iterations"),
         inner_solves=report.get("inner_solves", timing.get("inner_solves")),
         weights=dict(zip(names, map(_json, w), strict=True)),
     )  # fmt: skip
     return out
+
+
+def _std_error(errors: dict | None, names, w: np.ndarray, fixed: int) -> float | None:
+    """The standard error of ``rel_error`` that the fit reports: with relative standard errors
+    ``e_k`` of the weights (``fit.json``'s ``standard_errors``, the fixed weight exact), the
+    error vector is ``w_k e_k z_k`` to first order, whose expected squared norm is
+    ``sum_k (w_k e_k)^2`` whatever the correlations; relative to ``|w|``. None without them.
+    """
+    if not errors or not np.all(np.isfinite(w)) or not w[fixed] > 0:
+        return None
+    e = np.array([np.nan if errors.get(k) is None else errors[k] for k in names], dtype=float)
+    return _json(np.linalg.norm(w * e) / np.linalg.norm(w))
 
 
 @contextlib.contextmanager
@@ -604,6 +625,10 @@ def summarize(rows: list[dict], learners, noises) -> list[dict]:
                 "learner": method, "noise": noise, "fits": len(cell),
                 "recovered": sum(r["recovered"] for r in cell),
                 "rate": sum(r["recovered"] for r in cell) / len(cell),
+                "recovered_or_noise": sum(r["recovered_or_noise"] for r in cell),
+                "with_std_error": sum(r["within_3se"] is not None for r in cell),
+                "within_3se": sum(bool(r["within_3se"]) for r in cell),
+                "median_std_error": _json(np.median([_inf(r["std_error"]) for r in cell])),
                 "median_error": _json(np.median(errors)),
                 "median_cost_error": _json(np.median(cost_errors)),
                 "median_time": float(np.median(times)) if times else None,
@@ -620,15 +645,18 @@ def markdown(summary: list[dict], rows: list[dict], problems: list[dict], settin
         f"zoo {settings['zoo_fingerprint'][:12]}, demos {settings['demos_fingerprint'][:12]}, "
         f"recovery: relative weight error <= {RECOVERY_TOL:.0%}; code {settings['commit']}.",
         "",
-        "| learner | noise | fits | recovered | rate | median error | median cost error | "
+        "| learner | noise | fits | recovered | rate | recovered or within 3 SE | "
+        "within 3 SE (of those with SE) | median error | median SE | median cost error | "
         "median time (s) | total time (s) | silent | statuses |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
     ]
     for s in summary:
         statuses = ", ".join(f"{k} {v}" for k, v in s["statuses"].items())
         lines.append(
             f"| {s['learner']} | {s['noise']:g} | {s['fits']} | {s['recovered']} | "
-            f"{s['rate']:.0%} | {_number(s['median_error'], '.2e')} | "
+            f"{s['rate']:.0%} | {s['recovered_or_noise']} | "
+            f"{s['within_3se']}/{s['with_std_error']} | {_number(s['median_error'], '.2e')} | "
+            f"{_number(s['median_std_error'], '.2e')} | "
             f"{_number(s['median_cost_error'], '.2e')} | "
             f"{_number(s['median_time'], '.3g')} | "
             f"{_number(s['total_time'], '.4g')} | {s['silent']} | {statuses} |"

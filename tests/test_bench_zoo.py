@@ -107,3 +107,26 @@ def test_zoo_quick(zoo, tmp_path):
         (m, n) for m in zoo.LEARNERS for n in (0.0, 0.01)
     }
     assert all(r["status"] != "exception" for r in result["fits"]), result["fits"]
+
+
+def test_zoo_scores_standard_errors(zoo):
+    problem = {"name": "p", "family": "f", "robot": "r", "demos": 3,
+               "features": ["a", zoo.FIXED], "weights_true": {"a": 2.0, zoo.FIXED: 1.0},
+               "counts": {"a": 1.0, zoo.FIXED: 1.0}}  # fmt: skip
+
+    def scored(error_a):
+        report = {"weights": {"a": 2.1, zoo.FIXED: 1.0}, "timing": {},
+                  "standard_errors": {"a": error_a, zoo.FIXED: 0.0}}  # fmt: skip
+        row = {"problem": "p", "noise": 0.01, "learner": "dlm", "status": "converged",
+               "message": "", "time": 1.0, "report": report}  # fmt: skip
+        return zoo.score(row, problem)
+
+    loose, tight = scored(0.03), scored(0.005)
+    # error |(0.1, 0)| / |(2, 1)|; its standard error |(2.1 * e_a, 0)| / |(2.1, 1)|
+    assert loose["rel_error"] == pytest.approx(0.1 / 5**0.5)
+    assert loose["std_error"] == pytest.approx(2.1 * 0.03 / (2.1**2 + 1) ** 0.5)
+    assert not loose["recovered"] and loose["within_3se"] and loose["recovered_or_noise"]
+    assert tight["within_3se"] is False and not tight["recovered_or_noise"]
+    summary = zoo.summarize([loose, tight], ["dlm"], [0.01])[0]
+    assert (summary["recovered"], summary["recovered_or_noise"], summary["within_3se"],
+            summary["with_std_error"]) == (0, 1, 1, 2)  # fmt: skip

@@ -77,6 +77,11 @@ class LearnResult(Outcome):
     doubts: tuple[str, ...] = ()
     """Why the result may not be trustworthy (empty when nothing is suspicious); the message
     repeats them."""
+    standard_errors: Array | None = None
+    """Standard errors of the logarithms of the weights (n_features,), i.e. the relative
+    standard errors of the weights, from the noise the residuals show (0 for the fixed weight);
+    None for a learner that does not estimate them (:mod:`ioc.learn.dlm` does, with a loss in
+    residual form)."""
 
     def __post_init__(self) -> None:
         # A loss or weight that is not finite makes the result untrustworthy whatever the outer
@@ -99,7 +104,8 @@ class LearnResult(Outcome):
         Returns:
             ``method``, ``weights`` by feature name, ``status``, ``message``, ``doubts``,
             ``iterations``, ``loss``, ``demo_losses``, ``history`` (iteration, loss, weights),
-            ``timing`` and ``inner_solves``; non-finite numbers become None.
+            ``timing``, ``inner_solves`` and ``standard_errors`` (by feature name, or None);
+            non-finite numbers become None.
         """
         names = getattr(self.cost, "names", [f"w{k}" for k in range(len(self.weights))])
         return json_values({
@@ -118,6 +124,8 @@ class LearnResult(Outcome):
             ],
             "timing": {k: float(v) for k, v in self.timing.items()},
             "inner_solves": self.inner_solves,
+            "standard_errors": None if self.standard_errors is None else dict(
+                zip(names, map(float, self.standard_errors), strict=True)),
         })  # fmt: skip
 
     def __repr__(self) -> str:

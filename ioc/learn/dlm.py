@@ -58,6 +58,7 @@ from ioc.learn.inner import (
     residual_jacobian,
 )
 from ioc.learn.inverse_kkt import InverseKKT
+from ioc.learn.precision import gauss_newton_errors, imprecise
 from ioc.solvers import Problem
 from ioc.types import Array
 
@@ -220,8 +221,9 @@ class _Run(Fit):
             self.refine = refinable and self.defects > REFINE_ABOVE
         self.warm = [None] * len(self.demos)
         self._cache_key, self._cache = None, None
-        self._size, self.rejected = None, 0
-        """The number of residuals (known after the first evaluation), the rejected trials."""
+        self._size, self.rejected, self.sigma = None, 0, float("nan")
+        """The number of residuals (known after the first evaluation), the rejected trials, the
+        noise the residuals show at the solution."""
 
     # -- evaluation -------------------------------------------------------------------------
 
@@ -323,6 +325,11 @@ class _Run(Fit):
         if self.auto_loss:
             notes.append(f"controls weighted {self.control_weight:.3g} "
                          "against the states (the noise ratio of the residuals)")  # fmt: skip
+        if self.standard_errors is not None:
+            names = self.template.cost.names
+            listed = ", ".join(f"{names[k]} +/-{100 * self.standard_errors[k]:.2g}%"
+                               for k in self.free)  # fmt: skip
+            notes.append(f"standard errors {listed} (residual noise {self.sigma:.2e})")
         return self.weights(theta), status, "; ".join(n for n in [message, *notes] if n)
 
     def _noise_ratio(self, w: Array) -> float | None:
@@ -349,6 +356,9 @@ class _Run(Fit):
 
     def doubts(self, w: Array, records: list[PlanRecord]) -> list[str]:
         out = super().doubts(w, records)
+        if self.standard_errors is not None:
+            names = [self.template.cost.names[k] for k in self.free]
+            out.append(imprecise(names, self.standard_errors[self.free]))
         unconverged = sum(not r.converged for r in records)
         if unconverged:
             out.append(f"{unconverged} of {len(records)} final plans did not converge")
@@ -361,7 +371,7 @@ class _Run(Fit):
                            f"{rms / max(noise, DOUBT_FLOOR):.3g}x the noise they show "
                            f"({noise:.1e}): a local optimum, or features that cannot "
                            "explain them")  # fmt: skip
-        return out
+        return [doubt for doubt in out if doubt]
 
     def final_plans(self, w: Array) -> list[PlanRecord]:
         return [record for _, record in self.plans(w)]
@@ -420,12 +430,23 @@ class _Run(Fit):
             ftol=learner.tol, xtol=learner.tol, gtol=learner.tol, max_nfev=learner.max_iter,
         )  # fmt: skip
         self._set_starts(out.x)
+        self._precision(out)
         status = Status.CONVERGED if out.status > 0 else Status.MAX_ITER
         message = f"least squares: {out.message}"
         if self.rejected:
             message += (f" ({self.rejected} trial steps rejected: an inner solve diverged or did "
                         "not converge)")  # fmt: skip
         return out.x[: len(self.free)], status, message
+
+    def _precision(self, out) -> None:
+        """The weights' standard errors at the least-squares solution ``out``
+        (:mod:`ioc.learn.precision`), relative, in :attr:`standard_errors`."""
+        n = len(self.free)
+        errors, self.sigma = gauss_newton_errors(out.jac, out.fun, n)
+        if not self.log:  # the parameters are the weights themselves
+            errors = errors / np.abs(out.x[:n])
+        self.standard_errors = np.zeros(len(self.w0))
+        self.standard_errors[self.free] = errors
 
     def _set_starts(self, theta: Array) -> None:
         if self.refine:
@@ -493,7 +514,9 @@ class DirectLossMinimization(BaseLearner):
 
     The result's ``doubts`` (and message) say when it is not to be trusted: the plans miss the
     demonstrations by far more than their noise (:data:`DOUBT_RATIO`), a weight at an end of
-    its range, final plans that did not converge.
+    its range, final plans that did not converge, a weight whose standard error exceeds
+    :data:`ioc.learn.precision.PRECISION_BAR`. With a loss in residual form the result has the
+    weights' standard errors (``standard_errors``, :mod:`ioc.learn.precision`).
     """
 
     name = "dlm"

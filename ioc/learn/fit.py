@@ -155,6 +155,8 @@ class Fit:
         self.history: list[LearnIterationInfo] = []
         printing = _printing(getattr(learner, "verbose", 0))
         self.callbacks = [c for c in (callback, printing) if c is not None]
+        self.standard_errors: Array | None = None
+        """What a learner that estimates them sets (:attr:`LearnResult.standard_errors`)."""
         self.start = time.perf_counter()
         self._solves0, self._solve_time0 = self.runner.solves, self.runner.solve_time
 
@@ -387,6 +389,7 @@ class Fit:
             timing={"total": end - self.start, "learn": learned - self.start,
                     "plans": plans_time, "inner": self.runner.solve_time - self._solve_time0},
             plans=tuple(r.trajectory for r in records), method=self.method, doubts=doubts,
+            standard_errors=self.standard_errors,
         )  # fmt: skip
         logger.info("%s: %r", self.method, result)
         for callback in self.callbacks:

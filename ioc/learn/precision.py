@@ -1,0 +1,64 @@
+"""How precisely noisy demonstrations determine the weights: Gauss-Newton standard errors.
+
+At the solution ``theta`` of a least-squares fit ``min 0.5 |r(theta)|^2`` of ``m`` residuals in
+``p`` parameters, with residuals that are independent noise of one variance ``sigma^2`` (what
+the default loss of :mod:`ioc.learn.dlm` makes them: the controls are weighted by the ratio of
+the state and control noise variances), the estimate's covariance is, to first order,
+
+    Cov(theta) = sigma^2 (J^T J)^-1,    sigma^2 = |r|^2 / (m - p),
+
+with ``J = dr/dtheta`` at the solution (the Gauss-Newton approximation of the loss's Hessian;
+e.g. Seber & Wild, *Nonlinear Regression*, 1989, section 2.1). In the log-weight coordinates of
+the learners (:meth:`ioc.learn.fit.Fit.weights`) a standard error is the relative standard error
+of a weight. The start corrections that DLM estimates with the weights are parameters too: the
+weights' block of the covariance is the marginal one, their uncertainty included.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ioc.types import Array
+
+PRECISION_BAR = 0.02
+"""A weight whose relative standard error exceeds this cannot be recovered to the zoo's 2 %
+(``scripts/bench_zoo.py``) from these demonstrations: the fit says so among its doubts."""
+RCOND = 1e-14
+"""Singular values of ``J`` below this fraction of the largest are treated as this fraction:
+a direction the residuals do not see gets a huge, finite variance."""
+
+__all__ = ["PRECISION_BAR", "gauss_newton_errors", "imprecise"]
+
+
+def gauss_newton_errors(jacobian: Array, residuals: Array, n: int) -> tuple[Array, float]:
+    """Standard errors of the first ``n`` parameters of a least-squares solution.
+
+    Args:
+        jacobian: ``dr/dtheta`` at the solution (m, p).
+        residuals: ``r`` at the solution (m,).
+        n: How many leading parameters to report (the free log-weights).
+
+    Returns:
+        The standard errors (n,) and the noise ``sigma`` the residuals show; NaN standard errors
+        when there are no more residuals than parameters.
+    """
+    J, r = np.asarray(jacobian, dtype=float), np.asarray(residuals, dtype=float)
+    m, p = J.shape
+    if m <= p or not np.all(np.isfinite(J)) or not np.all(np.isfinite(r)):
+        return np.full(n, np.nan), float("nan")
+    sigma2 = float(r @ r) / (m - p)
+    _, s, vt = np.linalg.svd(J, full_matrices=False)
+    s = np.maximum(s, RCOND * s[0]) if s[0] > 0 else np.full_like(s, np.inf)
+    # (J^T J)^-1 = V S^-2 V^T: the diagonal of its leading block
+    variances = np.sum((vt[:, :n] / s[:, None]) ** 2, axis=0)
+    return np.sqrt(sigma2 * variances), float(np.sqrt(sigma2))
+
+
+def imprecise(names, errors: Array, bar: float = PRECISION_BAR) -> str:
+    """The doubt for weights known to worse than ``bar`` (relative), or an empty string."""
+    bad = [(k, e) for k, e in zip(names, errors, strict=True) if not e <= bar]
+    if not bad:
+        return ""
+    listed = ", ".join(f"{k!r} +/-{100 * e:.2g}%" for k, e in bad)
+    return (f"the demonstrations determine {listed} only to worse than +/-{100 * bar:g}% "
+            "(Gauss-Newton standard errors at the noise of the residuals)")  # fmt: skip

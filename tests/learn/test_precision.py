@@ -1,0 +1,61 @@
+"""The weights' standard errors: Gauss-Newton at the solution, calibrated on repeated draws."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ioc.learn import DirectLossMinimization
+from ioc.learn.precision import gauss_newton_errors, imprecise
+from tests.learn.arm import SOLVER, W_TRUE, noisy_demos, template
+
+
+def test_gauss_newton_errors_of_a_linear_regression():
+    rng = np.random.default_rng(0)
+    A = rng.standard_normal((50, 3))
+    y = A @ np.array([1.0, -2.0, 0.5]) + 0.1 * rng.standard_normal(50)
+    theta, *_ = np.linalg.lstsq(A, y, rcond=None)
+    r = A @ theta - y
+    errors, sigma = gauss_newton_errors(A, r, 2)
+    assert sigma == pytest.approx(np.sqrt(r @ r / 47))
+    expected = sigma * np.sqrt(np.diag(np.linalg.inv(A.T @ A))[:2])
+    np.testing.assert_allclose(errors, expected, rtol=1e-10)
+    assert np.all(np.isnan(gauss_newton_errors(A[:3], r[:3], 2)[0]))  # no residual left over
+    assert imprecise(["a", "b"], np.array([0.01, 0.05])).startswith("the demonstrations determine 'b'")
+    assert imprecise(["a"], np.array([0.01])) == ""
+
+
+@pytest.mark.slow
+def test_standard_errors_match_the_spread_over_noise_draws():
+    """Twelve noise draws (0.02 on the states and controls of the two-link arm's four demos),
+    fitted from the true weights: the spread of each log-weight matches the median reported
+    standard error within a factor 2. The spread of 12 draws is itself uncertain by about
+    1 / sqrt(2 * 11) = 21 %, so a calibrated error leaves [0.5, 2] with probability below 1e-3
+    per weight; the first-order approximation adds little at this noise (ratios 0.68 to 1.02
+    when this test was written)."""
+    estimates, errors = [], []
+    for seed in range(12):
+        rng = np.random.default_rng(100 + seed)
+        fit = DirectLossMinimization(SOLVER, init=None).fit(
+            noisy_demos(0.02, rng), template(), weights_init=W_TRUE
+        )
+        assert fit.success, fit.message
+        estimates.append(np.log(fit.weights[:-1]))
+        errors.append(fit.standard_errors[:-1])
+        assert fit.standard_errors[-1] == 0.0  # the fixed weight
+    ratio = np.std(estimates, axis=0, ddof=1) / np.median(errors, axis=0)
+    assert np.all((0.5 < ratio) & (ratio < 2.0)), ratio
+
+
+def test_standard_errors_in_the_result_message_and_report():
+    rng = np.random.default_rng(1)
+    fit = DirectLossMinimization(SOLVER, init=None, max_iter=20).fit(
+        noisy_demos(0.05, rng), template(), weights_init=W_TRUE
+    )
+    names = fit.cost.names
+    report = fit.to_dict()
+    assert list(report["standard_errors"]) == list(names)
+    assert np.all(fit.standard_errors[:-1] > 0) and "standard errors q1 +/-" in fit.message
+    imprecise_weights = [n for n, e in zip(names, fit.standard_errors, strict=True) if e > 0.02]
+    assert imprecise_weights  # at this noise q2 and dq2 are known to about 3 %
+    assert any(all(repr(n) in d for n in imprecise_weights) for d in fit.doubts), fit.doubts
