@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -11,6 +13,7 @@ from ioc.learn import (
     TaskSpaceLoss,
     TrajectoryLoss,
 )
+from ioc.status import Status
 from ioc.types import Trajectory
 from tests.helpers import central_gradient
 from tests.learn.arm import (
@@ -238,3 +241,29 @@ def test_a_weight_the_demos_do_not_need_stays_positive_and_is_reported():
     assert 1e-12 <= ratio < 1e-3, fit  # the fixed (control) weight is 0.02
     others = np.delete(fit.weights, 2)
     assert np.linalg.norm(others - np.delete(w_true, 2)) / np.linalg.norm(w_true) < 1e-3
+
+
+class _FailsAtSomeWeights:
+    """The test solver, but the solves at the second and third weights it meets end at their
+    iteration limit: the least squares' first two trial points."""
+
+    def __init__(self):
+        self.seen = []
+
+    def solve(self, problem, us_init=None, xs_init=None):
+        key = tuple(problem.cost.weights)
+        if key not in self.seen:
+            self.seen.append(key)
+        result = SOLVER.solve(problem, us_init=us_init, xs_init=xs_init)
+        if self.seen.index(key) in (1, 2):
+            return dataclasses.replace(result, status=Status.MAX_ITER)
+        return result
+
+
+def test_a_trial_point_whose_inner_solve_fails_is_a_rejected_step():
+    solver = _FailsAtSomeWeights()
+    fit = DirectLossMinimization(solver, init=None).fit(
+        clean_demos()[:2], template(), weights_init=perturbed_weights(np.random.default_rng(2))
+    )
+    assert fit.success and "2 trial steps rejected" in fit.message, fit.message
+    assert len(solver.seen) > 3 and _relative_error(fit.weights) < 1e-6

@@ -21,7 +21,8 @@ def test_gauss_newton_errors_of_a_linear_regression():
     expected = sigma * np.sqrt(np.diag(np.linalg.inv(A.T @ A))[:2])
     np.testing.assert_allclose(errors, expected, rtol=1e-10)
     assert np.all(np.isnan(gauss_newton_errors(A[:3], r[:3], 2)[0]))  # no residual left over
-    assert imprecise(["a", "b"], np.array([0.01, 0.05])).startswith("the demonstrations determine 'b'")
+    doubt = imprecise(["a", "b"], np.array([0.01, 0.05]))
+    assert doubt.startswith("the demonstrations determine 'b' +/-5%")
     assert imprecise(["a"], np.array([0.01])) == ""
 
 
