@@ -32,22 +32,29 @@ The weights are identifiable only up to scale: one weight (``fixed``) keeps its 
 Weights stay non-negative (bounds, or the log parametrisation). Every inner solve starts from the
 demonstration's controls around its states (``warm_start=DemoControls()``: the solver's first
 pass is a closed loop around the demonstration, :meth:`ioc.learn.fit.Fit.around_demos`), so that
-``F`` is a function of ``w`` alone; starting from the previous plan of the same demonstration (:class:`PreviousPlan`) makes
-the solves follow the optimiser's path, and on the UR5 reaching task (3 exact demonstrations)
-that path led into a worse local optimum of the inner problem: relative weight error 0.99
-against 6e-4.
+``F`` is a function of ``w`` alone; starting from the previous plan of the same demonstration
+(:class:`PreviousPlan`) makes the solves follow the optimiser's path, and on the UR5 reaching
+task (3 exact demonstrations) that path led into a worse local optimum of the inner problem:
+relative weight error 0.99 against 6e-4. The strategies live in :mod:`ioc.learn.dlm_routes`.
 """
 
 from __future__ import annotations
 
+import copy
 import functools
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 import scipy.optimize
 
 from ioc.learn.base import FitStopped, Status
+from ioc.learn.dlm_routes import (
+    BlackBox,
+    DemoControls,
+    ExactGradient,
+    PerturbationGradient,
+    PreviousPlan,
+)
 from ioc.learn.fit import BaseLearner, Fit, dynamics_defects, lbfgs_status, trajectory_loss
 from ioc.learn.inner import (
     InnerTask,
@@ -77,6 +84,16 @@ DOUBT_RATIO = 2.5
 demonstrations show (their dynamics defects / sqrt 2) is reported as doubtful."""
 DOUBT_FLOOR = 1e-5
 """Noise level below which misses are not doubtful (rad, rad/s): the inner solves' accuracy."""
+TIGHTER = 1e-3
+"""Factor of the inner solver's tolerance when a fit goes on (:data:`TIGHTENINGS`)."""
+TIGHTENINGS = 2
+"""A least-squares fit that stops with its plans missing the demonstrations by more than
+:data:`DOUBT_RATIO` times the noise they show goes on from where it stopped with the inner
+tolerance times :data:`TIGHTER`, at most this many times, while each round at least halves the
+loss. The model: at the optimum the residuals are the noise; a trust region that collapses far
+above it sees residuals the inner solves resolve no better than their tolerance (an iLQR
+tolerance bounds the expected decrease of the cost, so a plan is off its optimum by about
+``sqrt(tol / curvature)``, large for weakly weighted terms)."""
 DEFAULT_INIT = InverseKKT()
 """The default initialisation: inverse KKT, no inner solve (Englert et al. 2017)."""
 
@@ -89,106 +106,6 @@ __all__ = [
     "PreviousPlan",
     "trajectory_loss",
 ]
-
-
-@dataclass(frozen=True)
-class DemoControls:
-    """Every inner solve starts from the demonstration's controls around its states (``F``
-    depends on ``w`` alone)."""
-
-    def warm_starts(self, run: _Run) -> dict[str, list[Array]]:
-        """The warm starts of the next batch of plans (``us_init``, ``xs_init``)."""
-        return run.around_demos()
-
-
-@dataclass(frozen=True)
-class PreviousPlan:
-    """Every inner solve starts from the last plan of the same demonstration."""
-
-    def warm_starts(self, run: _Run) -> dict[str, list[Array]]:
-        """The warm starts of the next batch of plans (``us_init``)."""
-        return {"us_init": list(run.warm)}
-
-
-@dataclass(frozen=True)
-class ExactGradient:
-    """Implicit-function-theorem gradients; least squares for losses in residual form."""
-
-    def gradient(self, run: _Run, w: Array) -> Array:
-        """``dF/dw`` (n_features,)."""
-        return run.exact_gradient(w)
-
-    def minimise(self, run: _Run, theta0: Array) -> tuple[Array, Status, str]:
-        """The outer optimisation from the free weights ``theta0``."""
-        if run.residual_form:
-            return run.least_squares(theta0)
-        return run.lbfgs(theta0, self)
-
-
-@dataclass(frozen=True)
-class PerturbationGradient:
-    """The direct-loss perturbation estimate (McAllester et al. 2010) in L-BFGS-B.
-
-    Args:
-        epsilon: Loss multiplier of the loss-augmented solve, relative to ``F(w)`` over the
-            cost.
-    """
-
-    epsilon: float = 1e-4
-
-    def __post_init__(self) -> None:
-        if not self.epsilon > 0:
-            raise ValueError(f"epsilon must be positive; got {self.epsilon}")
-
-    def gradient(self, run: _Run, w: Array) -> Array:
-        """The estimate of ``dF/dw`` (n_features,)."""
-        return run.perturbation_gradient(w, self.epsilon)
-
-    def minimise(self, run: _Run, theta0: Array) -> tuple[Array, Status, str]:
-        """L-BFGS-B on the estimated gradients."""
-        return run.lbfgs(theta0, self)
-
-
-@dataclass(frozen=True)
-class BlackBox:
-    """CMA-ES (``cmaes``) on the free parameters (the logarithms of the free weights).
-
-    Args:
-        sigma: Initial step on the log-weights.
-        population: Population size (default ``4 + 3 ln n``).
-        seed: Seed of CMA-ES.
-    """
-
-    sigma: float = 0.3
-    population: int | None = None
-    seed: int = 0
-
-    def gradient(self, run: _Run, w: Array) -> Array:
-        """The exact ``dF/dw`` (for :meth:`DirectLossMinimization.evaluate`)."""
-        return run.exact_gradient(w)
-
-    def minimise(self, run: _Run, theta0: Array) -> tuple[Array, Status, str]:
-        """CMA-ES generations, each one an outer iteration (the best sample recorded)."""
-        import cmaes
-
-        optimizer = cmaes.CMA(
-            mean=theta0, sigma=self.sigma, seed=self.seed, population_size=self.population,
-            bounds=run.theta_bounds(len(theta0)),
-        )  # fmt: skip
-        best, best_value = theta0, run.objective(run.weights(theta0))
-        for _ in range(run.learner.max_iter):
-            samples = []
-            for _ in range(optimizer.population_size):
-                z = optimizer.ask()
-                value = run.objective(run.weights(z))
-                samples.append((z, value))
-                if value < best_value:
-                    best, best_value = z, value
-            optimizer.tell(samples)
-            run.record_theta(best, float("nan"))
-            if optimizer.should_stop():
-                return best, Status.CONVERGED, "CMA-ES: converged"
-        return best, Status.MAX_ITER, "CMA-ES: maximum number of generations"
 
 
 class _Run(Fit):
@@ -322,6 +239,7 @@ class _Run(Fit):
             self.loss = functools.partial(trajectory_loss, control_weight=ratio)
             self._cache_key = None
             theta, status, message = minimise(self, theta)
+        theta, status, message = self._tighten(theta, status, message, notes)
         if self.auto_loss:
             notes.append(f"controls weighted {self.control_weight:.3g} "
                          "against the states (the noise ratio of the residuals)")  # fmt: skip
@@ -332,13 +250,54 @@ class _Run(Fit):
             notes.append(f"standard errors {listed} (residual noise {self.sigma:.2e})")
         return self.weights(theta), status, "; ".join(n for n in [message, *notes] if n)
 
+    def _miss(self, records: list[PlanRecord]) -> tuple[float, float]:
+        """The RMS residual of the plans and the noise the demonstrations show (their dynamics
+        defects / sqrt 2).
+        """
+        n = sum(r.residual.size for r in records)
+        rms = float(np.sqrt(sum(r.residual @ r.residual for r in records) / n))
+        return rms, self.defects / np.sqrt(2.0)
+
+    def _far_above_noise(self, records: list[PlanRecord]) -> bool:
+        rms, noise = self._miss(records)
+        return rms > DOUBT_RATIO * max(noise, DOUBT_FLOOR)
+
+    def _tighten(self, theta, status, message, notes) -> tuple[Array, Status, str]:
+        """Goes on with tighter inner solves while the plans miss far above the noise
+        (:data:`TIGHTENINGS`).
+        """
+        tol = getattr(self.solver, "tol", None)
+        if not self.residual_form or tol is None or status is not Status.CONVERGED:
+            return theta, status, message
+        loss = self.objective(self.weights(theta))
+        for _ in range(TIGHTENINGS):
+            if not self._far_above_noise([r for _, r in self.plans(self.weights(theta))]):
+                break
+            looser, deltas, self.solver = self.solver, self.deltas.copy(), copy.copy(self.solver)
+            self.solver.tol = looser.tol * TIGHTER
+            self._cache_key = None
+            try:
+                theta, status, message = self.learner.gradient.minimise(self, theta)
+            except FitStopped as stop:  # the tighter solves fail: keep what the looser ones gave
+                if stop.status is Status.STOPPED_BY_CALLBACK:
+                    raise
+                self.solver, self.deltas, self._cache_key = looser, deltas, None
+                notes.append(f"inner tolerance {looser.tol * TIGHTER:.0e} tried: {stop.message}")
+                break
+            notes.append(f"went on with the inner tolerance {self.solver.tol:.0e} (the plans "
+                         "missed the demonstrations far above their noise)")  # fmt: skip
+            previous, loss = loss, self.objective(self.weights(theta))
+            if status is not Status.CONVERGED or not loss < 0.5 * previous:
+                break
+        return theta, status, message
+
     def _noise_ratio(self, w: Array) -> float | None:
         """``sigma_x^2 / sigma_u^2`` of the plans' residuals at ``w``: the weight of the
         controls in the maximum-likelihood loss; None when the plans match the demonstrations
         to :data:`DOUBT_FLOOR` (nothing to weigh).
         """
         xs2 = us2 = nx = nu = 0.0
-        for (task, record), demo in zip(self.plans(w), self.demos, strict=True):
+        for (_, record), demo in zip(self.plans(w), self.demos, strict=True):
             dx = np.array([self.space.difference(a, b) for a, b in zip(demo.xs, record.xs,
                                                                          strict=True)])  # fmt: skip
             xs2, us2 = xs2 + float(np.sum(dx * dx)), us2 + float(np.sum((record.us - demo.us) ** 2))
@@ -356,21 +315,18 @@ class _Run(Fit):
 
     def doubts(self, w: Array, records: list[PlanRecord]) -> list[str]:
         out = super().doubts(w, records)
-        if self.standard_errors is not None:
-            names = [self.template.cost.names[k] for k in self.free]
-            out.append(imprecise(names, self.standard_errors[self.free]))
         unconverged = sum(not r.converged for r in records)
         if unconverged:
             out.append(f"{unconverged} of {len(records)} final plans did not converge")
-        if self.residual_form and records:
-            n = sum(r.residual.size for r in records)
-            rms = float(np.sqrt(sum(r.residual @ r.residual for r in records) / n))
-            noise = self.defects / np.sqrt(2.0)
-            if rms > DOUBT_RATIO * max(noise, DOUBT_FLOOR):
-                out.append(f"the plans miss the demonstrations by {rms:.1e} RMS, "
-                           f"{rms / max(noise, DOUBT_FLOOR):.3g}x the noise they show "
-                           f"({noise:.1e}): a local optimum, or features that cannot "
-                           "explain them")  # fmt: skip
+        if self.residual_form and records and self._far_above_noise(records):
+            rms, noise = self._miss(records)
+            out.append(f"the plans miss the demonstrations by {rms:.1e} RMS, "
+                       f"{rms / max(noise, DOUBT_FLOOR):.3g}x the noise they show "
+                       f"({noise:.1e}): a local optimum, or features that cannot "
+                       "explain them")  # fmt: skip
+        if self.standard_errors is not None:
+            names = [self.template.cost.names[k] for k in self.free]
+            out.append(imprecise(names, self.standard_errors[self.free]))
         return [doubt for doubt in out if doubt]
 
     def final_plans(self, w: Array) -> list[PlanRecord]:
@@ -440,7 +396,8 @@ class _Run(Fit):
 
     def _precision(self, out) -> None:
         """The weights' standard errors at the least-squares solution ``out``
-        (:mod:`ioc.learn.precision`), relative, in :attr:`standard_errors`."""
+        (:mod:`ioc.learn.precision`), relative, in :attr:`standard_errors`.
+        """
         n = len(self.free)
         errors, self.sigma = gauss_newton_errors(out.jac, out.fun, n)
         if not self.log:  # the parameters are the weights themselves

@@ -155,6 +155,8 @@ class Fit:
         self.history: list[LearnIterationInfo] = []
         printing = _printing(getattr(learner, "verbose", 0))
         self.callbacks = [c for c in (callback, printing) if c is not None]
+        self.solver = getattr(learner, "solver", None)
+        """The inner solver of the tasks (the learner's; a learner may tighten it)."""
         self.standard_errors: Array | None = None
         """What a learner that estimates them sets (:attr:`LearnResult.standard_errors`)."""
         self.start = time.perf_counter()
@@ -230,7 +232,7 @@ class Fit:
 
     def tasks(self, w: Array, **fields) -> list:
         """One inner task per demonstration at ``w`` with the learner's solver."""
-        return tasks_for(self.source, self.learner.solver, self.demos, w, **fields)
+        return tasks_for(self.source, self.solver, self.demos, w, **fields)
 
     def around_demos(self) -> dict[str, list[Array]]:
         """The warm start of plans from the demonstrations: their controls around their states.
