@@ -86,11 +86,14 @@ DOUBT_FLOOR = 1e-5
 """Noise level below which misses are not doubtful (rad, rad/s): the inner solves' accuracy."""
 TIGHTER = 1e-3
 """Factor of the inner solver's tolerance when a fit goes on (:data:`TIGHTENINGS`)."""
+TIGHT_EVALUATIONS = 20
+"""Evaluations of each round with the tighter inner tolerance (:data:`TIGHTENINGS`)."""
 TIGHTENINGS = 2
 """A least-squares fit that stops with its plans missing the demonstrations by more than
 :data:`DOUBT_RATIO` times the noise they show goes on from where it stopped with the inner
-tolerance times :data:`TIGHTER`, at most this many times, while each round at least halves the
-loss. The model: at the optimum the residuals are the noise; a trust region that collapses far
+tolerance times :data:`TIGHTER` for at most :data:`TIGHT_EVALUATIONS` evaluations, at most
+this many times, while each round at least halves the loss; a round that does not lower it is
+undone. The model: at the optimum the residuals are the noise; a trust region that collapses far
 above it sees residuals the inner solves resolve no better than their tolerance (an iLQR
 tolerance bounds the expected decrease of the cost, so a plan is off its optimum by about
 ``sqrt(tol / curvature)``, large for weakly weighted terms)."""
@@ -264,30 +267,36 @@ class _Run(Fit):
 
     def _tighten(self, theta, status, message, notes) -> tuple[Array, Status, str]:
         """Goes on with tighter inner solves while the plans miss far above the noise
-        (:data:`TIGHTENINGS`).
+        (:data:`TIGHTENINGS`), keeping a round only if it lowers the loss.
         """
-        tol = getattr(self.solver, "tol", None)
-        if not self.residual_form or tol is None or status is not Status.CONVERGED:
-            return theta, status, message
+        if (not self.residual_form or not isinstance(self.learner.gradient, ExactGradient)
+                or getattr(self.solver, "tol", None) is None or status is not Status.CONVERGED):
+            return theta, status, message  # fmt: skip
         loss = self.objective(self.weights(theta))
         for _ in range(TIGHTENINGS):
             if not self._far_above_noise([r for _, r in self.plans(self.weights(theta))]):
                 break
-            looser, deltas, self.solver = self.solver, self.deltas.copy(), copy.copy(self.solver)
-            self.solver.tol = looser.tol * TIGHTER
+            kept = (self.solver, self.deltas.copy(), self.standard_errors, self.sigma)
+            self.solver = copy.copy(self.solver)
+            self.solver.tol = kept[0].tol * TIGHTER
             self._cache_key = None
             try:
-                theta, status, message = self.learner.gradient.minimise(self, theta)
+                found, _, _ = self.least_squares(theta, TIGHT_EVALUATIONS)
+                found_loss = self.objective(self.weights(found))
             except FitStopped as stop:  # the tighter solves fail: keep what the looser ones gave
                 if stop.status is Status.STOPPED_BY_CALLBACK:
                     raise
-                self.solver, self.deltas, self._cache_key = looser, deltas, None
-                notes.append(f"inner tolerance {looser.tol * TIGHTER:.0e} tried: {stop.message}")
+                found_loss = np.inf
+            if not found_loss < loss:
+                self.solver, self.deltas, self.standard_errors, self.sigma = kept
+                self._cache_key = None
+                notes.append(f"inner tolerance {kept[0].tol * TIGHTER:.0e} tried: no lower loss")
                 break
-            notes.append(f"went on with the inner tolerance {self.solver.tol:.0e} (the plans "
-                         "missed the demonstrations far above their noise)")  # fmt: skip
-            previous, loss = loss, self.objective(self.weights(theta))
-            if status is not Status.CONVERGED or not loss < 0.5 * previous:
+            notes.append(f"went on with the inner tolerance {self.solver.tol:.0e}: loss "
+                         f"{loss:.3e} -> {found_loss:.3e} (the plans missed the "
+                         "demonstrations far above their noise)")  # fmt: skip
+            theta, (loss, previous) = found, (found_loss, loss)
+            if not loss < 0.5 * previous:
                 break
         return theta, status, message
 
@@ -360,7 +369,10 @@ class _Run(Fit):
         self._size = residuals.size
         return residuals
 
-    def least_squares(self, theta0: Array) -> tuple[Array, Status, str]:
+    def least_squares(self, theta0: Array, evaluations: int | None = None):
+        """Bounded trust-region least squares from ``theta0`` (at most ``evaluations`` batches
+        of plans, ``max_iter`` by default): the parameters, status and message.
+        """
         fun, self._size = self.trial_residuals, None
 
         def jac(theta):
@@ -383,7 +395,8 @@ class _Run(Fit):
         learner = self.learner
         out = scipy.optimize.least_squares(
             fun, theta0, jac=jac, bounds=(lower, upper), method="trf", x_scale="jac",
-            ftol=learner.tol, xtol=learner.tol, gtol=learner.tol, max_nfev=learner.max_iter,
+            ftol=learner.tol, xtol=learner.tol, gtol=learner.tol,
+            max_nfev=evaluations or learner.max_iter,
         )  # fmt: skip
         self._set_starts(out.x)
         self._precision(out)

@@ -225,6 +225,7 @@ def test_features_that_cannot_explain_the_demos_make_a_doubtful_fit():
     cost = LinearCost([features[k] for k in keep], W_TRUE[keep])
     fit = DirectLossMinimization(SOLVER, max_iter=20).fit(clean_demos(), problem.with_cost(cost))
     assert fit.doubts and "miss the demonstrations" in fit.doubts[0]
+    assert "tried: no lower loss" in fit.message  # tighter inner solves do not help it
     assert "doubtful" in fit.message and fit.to_dict()["doubts"] == list(fit.doubts)
 
 
