@@ -89,8 +89,9 @@ TIGHTER = 1e-3
 TIGHT_EVALUATIONS = 20
 """Evaluations of each round with the tighter inner tolerance (:data:`TIGHTENINGS`)."""
 TIGHTENINGS = 2
-"""A least-squares fit that stops with its plans missing the demonstrations by more than
-:data:`DOUBT_RATIO` times the noise they show goes on from where it stopped with the inner
+"""A least-squares fit on demonstrations that show less noise than :data:`DOUBT_FLOOR` (the
+inner solves' accuracy) that stops with its plans missing them by more than
+:data:`DOUBT_RATIO` times that floor goes on from where it stopped with the inner
 tolerance times :data:`TIGHTER` for at most :data:`TIGHT_EVALUATIONS` evaluations, at most
 this many times, while each round at least halves the loss; a round that does not lower it is
 undone. The model: at the optimum the residuals are the noise; a trust region that collapses far
@@ -269,8 +270,10 @@ class _Run(Fit):
         """Goes on with tighter inner solves while the plans miss far above the noise
         (:data:`TIGHTENINGS`), keeping a round only if it lowers the loss.
         """
-        if (not self.residual_form or not isinstance(self.learner.gradient, ExactGradient)
-                or getattr(self.solver, "tol", None) is None or status is not Status.CONVERGED):
+        exact = self.defects / np.sqrt(2.0) < DOUBT_FLOOR  # noisier data outweigh the solves
+        if (not exact or not self.residual_form or status is not Status.CONVERGED
+                or not isinstance(self.learner.gradient, ExactGradient)
+                or getattr(self.solver, "tol", None) is None):
             return theta, status, message  # fmt: skip
         loss = self.objective(self.weights(theta))
         for _ in range(TIGHTENINGS):
