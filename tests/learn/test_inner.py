@@ -31,3 +31,17 @@ def test_a_plan_whose_warm_start_fails_is_solved_again_from_the_solvers_own_star
     assert record.status is Status.CONVERGED
     np.testing.assert_allclose(record.cost, float(reference.cost), rtol=1e-12)
     np.testing.assert_allclose(record.xs, reference.xs, atol=1e-8)
+
+
+def test_a_warm_start_around_the_demonstrated_states_is_a_closed_loop():
+    """Noisy demonstrated controls roll out open loop far from the demonstration; with its
+    states too (``xs_init``) the solver's first pass tracks it (``Fit.around_demos``)."""
+    from ioc.solvers import ILQR
+
+    demo = clean_demos()[2]
+    noisy = demo.us + 0.5 * np.random.default_rng(0).standard_normal(demo.us.shape)
+    one_pass = ILQR(max_iter=1)
+    tasks = [InnerTask(template(), one_pass, demo, W_TRUE, us_init=noisy, xs_init=xs)
+             for xs in (None, demo.xs)]  # fmt: skip
+    open_loop, around = (np.abs(plan(t).xs - demo.xs).max() for t in tasks)
+    assert open_loop > 1.0 > 10 * around, (open_loop, around)
