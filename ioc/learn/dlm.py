@@ -30,23 +30,31 @@ seven demonstrations, noise 0.01, fitted from the true weights) the relative wei
 
 The weights are identifiable only up to scale: one weight (``fixed``) keeps its initial value.
 Weights stay non-negative (bounds, or the log parametrisation). Every inner solve starts from the
-demonstration's controls (``warm_start=DemoControls()``), so that ``F`` is a function of ``w``
-alone; starting from the previous plan of the same demonstration (:class:`PreviousPlan`) makes
-the solves follow the optimiser's path, and on the UR5 reaching task (3 exact demonstrations)
-that path led into a worse local optimum of the inner problem: relative weight error 0.99
-against 6e-4.
+demonstration's controls around its states (``warm_start=DemoControls()``: the solver's first
+pass is a closed loop around the demonstration, :meth:`ioc.learn.fit.Fit.around_demos`), so that
+``F`` is a function of ``w`` alone; starting from the previous plan of the same demonstration
+(:class:`PreviousPlan`) makes the solves follow the optimiser's path, and on the UR5 reaching
+task (3 exact demonstrations) that path led into a worse local optimum of the inner problem:
+relative weight error 0.99 against 6e-4. The strategies live in :mod:`ioc.learn.dlm_routes`.
 """
 
 from __future__ import annotations
 
+import copy
 import functools
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 import scipy.optimize
 
 from ioc.learn.base import FitStopped, Status
+from ioc.learn.dlm_routes import (
+    BlackBox,
+    DemoControls,
+    ExactGradient,
+    PerturbationGradient,
+    PreviousPlan,
+)
 from ioc.learn.fit import BaseLearner, Fit, dynamics_defects, lbfgs_status, trajectory_loss
 from ioc.learn.inner import (
     InnerTask,
@@ -57,6 +65,7 @@ from ioc.learn.inner import (
     residual_jacobian,
 )
 from ioc.learn.inverse_kkt import InverseKKT
+from ioc.learn.precision import gauss_newton_errors, imprecise
 from ioc.solvers import Problem
 from ioc.types import Array
 
@@ -75,6 +84,20 @@ DOUBT_RATIO = 2.5
 demonstrations show (their dynamics defects / sqrt 2) is reported as doubtful."""
 DOUBT_FLOOR = 1e-5
 """Noise level below which misses are not doubtful (rad, rad/s): the inner solves' accuracy."""
+TIGHTER = 1e-3
+"""Factor of the inner solver's tolerance when a fit goes on (:data:`TIGHTENINGS`)."""
+TIGHT_EVALUATIONS = 20
+"""Evaluations of each round with the tighter inner tolerance (:data:`TIGHTENINGS`)."""
+TIGHTENINGS = 2
+"""A least-squares fit on demonstrations that show less noise than :data:`DOUBT_FLOOR` (the
+inner solves' accuracy) that stops with its plans missing them by more than
+:data:`DOUBT_RATIO` times that floor goes on from where it stopped with the inner
+tolerance times :data:`TIGHTER` for at most :data:`TIGHT_EVALUATIONS` evaluations, at most
+this many times, while each round at least halves the loss; a round that does not lower it is
+undone. The model: at the optimum the residuals are the noise; a trust region that collapses far
+above it sees residuals the inner solves resolve no better than their tolerance (an iLQR
+tolerance bounds the expected decrease of the cost, so a plan is off its optimum by about
+``sqrt(tol / curvature)``, large for weakly weighted terms)."""
 DEFAULT_INIT = InverseKKT()
 """The default initialisation: inverse KKT, no inner solve (Englert et al. 2017)."""
 
@@ -87,105 +110,6 @@ __all__ = [
     "PreviousPlan",
     "trajectory_loss",
 ]
-
-
-@dataclass(frozen=True)
-class DemoControls:
-    """Every inner solve starts from the demonstration's controls (``F`` depends on ``w`` alone)."""
-
-    def controls(self, run: _Run) -> list[Array]:
-        """The warm starts of the next batch of plans."""
-        return [d.us for d in run.demos]
-
-
-@dataclass(frozen=True)
-class PreviousPlan:
-    """Every inner solve starts from the last plan of the same demonstration."""
-
-    def controls(self, run: _Run) -> list[Array]:
-        """The warm starts of the next batch of plans."""
-        return list(run.warm)
-
-
-@dataclass(frozen=True)
-class ExactGradient:
-    """Implicit-function-theorem gradients; least squares for losses in residual form."""
-
-    def gradient(self, run: _Run, w: Array) -> Array:
-        """``dF/dw`` (n_features,)."""
-        return run.exact_gradient(w)
-
-    def minimise(self, run: _Run, theta0: Array) -> tuple[Array, Status, str]:
-        """The outer optimisation from the free weights ``theta0``."""
-        if run.residual_form:
-            return run.least_squares(theta0)
-        return run.lbfgs(theta0, self)
-
-
-@dataclass(frozen=True)
-class PerturbationGradient:
-    """The direct-loss perturbation estimate (McAllester et al. 2010) in L-BFGS-B.
-
-    Args:
-        epsilon: Loss multiplier of the loss-augmented solve, relative to ``F(w)`` over the
-            cost.
-    """
-
-    epsilon: float = 1e-4
-
-    def __post_init__(self) -> None:
-        if not self.epsilon > 0:
-            raise ValueError(f"epsilon must be positive; got {self.epsilon}")
-
-    def gradient(self, run: _Run, w: Array) -> Array:
-        """The estimate of ``dF/dw`` (n_features,)."""
-        return run.perturbation_gradient(w, self.epsilon)
-
-    def minimise(self, run: _Run, theta0: Array) -> tuple[Array, Status, str]:
-        """L-BFGS-B on the estimated gradients."""
-        return run.lbfgs(theta0, self)
-
-
-@dataclass(frozen=True)
-class BlackBox:
-    """CMA-ES (``cmaes``) on the free parameters (the logarithms of the free weights).
-
-    Args:
-        sigma: Initial step on the log-weights.
-        population: Population size (default ``4 + 3 ln n``).
-        seed: Seed of CMA-ES.
-    """
-
-    sigma: float = 0.3
-    population: int | None = None
-    seed: int = 0
-
-    def gradient(self, run: _Run, w: Array) -> Array:
-        """The exact ``dF/dw`` (for :meth:`DirectLossMinimization.evaluate`)."""
-        return run.exact_gradient(w)
-
-    def minimise(self, run: _Run, theta0: Array) -> tuple[Array, Status, str]:
-        """CMA-ES generations, each one an outer iteration (the best sample recorded)."""
-        import cmaes
-
-        optimizer = cmaes.CMA(
-            mean=theta0, sigma=self.sigma, seed=self.seed, population_size=self.population,
-            bounds=run.theta_bounds(len(theta0)),
-        )  # fmt: skip
-        best, best_value = theta0, run.objective(run.weights(theta0))
-        for _ in range(run.learner.max_iter):
-            samples = []
-            for _ in range(optimizer.population_size):
-                z = optimizer.ask()
-                value = run.objective(run.weights(z))
-                samples.append((z, value))
-                if value < best_value:
-                    best, best_value = z, value
-            optimizer.tell(samples)
-            run.record_theta(best, float("nan"))
-            if optimizer.should_stop():
-                return best, Status.CONVERGED, "CMA-ES: converged"
-        return best, Status.MAX_ITER, "CMA-ES: maximum number of generations"
 
 
 class _Run(Fit):
@@ -218,6 +142,9 @@ class _Run(Fit):
             self.refine = refinable and self.defects > REFINE_ABOVE
         self.warm = [None] * len(self.demos)
         self._cache_key, self._cache = None, None
+        self._size, self.rejected, self.sigma = None, 0, float("nan")
+        """The number of residuals (known after the first evaluation), the rejected trials, the
+        noise the residuals show at the solution."""
 
     # -- evaluation -------------------------------------------------------------------------
 
@@ -233,7 +160,7 @@ class _Run(Fit):
         """Solves every demonstration's problem at ``w`` (cached for the last w and starts)."""
         key = w.tobytes() + self.deltas.tobytes()
         if key != self._cache_key:
-            tasks = self.tasks(w, us_init=self.learner.warm_start.controls(self))
+            tasks = self.tasks(w, **self.learner.warm_start.warm_starts(self))
             records = self.runner.map(plan, tasks)
             for i, record in enumerate(records):
                 if not record.finite:
@@ -316,10 +243,65 @@ class _Run(Fit):
             self.loss = functools.partial(trajectory_loss, control_weight=ratio)
             self._cache_key = None
             theta, status, message = minimise(self, theta)
+        theta, status, message = self._tighten(theta, status, message, notes)
         if self.auto_loss:
             notes.append(f"controls weighted {self.control_weight:.3g} "
                          "against the states (the noise ratio of the residuals)")  # fmt: skip
+        if self.standard_errors is not None:
+            names = self.template.cost.names
+            listed = ", ".join(f"{names[k]} +/-{100 * self.standard_errors[k]:.2g}%"
+                               for k in self.free)  # fmt: skip
+            notes.append(f"standard errors {listed} (residual noise {self.sigma:.2e})")
         return self.weights(theta), status, "; ".join(n for n in [message, *notes] if n)
+
+    def _miss(self, records: list[PlanRecord]) -> tuple[float, float]:
+        """The RMS residual of the plans and the noise the demonstrations show (their dynamics
+        defects / sqrt 2).
+        """
+        n = sum(r.residual.size for r in records)
+        rms = float(np.sqrt(sum(r.residual @ r.residual for r in records) / n))
+        return rms, self.defects / np.sqrt(2.0)
+
+    def _far_above_noise(self, records: list[PlanRecord]) -> bool:
+        rms, noise = self._miss(records)
+        return rms > DOUBT_RATIO * max(noise, DOUBT_FLOOR)
+
+    def _tighten(self, theta, status, message, notes) -> tuple[Array, Status, str]:
+        """Goes on with tighter inner solves while the plans miss far above the noise
+        (:data:`TIGHTENINGS`), keeping a round only if it lowers the loss.
+        """
+        exact = self.defects / np.sqrt(2.0) < DOUBT_FLOOR  # noisier data outweigh the solves
+        if (not exact or not self.residual_form or status is not Status.CONVERGED
+                or not isinstance(self.learner.gradient, ExactGradient)
+                or getattr(self.solver, "tol", None) is None):
+            return theta, status, message  # fmt: skip
+        loss = self.objective(self.weights(theta))
+        for _ in range(TIGHTENINGS):
+            if not self._far_above_noise([r for _, r in self.plans(self.weights(theta))]):
+                break
+            kept = (self.solver, self.deltas.copy(), self.standard_errors, self.sigma)
+            self.solver = copy.copy(self.solver)
+            self.solver.tol = kept[0].tol * TIGHTER
+            self._cache_key = None
+            try:
+                found, _, _ = self.least_squares(theta, TIGHT_EVALUATIONS)
+                found_loss = self.objective(self.weights(found))
+            except FitStopped as stop:  # the tighter solves fail: keep what the looser ones gave
+                if stop.status is Status.STOPPED_BY_CALLBACK:
+                    raise
+                found_loss = np.inf
+            if not found_loss < loss:
+                self.solver, self.deltas, self.standard_errors, self.sigma = kept
+                self._cache_key = None
+                notes.append(f"inner tolerance {kept[0].tol * TIGHTER:.0e} tried: no lower loss")
+                break
+            notes.append(f"went on with the inner tolerance {self.solver.tol:.0e}: loss "
+                         f"{loss:.3e} -> {found_loss:.3e} (the plans missed the "
+                         "demonstrations far above their noise)")  # fmt: skip
+            theta, (loss, previous) = found, (found_loss, loss)
+            if not loss < 0.5 * previous:
+                break
+        return theta, status, message
 
     def _noise_ratio(self, w: Array) -> float | None:
         """``sigma_x^2 / sigma_u^2`` of the plans' residuals at ``w``: the weight of the
@@ -327,7 +309,7 @@ class _Run(Fit):
         to :data:`DOUBT_FLOOR` (nothing to weigh).
         """
         xs2 = us2 = nx = nu = 0.0
-        for (task, record), demo in zip(self.plans(w), self.demos, strict=True):
+        for (_, record), demo in zip(self.plans(w), self.demos, strict=True):
             dx = np.array([self.space.difference(a, b) for a, b in zip(demo.xs, record.xs,
                                                                          strict=True)])  # fmt: skip
             xs2, us2 = xs2 + float(np.sum(dx * dx)), us2 + float(np.sum((record.us - demo.us) ** 2))
@@ -348,16 +330,16 @@ class _Run(Fit):
         unconverged = sum(not r.converged for r in records)
         if unconverged:
             out.append(f"{unconverged} of {len(records)} final plans did not converge")
-        if self.residual_form and records:
-            n = sum(r.residual.size for r in records)
-            rms = float(np.sqrt(sum(r.residual @ r.residual for r in records) / n))
-            noise = self.defects / np.sqrt(2.0)
-            if rms > DOUBT_RATIO * max(noise, DOUBT_FLOOR):
-                out.append(f"the plans miss the demonstrations by {rms:.1e} RMS, "
-                           f"{rms / max(noise, DOUBT_FLOOR):.3g}x the noise they show "
-                           f"({noise:.1e}): a local optimum, or features that cannot "
-                           "explain them")  # fmt: skip
-        return out
+        if self.residual_form and records and self._far_above_noise(records):
+            rms, noise = self._miss(records)
+            out.append(f"the plans miss the demonstrations by {rms:.1e} RMS, "
+                       f"{rms / max(noise, DOUBT_FLOOR):.3g}x the noise they show "
+                       f"({noise:.1e}): a local optimum, or features that cannot "
+                       "explain them")  # fmt: skip
+        if self.standard_errors is not None:
+            names = [self.template.cost.names[k] for k in self.free]
+            out.append(imprecise(names, self.standard_errors[self.free]))
+        return [doubt for doubt in out if doubt]
 
     def final_plans(self, w: Array) -> list[PlanRecord]:
         return [record for _, record in self.plans(w)]
@@ -368,10 +350,33 @@ class _Run(Fit):
             return -np.inf, np.inf
         return bounds[:, 0], bounds[:, 1]
 
-    def least_squares(self, theta0: Array) -> tuple[Array, Status, str]:
-        def fun(theta):
-            self._set_starts(theta)
-            return self.residuals(self.weights(theta))
+    def trial_residuals(self, theta: Array) -> Array:
+        """The residuals at a trial point of the least squares; infinite where an inner solve
+        diverges or does not converge, which the trust region treats as a failed step (it
+        shrinks and tries again). At the first point they are what they are: the Jacobian there
+        then stops the fit and says why.
+        """
+        self._set_starts(theta)
+        w = self.weights(theta)
+        first = self._size is None
+        try:
+            solved = self.plans(w)
+        except FitStopped:
+            if first:
+                raise
+            solved = None
+        if not first and (solved is None or not all(r.converged for _, r in solved)):
+            self.rejected += 1
+            return np.full(self._size, np.inf)
+        residuals = self.residuals(w)
+        self._size = residuals.size
+        return residuals
+
+    def least_squares(self, theta0: Array, evaluations: int | None = None):
+        """Bounded trust-region least squares from ``theta0`` (at most ``evaluations`` batches
+        of plans, ``max_iter`` by default): the parameters, status and message.
+        """
+        fun, self._size = self.trial_residuals, None
 
         def jac(theta):
             self._set_starts(theta)
@@ -393,11 +398,28 @@ class _Run(Fit):
         learner = self.learner
         out = scipy.optimize.least_squares(
             fun, theta0, jac=jac, bounds=(lower, upper), method="trf", x_scale="jac",
-            ftol=learner.tol, xtol=learner.tol, gtol=learner.tol, max_nfev=learner.max_iter,
+            ftol=learner.tol, xtol=learner.tol, gtol=learner.tol,
+            max_nfev=evaluations or learner.max_iter,
         )  # fmt: skip
         self._set_starts(out.x)
+        self._precision(out)
         status = Status.CONVERGED if out.status > 0 else Status.MAX_ITER
-        return out.x[: len(self.free)], status, f"least squares: {out.message}"
+        message = f"least squares: {out.message}"
+        if self.rejected:
+            message += (f" ({self.rejected} trial steps rejected: an inner solve diverged or did "
+                        "not converge)")  # fmt: skip
+        return out.x[: len(self.free)], status, message
+
+    def _precision(self, out) -> None:
+        """The weights' standard errors at the least-squares solution ``out``
+        (:mod:`ioc.learn.precision`), relative, in :attr:`standard_errors`.
+        """
+        n = len(self.free)
+        errors, self.sigma = gauss_newton_errors(out.jac, out.fun, n)
+        if not self.log:  # the parameters are the weights themselves
+            errors = errors / np.abs(out.x[:n])
+        self.standard_errors = np.zeros(len(self.w0))
+        self.standard_errors[self.free] = errors
 
     def _set_starts(self, theta: Array) -> None:
         if self.refine:
@@ -465,7 +487,9 @@ class DirectLossMinimization(BaseLearner):
 
     The result's ``doubts`` (and message) say when it is not to be trusted: the plans miss the
     demonstrations by far more than their noise (:data:`DOUBT_RATIO`), a weight at an end of
-    its range, final plans that did not converge.
+    its range, final plans that did not converge, a weight whose standard error exceeds
+    :data:`ioc.learn.precision.PRECISION_BAR`. With a loss in residual form the result has the
+    weights' standard errors (``standard_errors``, :mod:`ioc.learn.precision`).
     """
 
     name = "dlm"
@@ -494,7 +518,7 @@ class DirectLossMinimization(BaseLearner):
                 f"BlackBox(sigma, population, seed); got {gradient!r}"
             )
         self.warm_start = DemoControls() if warm_start is None else warm_start
-        if not callable(getattr(self.warm_start, "controls", None)):
+        if not callable(getattr(self.warm_start, "warm_starts", None)):
             raise TypeError(f"warm_start must be DemoControls() or PreviousPlan(); got {warm_start!r}")
         self.fixed, self.nonnegative = fixed, bool(nonnegative)
         self.max_iter, self.tol = int(max_iter), float(tol)

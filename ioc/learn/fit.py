@@ -155,6 +155,10 @@ class Fit:
         self.history: list[LearnIterationInfo] = []
         printing = _printing(getattr(learner, "verbose", 0))
         self.callbacks = [c for c in (callback, printing) if c is not None]
+        self.solver = getattr(learner, "solver", None)
+        """The inner solver of the tasks (the learner's; a learner may tighten it)."""
+        self.standard_errors: Array | None = None
+        """What a learner that estimates them sets (:attr:`LearnResult.standard_errors`)."""
         self.start = time.perf_counter()
         self._solves0, self._solve_time0 = self.runner.solves, self.runner.solve_time
 
@@ -228,7 +232,18 @@ class Fit:
 
     def tasks(self, w: Array, **fields) -> list:
         """One inner task per demonstration at ``w`` with the learner's solver."""
-        return tasks_for(self.source, self.learner.solver, self.demos, w, **fields)
+        return tasks_for(self.source, self.solver, self.demos, w, **fields)
+
+    def around_demos(self) -> dict[str, list[Array]]:
+        """The warm start of plans from the demonstrations: their controls around their states.
+
+        An open-loop rollout of noisy demonstrated controls drifts away on an unstable robot
+        (a panda of the development zoo at noise 0.01: to 1e7 rad, where iLQR then ends at its
+        iteration limit at the true weights); with the states too, the solver's first pass is a
+        closed loop around the demonstration (``xs_init``), and on that problem every solve
+        converged, to the cost of the solve from the solver's own warm start.
+        """
+        return {"us_init": [d.us for d in self.demos], "xs_init": [d.xs for d in self.demos]}
 
     def solve_plans(self, w: Array, **fields) -> list[PlanRecord]:
         """Plans at ``w`` from every demonstration's start, through the runner.
@@ -324,7 +339,7 @@ class Fit:
         """
         if getattr(self.learner, "solver", None) is None:
             return []
-        return self.solve_plans(w, loss=trajectory_loss, us_init=[d.us for d in self.demos])
+        return self.solve_plans(w, loss=trajectory_loss, **self.around_demos())
 
     def doubts(self, w: Array, records: list[PlanRecord]) -> list[str]:
         """Why the result may not be trustworthy: weights at an end of their range."""
@@ -376,6 +391,7 @@ class Fit:
             timing={"total": end - self.start, "learn": learned - self.start,
                     "plans": plans_time, "inner": self.runner.solve_time - self._solve_time0},
             plans=tuple(r.trajectory for r in records), method=self.method, doubts=doubts,
+            standard_errors=self.standard_errors,
         )  # fmt: skip
         logger.info("%s: %r", self.method, result)
         for callback in self.callbacks:
