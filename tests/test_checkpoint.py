@@ -70,6 +70,7 @@ def test_a_stopped_fit_resumes_to_the_uninterrupted_result(tmp_path):
     assert resumed.inner_solves == full.inner_solves  # replayed solves are counted
 
 
+@pytest.mark.slow  # about 18 s of fits
 def test_checkpoints_are_refused_unless_they_are_this_fits_and_intact(tmp_path):
     _, w0 = _uninterrupted()
     folder = tmp_path / "checkpoint"

@@ -38,6 +38,7 @@ def test_obstacle_is_active_in_the_demonstrations(task):
     assert max(obstacle) > 1e-4
 
 
+@pytest.mark.slow  # about 8 s of UR5 fits
 def test_dlm_recovers_ur5_weights_and_generalizes(task):
     template, demos, held_out = task
     rng = np.random.default_rng(1)

@@ -176,6 +176,7 @@ def test_max_margin_tolerates_a_suboptimal_demo(method, template, inconsistent_d
     assert np.argmax(slacks) == SUBOPTIMAL
 
 
+@pytest.mark.slow  # the subgradient fit takes about 30 s
 def test_subgradient_objective_decreases(template, demos, fits):
     mmp, result = fits("subgradient")
     initial = 0.5 * mmp.reg * W_INIT @ W_INIT + mmp.slacks(demos, template, W_INIT).mean()
