@@ -121,12 +121,67 @@ def smooth(A: Array, c: Array, Q: Array, m0: Array, P0: Array, obs: Observations
     return Smoothed(means, row_variances, moment, walk_moment, float(loglik))
 
 
+def smooth_independent(
+    A: Array, c: Array, Q: Array, m0: Array, P0: Array, obs: Observations, groups: Array
+) -> Smoothed:
+    """:func:`smooth` of a chain made of independent sub-chains, one at a time.
+
+    When the coordinates fall into groups that neither the transitions, the process noise, the
+    prior nor any observation row couple, the posterior is the product of the groups' own
+    posteriors: smoothing each group alone gives the same moments and log-likelihood at
+    O(H sum_g d_g^3) instead of O(H d^3) (the kinematic model of the alignment is independent
+    per dimension: n chains of ``3 + K`` coordinates instead of one of ``n (3 + K)``).
+
+    Args:
+        A, c, Q, m0, P0, obs: As for :func:`smooth`.
+        groups: Coordinate indices of each group (G, d_G), each increasing, together every
+            coordinate once; an observation row must touch one group only (a row of zeros may
+            go to any).
+
+    Returns:
+        What :func:`smooth` returns for the whole chain.
+    """
+    H, d, k = A.shape[0] + 1, m0.shape[0], A.shape[1]
+    owner = np.empty(d, dtype=np.int64)
+    for g, idx in enumerate(groups):
+        owner[idx] = g
+    row_group = owner[np.argmax(obs.C != 0.0, axis=1)]
+    apart = owner[:, None] != owner[None, :]
+    assert not (np.any(Q[apart]) or np.any(P0[apart]) or np.any(A[:, apart[:k, :k]])), "coupled"
+    assert np.all((obs.C != 0.0) <= (owner[None, :] == row_group[:, None])), "rows couple groups"
+    means = np.empty((H, d))
+    row_variances = np.empty(obs.y.shape[0])
+    moment, walk_moment, loglik = np.zeros((k, k)), np.zeros((d - k, d - k)), 0.0
+    for g, idx in enumerate(groups):
+        moving, walk = idx[idx < k], idx[idx >= k]
+        rows = np.flatnonzero(row_group == g)
+        sub = Observations(obs.steps[rows], obs.C[np.ix_(rows, idx)], obs.y[rows], obs.r[rows])
+        part = smooth(
+            A[:, moving][:, :, moving], c[:, idx], Q[np.ix_(idx, idx)], m0[idx],
+            P0[np.ix_(idx, idx)], sub,
+        )  # fmt: skip
+        means[:, idx] = part.means
+        row_variances[rows] = part.row_variances
+        moment[np.ix_(moving, moving)] = part.moment
+        walk_moment[np.ix_(walk - k, walk - k)] = part.random_walk_moment
+        loglik += part.loglik
+    # between groups the residuals are uncorrelated: their moment is that of the means
+    steps = max(H - 1, 1)
+    e = means[1:, :k] - np.einsum("tij,tj->ti", A, means[:-1, :k]) - c[:, :k]
+    moment[apart[:k, :k]] = (e.T @ e)[apart[:k, :k]] / steps
+    e = means[1:, k:] - means[:-1, k:] - c[:, k:]
+    walk_moment[apart[k:, k:]] = (e.T @ e)[apart[k:, k:]] / steps
+    return Smoothed(means, row_variances, moment, walk_moment, loglik)
+
+
 @numba.njit(cache=True)
 def _smooth_kernel(A, c, Q, m0, P0, offsets, C, y, r):
     """Filter and RTS smoother; the rows of step t are ``offsets[t]:offsets[t + 1]``.
 
-    A compiled kernel (the whole recursion, so that no Python runs per step); its loops are
-    the recursions' own.
+    A compiled kernel (the whole recursion, so that no Python runs per step). Its loops are the
+    recursions' own, written out on buffers allocated once: on these small states (d of 8 to
+    30) a call to BLAS or LAPACK per product, and a fresh array per step, cost several times
+    the arithmetic.
     """
     H, d, k = offsets.shape[0] - 1, m0.shape[0], A.shape[1]
     mf = np.empty((H, d))
@@ -136,11 +191,11 @@ def _smooth_kernel(A, c, Q, m0, P0, offsets, C, y, r):
     m, P = m0.copy(), P0.copy()
     PC = np.empty(d)
     nz = np.empty(d, dtype=np.int64)
+    work = np.empty((k, d))
     for t in range(H):
         if t > 0:
-            m[:k] = A[t - 1] @ m[:k]
-            m += c[t - 1]
-            P = _predict(A[t - 1], P, Q)
+            _predict_mean(A[t - 1], c[t - 1], m, PC)
+            _predict(A[t - 1], P, Q, P, work)
         mp[t] = m
         if offsets[t + 1] > offsets[t]:
             for i in range(offsets[t], offsets[t + 1]):
@@ -167,51 +222,117 @@ def _smooth_kernel(A, c, Q, m0, P0, offsets, C, y, r):
                     m[a] += PC[a] * (innovation / S)
                     for b in range(d):
                         P[a, b] -= PC[a] * PC[b] / S
-            # symmetrised against round-off
-            P = 0.5 * (P + P.T)
-        mf[t], Pf[t] = m, P
+            _symmetrise(P)
+        mf[t] = m
+        Pf[t] = P
     ms = mf.copy()
     variances = np.empty(C.shape[0])
-    Ps_next = Pf[H - 1].copy()
+    Ps_next, Ps = Pf[H - 1].copy(), np.empty((d, d))
     _row_variances(C, Ps_next, offsets[H - 1], offsets[H], variances)
     moment = np.zeros((k, k))
     walk_moment = np.zeros((d - k, d - k))
-    AP = np.empty((d, d))
+    AP, Pp, Gt = np.empty((d, d)), np.empty((d, d)), np.empty((d, d))
+    cross, L = np.empty((d, d)), np.empty((d, d))
+    gap = np.empty(d)
     for t in range(H - 2, -1, -1):
-        AP[:k] = A[t] @ Pf[t, :k]
-        AP[k:] = Pf[t, k:]
-        # G_t^T = Pp_{t+1}^-1 A_t Pf_t (Pp symmetric), Pp_{t+1} recomputed from Pf_t
-        Gt = _solve_positive_definite(_predict(A[t], Pf[t], Q), AP)
-        ms[t] = mf[t] + Gt.T @ (ms[t + 1] - mp[t + 1])
-        cross = Ps_next @ Gt
-        # Pf + G (Ps_{t+1} - Pp_{t+1}) G^T, where Pp_{t+1} G^T = A_t Pf_t
-        Ps = Pf[t] + Gt.T @ (cross - AP)
-        Ps = 0.5 * (Ps + Ps.T)
+        Pt = Pf[t]
+        # AP = diag(A_t, I) Pf_t; G_t^T = Pp_{t+1}^-1 AP (Pp symmetric, recomputed from Pf_t)
+        _multiply(A[t], Pt[:k], AP[:k])
+        AP[k:] = Pt[k:]
+        _predict(A[t], Pt, Q, Pp, work)
+        _solve_positive_definite(Pp, AP, L, Gt)
+        for a in range(d):
+            gap[a] = ms[t + 1, a] - mp[t + 1, a]
+        for a in range(d):
+            total = 0.0
+            for b in range(d):
+                total += Gt[b, a] * gap[b]
+            ms[t, a] = mf[t, a] + total
+        _multiply(Ps_next, Gt, cross)
+        # Ps_t = Pf_t + G (Ps_{t+1} - Pp_{t+1}) G^T, where Pp_{t+1} G^T = A_t Pf_t
+        for a in range(d):
+            for b in range(d):
+                total = Pt[a, b]
+                for e in range(d):
+                    total += Gt[e, a] * (cross[e, b] - AP[e, b])
+                Ps[a, b] = total
+        _symmetrise(Ps)
         _row_variances(C, Ps, offsets[t], offsets[t + 1], variances)
         _add_transition_moment(moment, A[t], c[t], ms[t], ms[t + 1], Ps, Ps_next, cross)
         _add_walk_moment(walk_moment, k, c[t], ms[t], ms[t + 1], Ps, Ps_next, cross)
-        Ps_next = Ps
+        Ps_next, Ps = Ps, Ps_next
     steps = max(H - 1, 1)
     return ms, variances, moment / steps, walk_moment / steps, loglik
 
 
 @numba.njit(cache=True)
-def _predict(F, P, Q):
-    """``diag(F, I) P diag(F, I)^T + Q``: only the first k rows and columns move."""
+def _multiply(X, Y, out):
+    """``out = X Y`` (no BLAS call: the matrices are small)."""
+    for a in range(X.shape[0]):
+        for b in range(Y.shape[1]):
+            total = 0.0
+            for e in range(X.shape[1]):
+                total += X[a, e] * Y[e, b]
+            out[a, b] = total
+
+
+@numba.njit(cache=True)
+def _symmetrise(P):
+    """``P = (P + P^T) / 2`` in place, against round-off."""
+    for a in range(P.shape[0]):
+        for b in range(a + 1, P.shape[0]):
+            value = 0.5 * (P[a, b] + P[b, a])
+            P[a, b] = value
+            P[b, a] = value
+
+
+@numba.njit(cache=True)
+def _predict_mean(F, c, m, buffer):
+    """``m = diag(F, I) m + c`` in place (``buffer`` of at least k entries)."""
     k = F.shape[0]
-    out = P.copy()
-    FP = F @ P[:k]
-    out[:k, k:] = FP[:, k:]
-    out[k:, :k] = FP[:, k:].T
-    out[:k, :k] = np.ascontiguousarray(FP[:, :k]) @ F.T
-    return out + Q
+    for a in range(k):
+        total = 0.0
+        for b in range(k):
+            total += F[a, b] * m[b]
+        buffer[a] = total
+    m[:k] = buffer[:k]
+    m += c
+
+
+@numba.njit(cache=True)
+def _predict(F, P, Q, out, work):
+    """``out = diag(F, I) P diag(F, I)^T + Q`` (``out`` may be ``P``); ``work`` is (k, d).
+
+    Only the first k rows and columns move.
+    """
+    k, d = F.shape[0], P.shape[0]
+    _multiply(F, P[:k], work)  # F P[:k]
+    for a in range(k):
+        for b in range(k):
+            total = 0.0
+            for e in range(k):
+                total += work[a, e] * F[b, e]
+            out[a, b] = total + Q[a, b]
+    for a in range(k):
+        for b in range(k, d):
+            out[a, b] = work[a, b] + Q[a, b]
+            out[b, a] = work[a, b] + Q[b, a]
+    for a in range(k, d):
+        for b in range(k, d):
+            out[a, b] = P[a, b] + Q[a, b]
 
 
 @numba.njit(cache=True)
 def _row_variances(C, P, begin, end, out):
     """``out[i] = C[i] P C[i]^T`` for the rows ``begin:end``."""
+    d = P.shape[0]
     for i in range(begin, end):
-        out[i] = C[i] @ (P @ C[i])
+        total = 0.0
+        for a in range(d):
+            if C[i, a] != 0.0:
+                for b in range(d):
+                    total += C[i, a] * P[a, b] * C[i, b]
+        out[i] = total
 
 
 @numba.njit(cache=True)
@@ -222,12 +343,27 @@ def _add_transition_moment(moment, F, c, m_t, m_next, P_t, P_next, cross):
     coordinates, with ``X = Cov(x_{t+1}, x_t | y)``.
     """
     k = F.shape[0]
-    e = m_next[:k] - F @ m_t[:k] - c[:k]
-    X = np.ascontiguousarray(cross[:k, :k])
-    XF = X @ F.T
-    moment += (
-        np.outer(e, e) + P_next[:k, :k] - XF - XF.T + F @ np.ascontiguousarray(P_t[:k, :k]) @ F.T
-    )
+    e = np.empty(k)
+    for a in range(k):
+        total = m_next[a] - c[a]
+        for b in range(k):
+            total -= F[a, b] * m_t[b]
+        e[a] = total
+    XF = np.empty((k, k))  # X F^T
+    FP = np.empty((k, k))  # F P_t
+    for a in range(k):
+        for b in range(k):
+            x, p = 0.0, 0.0
+            for j in range(k):
+                x += cross[a, j] * F[b, j]
+                p += F[a, j] * P_t[j, b]
+            XF[a, b], FP[a, b] = x, p
+    for a in range(k):
+        for b in range(k):
+            FPF = 0.0
+            for j in range(k):
+                FPF += FP[a, j] * F[b, j]
+            moment[a, b] += e[a] * e[b] + P_next[a, b] - XF[a, b] - XF[b, a] + FPF
 
 
 @numba.njit(cache=True)
@@ -238,34 +374,45 @@ def _add_walk_moment(moment, k, c, m_t, m_next, P_t, P_next, cross):
     Cov(x_{t+1}, x_t | y)``.
     """
     d = m_t.shape[0]
-    e = m_next[k:] - m_t[k:] - c[k:]
     for a in range(k, d):
+        ea = m_next[a] - m_t[a] - c[a]
         for b in range(a, d):
-            value = e[a - k] * e[b - k] + P_next[a, b] - cross[a, b] - cross[b, a] + P_t[a, b]
+            eb = m_next[b] - m_t[b] - c[b]
+            value = ea * eb + P_next[a, b] - cross[a, b] - cross[b, a] + P_t[a, b]
             moment[a - k, b - k] += value
             if b > a:
                 moment[b - k, a - k] += value
 
 
 @numba.njit(cache=True)
-def _solve_positive_definite(S, B):
-    """``S^-1 B`` for ``S`` (n, n) symmetric positive definite, by Cholesky ``S = L L^T``.
+def _solve_positive_definite(S, B, L, X):
+    """``X = S^-1 B`` for ``S`` (n, n) symmetric positive definite, by Cholesky ``S = L L^T``.
 
-    LAPACK's general solve costs several times more on these small systems.
+    ``L`` (n, n) is a work buffer. LAPACK's solve costs several times more on these small
+    systems.
     """
-    L = np.linalg.cholesky(S)
-    X = B.copy()
     n, e = B.shape
+    for j in range(n):
+        total = S[j, j]
+        for q in range(j):
+            total -= L[j, q] * L[j, q]
+        if not total > 0.0:
+            raise ValueError("the predicted covariance of the smoother is not positive definite")
+        L[j, j] = np.sqrt(total)
+        for i in range(j + 1, n):
+            total = S[i, j]
+            for q in range(j):
+                total -= L[i, q] * L[j, q]
+            L[i, j] = total / L[j, j]
     for i in range(n):  # L Y = B
-        for k in range(i):
-            for j in range(e):
-                X[i, j] -= L[i, k] * X[k, j]
         for j in range(e):
-            X[i, j] /= L[i, i]
+            total = B[i, j]
+            for q in range(i):
+                total -= L[i, q] * X[q, j]
+            X[i, j] = total / L[i, i]
     for i in range(n - 1, -1, -1):  # L^T X = Y
-        for k in range(i + 1, n):
-            for j in range(e):
-                X[i, j] -= L[k, i] * X[k, j]
         for j in range(e):
-            X[i, j] /= L[i, i]
-    return X
+            total = X[i, j]
+            for q in range(i + 1, n):
+                total -= L[q, i] * X[q, j]
+            X[i, j] = total / L[i, i]

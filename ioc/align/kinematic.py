@@ -34,7 +34,7 @@ import scipy.ndimage
 
 from ioc.align import checks, timing
 from ioc.align.checks import DemoData
-from ioc.align.kalman import Observations, Smoothed, smooth
+from ioc.align.kalman import Observations, Smoothed, smooth_independent
 from ioc.align.results import AlignPriors, AlignResult, NoiseLevels
 from ioc.errors import NonFiniteError, ShapeError, ValidationError
 from ioc.types import Array
@@ -128,6 +128,8 @@ class KinematicModel:
             C[:, :n] = eye
             C[:, (m + k) * n : (m + k + 1) * n] = eye
             self.Cq.append(C)
+        # every matrix is diagonal per dimension: n independent chains of m + K coordinates
+        self.dimensions = [i + n * np.arange(m + K) for i in range(n)]
         self.Cv = np.zeros((n, d))
         self.Cv[:, n : 2 * n] = eye
         self.spread = spread
@@ -267,7 +269,9 @@ class KinematicModel:
     def evaluate(self, theta: KinematicNoise, tau) -> Smoothed:
         """The smoothed posterior given the noise levels and the time indices."""
         obs = self._observations(tau, theta)
-        return smooth(self.A_z, self.c, self._Q(theta), self.m0, self.P0, obs)
+        return smooth_independent(
+            self.A_z, self.c, self._Q(theta), self.m0, self.P0, obs, self.dimensions
+        )
 
     def m_step(self, sm: Smoothed, theta: KinematicNoise, tau, relaxation=1.0) -> KinematicNoise:
         """EM update of the noise levels (Shumway & Stoffer 1982, eqs. 12-14).

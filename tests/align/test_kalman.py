@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ioc.align.kalman import Observations, smooth
+from ioc.align.kalman import Observations, smooth, smooth_independent
 
 
 def test_smoother_matches_the_dense_gaussian_posterior(rng):
@@ -60,3 +60,29 @@ def test_smoother_matches_the_dense_gaussian_posterior(rng):
     np.testing.assert_allclose(sm.moment, moment[:k, :k] / (H - 1), atol=1e-10)
     np.testing.assert_allclose(sm.random_walk_moment, moment[k:, k:] / (H - 1), atol=1e-10)
     assert sm.loglik == pytest.approx(loglik, rel=1e-12)
+
+
+def test_independent_groups_smooth_as_the_whole_chain(rng):
+    # two groups interleaved over d = 6 (moving coordinates 0-3 of k = 4, walks 4 and 5); each
+    # row observes one group; the joint smoother is the reference
+    H, d, k = 12, 6, 4
+    groups = [np.array([0, 2, 4]), np.array([1, 3, 5])]
+    same = np.zeros((d, d), dtype=bool)
+    for idx in groups:
+        same[np.ix_(idx, idx)] = True
+    A = (np.eye(k) + 0.3 * rng.standard_normal((H - 1, k, k))) * same[:k, :k]
+    L = rng.standard_normal((d, d))
+    Q = 0.1 * (L @ L.T + np.eye(d)) * same
+    P0 = np.diag(rng.uniform(0.5, 2.0, d))
+    c, m0 = rng.standard_normal((H - 1, d)), rng.standard_normal(d)
+    steps = np.repeat(np.arange(H), rng.integers(0, 4, H))
+    owner = rng.integers(0, 2, steps.size)
+    C = rng.standard_normal((steps.size, d)) * np.array([same[groups[g][0]] for g in owner])
+    obs = Observations(steps, C, rng.standard_normal(steps.size), rng.uniform(0.1, 1.0, steps.size))
+    whole = smooth(A, c, Q, m0, P0, obs)
+    parts = smooth_independent(A, c, Q, m0, P0, obs, groups)
+    np.testing.assert_allclose(parts.means, whole.means, atol=1e-10)
+    np.testing.assert_allclose(parts.row_variances, whole.row_variances, atol=1e-10)
+    np.testing.assert_allclose(parts.moment, whole.moment, atol=1e-10)
+    np.testing.assert_allclose(parts.random_walk_moment, whole.random_walk_moment, atol=1e-10)
+    assert parts.loglik == pytest.approx(whole.loglik, rel=1e-12)
