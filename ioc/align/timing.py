@@ -76,9 +76,13 @@ def local_rates(tau_k: npt.NDArray[np.int64], width: int = RATE_WIDTH) -> Array:
     half = min(width // 2, N - 1)
     t = tau_k.astype(float)
     padded = np.concatenate([2 * t[0] - t[half:0:-1], t, 2 * t[-1] - t[-2 : -half - 2 : -1]])
-    total = np.r_[0.0, np.cumsum(padded)]
+    total = np.concatenate([np.zeros(1), np.cumsum(padded)])
     smooth = (total[2 * half + 1 :] - total[: -2 * half - 1]) / (2 * half + 1)
-    return np.gradient(smooth)
+    # np.gradient's: central differences inside, one-sided at the ends
+    slope = np.empty(N)
+    slope[1:-1] = 0.5 * (smooth[2:] - smooth[:-2])
+    slope[0], slope[-1] = smooth[1] - smooth[0], smooth[-1] - smooth[-2]
+    return slope
 
 
 def band_log_likelihoods(y, pred, var, lo, B, scale=None):
