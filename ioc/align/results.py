@@ -61,7 +61,8 @@ class NoiseLevels:
     velocity_observation: Array | None
     """Std of the velocity observation noise, (n,), or None without velocities."""
     drift: Array
-    """Std of the bias random-walk increment per hidden step (fixed, not learned), (n,)."""
+    """Std of the bias random-walk increment per hidden step, (n,) (learned with velocities in
+    the kinematic model unless the caller fixed it)."""
     step_probabilities: Array
     """d^k_s: probabilities of the steps 0 to 4 per demo and phase segment, (K, S, 5)
     (:mod:`ioc.align.timing`)."""
