@@ -22,6 +22,7 @@ conversion and viewers.
 from __future__ import annotations
 
 from collections.abc import Hashable
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -80,6 +81,77 @@ class KinematicsRequirement:
         """Returns an evaluator with its own ``pinocchio.Data``."""
         return KinematicsEvaluator(self)
 
+    @functools.cached_property
+    def layout(self) -> FrameLayout:
+        """The frames' parent joints, placements in them and supporting columns (computed once)."""
+        model = self.model
+        frames = tuple(sorted(self.frames))
+        parents = [model.frames[f].parentJoint for f in frames]
+        joints = tuple(sorted(set(parents)))
+        placements = [model.frames[f].placement for f in frames]
+        # Columns of the joints supporting each frame (others belong to other branches).
+        support = np.zeros((len(frames), model.nv))
+        for s, joint in enumerate(parents):
+            for j in model.supports[joint][1:]:
+                start = model.joints[j].idx_v
+                support[s, start : start + model.joints[j].nv] = 1.0
+        return FrameLayout(
+            frames=frames,
+            velocities=tuple(sorted(self.velocities, key=lambda p: (p[0], int(p[1])))),
+            joints=joints,
+            frame_joint=np.array([joints.index(j) for j in parents], dtype=int),
+            iRf=np.array([M.rotation for M in placements]).reshape(-1, 3, 3),
+            ipf=np.array([M.translation for M in placements]).reshape(-1, 3),
+            support=support,
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class FrameLayout:
+    """What a kinematics pass needs to know of its frames, fixed by the model and the frames."""
+
+    frames: tuple[int, ...]
+    velocities: tuple[tuple[int, pin.ReferenceFrame], ...]
+    joints: tuple[int, ...]
+    """The frames' parent joints, sorted."""
+    frame_joint: Array
+    """Each frame's slot in ``joints``."""
+    iRf: Array
+    ipf: Array
+    """The frames' placements in their parent joints, (n_frames, 3, 3) and (n_frames, 3)."""
+    support: Array
+    """1 on the velocity columns of the joints supporting each frame, (n_frames, nv)."""
+
+
+def _views(data: pin.Data, joints: tuple[int, ...]) -> tuple[Array, list[tuple[int, Array, Array]]]:
+    return data.J, [(k, data.oMi[j].translation, data.oMi[j].rotation) for k, j in enumerate(joints)]
+
+
+_LIVE_VIEWS: dict[bool, bool] = {}
+
+
+def _views_are_live(model: pin.Model, with_joints: bool) -> bool:
+    """Whether numpy views of ``data.J`` (and ``data.oMi``) follow later Pinocchio calls.
+
+    A property of the bindings, not of the model: checked once per process (and per whether
+    joint placements are viewed), on the first model that needs it.
+    """
+    if with_joints not in _LIVE_VIEWS:
+        data = model.createData()
+        joints = (model.njoints - 1,) if with_joints else ()
+        J, views = _views(data, joints)
+        rng = np.random.default_rng(0)
+        live = True
+        for _ in range(2):
+            q = pin.integrate(model, pin.neutral(model), rng.uniform(-1.0, 1.0, model.nv))
+            pin.computeJointJacobians(model, data, q)
+            fresh_J, fresh_views = _views(data, joints)
+            live = live and np.array_equal(J, fresh_J)
+            for (_, p, R), (_, p1, R1) in zip(views, fresh_views, strict=True):
+                live = live and np.array_equal(p, p1) and np.array_equal(R, R1)
+        _LIVE_VIEWS[with_joints] = live
+    return _LIVE_VIEWS[with_joints]
+
 
 @dataclass(frozen=True)
 class Kinematics:
@@ -133,48 +205,18 @@ class KinematicsEvaluator:
         self.requirement = requirement
         model = self.model = requirement.model
         self._data = model.createData()
-        self._frames = tuple(sorted(requirement.frames))
-        self._velocities = tuple(sorted(requirement.velocities, key=lambda p: (p[0], int(p[1]))))
+        layout = requirement.layout
+        self._frames, self._velocities = layout.frames, layout.velocities
+        self._joints, self._frame_joint = layout.joints, layout.frame_joint
+        self._iRf, self._ipf, self._support = layout.iRf, layout.ipf, layout.support
         self._frame_slot = {f: s for s, f in enumerate(self._frames)}
         self._velocity_slot = {p: s for s, p in enumerate(self._velocities)}
         self._zero = np.zeros(model.nv)
-        parents = [model.frames[f].parentJoint for f in self._frames]
-        self._joints = tuple(sorted(set(parents)))
-        self._frame_joint = np.array([self._joints.index(j) for j in parents], dtype=int)
-        placements = [model.frames[f].placement for f in self._frames]
-        self._iRf = np.array([M.rotation for M in placements]).reshape(-1, 3, 3)
-        self._ipf = np.array([M.translation for M in placements]).reshape(-1, 3)
-        # Columns of the joints supporting each frame (others belong to other branches).
-        self._support = np.zeros((len(self._frames), model.nv))
-        for s, joint in enumerate(parents):
-            for j in model.supports[joint][1:]:
-                start = model.joints[j].idx_v
-                self._support[s, start : start + model.joints[j].nv] = 1.0
-        self._live = self._views_are_live()
+        self._live = _views_are_live(model, bool(self._joints))
         self._last: tuple | None = None  # see _joint_kinematics
 
     def _views(self) -> tuple[Array, list[tuple[int, Array, Array]]]:
-        data = self._data
-        joints = [
-            (k, data.oMi[j].translation, data.oMi[j].rotation) for k, j in enumerate(self._joints)
-        ]
-        return data.J, joints
-
-    def _views_are_live(self) -> bool:
-        """Whether numpy views of ``data.J`` and ``data.oMi`` follow later Pinocchio calls."""
-        model, data = self.model, self._data
-        J, joints = self._views()
-        rng = np.random.default_rng(0)
-        for _ in range(2):
-            q = pin.integrate(model, pin.neutral(model), rng.uniform(-1.0, 1.0, model.nv))
-            pin.computeJointJacobians(model, data, q)
-            fresh_J, fresh_joints = self._views()
-            if not np.array_equal(J, fresh_J):
-                return False
-            for (_, p, R), (_, p1, R1) in zip(joints, fresh_joints, strict=True):
-                if not (np.array_equal(p, p1) and np.array_equal(R, R1)):
-                    return False
-        return True
+        return _views(self._data, self._joints)
 
     def _knots(self, T: int) -> range:
         running, terminal = self.requirement.running, self.requirement.terminal
