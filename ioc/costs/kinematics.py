@@ -21,8 +21,8 @@ conversion and viewers.
 
 from __future__ import annotations
 
-from collections.abc import Hashable
 import functools
+from collections.abc import Hashable
 from dataclasses import dataclass
 
 import numpy as np
@@ -124,7 +124,9 @@ class FrameLayout:
 
 
 def _views(data: pin.Data, joints: tuple[int, ...]) -> tuple[Array, list[tuple[int, Array, Array]]]:
-    return data.J, [(k, data.oMi[j].translation, data.oMi[j].rotation) for k, j in enumerate(joints)]
+    return data.J, [
+        (k, data.oMi[j].translation, data.oMi[j].rotation) for k, j in enumerate(joints)
+    ]
 
 
 _LIVE_VIEWS: dict[bool, bool] = {}
