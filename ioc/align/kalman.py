@@ -18,7 +18,9 @@ the transition residuals. The memory is then O(H d^2) for the filtered covarianc
 The noise of the observations is independent (``diag(r_t)``), so the measurement update takes
 the rows of ``y_t`` one at a time (sequential processing, exactly the joint update): a scalar
 innovation per row, no matrix to factorize. The recursions run in one compiled kernel, the
-time spent in Python being the same for any ``H``.
+time spent in Python being the same for any ``H``. A chain made of independent sub-chains
+(the alignment's kinematic model, one per dimension) is smoothed one sub-chain at a time
+(:func:`smooth_independent`).
 """
 
 from __future__ import annotations
@@ -122,8 +124,9 @@ def smooth(A: Array, c: Array, Q: Array, m0: Array, P0: Array, obs: Observations
 
 
 def smooth_independent(
-    A: Array, c: Array, Q: Array, m0: Array, P0: Array, obs: Observations, groups: Array
-) -> Smoothed:
+    A: Array, c: Array, Q: Array, m0: Array, P0: Array, obs: Observations,
+    groups: Sequence[npt.NDArray[np.int64]],
+) -> Smoothed:  # fmt: skip
     """:func:`smooth` of a chain made of independent sub-chains, one at a time.
 
     When the coordinates fall into groups that neither the transitions, the process noise, the
@@ -133,8 +136,13 @@ def smooth_independent(
     per dimension: n chains of ``3 + K`` coordinates instead of one of ``n (3 + K)``).
 
     Args:
-        A, c, Q, m0, P0, obs: As for :func:`smooth`.
-        groups: Coordinate indices of each group (G, d_G), each increasing, together every
+        A: Transition matrices of the first k coordinates (H - 1, k, k), as for :func:`smooth`.
+        c: Transition offsets (H - 1, d).
+        Q: Process noise covariance (d, d).
+        m0: Prior mean of x_0 (d,).
+        P0: Prior covariance of x_0 (d, d).
+        obs: The observations of all H steps.
+        groups: Coordinate indices of each group (d_g,), each increasing, together every
             coordinate once; an observation row must touch one group only (a row of zeros may
             go to any).
 
