@@ -156,14 +156,15 @@ def smooth_independent(
     row_group = owner[np.argmax(obs.C != 0.0, axis=1)]
     apart = owner[:, None] != owner[None, :]
     assert not (np.any(Q[apart]) or np.any(P0[apart]) or np.any(A[:, apart[:k, :k]])), "coupled"
-    assert np.all((obs.C != 0.0) <= (owner[None, :] == row_group[:, None])), "rows couple groups"
     means = np.empty((H, d))
     row_variances = np.empty(obs.y.shape[0])
     moment, walk_moment, loglik = np.zeros((k, k)), np.zeros((d - k, d - k)), 0.0
+    outside = np.count_nonzero(obs.C)  # the entries of no group's rows and columns
     for g, idx in enumerate(groups):
         moving, walk = idx[idx < k], idx[idx >= k]
         rows = np.flatnonzero(row_group == g)
         sub = Observations(obs.steps[rows], obs.C[np.ix_(rows, idx)], obs.y[rows], obs.r[rows])
+        outside -= np.count_nonzero(sub.C)
         part = smooth(
             A[:, moving][:, :, moving], c[:, idx], Q[np.ix_(idx, idx)], m0[idx],
             P0[np.ix_(idx, idx)], sub,
@@ -173,6 +174,7 @@ def smooth_independent(
         moment[np.ix_(moving, moving)] = part.moment
         walk_moment[np.ix_(walk - k, walk - k)] = part.random_walk_moment
         loglik += part.loglik
+    assert outside == 0, "an observation row couples groups"
     # between groups the residuals are uncorrelated: their moment is that of the means
     steps = max(H - 1, 1)
     e = means[1:, :k] - np.einsum("tij,tj->ti", A, means[:-1, :k]) - c[:, :k]
