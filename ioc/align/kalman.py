@@ -221,8 +221,8 @@ def _smooth_kernel(A, c, Q, m0, P0, offsets, C, y, r):
                 for q in range(nnz):
                     a = nz[q]
                     innovation -= C[i, a] * m[a]
-                    for b in range(d):
-                        PC[b] += P[b, a] * C[i, a]
+                    for b in range(d):  # P is symmetric: its row a, read contiguously
+                        PC[b] += P[a, b] * C[i, a]
                 S = r[i]
                 for q in range(nnz):
                     S += C[i, nz[q]] * PC[nz[q]]
@@ -243,7 +243,6 @@ def _smooth_kernel(A, c, Q, m0, P0, offsets, C, y, r):
     walk_moment = np.zeros((d - k, d - k))
     AP, Pp, Gt = np.empty((d, d)), np.empty((d, d)), np.empty((d, d))
     cross, L = np.empty((d, d)), np.empty((d, d))
-    gap = np.empty(d)
     for t in range(H - 2, -1, -1):
         Pt = Pf[t]
         # AP = diag(A_t, I) Pf_t; G_t^T = Pp_{t+1}^-1 AP (Pp symmetric, recomputed from Pf_t)
@@ -251,21 +250,21 @@ def _smooth_kernel(A, c, Q, m0, P0, offsets, C, y, r):
         AP[k:] = Pt[k:]
         _predict(A[t], Pt, Q, Pp, work)
         _solve_positive_definite(Pp, AP, L, Gt)
-        for a in range(d):
-            gap[a] = ms[t + 1, a] - mp[t + 1, a]
-        for a in range(d):
-            total = 0.0
-            for b in range(d):
-                total += Gt[b, a] * gap[b]
-            ms[t, a] = mf[t, a] + total
+        # (the loops run along rows: contiguous, whatever d)
+        ms[t] = mf[t]
+        for b in range(d):
+            step = ms[t + 1, b] - mp[t + 1, b]
+            for a in range(d):
+                ms[t, a] += Gt[b, a] * step
         _multiply(Ps_next, Gt, cross)
         # Ps_t = Pf_t + G (Ps_{t+1} - Pp_{t+1}) G^T, where Pp_{t+1} G^T = A_t Pf_t
-        for a in range(d):
-            for b in range(d):
-                total = Pt[a, b]
-                for e in range(d):
-                    total += Gt[e, a] * (cross[e, b] - AP[e, b])
-                Ps[a, b] = total
+        AP -= cross
+        Ps[:] = Pt
+        for e in range(d):
+            for a in range(d):
+                g = Gt[e, a]
+                for b in range(d):
+                    Ps[a, b] -= g * AP[e, b]
         _symmetrise(Ps)
         _row_variances(C, Ps, offsets[t], offsets[t + 1], variances)
         _add_transition_moment(moment, A[t], c[t], ms[t], ms[t + 1], Ps, Ps_next, cross)
@@ -277,13 +276,13 @@ def _smooth_kernel(A, c, Q, m0, P0, offsets, C, y, r):
 
 @numba.njit(cache=True)
 def _multiply(X, Y, out):
-    """``out = X Y`` (no BLAS call: the matrices are small)."""
+    """``out = X Y`` (no BLAS call: the matrices are small), along the rows of Y and out."""
     for a in range(X.shape[0]):
-        for b in range(Y.shape[1]):
-            total = 0.0
-            for e in range(X.shape[1]):
-                total += X[a, e] * Y[e, b]
-            out[a, b] = total
+        out[a] = 0.0
+        for e in range(X.shape[1]):
+            x = X[a, e]
+            for b in range(Y.shape[1]):
+                out[a, b] += x * Y[e, b]
 
 
 @numba.njit(cache=True)
@@ -414,15 +413,16 @@ def _solve_positive_definite(S, B, L, X):
             for q in range(j):
                 total -= L[i, q] * L[j, q]
             L[i, j] = total / L[j, j]
-    for i in range(n):  # L Y = B
-        for j in range(e):
-            total = B[i, j]
-            for q in range(i):
-                total -= L[i, q] * X[q, j]
-            X[i, j] = total / L[i, i]
+    for i in range(n):  # L Y = B, along the rows
+        X[i] = B[i]
+        for q in range(i):
+            f = L[i, q]
+            for j in range(e):
+                X[i, j] -= f * X[q, j]
+        X[i] /= L[i, i]
     for i in range(n - 1, -1, -1):  # L^T X = Y
-        for j in range(e):
-            total = X[i, j]
-            for q in range(i + 1, n):
-                total -= L[q, i] * X[q, j]
-            X[i, j] = total / L[i, i]
+        for q in range(i + 1, n):
+            f = L[q, i]
+            for j in range(e):
+                X[i, j] -= f * X[q, j]
+        X[i] /= L[i, i]
