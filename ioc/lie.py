@@ -8,6 +8,7 @@ Taylor series; near pi ``log3`` falls back to Pinocchio per knot.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 import pinocchio as pin
 
@@ -146,32 +147,54 @@ def log6_quaternions(q0: Array, q1: Array) -> Array:
     Returns:
         Twists (linear, angular), (n, 6).
     """
-    eps = np.finfo(float).eps
-    p0, u0, w0 = q0[:, :3], q0[:, 3:6], q0[:, 6:]
-    p1, u1, w1 = q1[:, :3], q1[:, 3:6], q1[:, 6:]
-    w = w0 * w1 + np.sum(u0 * u1, axis=1, keepdims=True)
-    u = w0 * u1 - w1 * u0 - np.cross(u0, u1)
-    t = -2.0 * np.cross(u0, p1 - p0)
-    dp = p1 - p0 + w0 * t - np.cross(u0, t)
-    # log3 of the relative quaternion, taken with w >= 0
-    sign = np.where(w >= 0.0, 1.0, -1.0)
-    w, u = sign * w, sign * u
-    norm_sq = np.sum(u * u, axis=1, keepdims=True)
-    norm = np.sqrt(norm_sq + eps * eps)
-    half = np.arctan2(norm, w)
-    small = norm_sq < eps ** (1.0 / 3.0)
-    with np.errstate(divide="ignore", invalid="ignore"):  # in the branches not taken
-        theta = np.where(small, 2.0 * (1.0 - norm_sq / (w * w) / 3.0) * norm / w, 2 * half)
-        th2_2 = theta * theta / 4.0
-        inv_sinc = np.where(
-            small, 2.0 * (1.0 + th2_2 / 6.0 + 7.0 / 360.0 * th2_2**2), theta / np.sin(half)
-        )
-        omega = inv_sinc * u
-        t2 = np.sum(omega * omega, axis=1, keepdims=True)
-        beta = np.where(
-            theta <= eps**0.25,
-            (1.0 / 3.0 - t2 / 4.0 / 45.0) / 4.0,
-            1.0 / t2 - (w / norm) * 0.5 / theta,
-        )
-    wxp = np.cross(omega, dp)
-    return np.concatenate((dp - 0.5 * wxp + beta * np.cross(omega, wxp), omega), axis=1)
+    q0, q1 = np.ascontiguousarray(q0, dtype=float), np.ascontiguousarray(q1, dtype=float)
+    out = np.empty((q0.shape[0], 6))
+    _log6_quaternions(q0, q1, out)
+    return out
+
+
+@numba.njit(cache=True)
+def _cross(a0, a1, a2, b0, b1, b2):  # pragma: no cover - compiled
+    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+
+
+@numba.njit(cache=True)
+def _log6_quaternions(q0: Array, q1: Array, out: Array) -> None:  # pragma: no cover - compiled
+    """Row by row (numpy's small-array calls cost more than the arithmetic)."""
+    eps = np.finfo(np.float64).eps
+    small_sq, small_theta = eps ** (1.0 / 3.0), eps**0.25
+    for i in range(q0.shape[0]):
+        x0, y0, z0, w0 = q0[i, 3], q0[i, 4], q0[i, 5], q0[i, 6]
+        x1, y1, z1, w1 = q1[i, 3], q1[i, 4], q1[i, 5], q1[i, 6]
+        d0, d1, d2 = q1[i, 0] - q0[i, 0], q1[i, 1] - q0[i, 1], q1[i, 2] - q0[i, 2]
+        w = w0 * w1 + (x0 * x1 + y0 * y1 + z0 * z1)
+        c0, c1, c2 = _cross(x0, y0, z0, x1, y1, z1)
+        u0, u1, u2 = w0 * x1 - w1 * x0 - c0, w0 * y1 - w1 * y0 - c1, w0 * z1 - w1 * z0 - c2
+        c0, c1, c2 = _cross(x0, y0, z0, d0, d1, d2)
+        t0, t1, t2 = -2.0 * c0, -2.0 * c1, -2.0 * c2
+        c0, c1, c2 = _cross(x0, y0, z0, t0, t1, t2)
+        p0, p1, p2 = d0 + w0 * t0 - c0, d1 + w0 * t1 - c1, d2 + w0 * t2 - c2
+        if w < 0.0:  # the log of the relative quaternion taken with w >= 0
+            w, u0, u1, u2 = -w, -u0, -u1, -u2
+        norm_sq = u0 * u0 + u1 * u1 + u2 * u2
+        norm = np.sqrt(norm_sq + eps * eps)
+        half = np.arctan2(norm, w)
+        if norm_sq < small_sq:
+            theta = 2.0 * (1.0 - norm_sq / (w * w) / 3.0) * norm / w
+            th2_2 = theta * theta / 4.0
+            inv_sinc = 2.0 * (1.0 + th2_2 / 6.0 + 7.0 / 360.0 * th2_2**2)
+        else:
+            theta = 2 * half
+            inv_sinc = theta / np.sin(half)
+        o0, o1, o2 = inv_sinc * u0, inv_sinc * u1, inv_sinc * u2
+        sq = o0 * o0 + o1 * o1 + o2 * o2
+        if theta <= small_theta:
+            beta = (1.0 / 3.0 - sq / 4.0 / 45.0) / 4.0
+        else:
+            beta = 1.0 / sq - (w / norm) * 0.5 / theta
+        v0, v1, v2 = _cross(o0, o1, o2, p0, p1, p2)
+        c0, c1, c2 = _cross(o0, o1, o2, v0, v1, v2)
+        out[i, 0] = p0 - 0.5 * v0 + beta * c0
+        out[i, 1] = p1 - 0.5 * v1 + beta * c1
+        out[i, 2] = p2 - 0.5 * v2 + beta * c2
+        out[i, 3], out[i, 4], out[i, 5] = o0, o1, o2
