@@ -20,7 +20,7 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
         "ControlEffort", "CostDerivatives", "FeatureSet", "FrameOrientation", "FramePlacement",
         "FramePosition", "FrameVelocity", "JointAcceleration", "JointLimits", "JointVelocity",
         "LinearCost", "Posture", "SphereObstacle", "StateRegularization",
-        "ApproachLine", "GoalProgress", "Lift", "LineDeviation", "ViaRegion",
+        "ApproachLine", "ChordProfile", "GoalProgress", "Lift", "LineDeviation", "ViaRegion",
     ),
     "ioc.data": ("Demonstration", "DemoSet"),
     "ioc.dynamics": (

@@ -34,13 +34,21 @@ from ioc.costs.kinematics import (
     KinematicsRequirement,
     frame_positions,
 )
-from ioc.costs.motion import ApproachLine, GoalProgress, Lift, LineDeviation, ViaRegion
+from ioc.costs.motion import (
+    ApproachLine,
+    ChordProfile,
+    GoalProgress,
+    Lift,
+    LineDeviation,
+    ViaRegion,
+)
 from ioc.costs.residual import Residual, ResidualFeature
 from ioc.costs.state import JointLimits, Posture, StateRegularization
 
 __all__ = [
     "AccelerationRequirement",
     "ApproachLine",
+    "ChordProfile",
     "BoundedLoss",
     "ControlEffort",
     "CostDerivatives",

@@ -20,6 +20,8 @@ ApproachLine         ``I - d d^T``               ``g``                          
 ViaRegion            ``I``                       ``c``                            3
 Lift                 ``u^T``                     ``s + sigma(phi) (g - s)``       1
                                                  ``+ h 4 phi (1 - phi) u``
+ChordProfile         ``a^T / L``                 ``s + [a = e] sigma(phi) (g - s)``  1
+                                                 ``+ L h beta(phi) a``
 ==================== =========================== ================================ ===========
 
 with ``L = ||g - s||``, ``e = (g - s) / L``, the minimum-jerk profile
@@ -29,7 +31,12 @@ with ``L = ||g - s||``, ``e = (g - s) / L``, the minimum-jerk profile
 start-goal distance covered, against the minimum-jerk timing. ``LineDeviation`` measures how far
 the path strays from the straight line, ``ApproachLine`` how far it is from the line through the
 goal along ``d`` near the end, ``ViaRegion`` how far from a via point during a phase window,
-``Lift`` how far its height over the start-goal line is from a bump of height ``h``. The
+``Lift`` how far its height over the start-goal line is from a bump of height ``h``.
+``ChordProfile`` measures one coordinate of the frame in the start-goal frame, in units of
+``L`` (along ``a = e``: the progress; across, ``a = n`` or ``m``: the excursion), against the
+minimum-jerk progress or zero, offset by a smooth bump ``h beta(phi)``; pairs of them with
+opposite heights learn, through their weights, the timing and the shape of a motion relative to
+its start and goal (see the class). The
 residuals are linear in ``p``: the gradient ``J^T W r`` is exact and the Gauss-Newton Hessian is
 exact in ``p`` (``J = sqrt(b) A dp/dq``, the frame's LOCAL_WORLD_ALIGNED linear Jacobian). The
 frame kinematics are shared with the other kinematic features of the cost
@@ -309,6 +316,92 @@ class Lift(_PhaseFeature):
         sigma = minimum_jerk_profile(phases)[:, None]
         bump = (4.0 * self.height * phases * (1.0 - phases))[:, None]
         return self.start + sigma * (self.goal - self.start) + bump * self.up
+
+
+CHORD_AXES = ("along", "normal", "side")
+"""The axes of the start-goal frame: ``e``, ``n`` (``up`` made normal to ``e``), ``m = e x n``."""
+
+
+class ChordProfile(_PhaseFeature):
+    """One coordinate of the frame in the start-goal frame, against a reference bump.
+
+    With ``L = ||g - s||``, ``e = (g - s) / L``, ``n`` the part of ``up`` normal to ``e``
+    (normalised) and ``m = e x n``, the residual on axis ``a`` (one of them) is
+
+        r_t = a . (p_t - s) / L - ref(phi_t),  ref = [a = e] sigma(phi) + h beta(phi),
+
+    with the minimum-jerk profile ``sigma`` and the bump ``beta(phi) = cos^2(pi (phi - c) / (2
+    w))`` for ``|phi - c| < w`` (0 elsewhere; 1 at its centre ``c``). Along the chord it compares
+    the progress with the minimum-jerk timing advanced by ``h`` at phase ``c``; across, the
+    excursion (a fraction of ``L``) with a bump of height ``h``. Everything is relative to the
+    start and goal, so the feature means the same for every task. Two of them with heights
+    ``+h`` and ``-h`` and weights ``w_+``, ``w_-`` sum (up to a constant) to one of height
+    ``h (w_+ - w_-) / (w_+ + w_-)``: learning the weights of such pairs at several centres learns
+    a timing and a shape, as a sum of bumps, that transfer to a new start and goal.
+
+    Args:
+        model: The Pinocchio model.
+        frame: Frame name or index.
+        start: ``s`` (3,) (m).
+        goal: ``g`` (3,), at least ``MIN_LENGTH`` from ``s``.
+        axis: ``"along"``, ``"normal"`` or ``"side"`` (:data:`CHORD_AXES`).
+        height: ``h``, a fraction of ``L`` (along: of the progress).
+        center: ``c``, the phase of the bump's top.
+        width: ``w > 0``, its half-width in phase.
+        up: The direction ``n`` is taken from (3,); world z by default. For planar motions in
+            the plane z = 0, ``"side"`` is the in-plane normal.
+        window: Phase interval ``(begin, end)`` where the feature is active.
+        name: Feature name; ``"chord_<axis>"`` by default.
+
+    Raises:
+        ValidationError: If the start and goal coincide, ``up`` is along the chord, the axis is
+            unknown, the height is not finite, the width not positive, or the window is out of
+            range.
+    """
+
+    def __init__(
+        self,
+        model: pin.Model,
+        frame: str | int,
+        start: npt.ArrayLike,
+        goal: npt.ArrayLike,
+        *,
+        axis: str = "along",
+        height: float = 0.0,
+        center: float = 0.5,
+        width: float = 0.5,
+        up: npt.ArrayLike = (0.0, 0.0, 1.0),
+        window: tuple[float, float] = (0.0, 1.0),
+        name: str | None = None,
+    ) -> None:
+        self.start, self.goal = _point(start, "start"), _point(goal, "goal")
+        if axis not in CHORD_AXES:
+            raise ValidationError(f"axis must be one of {', '.join(CHORD_AXES)}; got {axis!r}")
+        if not (np.isfinite(height) and np.isfinite(center)):
+            raise ValidationError(f"height and center must be finite; got {height!r}, {center!r}")
+        if not (np.isfinite(width) and width > 0):
+            raise ValidationError(f"width must be positive; got {width!r}")
+        chord = self.goal - self.start
+        self.length = float(np.linalg.norm(chord))
+        e = _unit(chord, "goal - start")
+        up = _unit(_point(up, "up"), "up")
+        n = _unit(up - (up @ e) * e, "the part of up normal to goal - start")
+        self.axis, self.height = axis, float(height)
+        self.center, self.width = float(center), float(width)
+        self.direction = {"along": e, "normal": n, "side": np.cross(e, n)}[axis]
+        self.direction.setflags(write=False)
+        self._setup(model, frame, self.direction / self.length, window, name or f"chord_{axis}")
+
+    def bump(self, phases: npt.ArrayLike) -> Array:
+        """``beta(phi)`` at the given phases (class docstring)."""
+        z = (np.asarray(phases, dtype=float) - self.center) / self.width
+        return np.where(np.abs(z) < 1.0, np.cos(0.5 * np.pi * z) ** 2, 0.0)
+
+    def _reference(self, phases: Array) -> Array:
+        offset = self.length * self.height * self.bump(phases)[:, None] * self.direction
+        if self.axis == "along":
+            offset = offset + minimum_jerk_profile(phases)[:, None] * (self.goal - self.start)
+        return self.start + offset
 
 
 def _point(value: npt.ArrayLike, name: str) -> Array:

@@ -29,7 +29,14 @@ from ioc.costs.frames import (
     FrameVelocity,
     SphereObstacle,
 )
-from ioc.costs.motion import ApproachLine, GoalProgress, Lift, LineDeviation, ViaRegion
+from ioc.costs.motion import (
+    ApproachLine,
+    ChordProfile,
+    GoalProgress,
+    Lift,
+    LineDeviation,
+    ViaRegion,
+)
 from ioc.costs.state import JointLimits, Posture, StateRegularization
 from ioc.spaces.multibody import MultibodySpace
 
@@ -204,6 +211,7 @@ _BUILDERS: MappingProxyType[str, Callable[..., Feature]] = MappingProxyType(
         "approach_line": _motion(ApproachLine),
         "via_region": _motion(ViaRegion),
         "lift": _motion(Lift),
+        "chord_profile": _motion(ChordProfile),
     }
 )
 

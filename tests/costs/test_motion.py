@@ -9,6 +9,7 @@ import robots
 from ioc import FDDP, JointAcceleration, LinearCost, MultibodyDynamics, Problem
 from ioc.costs import (
     ApproachLine,
+    ChordProfile,
     FramePosition,
     GoalProgress,
     Lift,
@@ -26,7 +27,14 @@ from tests.costs.checks import (
     robot_and_dynamics,
 )
 
-KINDS = ["goal_progress", "line_deviation", "approach_line", "via_region", "lift"]
+KINDS = [
+    "goal_progress",
+    "line_deviation",
+    "approach_line",
+    "via_region",
+    "lift",
+    "chord_profile",
+]
 
 
 def make(kind, robot, rng):
@@ -41,7 +49,12 @@ def make(kind, robot, rng):
         return ApproachLine(model, frame, g, rng.standard_normal(3), window=(0.5, 1.0))
     if kind == "via_region":
         return ViaRegion(model, frame, s, window=(0.3, 0.7))
-    return Lift(model, frame, s, g, height=0.3, up=rng.standard_normal(3), window=(0.2, 1.0))
+    if kind == "lift":
+        return Lift(model, frame, s, g, height=0.3, up=rng.standard_normal(3), window=(0.2, 1.0))
+    axis = ("along", "normal", "side")[rng.integers(3)]
+    return ChordProfile(
+        model, frame, s, g, axis=axis, height=0.4, center=0.4, width=0.3, window=(0.2, 1.0)
+    )
 
 
 @pytest.mark.parametrize("name", ["ur5", "kinova", "helicopter"])
@@ -175,3 +188,58 @@ def test_registry_builds_the_motion_features_on_the_robot_frame(mass):
     assert registry.parameters("via_region") == ("frame", "center", "window", "name")
     with pytest.raises(TypeError, match="needs the parameter 'height'"):
         registry.build("lift", robot=robot, start=[0, 0, 0], goal=[1, 0, 0])
+
+
+def test_chord_profiles_measure_the_motion_in_the_start_goal_frame(mass):
+    robot, _ = mass
+    model, frame, T = robot.model, robot.frame, 20
+    s, g = np.array([0.1, -0.2, 0.3]), np.array([0.5, 0.4, 0.3])  # a level chord: n = up
+    L, e = np.linalg.norm(g - s), (g - s) / np.linalg.norm(g - s)
+    side = np.cross(e, [0.0, 0.0, 1.0])
+    phases = np.arange(T + 1) / T
+    bump = np.where(np.abs(phases - 0.4) < 0.3, np.cos(0.5 * np.pi * (phases - 0.4) / 0.3) ** 2, 0)
+    # Progress advanced by 0.2 L at phase 0.4, a rise of 0.1 L and a sideways swing of -0.3 L.
+    path = (
+        s
+        + (minimum_jerk_profile(phases) + 0.2 * bump)[:, None] * (g - s)
+        + L * bump[:, None] * (0.1 * np.array([0.0, 0.0, 1.0]) - 0.3 * side)
+    )
+    xs, us = _states(path), np.zeros((T, 3))
+    for axis, height in (("along", 0.2), ("normal", 0.1), ("side", -0.3)):
+        kw = {"axis": axis, "center": 0.4, "width": 0.3}
+        exact = ChordProfile(model, frame, s, g, height=height, **kw)
+        np.testing.assert_allclose(exact.values(xs, us), 0.0, atol=1e-26)
+        off = ChordProfile(model, frame, s, g, height=height + 0.5, **kw)
+        np.testing.assert_allclose(off.values(xs, us)[:T], 0.5 * (0.5 * bump[:T]) ** 2, atol=1e-15)
+    # Scaling the whole motion about the start leaves every profile unchanged.
+    scaled = _states(s + 3.0 * (path - s))
+    big = ChordProfile(model, frame, s, s + 3.0 * (g - s), axis="side", height=-0.3, center=0.4,
+                       width=0.3)  # fmt: skip
+    np.testing.assert_allclose(big.values(scaled, us), 0.0, atol=1e-24)
+
+
+def test_two_chord_profiles_sum_to_one_of_the_weighted_height(mass, rng):
+    robot, _ = mass
+    model, frame = robot.model, robot.frame
+    s, g = rng.standard_normal(3), rng.standard_normal(3)
+    pair = [ChordProfile(model, frame, s, g, axis="normal", height=h) for h in (-0.4, 0.4)]
+    mixed = ChordProfile(model, frame, s, g, axis="normal", height=0.4 * (3.0 - 1.0) / 4.0)
+    differences = []
+    for _ in range(3):
+        xs, us = _states(rng.standard_normal((11, 3))), np.zeros((10, 3))
+        total = (1.0 * pair[0].values(xs, us) + 3.0 * pair[1].values(xs, us)).sum()
+        differences.append(total - 4.0 * mixed.values(xs, us).sum())
+    np.testing.assert_allclose(differences, differences[0], rtol=1e-10)  # a constant
+
+
+def test_chord_profiles_validate_their_parameters(mass):
+    robot, _ = mass
+    model, frame, s = robot.model, robot.frame, np.zeros(3)
+    with pytest.raises(ValidationError, match="axis must be one of along, normal, side"):
+        ChordProfile(model, frame, s, np.ones(3), axis="up")
+    with pytest.raises(ValidationError, match="width must be positive"):
+        ChordProfile(model, frame, s, np.ones(3), width=0.0)
+    with pytest.raises(ValidationError, match="part of up normal to goal - start"):
+        ChordProfile(model, frame, s, np.array([0.0, 0.0, 2.0]), axis="side")
+    with pytest.raises(ValidationError, match="goal - start has norm"):
+        ChordProfile(model, frame, s, s)
