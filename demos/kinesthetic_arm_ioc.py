@@ -11,8 +11,10 @@ Every method gets the held-out demo's start and end point. The learned cost plan
 its features take their parameters from the task, not from a recorded path (goal, arrival at
 rest, joint acceleration -- fixed weight, it sets the scale --, joint velocity, posture and
 torque on the arm; the time-scaled progress along the start-goal line in three phase windows;
-the deviation from the straight line; the lift over it, as two features of heights 0 and
-``lift`` whose weights set the learned height; the approach line through the goal; and, where
+the deviation from the straight line; the timing and shape relative to the start and goal, as
+pairs of chord profiles (progress along the chord, excursion across it, in units of its length)
+with opposite bumps at ``bumps`` phases, whose weights set the learned timing and shape; the
+approach line through the goal; and, where
 the training demos agree on a point in mid-motion, a via region there). The cost-free
 baselines move the training demos to the same ends: the nearest demo (by start) shifted,
 anchored (both offsets blended in time) or similarity-transformed, the mean demo (the faded
@@ -60,13 +62,13 @@ from ioc import (
     DMP,
     FDDP,
     ApproachLine,
+    ChordProfile,
     ControlEffort,
     DirectLossMinimization,
     FramePosition,
     GoalProgress,
     JointAcceleration,
     JointVelocity,
-    Lift,
     LinearCost,
     LineDeviation,
     MultibodyDynamics,
@@ -110,12 +112,15 @@ DEFAULTS = {
         "effort": 0.001,
         "progress": 1.0,
         "straight": 1.0,
-        "lift": 1.0,
+        "timing": 1.0,
+        "normal": 1.0,
+        "side": 1.0,
         "approach": 10.0,
         "via": 10.0,
     },
     "geometry": {
-        "lift": 0.2,
+        "bumps": 3,
+        "bump_height": 0.5,
         "approach_from": 0.7,
         "via_max": 2,
         "via_spread": 0.5,
@@ -377,14 +382,18 @@ def body(dim: int, dt: float, arm: bool = True) -> Body:
 
 @dataclasses.dataclass(frozen=True)
 class Geometry:
-    """Task parameters beyond the start and goal: approach direction, via regions, lift."""
+    """Cost parameters beyond the start and goal: approach, via regions, chord profiles."""
 
     approach: np.ndarray | None
     """Unit approach direction at the goal, or None (no approach feature)."""
     vias: tuple = ()
     """``(center (3,), (begin, end))`` of each via region."""
-    lift: float = 0.0
-    """Height (m) of the high lift feature; 0: no lift features (2-D)."""
+    axes: tuple = ("along", "side")
+    """Axes of the chord profiles: ``side`` is the in-plane normal of the 2-D tasks."""
+    bumps: int = 0
+    """Phases of the bumps of the chord profiles (0: none)."""
+    bump_height: float = 0.5
+    """Height (fraction of the chord) of each profile's bump, either way."""
     approach_from: float = 0.7
     """Phase from which the approach feature is active."""
 
@@ -433,16 +442,22 @@ def estimate_geometry(paths: list, dim: int, config: dict) -> Geometry:
     vias = tuple(
         (center[j], (max(0.0, phase[j] - w), min(1.0, phase[j] + w))) for j in sorted(chosen)
     )
-    lift = geo["lift"] if dim == 3 else 0.0
-    return Geometry(_unit(direction), vias, lift, geo["approach_from"])
+    return Geometry(
+        _unit(direction), vias, approach_from=geo["approach_from"], **_profiles(dim, geo)
+    )
 
 
 def general_geometry(dim: int, config: dict) -> Geometry:
     """The task-general parameters of the leave-one-task-out: approach from above in 3-D."""
     geo = config["geometry"]
-    if dim == 3:
-        return Geometry(UP, (), geo["lift"], geo["approach_from"])
-    return Geometry(None)
+    approach = UP if dim == 3 else None
+    return Geometry(approach, approach_from=geo["approach_from"], **_profiles(dim, geo))
+
+
+def _profiles(dim: int, geo: dict) -> dict:
+    """The chord profiles' axes, bump count and height (:class:`Geometry` fields)."""
+    axes = ("along", "normal", "side") if dim == 3 else ("along", "side")
+    return {"axes": axes, "bumps": geo["bumps"], "bump_height": geo["bump_height"]}
 
 
 def cost_for(bod: Body, start, goal, geometry: Geometry, weights: dict) -> LinearCost:
@@ -470,9 +485,14 @@ def cost_for(bod: Body, start, goal, geometry: Geometry, weights: dict) -> Linea
     for i, window in enumerate(PROGRESS_WINDOWS):
         features.append(GoalProgress(model, frame, start, goal, window=window, name=f"progress{i}"))
     features.append(LineDeviation(model, frame, start, goal, name="straight"))
-    if geometry.lift > 0:
-        for height, label in ((0.0, "low"), (geometry.lift, "high")):
-            features.append(Lift(model, frame, start, goal, height=height, name=f"lift_{label}"))
+    width = 1.0 / (geometry.bumps + 1)  # neighbours overlap by half: the bumps sum to 1
+    for axis in geometry.axes:
+        for j in range(geometry.bumps):
+            for sign, label in ((1.0, "plus"), (-1.0, "minus")):
+                height = sign * geometry.bump_height
+                name = f"{'timing' if axis == 'along' else axis}{j}_{label}"
+                kw = {"axis": axis, "height": height, "center": (j + 1) * width, "width": width}
+                features.append(ChordProfile(model, frame, start, goal, **kw, name=name))
     if geometry.approach is not None:
         window = (geometry.approach_from, 1.0)
         features.append(
@@ -484,8 +504,8 @@ def cost_for(bod: Body, start, goal, geometry: Geometry, weights: dict) -> Linea
 
 
 def _family(name: str) -> str:
-    """The initial-weight key of a feature name: ``progress1`` -> ``progress``."""
-    return name.rstrip("0123456789").removesuffix("_low").removesuffix("_high")
+    """The initial-weight key of a feature name: ``timing2_plus`` -> ``timing``."""
+    return name.split("_")[0].rstrip("0123456789")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -660,20 +680,28 @@ def _similar(path, s, g):
 
 
 def summarize(task: Task, folds: list, held_names: list) -> dict:
-    """Per-method RMSE and final-point error (recording units) and the fits' outcomes."""
+    """Per-method RMSE and final-point error (recording units) and the fits' outcomes.
+
+    ``rmse_along`` is the RMS of the error's component along the held-out demo's chord: the
+    part of the RMSE that timing explains (the rest is shape, across the chord).
+    """
     errors = {m: [] for m in METHODS}
     finals = {m: [] for m in METHODS}
+    alongs = {m: [] for m in METHODS}
     for fold in folds:
         for m in METHODS:
             for p, d in zip(fold["predictions"][m], fold["tests"], strict=True):
                 errors[m].append(_rmse(p, d) / task.scale)
                 finals[m].append(float(np.linalg.norm(p[-1] - d[-1])) / task.scale)
+                along = (p - d) @ _unit(d[-1] - d[0])
+                alongs[m].append(float(np.sqrt(np.mean(along**2))) / task.scale)
     fits = [f["fit"] for f in folds]
     metrics = {
         "held_out": held_names,
         "horizon": [int(f["tests"][0].shape[0] - 1) for f in folds],
         "rmse": {m: float(np.mean(v)) for m, v in errors.items()},
         "final": {m: float(np.mean(v)) for m, v in finals.items()},
+        "rmse_along": {m: float(np.mean(v)) for m, v in alongs.items()},
         "rmse_per_demo": errors,
         "best_baseline": min(BASELINES, key=lambda m: np.mean(errors[m])),
         "fits": [
