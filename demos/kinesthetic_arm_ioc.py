@@ -26,7 +26,10 @@ Protocols: leave-one-demo-out over every demo of a task (the via regions and the
 direction are estimated from the training demos of the fold), and leave-one-task-out: weights
 learned on ``task_demos`` demos of each other task of the same dimension plan every demo of
 the held-out task from its start to its goal, with the task-general features only (approach
-from above in 3-D); the baselines then copy the other tasks' demos. Errors are in the units of
+from above in 3-D); the baselines then copy the other tasks' demos. A task that records the
+same motion as the held-out one (:func:`same_motion`: the sink and both via-point sets start
+and end at the same points and follow one path) is not another task: it is left out with it.
+Errors are in the units of
 the recordings (mm for the 3-D tasks).
 
 Before anything else each 3-D recording has its one gap closed: every 3-D demo jumps by 3-17
@@ -99,6 +102,7 @@ DEFAULTS = {
     "folds": 0,
     "max_train": 8,
     "task_demos": 4,
+    "same_motion": 2.0,
     "arm": False,
     "gap_factor": 8.0,
     "placement_3d": {"scale": 0.6, "yaw_deg": 180.0, "center": [0.45, 0.0, 0.4]},
@@ -182,6 +186,7 @@ def main(argv: list[str] | None = None) -> dict:
             _progress("leave-one-demo-out", name, results["demo"][name], start)
         if "task" in config["protocols"]:
             others = [t for n, t in tasks.items() if n != name and t.dim == task.dim]
+            others = [t for t in others if not same_motion(task, t, config["same_motion"])]
             if others:
                 results["task"][name] = leave_one_task_out(task, others, config, args.seed)
                 _progress("leave-one-task-out", name, results["task"][name], start)
@@ -591,7 +596,29 @@ def leave_one_task_out(task: Task, others: list, config: dict, seed: int) -> dic
     tests = [on_grid(task.paths[i], T) for i in held]
     geometry = general_geometry(task.dim, config)
     fold = run_fold(task, tests, learn_paths, copies, geometry, config)
-    return summarize(task, [fold], [task.names[i] for i in held])
+    result = summarize(task, [fold], [task.names[i] for i in held])
+    result["metrics"]["trained_on"] = [o.name for o in others]
+    return result
+
+
+def same_motion(a: Task, b: Task, factor: float) -> bool:
+    """Whether two tasks record one motion: their demos are as close as each task's own.
+
+    Closeness is the mean RMSE between demos on a common normalised time grid; ``a`` and ``b``
+    are one motion when the mean between them is below ``factor`` times the smaller of the two
+    means within them (0: never). The ds-opt sink and both via-point sets are one motion (same
+    start, goal and path within 1.5 times their own spread; other pairs are 3 times apart or
+    more): holding out one of them while training on the others holds out no task.
+    """
+    if factor <= 0:
+        return False
+    grids = [[on_grid(p, 50) for p in t.paths] for t in (a, b)]
+
+    def spread(x: list, y: list) -> float:
+        return float(np.mean([_rmse(p, q) for p in x for q in y if p is not q]))
+
+    within = min(spread(grids[0], grids[0]), spread(grids[1], grids[1]))
+    return spread(grids[0], grids[1]) < factor * within
 
 
 def horizon(durations: np.ndarray, dt: float) -> int:
