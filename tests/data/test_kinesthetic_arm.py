@@ -1,9 +1,11 @@
 """The generalization story: recorded motions planned from held-out starts to held-out ends.
 
 Quick mode (seed 0) is the leave-one-demo-out of ``2D_Lshape`` (3 demos) on the point mass with
-15 learner evaluations. Measured on that run (RMSE in GUI units x 1000): learned plans 214.3,
-initial weights 427.1, minimum-jerk line 1055.8, best baseline (nearest demo, anchored) 168.1,
-ProMP 215.0, DMP 227.9; final-point error of the learned plans 4.1.
+15 learner evaluations. Measured on that run (RMSE in GUI units x 1000): learned plans 190.5,
+initial weights 944.7, minimum-jerk line 1055.8, best baseline (nearest demo, anchored) 168.1,
+mean anchored 187.5, ProMP 215.0, DMP 227.9; final-point error of the learned plans 0.6; the
+error along the chord (timing) of the learned plans 100.5, of ProMP 121.0. Before the chord
+profiles (progress windows, line deviation only): learned 214.3, initial 427.1.
 The bounds below keep wide margins; nothing is asserted against the copying baselines, which
 win in quick mode (and on most sets: see the story's closing table).
 """
@@ -173,3 +175,19 @@ def test_story_skips_without_data(story, monkeypatch, tmp_path, capsys):
     monkeypatch.setenv("IOC_SHARED_DATA", str(tmp_path / "absent"))
     assert story.main(["--quick"]) == {"skipped": True}
     assert "skipped" in capsys.readouterr().out
+
+
+def test_tasks_recording_one_motion_are_recognised(story, rng):
+    phase = np.linspace(0.0, 1.0, 41)[:, None]
+
+    def task(name, direction, n):
+        paths = tuple(
+            phase * np.asarray(direction) + 0.01 * rng.standard_normal((41, 3)) for _ in range(n)
+        )
+        return story.Task(name, 3, paths, np.full(n, 4.0), 1.0, tuple(map(str, range(n))))
+
+    a, b = task("a", [0.5, 0.0, 0.0], 4), task("b", [0.5, 0.0, 0.0], 3)
+    c = task("c", [0.0, 0.5, 0.0], 3)  # same start, another goal
+    assert story.same_motion(a, b, 2.0) and story.same_motion(b, a, 2.0)
+    assert not story.same_motion(a, c, 2.0)
+    assert not story.same_motion(a, b, 0.0)  # 0: never
