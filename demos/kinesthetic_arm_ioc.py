@@ -11,10 +11,11 @@ Every method gets the held-out demo's start and end point. The learned cost plan
 its features take their parameters from the task, not from a recorded path (goal, arrival at
 rest, joint acceleration -- fixed weight, it sets the scale --, joint velocity, posture and
 torque on the arm; the time-scaled progress along the start-goal line in three phase windows;
-the deviation from the straight line; the timing and shape relative to the start and goal, as
-pairs of chord profiles (progress along the chord, excursion across it, in units of its length)
-with opposite bumps at ``bumps`` phases, whose weights set the learned timing and shape; the
-approach line through the goal; and, where
+the deviation from the straight line; the lift over it, as two features of heights 0 and
+``lift`` whose weights set the learned height; the approach line through the goal; in the
+leave-one-demo-out, the timing and shape relative to the start and goal, as pairs of chord
+profiles (progress along the chord, excursion across it, in units of its length) with opposite
+bumps at ``bumps`` phases, whose weights set the learned timing and shape; and, where
 the training demos agree on a point in mid-motion, a via region there). The cost-free
 baselines move the training demos to the same ends: the nearest demo (by start) shifted,
 anchored (both offsets blended in time) or similarity-transformed, the mean demo (the faded
@@ -72,6 +73,7 @@ from ioc import (
     GoalProgress,
     JointAcceleration,
     JointVelocity,
+    Lift,
     LinearCost,
     LineDeviation,
     MultibodyDynamics,
@@ -116,6 +118,7 @@ DEFAULTS = {
         "effort": 0.001,
         "progress": 1.0,
         "straight": 1.0,
+        "lift": 1.0,
         "timing": 1.0,
         "normal": 1.0,
         "side": 1.0,
@@ -123,6 +126,7 @@ DEFAULTS = {
         "via": 10.0,
     },
     "geometry": {
+        "lift": 0.2,
         "bumps": 3,
         "bump_height": 0.5,
         "approach_from": 0.7,
@@ -387,12 +391,14 @@ def body(dim: int, dt: float, arm: bool = True) -> Body:
 
 @dataclasses.dataclass(frozen=True)
 class Geometry:
-    """Cost parameters beyond the start and goal: approach, via regions, chord profiles."""
+    """Cost parameters beyond the start and goal: approach, via regions, lift, chord profiles."""
 
     approach: np.ndarray | None
     """Unit approach direction at the goal, or None (no approach feature)."""
     vias: tuple = ()
     """``(center (3,), (begin, end))`` of each via region."""
+    lift: float = 0.0
+    """Height (m) of the high lift feature; 0: no lift features (2-D)."""
     axes: tuple = ("along", "side")
     """Axes of the chord profiles: ``side`` is the in-plane normal of the 2-D tasks."""
     bumps: int = 0
@@ -447,16 +453,24 @@ def estimate_geometry(paths: list, dim: int, config: dict) -> Geometry:
     vias = tuple(
         (center[j], (max(0.0, phase[j] - w), min(1.0, phase[j] + w))) for j in sorted(chosen)
     )
+    lift = geo["lift"] if dim == 3 else 0.0
     return Geometry(
-        _unit(direction), vias, approach_from=geo["approach_from"], **_profiles(dim, geo)
+        _unit(direction), vias, lift, approach_from=geo["approach_from"], **_profiles(dim, geo)
     )
 
 
 def general_geometry(dim: int, config: dict) -> Geometry:
-    """The task-general parameters of the leave-one-task-out: approach from above in 3-D."""
+    """The task-general parameters of the leave-one-task-out: approach from above in 3-D.
+
+    No chord profiles: they carry a task's own timing and shape, and the ds-opt tasks differ in
+    both (the chord-frame mean of the other tasks' demos is further from a held-out task's
+    demos than the minimum-jerk line on 7 of 9 sets; learned on the other tasks, the profiles
+    made the held-out plans 15% worse than the initial weights on the median set).
+    """
     geo = config["geometry"]
-    approach = UP if dim == 3 else None
-    return Geometry(approach, approach_from=geo["approach_from"], **_profiles(dim, geo))
+    if dim == 3:
+        return Geometry(UP, (), geo["lift"], approach_from=geo["approach_from"])
+    return Geometry(None)
 
 
 def _profiles(dim: int, geo: dict) -> dict:
@@ -490,6 +504,9 @@ def cost_for(bod: Body, start, goal, geometry: Geometry, weights: dict) -> Linea
     for i, window in enumerate(PROGRESS_WINDOWS):
         features.append(GoalProgress(model, frame, start, goal, window=window, name=f"progress{i}"))
     features.append(LineDeviation(model, frame, start, goal, name="straight"))
+    if geometry.lift > 0:
+        for height, label in ((0.0, "low"), (geometry.lift, "high")):
+            features.append(Lift(model, frame, start, goal, height=height, name=f"lift_{label}"))
     width = 1.0 / (geometry.bumps + 1)  # neighbours overlap by half: the bumps sum to 1
     for axis in geometry.axes:
         for j in range(geometry.bumps):

@@ -156,8 +156,8 @@ def test_the_arm_plans_a_held_out_3d_task(story, tmp_path):
     config = tmp_path / "arm.toml"
     config.write_text(
         'tasks = ["3D_viapoint_1", "3D_viapoint_2"]\narm = true\nfolds = 1\nmax_train = 3\n'
-        "task_demos = 2\n[learner]\nmax_iter = 4\n"
-    )
+        "task_demos = 2\nsame_motion = 0\n[learner]\nmax_iter = 4\n"
+    )  # same_motion = 0: the two via-point sets record one motion, yet one trains the other
     summary = story.main(["--config", str(config)])
     for protocol in ("demo", "task"):
         m = summary["protocols"][protocol]["3D_viapoint_1"]

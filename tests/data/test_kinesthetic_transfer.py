@@ -41,7 +41,8 @@ def story():
 def test_learned_chord_profiles_carry_a_shape_to_new_ends(story):
     config = story.load_config(None)
     bod = story.body(2, config["dt"])
-    geometry = story.general_geometry(2, config)
+    # The chord profiles of the leave-one-demo-out, without its via regions and approach.
+    geometry = story.Geometry(None, **story._profiles(2, config["geometry"]))
     train = [
         arc([0.0, 0.0], [0.4, 0.1]),
         arc([0.1, 0.3], [-0.2, 0.5]),
