@@ -17,6 +17,7 @@ PARAMS = {
     "approach_line": {"goal": [0.3, 0.2, 0.4], "direction": [0.0, 0.0, 1.0]},
     "via_region": {"center": [0.3, 0.0, 0.3], "window": [0.2, 0.6]},
     "lift": {"start": [0.0, 0.0, 0.0], "goal": [0.3, 0.2, 0.4], "height": 0.1},
+    "chord_profile": {"start": [0.0, 0.0, 0.0], "goal": [0.3, 0.2, 0.4], "axis": "side"},
 }
 
 
@@ -26,7 +27,7 @@ def test_every_registry_feature_builds_and_evaluates(rng):
         registry.build(name, robot=robot, dynamics=dynamics, **PARAMS.get(name, {}))
         for name in registry.names()
     ]
-    assert len(registry.names()) == 16
+    assert len(registry.names()) == 17
     cost = LinearCost(features, np.ones(len(features)))
     xs, us = random_trajectory(dynamics.space, robot.nu, rng, horizon=3)
     assert np.isfinite(cost.value(xs, us))
