@@ -12,7 +12,10 @@ its features take their parameters from the task, not from a recorded path (goal
 rest, joint acceleration -- fixed weight, it sets the scale --, joint velocity, posture and
 torque on the arm; the time-scaled progress along the start-goal line in three phase windows;
 the deviation from the straight line; the lift over it, as two features of heights 0 and
-``lift`` whose weights set the learned height; the approach line through the goal; and, where
+``lift`` whose weights set the learned height; the approach line through the goal; in the
+leave-one-demo-out, the timing and shape relative to the start and goal, as pairs of chord
+profiles (progress along the chord, excursion across it, in units of its length) with opposite
+bumps at ``bumps`` phases, whose weights set the learned timing and shape; and, where
 the training demos agree on a point in mid-motion, a via region there). The cost-free
 baselines move the training demos to the same ends: the nearest demo (by start) shifted,
 anchored (both offsets blended in time) or similarity-transformed, the mean demo (the faded
@@ -24,7 +27,10 @@ Protocols: leave-one-demo-out over every demo of a task (the via regions and the
 direction are estimated from the training demos of the fold), and leave-one-task-out: weights
 learned on ``task_demos`` demos of each other task of the same dimension plan every demo of
 the held-out task from its start to its goal, with the task-general features only (approach
-from above in 3-D); the baselines then copy the other tasks' demos. Errors are in the units of
+from above in 3-D); the baselines then copy the other tasks' demos. A task that records the
+same motion as the held-out one (:func:`same_motion`: the sink and both via-point sets start
+and end at the same points and follow one path) is not another task: it is left out with it.
+Errors are in the units of
 the recordings (mm for the 3-D tasks).
 
 Before anything else each 3-D recording has its one gap closed: every 3-D demo jumps by 3-17
@@ -60,6 +66,7 @@ from ioc import (
     DMP,
     FDDP,
     ApproachLine,
+    ChordProfile,
     ControlEffort,
     DirectLossMinimization,
     FramePosition,
@@ -97,6 +104,7 @@ DEFAULTS = {
     "folds": 0,
     "max_train": 8,
     "task_demos": 4,
+    "same_motion": 2.0,
     "arm": False,
     "gap_factor": 8.0,
     "placement_3d": {"scale": 0.6, "yaw_deg": 180.0, "center": [0.45, 0.0, 0.4]},
@@ -111,11 +119,16 @@ DEFAULTS = {
         "progress": 1.0,
         "straight": 1.0,
         "lift": 1.0,
+        "timing": 1.0,
+        "normal": 1.0,
+        "side": 1.0,
         "approach": 10.0,
         "via": 10.0,
     },
     "geometry": {
         "lift": 0.2,
+        "bumps": 3,
+        "bump_height": 0.5,
         "approach_from": 0.7,
         "via_max": 2,
         "via_spread": 0.5,
@@ -177,6 +190,7 @@ def main(argv: list[str] | None = None) -> dict:
             _progress("leave-one-demo-out", name, results["demo"][name], start)
         if "task" in config["protocols"]:
             others = [t for n, t in tasks.items() if n != name and t.dim == task.dim]
+            others = [t for t in others if not same_motion(task, t, config["same_motion"])]
             if others:
                 results["task"][name] = leave_one_task_out(task, others, config, args.seed)
                 _progress("leave-one-task-out", name, results["task"][name], start)
@@ -377,7 +391,7 @@ def body(dim: int, dt: float, arm: bool = True) -> Body:
 
 @dataclasses.dataclass(frozen=True)
 class Geometry:
-    """Task parameters beyond the start and goal: approach direction, via regions, lift."""
+    """Cost parameters beyond the start and goal: approach, via regions, lift, chord profiles."""
 
     approach: np.ndarray | None
     """Unit approach direction at the goal, or None (no approach feature)."""
@@ -385,6 +399,12 @@ class Geometry:
     """``(center (3,), (begin, end))`` of each via region."""
     lift: float = 0.0
     """Height (m) of the high lift feature; 0: no lift features (2-D)."""
+    axes: tuple = ("along", "side")
+    """Axes of the chord profiles: ``side`` is the in-plane normal of the 2-D tasks."""
+    bumps: int = 0
+    """Phases of the bumps of the chord profiles (0: none)."""
+    bump_height: float = 0.5
+    """Height (fraction of the chord) of each profile's bump, either way."""
     approach_from: float = 0.7
     """Phase from which the approach feature is active."""
 
@@ -434,15 +454,29 @@ def estimate_geometry(paths: list, dim: int, config: dict) -> Geometry:
         (center[j], (max(0.0, phase[j] - w), min(1.0, phase[j] + w))) for j in sorted(chosen)
     )
     lift = geo["lift"] if dim == 3 else 0.0
-    return Geometry(_unit(direction), vias, lift, geo["approach_from"])
+    return Geometry(
+        _unit(direction), vias, lift, approach_from=geo["approach_from"], **_profiles(dim, geo)
+    )
 
 
 def general_geometry(dim: int, config: dict) -> Geometry:
-    """The task-general parameters of the leave-one-task-out: approach from above in 3-D."""
+    """The task-general parameters of the leave-one-task-out: approach from above in 3-D.
+
+    No chord profiles: they carry a task's own timing and shape, and the ds-opt tasks differ in
+    both (the chord-frame mean of the other tasks' demos is further from a held-out task's
+    demos than the minimum-jerk line on 7 of 9 sets; learned on the other tasks, the profiles
+    made the held-out plans 15% worse than the initial weights on the median set).
+    """
     geo = config["geometry"]
     if dim == 3:
-        return Geometry(UP, (), geo["lift"], geo["approach_from"])
+        return Geometry(UP, (), geo["lift"], approach_from=geo["approach_from"])
     return Geometry(None)
+
+
+def _profiles(dim: int, geo: dict) -> dict:
+    """The chord profiles' axes, bump count and height (:class:`Geometry` fields)."""
+    axes = ("along", "normal", "side") if dim == 3 else ("along", "side")
+    return {"axes": axes, "bumps": geo["bumps"], "bump_height": geo["bump_height"]}
 
 
 def cost_for(bod: Body, start, goal, geometry: Geometry, weights: dict) -> LinearCost:
@@ -473,6 +507,14 @@ def cost_for(bod: Body, start, goal, geometry: Geometry, weights: dict) -> Linea
     if geometry.lift > 0:
         for height, label in ((0.0, "low"), (geometry.lift, "high")):
             features.append(Lift(model, frame, start, goal, height=height, name=f"lift_{label}"))
+    width = 1.0 / (geometry.bumps + 1)  # neighbours overlap by half: the bumps sum to 1
+    for axis in geometry.axes:
+        for j in range(geometry.bumps):
+            for sign, label in ((1.0, "plus"), (-1.0, "minus")):
+                height = sign * geometry.bump_height
+                name = f"{'timing' if axis == 'along' else axis}{j}_{label}"
+                kw = {"axis": axis, "height": height, "center": (j + 1) * width, "width": width}
+                features.append(ChordProfile(model, frame, start, goal, **kw, name=name))
     if geometry.approach is not None:
         window = (geometry.approach_from, 1.0)
         features.append(
@@ -484,8 +526,8 @@ def cost_for(bod: Body, start, goal, geometry: Geometry, weights: dict) -> Linea
 
 
 def _family(name: str) -> str:
-    """The initial-weight key of a feature name: ``progress1`` -> ``progress``."""
-    return name.rstrip("0123456789").removesuffix("_low").removesuffix("_high")
+    """The initial-weight key of a feature name: ``timing2_plus`` -> ``timing``."""
+    return name.split("_")[0].rstrip("0123456789")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -571,7 +613,29 @@ def leave_one_task_out(task: Task, others: list, config: dict, seed: int) -> dic
     tests = [on_grid(task.paths[i], T) for i in held]
     geometry = general_geometry(task.dim, config)
     fold = run_fold(task, tests, learn_paths, copies, geometry, config)
-    return summarize(task, [fold], [task.names[i] for i in held])
+    result = summarize(task, [fold], [task.names[i] for i in held])
+    result["metrics"]["trained_on"] = [o.name for o in others]
+    return result
+
+
+def same_motion(a: Task, b: Task, factor: float) -> bool:
+    """Whether two tasks record one motion: their demos are as close as each task's own.
+
+    Closeness is the mean RMSE between demos on a common normalised time grid; ``a`` and ``b``
+    are one motion when the mean between them is below ``factor`` times the smaller of the two
+    means within them (0: never). The ds-opt sink and both via-point sets are one motion (same
+    start, goal and path within 1.5 times their own spread; other pairs are 3 times apart or
+    more): holding out one of them while training on the others holds out no task.
+    """
+    if factor <= 0:
+        return False
+    grids = [[on_grid(p, 50) for p in t.paths] for t in (a, b)]
+
+    def spread(x: list, y: list) -> float:
+        return float(np.mean([_rmse(p, q) for p in x for q in y if p is not q]))
+
+    within = min(spread(grids[0], grids[0]), spread(grids[1], grids[1]))
+    return spread(grids[0], grids[1]) < factor * within
 
 
 def horizon(durations: np.ndarray, dt: float) -> int:
@@ -660,20 +724,28 @@ def _similar(path, s, g):
 
 
 def summarize(task: Task, folds: list, held_names: list) -> dict:
-    """Per-method RMSE and final-point error (recording units) and the fits' outcomes."""
+    """Per-method RMSE and final-point error (recording units) and the fits' outcomes.
+
+    ``rmse_along`` is the RMS of the error's component along the held-out demo's chord: the
+    part of the RMSE that timing explains (the rest is shape, across the chord).
+    """
     errors = {m: [] for m in METHODS}
     finals = {m: [] for m in METHODS}
+    alongs = {m: [] for m in METHODS}
     for fold in folds:
         for m in METHODS:
             for p, d in zip(fold["predictions"][m], fold["tests"], strict=True):
                 errors[m].append(_rmse(p, d) / task.scale)
                 finals[m].append(float(np.linalg.norm(p[-1] - d[-1])) / task.scale)
+                along = (p - d) @ _unit(d[-1] - d[0])
+                alongs[m].append(float(np.sqrt(np.mean(along**2))) / task.scale)
     fits = [f["fit"] for f in folds]
     metrics = {
         "held_out": held_names,
         "horizon": [int(f["tests"][0].shape[0] - 1) for f in folds],
         "rmse": {m: float(np.mean(v)) for m, v in errors.items()},
         "final": {m: float(np.mean(v)) for m, v in finals.items()},
+        "rmse_along": {m: float(np.mean(v)) for m, v in alongs.items()},
         "rmse_per_demo": errors,
         "best_baseline": min(BASELINES, key=lambda m: np.mean(errors[m])),
         "fits": [
