@@ -536,6 +536,15 @@ def lbfgs_status(out) -> Status:
     return Status.MAX_ITER
 
 
+
+def projected_norm(theta: Array, grad: Array, bounds: Array | None) -> float:
+    """Norm of the gradient projected on the bounds (n, 2) of ``theta`` (none: the gradient's)."""
+    if bounds is None:
+        return float(np.linalg.norm(grad))
+    lower, upper = bounds[:, 0], bounds[:, 1]
+    g = np.where(((theta <= lower) & (grad > 0)) | ((theta >= upper) & (grad < 0)), 0.0, grad)
+    return float(np.linalg.norm(g))
+
 def dynamics_defects(problem: Problem, demos) -> float:
     """How far the demonstrations are off the dynamics: the RMS per tangent coordinate of
     ``f(x_t, u_t) (-) x_{t+1}`` over every step (0 for exact rollouts; about ``sqrt(2)`` times

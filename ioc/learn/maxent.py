@@ -72,9 +72,10 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.optimize
 
-from ioc.learn.base import FitStopped, Status, demo_problems, split_weights
-from ioc.learn.fit import BaseLearner, Fit, lbfgs_status
+from ioc.learn.base import FitStopped, Status, demo_problems, split_weights, template_problem
+from ioc.learn.fit import BaseLearner, Fit, dynamics_defects, lbfgs_status, projected_norm
 from ioc.learn.inverse_kkt import InverseKKT
+from ioc.learn.maxent_noise import NoisyRun
 from ioc.solvers import Problem
 from ioc.solvers.lq import LQProblem, RiccatiSolution, riccati
 from ioc.types import Array, Trajectory, as_vector
@@ -95,6 +96,10 @@ objective would tend to minus infinity; the floor bounds the precision they are 
 and moves its minimiser by a relative 1e-12."""
 DEFAULT_INIT = InverseKKT()
 """The default initialisation: inverse KKT, no inner solve (Englert et al. 2017)."""
+EXACT_DEFECTS = 1e-8
+"""Demonstrations off their dynamics by at most this (RMS, :func:`ioc.learn.fit.dynamics_defects`)
+are rollouts of their controls, what the Laplace likelihood assumes: with
+``observation_noise=None`` they are fitted without the noise model, the others with it."""
 COVARIANCE_STEP = 1e-6
 """Relative central-difference step on the weights for the covariance (gradient is exact)."""
 
@@ -264,7 +269,7 @@ class _Run(Fit):
     def learn(self) -> tuple[Array, Status, str]:
         def record(theta):
             value, grad = self._fun(theta)
-            self.record(self.weights(theta), value, _pg_norm(theta, grad, bounds))
+            self.record(self.weights(theta), value, projected_norm(theta, grad, bounds))
 
         learner = self.learner
         start, note = self.start_weights()
@@ -312,11 +317,28 @@ class MaxEntIOC(BaseLearner):
         init: A learner whose estimate may start the fit (the lower negative log-likelihood
             wins): :class:`~ioc.learn.inverse_kkt.InverseKKT` by default; None starts from
             ``weights_init``.
+        observation_noise: Model the demonstrations as noisy observations (white noise on the
+            states, the start included, and the controls) of trajectories drawn from the
+            Laplace model, the noise levels fitted (:mod:`ioc.learn.maxent_noise`); False:
+            the demonstrations are the model's trajectories (the paper's likelihood). None
+            (default): from the data, True when the demonstrations are off their dynamics
+            (:data:`EXACT_DEFECTS`), False for exact rollouts or with a fixed temperature.
         verbose: 0 silent, 1 a summary line, 2 a line per iteration.
     """
 
     name = "maxent"
-    Run = _Run
+
+    def Run(self, learner, demos, template, *rest) -> Fit:  # noqa: N802 (BaseLearner.run's)
+        """The fit: under observation noise (:mod:`ioc.learn.maxent_noise`) or of exact
+        demonstrations, as ``observation_noise`` says or, when None, the demonstrations'
+        dynamics defects (:data:`EXACT_DEFECTS`).
+        """
+        noisy = self.observation_noise
+        if noisy is None:
+            problem = template_problem(template)
+            defects = dynamics_defects(problem, [d for _, d in demo_problems(problem, demos)])
+            noisy = defects > EXACT_DEFECTS
+        return (NoisyRun if noisy else _Run)(learner, demos, template, *rest)
 
     def __init__(
         self,
@@ -328,6 +350,7 @@ class MaxEntIOC(BaseLearner):
         tol: float = 1e-12,
         nonnegative: bool = True,
         init=DEFAULT_INIT,
+        observation_noise: bool | None = None,
         verbose: int = 0,
     ) -> None:
         self.nonnegative, self.init = bool(nonnegative), init
@@ -336,6 +359,15 @@ class MaxEntIOC(BaseLearner):
             raise TypeError(
                 f"temperature must be FittedTemperature() or FixedTemperature(); got {temperature!r}"
             )
+        if observation_noise and not isinstance(self.temperature, FittedTemperature):
+            raise ValueError(
+                "observation_noise=True fits the temperature with the noise levels; got "
+                f"temperature={self.temperature!r} (use FittedTemperature() or "
+                "observation_noise=False)"
+            )
+        if observation_noise is None and isinstance(self.temperature, FixedTemperature):
+            observation_noise = False
+        self.observation_noise = None if observation_noise is None else bool(observation_noise)
         self.solver, self.fixed = solver, fixed
         self.max_iter, self.tol, self.verbose = int(max_iter), float(tol), int(verbose)
 
@@ -387,7 +419,7 @@ class MaxEntIOC(BaseLearner):
     def __repr__(self) -> str:
         return (
             f"MaxEntIOC(fixed={self.fixed!r}, temperature={self.temperature!r}, "
-            f"max_iter={self.max_iter})"
+            f"observation_noise={self.observation_noise}, max_iter={self.max_iter})"
         )
 
 
@@ -414,11 +446,3 @@ def _total(
     value, grad, beta = temperature.combine(quad, dquad, logdet, dlogdet, n, floor)
     return value, grad, [p.mu for p in parts], beta
 
-
-def _pg_norm(theta: Array, grad: Array, bounds: Array | None) -> float:
-    """Norm of the gradient projected on the bounds of ``theta`` (none: the gradient's)."""
-    if bounds is None:
-        return float(np.linalg.norm(grad))
-    lower, upper = bounds[:, 0], bounds[:, 1]
-    g = np.where(((theta <= lower) & (grad > 0)) | ((theta >= upper) & (grad < 0)), 0.0, grad)
-    return float(np.linalg.norm(g))

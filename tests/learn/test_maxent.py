@@ -82,8 +82,12 @@ def test_fitted_temperature_recovers_the_weights(noise, bound):
     assert fit.success, fit.message
     assert fit.weights[-1] == w0[-1]
     assert 1 - _cosine(fit.weights) < bound, fit
-    assert "0 evaluations with a regularised Hessian" in fit.message
-    assert "maximum-likelihood scale" in fit.message
+    if noise == 0:  # exact rollouts: the Laplace likelihood itself
+        assert "0 evaluations with a regularised Hessian" in fit.message
+        assert "maximum-likelihood scale" in fit.message
+    else:  # off their dynamics: observed through noise
+        assert "observation noise" in fit.message
+        assert fit.standard_errors is not None and np.all(fit.standard_errors[:-1] > 0)
     assert fit.demo_losses.shape == (len(demos),)
     if noise > 0:  # exact demos are infinitely precise: no finite covariance
         covariance = learner.weight_covariance(demos, template(), fit.weights)

@@ -1,0 +1,376 @@
+"""MaxEnt's Laplace likelihood observed through Gaussian noise on the states and controls.
+
+The Laplace model of :mod:`ioc.learn.maxent` says that the demonstrated controls deviate from
+the (linearized) optimum with covariance ``(beta H)^-1``, and that the demonstrated states are
+the dynamics' rollout of them from an exact start. Recorded demonstrations are not: ``ioc
+generate --noise s`` adds white noise of standard deviation ``s`` to every state (the start
+included) and every control, and 0.01 rad of it on a 7-DoF arm biased the Laplace likelihood to
+1/30 recoveries in the zoo. This module keeps the model and adds the observation:
+
+- the true trajectory is a deviation ``z = (dx_0, du)`` from the recorded one (tangent space),
+  its states ``dx = Phi z + c`` through the dynamics linearized along the recording (``c`` the
+  recording's own dynamics defects carried forward);
+- the start ``dx_0`` has a flat prior; the controls, given it, MaxEnt's Laplace prior
+  ``du | dx_0 ~ N(du*(dx_0), (beta M_vv)^-1)``, ``du*`` the minimiser of the quadratic expansion
+  ``J(z) = 0.5 z' M z + b' z`` of the cost ``w . Phi`` (``M``, ``b`` linear in ``w``; ``M_vv``
+  its control block, MaxEnt's ``H``);
+- the recording observes ``dx_t = 0`` and ``du_t = 0`` through white noise ``sigma_x``,
+  ``sigma_u``.
+
+The demonstration's marginal likelihood is then a Gaussian integral over ``z``, with the
+exponent ``E(z) = 0.5 z' A z - h' z + e``,
+
+    A = beta R' M_vv^-1 R + Phi' Phi / sigma_x^2 + S' S / sigma_u^2,    R = M[v, :],
+    -log p = E(z*) + 0.5 log det A - 0.5 log det (beta M_vv) + m_x log sigma_x + m_u log sigma_u
+             + const,                                                   z* = A^-1 h,
+
+(``S`` selects the controls, ``m_x``, ``m_u`` the numbers of observed state and control
+coordinates), minimised over the weights' direction, ``beta`` and the two noise levels (all by
+their logarithms). ``z*`` is the posterior mean: the smoothed demonstration. The gradient is
+exact: ``E(z*)`` by the envelope theorem, the log-determinants by ``tr(A^-1 dA)``.
+
+As ``sigma -> 0`` the model tends to MaxEnt's Laplace likelihood (the observation pins ``z =
+0``); the noise levels are bounded below by :data:`SIGMA_MIN` so that exact demonstrations keep
+a finite optimum. Dense linear algebra in ``p = ndx + T nu`` (a few hundred in the zoo): one
+``p x p`` Cholesky per demonstration and evaluation.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg
+import scipy.optimize
+
+from ioc.learn.base import FitStopped, Status
+from ioc.learn.fit import Fit, dynamics_defects, lbfgs_status, projected_norm
+from ioc.learn.precision import imprecise
+from ioc.solvers import Problem
+from ioc.types import Array, Trajectory
+
+SIGMA_MIN = 1e-7
+"""Smallest noise level (in the units of the states and controls): below the resolution of
+recorded data; exact demonstrations end at it, where the model is MaxEnt's Laplace likelihood."""
+SIGMA_MAX = 1e3
+"""Largest noise level."""
+LOG_BETA_RANGE = 60.0
+"""``|log beta|`` bound: the temperature stays within e^60 of the weights' scale."""
+NUISANCE = 3
+"""Parameters beside the weights: ``log beta``, ``log sigma_x``, ``log sigma_u``."""
+PROFILE_ITER = 100
+"""L-BFGS-B iterations of the noise levels and temperature alone, at fixed weights (the
+objective by which a start is chosen, and the fit's first nuisance parameters)."""
+SMOOTHING_STEPS = 3
+"""Gauss-Newton steps of the smoother that gives every demonstration its linearization point:
+the expansion about the noisy recording is biased by the noise itself (its gradients and
+curvatures are those of states 0.01 rad off: on a planar arm of the development zoo the
+negative log-likelihood at the true weights was 570 above its value about the clean
+trajectory), the one about the trajectory of the dynamics nearest the recording much less
+(40 above; its states 3.5x closer to the clean ones)."""
+RESMOOTHINGS = 1
+"""After the fit the demonstrations are smoothed again with the noise ratio it found (the first
+smoothing assumes ``sigma_x = sigma_u``) and the fit resumed, this many times."""
+HESSIAN_STEP = 1e-5
+"""Central-difference step on the parameters (logarithms) for the standard errors."""
+
+
+class NoisyDemo:
+    """One demonstration's weight-independent terms: the linearized trajectory map and the
+    quadratic expansion of every feature (module docstring).
+    """
+
+    def __init__(self, problem: Problem, demo: Trajectory, about: Trajectory | None = None) -> None:
+        dynamics, space = problem.dynamics, problem.dynamics.space
+        about = demo if about is None else about
+        xs, us = about.xs, about.us
+        T, nu = us.shape
+        lin = dynamics.linearize(xs, us)
+        ndx = lin.fx.shape[1]
+        p = ndx + T * nu
+        Phi = np.zeros((T + 1, ndx, p))
+        c = np.zeros((T + 1, ndx))
+        Phi[0, :, :ndx] = np.eye(ndx)
+        for t in range(T):
+            defect = space.difference(xs[t + 1], dynamics.step(xs[t], us[t], check=False))
+            Phi[t + 1] = lin.fx[t] @ Phi[t]
+            Phi[t + 1, :, ndx + t * nu : ndx + (t + 1) * nu] += lin.fu[t]
+            c[t + 1] = lin.fx[t] @ c[t] + defect
+        f = problem.cost.features.derivatives(xs, us)
+        lx = np.array([a.lx for a in f])  # (K, T + 1, ndx)
+        lu = np.array([a.lu for a in f])  # (K, T, nu)
+        lxx = np.array([a.lxx for a in f])  # (K, T + 1, ndx, ndx)
+        lux = np.array([a.lux for a in f])  # (K, T, nu, ndx)
+        luu = np.array([a.luu for a in f])  # (K, T, nu, nu)
+        K = lx.shape[0]
+        flat = Phi.reshape((T + 1) * ndx, p)
+        LPhi = np.einsum("ktij,tjq->ktiq", lxx, Phi).reshape(K, (T + 1) * ndx, p)
+        M = np.einsum("ip,kiq->kpq", flat, LPhi)
+        cross = np.einsum("ktaj,tjq->ktaq", lux, Phi[:-1]).reshape(K, T * nu, p)
+        M[:, ndx:, :] += cross
+        M[:, :, ndx:] += cross.transpose(0, 2, 1)
+        for t in range(T):
+            s = slice(ndx + t * nu, ndx + (t + 1) * nu)
+            M[:, s, s] += luu[:, t]
+        gx = lx + np.einsum("ktij,tj->kti", lxx, c)  # state gradient at the states c
+        gu = lu + np.einsum("ktaj,tj->kta", lux, c[:-1])
+        b = np.einsum("ip,ki->kp", flat, gx.reshape(K, -1))
+        b[:, ndx:] += gu.reshape(K, -1)
+        self.M, self.b = 0.5 * (M + M.transpose(0, 2, 1)), b
+        self.Phi, self.PhiTPhi = flat, flat.T @ flat
+        offset = np.array([space.difference(a, b) for a, b in zip(demo.xs, xs, strict=True)])
+        self.carried = c.ravel()  # the state deviations at z = 0 (defects carried forward)
+        self.c = (c + offset).ravel()  # the observed states' residuals at z = 0
+        self.offset_u = (us - demo.us).ravel()  # the observed controls' residuals at z = 0
+        self.space, self.about, self.shape = space, about, (T, ndx, nu)
+        self.ndx, self.n, self.p = ndx, T * nu, p
+        self.m_x, self.m_u = (T + 1) * ndx, T * nu
+
+    def _posterior(self, beta, cv, R, N, h, log_sx, log_su) -> tuple[Array, Array, float]:
+        """``z* = A^-1 h``, ``A^-1`` and ``log det A``: by Cholesky of ``A``, or, when rounding
+        makes it fail (a temperature far above the noise's precision), by QR of the stacked
+        square roots ``[sqrt(beta) L^-1 R; Phi / sigma_x; S / sigma_u]`` (``M_vv = L L'``).
+        """
+        sx, su = np.exp(log_sx), np.exp(log_su)
+        A = beta * (R.T @ N) + self.PhiTPhi / sx**2
+        A[self.ndx :, self.ndx :] += np.eye(self.n) / su**2
+        try:
+            U = scipy.linalg.cholesky(0.5 * (A + A.T))
+        except np.linalg.LinAlgError:
+            L = np.tril(cv[0]) if cv[1] else np.triu(cv[0]).T
+            controls = np.zeros((self.n, self.p))
+            controls[:, self.ndx :] = np.eye(self.n) / su
+            G = np.sqrt(beta) * scipy.linalg.solve_triangular(L, R, lower=True)
+            U = scipy.linalg.qr(np.vstack([G, self.Phi / sx, controls]), mode="r")[0][: self.p]
+        diagonal = np.abs(np.diag(U))
+        if not np.all(diagonal > 0) or not np.all(np.isfinite(U)):
+            raise FitStopped(
+                Status.NUMERICAL_ERROR,
+                "the marginal precision is singular (noise levels at their bounds)",
+            )
+        U_inv = scipy.linalg.solve_triangular(U, np.eye(self.p))
+        Sigma = U_inv @ U_inv.T
+        return Sigma @ h, Sigma, 2.0 * float(np.log(diagonal).sum())
+
+    def terms(self, w: Array, log_beta: float, log_sx: float, log_su: float):
+        """The negative log marginal likelihood, its gradient with respect to ``w`` (K,) and to
+        ``(log beta, log sigma_x, log sigma_u)`` (3,), and the posterior mean ``z*`` (p,).
+
+        Raises:
+            FitStopped: With ``NUMERICAL_ERROR`` if MaxEnt's Hessian ``M_vv`` is not positive
+                definite at ``w`` (a non-convex feature outweighing the others).
+        """
+        nx = self.ndx
+        beta, sx2, su2 = np.exp(log_beta), np.exp(2 * log_sx), np.exp(2 * log_su)
+        M = np.tensordot(w, self.M, 1)
+        b = w @ self.b
+        R, bv, Mvv = M[nx:], b[nx:], M[nx:, nx:]
+        try:
+            cv = scipy.linalg.cho_factor(Mvv)
+        except np.linalg.LinAlgError:
+            raise FitStopped(
+                Status.NUMERICAL_ERROR, f"the Laplace Hessian is not positive definite at w = {w}"
+            ) from None
+        N = scipy.linalg.cho_solve(cv, R)  # Mvv^-1 R
+        nv = scipy.linalg.cho_solve(cv, bv)
+        h = -(beta * (R.T @ nv) + self.Phi.T @ self.c / sx2)
+        h[nx:] -= self.offset_u / su2
+        z, Sigma, logdet_a = self._posterior(beta, cv, R, N, h, log_sx, log_su)
+        logdet_m = 2.0 * float(np.log(np.diag(cv[0])).sum())
+        residual_x = self.Phi @ z + self.c
+        v = z[nx:] + self.offset_u
+        # E(z*) term by term (no cancellation), y = R z + bv, eta = Mvv^-1 y.
+        y = R @ z + bv
+        eta = scipy.linalg.cho_solve(cv, y)
+        energy = 0.5 * (beta * (y @ eta) + (residual_x @ residual_x) / sx2 + (v @ v) / su2)
+        value = (
+            energy + 0.5 * logdet_a - 0.5 * (self.n * log_beta + logdet_m)
+            + self.m_x * log_sx + self.m_u * log_su
+            + 0.5 * (self.m_x + self.m_u - self.ndx) * np.log(2 * np.pi)
+        )  # fmt: skip
+        # E(z*) through the envelope theorem
+        grad_y = np.einsum("kvp,p->kv", self.M[:, nx:, :], z) + self.b[:, nx:]
+        Mvv_k = self.M[:, nx:, nx:]
+        g_w = beta * (grad_y @ eta) - 0.5 * beta * np.einsum("a,kab,b->k", eta, Mvv_k, eta)
+        # 0.5 log det A: tr(Sigma dA)
+        P1 = N @ Sigma
+        P2 = P1 @ N.T
+        g_w += 0.5 * beta * (2 * np.einsum("vp,kvp->k", P1, self.M[:, nx:, :])
+                             - np.einsum("ab,kab->k", P2, Mvv_k))  # fmt: skip
+        # -0.5 log det (beta Mvv)
+        Mvv_inv = scipy.linalg.cho_solve(cv, np.eye(self.n))
+        g_w -= 0.5 * np.einsum("ab,kab->k", Mvv_inv, Mvv_k)
+        g_beta = 0.5 * beta * (y @ eta) + 0.5 * beta * float(np.sum(P1 * R)) - 0.5 * self.n
+        g_sx = (-(residual_x @ residual_x) / sx2 - float(np.sum(Sigma * self.PhiTPhi)) / sx2
+                + self.m_x)  # fmt: skip
+        g_su = -(v @ v) / su2 - float(np.trace(Sigma[nx:, nx:])) / su2 + self.m_u
+        return float(value), g_w, np.array([g_beta, g_sx, g_su]), z
+
+    def smooth(self, problem: Problem, demo: Trajectory, ratio: float) -> NoisyDemo:
+        """This demonstration linearized about the trajectory of the dynamics nearest the
+        recording (:data:`SMOOTHING_STEPS` Gauss-Newton steps of ``min |Phi z + c|^2 + ratio^2
+        |du + offset_u|^2``, ``ratio = sigma_x / sigma_u``; no cost: it does not depend on the
+        weights).
+        """
+        current = self
+        for _ in range(SMOOTHING_STEPS):
+            selection = np.zeros((current.n, current.p))
+            selection[:, current.ndx :] = ratio * np.eye(current.n)
+            stacked = np.vstack([current.Phi, selection])
+            target = np.r_[current.c, ratio * current.offset_u]
+            z = -np.linalg.lstsq(stacked, target, rcond=None)[0]
+            current = NoisyDemo(problem, demo, about=current.smoothed(z))
+        return current
+
+    def smoothed(self, z: Array) -> Trajectory:
+        """The trajectory this demonstration's linearization point moves to by ``z``."""
+        T, ndx, nu = self.shape
+        dx = (self.Phi @ z + self.carried).reshape(T + 1, ndx)
+        xs = np.array([self.space.integrate(x, d) for x, d in zip(self.about.xs, dx, strict=True)])
+        return Trajectory(xs, self.about.us + z[ndx:].reshape(T, nu))
+
+
+def total(demos: list[NoisyDemo], w: Array, nuisance: Array) -> tuple[float, Array, Array]:
+    """The sum over the demonstrations: value, gradient (K,) and nuisance gradient (3,)."""
+    value, g_w, g_n = 0.0, np.zeros(len(w)), np.zeros(NUISANCE)
+    for demo in demos:
+        v, gw, gn, _ = demo.terms(w, *nuisance)
+        value, g_w, g_n = value + v, g_w + gw, g_n + gn
+    return value, g_w, g_n
+
+
+def nuisance_bounds() -> list[tuple[float, float]]:
+    """Bounds of ``(log beta, log sigma_x, log sigma_u)``."""
+    sigma = (float(np.log(SIGMA_MIN)), float(np.log(SIGMA_MAX)))
+    return [(-LOG_BETA_RANGE, LOG_BETA_RANGE), sigma, sigma]
+
+
+class NoisyRun(Fit):
+    """One MaxEnt fit under observation noise: the weights, the temperature and the two noise
+    levels by L-BFGS-B over their logarithms, then the weights' standard errors from the
+    Hessian of the negative log marginal likelihood (the Laplace posterior of the parameters).
+    """
+
+    def __init__(self, *args) -> None:
+        super().__init__(*args)
+        if self.w0[self.fixed] <= 0:
+            raise ValueError(
+                f"the fixed weight {self.fixed} must be positive; got {self.w0[self.fixed]}"
+            )
+        self.problems = [self.template.for_demonstration(d) for d in self.demos]
+        self.noisy = self._smoothed(1.0)
+        defects = dynamics_defects(self.template, self.demos) / np.sqrt(2)
+        start = float(np.log(np.clip(defects, 10 * SIGMA_MIN, SIGMA_MAX)))
+        self.nuisance = np.array([0.0, start, start])
+        self._cache: dict = {}
+
+    def _split(self, theta: Array) -> tuple[Array, Array]:
+        return self.weights(theta), theta[len(self.free):]
+
+    def _fun(self, theta: Array) -> tuple[float, Array]:
+        key = theta.tobytes()
+        if key not in self._cache:
+            w, nuisance = self._split(theta)
+            value, g_w, g_n = total(self.noisy, w, nuisance)
+            self._cache = {key: (value, np.r_[self.chain(w, g_w[self.free]), g_n])}
+        value, grad = self._cache[key]
+        return value, grad.copy()
+
+    def profile(self, w: Array) -> float:
+        """The objective at ``w``, minimised over the temperature and noise levels (which it
+        keeps as the next start).
+        """
+        def fun(nuisance):
+            value, _, g_n = total(self.noisy, w, nuisance)
+            return value, g_n
+
+        out = scipy.optimize.minimize(fun, self.nuisance, jac=True, method="L-BFGS-B",
+                                      bounds=nuisance_bounds(),
+                                      options={"maxiter": PROFILE_ITER})  # fmt: skip
+        if np.isfinite(out.fun):
+            self.nuisance = out.x
+        return float(out.fun)
+
+    def objective(self, w: Array) -> float:
+        try:
+            return self.profile(w)
+        except FitStopped:
+            return np.inf
+
+    def learn(self) -> tuple[Array, Status, str]:
+        def record(theta):
+            value, grad = self._fun(theta)
+            self.record(self.weights(theta), value, projected_norm(theta, grad, bounds))
+
+        learner = self.learner
+        start, note = self.start_weights()
+        self.profile(start)
+        free = self.theta_bounds(self.free.size)
+        if free is None:
+            free = np.tile([-np.inf, np.inf], (self.free.size, 1))
+        bounds = np.vstack([free, nuisance_bounds()])
+        theta, moves = np.r_[self.parameters(start), self.nuisance], []
+        for smoothing in range(RESMOOTHINGS + 1):
+            if smoothing:
+                self.noisy = self._smoothed(float(np.exp(theta[-2] - theta[-1])))
+            out = scipy.optimize.minimize(
+                self._fun, theta, jac=True, method="L-BFGS-B", bounds=[tuple(b) for b in bounds],
+                callback=record,
+                options={"maxiter": learner.max_iter, "ftol": learner.tol, "gtol": learner.tol},
+            )  # fmt: skip
+            moves.append(float(np.max(np.abs(out.x - theta)[: self.free.size], initial=0.0)))
+            theta = out.x
+        w, self.nuisance = self._split(out.x)
+        self.standard_errors = self._errors(out.x, bounds)
+        log_beta, log_sx, log_su = self.nuisance
+        listed = ", ".join(f"{self.template.cost.names[k]} +/-{100 * self.standard_errors[k]:.2g}%"
+                           for k in self.free)  # fmt: skip
+        notes = [
+            f"L-BFGS-B: {out.message}", note,
+            f"observation noise sigma_x {np.exp(log_sx):.3g} (states), sigma_u "
+            f"{np.exp(log_su):.3g} (controls), temperature {np.exp(log_beta):.4g} x the weights",
+            f"standard errors {listed}",
+            f"linearized about the demonstrations smoothed through the dynamics, {len(moves)} fits "
+            f"(log-weights moved {', '.join(f'{m:.1e}' for m in moves)})",
+        ]  # fmt: skip
+        return w, lbfgs_status(out), "; ".join(n for n in notes if n)
+
+    def _smoothed(self, ratio: float) -> list[NoisyDemo]:
+        """Every demonstration about its smoothed trajectory (:meth:`NoisyDemo.smooth`)."""
+        self._cache = {}
+        return [NoisyDemo(p, d).smooth(p, d, ratio)
+                for p, d in zip(self.problems, self.demos, strict=True)]  # fmt: skip
+
+    def _errors(self, theta: Array, bounds: Array) -> Array:
+        """Relative standard errors of the weights (n_features,; 0 for the fixed one, NaN where
+        the objective's Hessian is not positive definite): the square roots of the diagonal of
+        its inverse over the weights and the nuisance parameters inside their bounds, by central
+        differences of the exact gradient.
+        """
+        n = self.free.size
+        inside = np.flatnonzero(
+            (np.arange(theta.size) < n)
+            | ((theta > bounds[:, 0] + HESSIAN_STEP) & (theta < bounds[:, 1] - HESSIAN_STEP))
+        )
+        hessian = np.empty((inside.size, inside.size))
+        for a, i in enumerate(inside):
+            step = np.zeros(theta.size)
+            step[i] = HESSIAN_STEP
+            difference = self._fun(theta + step)[1] - self._fun(theta - step)[1]
+            hessian[:, a] = difference[inside] / (2 * HESSIAN_STEP)
+        hessian = 0.5 * (hessian + hessian.T)
+        errors = np.zeros(len(self.w0))
+        try:
+            scipy.linalg.cho_factor(hessian)
+        except np.linalg.LinAlgError:
+            errors[self.free] = np.nan
+            return errors
+        deviations = np.sqrt(np.diag(np.linalg.inv(hessian))[:n])
+        w = self.weights(theta)[self.free]
+        errors[self.free] = deviations if self.log else deviations / np.abs(w)
+        return errors
+
+    def doubts(self, w: Array, records) -> list[str]:
+        out = super().doubts(w, records)
+        if self.standard_errors is not None:
+            names = [self.template.cost.names[k] for k in self.free]
+            out.append(imprecise(names, self.standard_errors[self.free]))
+        return [doubt for doubt in out if doubt]

@@ -1,0 +1,57 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ioc.learn.maxent import FixedTemperature, MaxEntIOC, _prepare, _total
+from ioc.learn.maxent_noise import NoisyDemo
+from ioc.types import Trajectory
+from tests.helpers import central_gradient
+from tests.learn.arm import SOLVER, W_TRUE, clean_demos, noisy_demos, perturbed_weights, template
+
+
+def _short(demo, T=6):
+    return Trajectory(demo.xs[: T + 1], demo.us[:T])
+
+
+@pytest.mark.parametrize("moved", [False, True])
+def test_marginal_likelihood_gradient_matches_central_differences(rng, moved):
+    """Weights, log temperature and log noise levels; about the recording itself and about
+    another trajectory (the smoothed one: offsets between the observation and the expansion)."""
+    recorded = _short(noisy_demos(0.01, np.random.default_rng(3))[0])
+    problem = template().for_demonstration(recorded)
+    about = _short(clean_demos()[0]) if moved else None
+    demo = NoisyDemo(problem, recorded, about=about)
+    w = perturbed_weights(rng)
+    nuisance = np.array([3.0, np.log(0.01), np.log(0.02)])
+    _, g_w, g_n, _ = demo.terms(w, *nuisance)
+    numeric_w = central_gradient(lambda v: demo.terms(v, *nuisance)[0], w, 1e-7)
+    numeric_n = central_gradient(lambda n: demo.terms(w, *n)[0], nuisance, 1e-6)
+    np.testing.assert_allclose(g_w, numeric_w, rtol=1e-5, atol=1e-6 * np.abs(numeric_w).max())
+    np.testing.assert_allclose(g_n, numeric_n, rtol=1e-6, atol=1e-6)
+
+
+def test_exact_demonstrations_tend_to_the_laplace_likelihood():
+    """As the noise levels shrink, the weights' gradient becomes MaxEnt's (at the same beta)."""
+    recorded = _short(clean_demos()[0])
+    problem = template().for_demonstration(recorded)
+    w = perturbed_weights(np.random.default_rng(1))
+    _, fixed_gradient, _, _ = _total(_prepare([recorded], template()), w, FixedTemperature())
+    _, g_w, _, _ = NoisyDemo(problem, recorded).terms(w, 0.0, np.log(1e-6), np.log(1e-6))
+    np.testing.assert_allclose(g_w, fixed_gradient, rtol=1e-4, atol=1e-6 * np.abs(g_w).max())
+
+
+@pytest.mark.slow  # 15 s
+def test_noise_model_recovers_the_weights_and_the_noise():
+    """State and control noise 0.01 on the two-link arm. Measured (seed 2): weights to 0.3 %,
+    sigma_x 0.0100 and sigma_u 0.00989 fitted."""
+    demos = noisy_demos(0.01, np.random.default_rng(2))
+    w0 = perturbed_weights(np.random.default_rng(1))
+    fit = MaxEntIOC(SOLVER).fit(demos, template(), weights_init=w0)
+    error = np.linalg.norm(fit.weights - W_TRUE) / np.linalg.norm(W_TRUE)
+    assert fit.status.name == "CONVERGED", fit.message
+    assert fit.weights[-1] == w0[-1]
+    assert error < 0.02, fit
+    sigma_x = float(fit.message.split("sigma_x ")[1].split(" ")[0])
+    assert 0.008 < sigma_x < 0.012, fit.message
+    assert np.all(fit.standard_errors[:-1] > 0) and fit.standard_errors[-1] == 0
