@@ -61,8 +61,18 @@ message gives ``beta*``.
 One weight (``fixed``) keeps its initial value, the others are optimised with L-BFGS-B over
 their logarithms, bounded within :data:`ioc.learn.fit.WEIGHT_RANGE` of the fixed weight (every
 weight stays positive and on scale), from the better of ``weights_init`` and the ``init``
-learner's estimate. An abnormal line search ends the fit with ``Status.LINE_SEARCH_FAILED``. :meth:`MaxEntIOC.weight_covariance` gives the Laplace posterior covariance of the free
-weights (inverse Hessian of the objective, by central differences of its exact gradient).
+learner's estimate. An abnormal line search ends the fit with ``Status.LINE_SEARCH_FAILED``.
+:meth:`MaxEntIOC.weight_covariance` gives the Laplace posterior covariance of the free weights
+(inverse Hessian of the objective, by central differences of its exact gradient).
+
+Noisy demonstrations. Everything above takes the demonstrations as trajectories of the model:
+exact states, the controls alone deviating from the optimum. Recorded (or ``ioc generate
+--noise``) demonstrations have noise on their states too, which biased this likelihood to 1/12
+recoveries at noise 0.01 on the development zoo. By default, demonstrations off their dynamics
+(:data:`EXACT_DEFECTS`) are fitted with :mod:`ioc.learn.maxent_noise` instead: the same Laplace
+prior observed through white noise on the states and controls, the two noise levels and the
+temperature fitted with the weights, and the weights' standard errors reported (a fit known to
+worse than 2 % says so among its doubts).
 """
 
 from __future__ import annotations
