@@ -71,7 +71,10 @@ def test_indefinite_hessian_is_regularised():
     assert np.all(np.isfinite(parts.dquad)) and np.all(np.isfinite(parts.dlogdet))
 
 
-@pytest.mark.parametrize("noise, bound", [(0.0, 1e-6), (0.01, 1e-3)])
+@pytest.mark.parametrize(
+    "noise, bound",
+    [(0.0, 1e-6), pytest.param(0.01, 1e-3, marks=pytest.mark.slow)],  # the noise model: ~30 s
+)
 def test_fitted_temperature_recovers_the_weights(noise, bound):
     """The scale is fitted: from the benchmark's scale (control weight 0.02) the direction is
     recovered. Measured (seed 1): 1 - cosine 3e-11 on exact demos, 3e-6 with noise 0.01."""
@@ -102,7 +105,9 @@ def test_fixed_temperature_is_biased_unless_the_scale_matches(scale, bound):
     Measured (seed 1): cosine 0.795 at the benchmark's scale, 0.9999997 at 1e4 times it.
     """
     w0 = scale * perturbed_weights(np.random.default_rng(1))
-    fit = MaxEntIOC(SOLVER, temperature=FixedTemperature()).fit(clean_demos(), template(), weights_init=w0)
+    fit = MaxEntIOC(SOLVER, temperature=FixedTemperature()).fit(
+        clean_demos(), template(), weights_init=w0
+    )
     assert fit.success, fit.message
     if bound is None:
         assert _cosine(fit.weights) < 0.9
