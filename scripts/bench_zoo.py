@@ -53,8 +53,10 @@ The relative error is dominated by the largest weights, in whatever units the fe
 A learner that reports standard errors (DLM, ``fit.json``'s ``standard_errors``) also gets the
 standard error of its relative error (``std_error``), whether its error is within three of them
 (``within_3se``: the calibration of the standard errors), and the count of the fits that
-recovered the weights *or* are within three standard errors (``recovered_or_noise``: what the
-noise lets any estimator do), beside the strict count, which it never replaces.
+recovered the weights *or* are within three standard errors with no "plans miss the
+demonstrations" doubt (``recovered_or_noise``: what the noise lets any estimator do; in a wrong
+basin the misfit inflates the standard errors, so they say nothing), beside the strict count,
+which it never replaces.
 A fit that raises is a row with status ``exception`` and the one-line message; with
 ``--timeout`` a fit still running is stopped and counted as ``timeout``.
 
@@ -103,6 +105,7 @@ from ioc.data import DemoSet
 from ioc.files import write_json, write_text
 from ioc.learn import identifiability
 from ioc.learn import registry as learner_registry
+from ioc.learn.dlm import MISS_DOUBT
 from ioc.solvers import quasi_static
 from ioc.types import Trajectory
 
@@ -558,10 +561,12 @@ def score(row: dict, problem: dict) -> dict:
     std_error = _std_error(report.get("standard_errors"), names, w, fixed)
     within = None if error is None or std_error is None else error <= 3.0 * std_error
     recovered = error is not None and error <= RECOVERY_TOL
+    # In a wrong basin the residuals are misfit, so the standard errors are inflated by it.
+    missed = any(d.startswith(MISS_DOUBT) for d in report.get("doubts", ()))
     timing = report.get("timing", {})
     out.update(
         recovered=recovered, rel_error=error, cost_error=cost_error, std_error=std_error,
-        within_3se=within, recovered_or_noise=recovered or bool(within),
+        within_3se=within, recovered_or_noise=recovered or (bool(within) and not missed),
         cosine=cosine, learn_time=timing.get("learn", timing.get("total")),
         iterations=report.get("iterations"),
         inner_solves=report.get("inner_solves", timing.get("inner_solves")),
@@ -643,9 +648,10 @@ def markdown(summary: list[dict], rows: list[dict], problems: list[dict], settin
     lines = [
         f"Zoo `{settings['split']}` (salt {settings['salt']}): {settings['built']} problems, "
         f"zoo {settings['zoo_fingerprint'][:12]}, demos {settings['demos_fingerprint'][:12]}, "
-        f"recovery: relative weight error <= {RECOVERY_TOL:.0%}; code {settings['commit']}.",
+        f"recovery: relative weight error <= {RECOVERY_TOL:.0%}; code {settings['commit']}; "
+        f"path: {settings['path']}.",
         "",
-        "| learner | noise | fits | recovered | rate | recovered or within 3 SE | "
+        "| learner | noise | fits | recovered | rate | recovered or within 3 SE, no miss | "
         "within 3 SE (of those with SE) | median error | median SE | median cost error | "
         "median time (s) | total time (s) | silent | statuses |",
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
@@ -866,6 +872,13 @@ def _describe_row(r: dict) -> str:
             f"error {_number(r['rel_error'], '.2e'):>9}  {r['time']:8.2f} s")  # fmt: skip
 
 
+def _path() -> str:
+    """Which path the fits run: the compiled kernels or Python (the times depend on it)."""
+    import ioc.native
+
+    return "compiled kernels" if ioc.native.kernels() is not None else "Python (no native build)"
+
+
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -899,6 +912,7 @@ def main(argv=None) -> dict:
     def log(line):
         print(line, file=sys.stderr, flush=True)
 
+    log(f"path: {_path()}")
     start = time.perf_counter()
     with _pool(args.workers) as executor:
         code = code_fingerprint()
@@ -941,7 +955,7 @@ def main(argv=None) -> dict:
                 "noise": noises, "learners": learners, "timeout": args.timeout,
                 "workers": args.workers, "recovery_tol": RECOVERY_TOL,
                 "zoo_fingerprint": zoo, "demos_fingerprint": demos, "commit": _commit(),
-                "code_fingerprint": code,
+                "code_fingerprint": code, "path": _path(),
                 "wall": time.perf_counter() - start}  # fmt: skip
     table = markdown(summary, rows, problems, settings)
     write_text(out / "results.md", table)

@@ -114,8 +114,8 @@ def test_zoo_scores_standard_errors(zoo):
                "features": ["a", zoo.FIXED], "weights_true": {"a": 2.0, zoo.FIXED: 1.0},
                "counts": {"a": 1.0, zoo.FIXED: 1.0}}  # fmt: skip
 
-    def scored(error_a):
-        report = {"weights": {"a": 2.1, zoo.FIXED: 1.0}, "timing": {},
+    def scored(error_a, doubts=()):
+        report = {"weights": {"a": 2.1, zoo.FIXED: 1.0}, "timing": {}, "doubts": list(doubts),
                   "standard_errors": {"a": error_a, zoo.FIXED: 0.0}}  # fmt: skip
         row = {"problem": "p", "noise": 0.01, "learner": "dlm", "status": "converged",
                "message": "", "time": 1.0, "report": report}  # fmt: skip
@@ -127,6 +127,9 @@ def test_zoo_scores_standard_errors(zoo):
     assert loose["std_error"] == pytest.approx(2.1 * 0.03 / (2.1**2 + 1) ** 0.5)
     assert not loose["recovered"] and loose["within_3se"] and loose["recovered_or_noise"]
     assert tight["within_3se"] is False and not tight["recovered_or_noise"]
+    # a wrong basin: the misfit inflates the standard errors, which then say nothing
+    missed = scored(0.03, [f"{zoo.MISS_DOUBT} by 1e-1 RMS, 10x the noise they show"])
+    assert missed["within_3se"] and not missed["recovered_or_noise"]
     summary = zoo.summarize([loose, tight], ["dlm"], [0.01])[0]
     assert (summary["recovered"], summary["recovered_or_noise"], summary["within_3se"],
             summary["with_std_error"]) == (0, 1, 1, 2)  # fmt: skip

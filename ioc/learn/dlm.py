@@ -82,6 +82,8 @@ recordings and noisy demonstrations by their noise."""
 DOUBT_RATIO = 2.5
 """A fit whose plans miss the demonstrations by more than this many times the noise the
 demonstrations show (their dynamics defects / sqrt 2) is reported as doubtful."""
+MISS_DOUBT = "the plans miss the demonstrations"
+"""How that doubt begins (what a benchmark looks for in ``doubts``)."""
 DOUBT_FLOOR = 1e-5
 """Noise level below which misses are not doubtful (rad, rad/s): the inner solves' accuracy."""
 TIGHTER = 1e-3
@@ -98,6 +100,10 @@ undone. The model: at the optimum the residuals are the noise; a trust region th
 above it sees residuals the inner solves resolve no better than their tolerance (an iLQR
 tolerance bounds the expected decrease of the cost, so a plan is off its optimum by about
 ``sqrt(tol / curvature)``, large for weakly weighted terms)."""
+SCREEN = 6
+"""Evaluations of the short run from each candidate start: the objective at a start ranks the
+basins poorly (on the development zoo a start at neutral weights x 0.01 beat the inverse-KKT
+estimate by it and ended at 34-100 % weight error); the run that ends lowest goes on."""
 DEFAULT_INIT = InverseKKT()
 """The default initialisation: inverse KKT, no inner solve (Englert et al. 2017)."""
 
@@ -231,11 +237,14 @@ class _Run(Fit):
         self.record(w, self.objective(w), grad_norm)
 
     def learn(self) -> tuple[Array, Status, str]:
-        start, note = self.start_weights()
+        theta, note = self._screened_start()
         minimise = self.learner.gradient.minimise
-        theta, status, message = minimise(self, self.parameters(start))
+        theta, status, message = minimise(self, theta)
         notes = [note, self._starts_note()]
         for _ in range(REWEIGHTINGS if self.auto_loss else 0):
+            if self._far_above_noise([r for _, r in self.plans(self.weights(theta))]):
+                notes.append("controls not reweighted (the plans miss far above the noise)")
+                break
             ratio = self._noise_ratio(self.weights(theta))
             if ratio is None or abs(np.log(ratio / self.control_weight)) < 0.3:
                 break
@@ -253,6 +262,38 @@ class _Run(Fit):
                                for k in self.free)  # fmt: skip
             notes.append(f"standard errors {listed} (residual noise {self.sigma:.2e})")
         return self.weights(theta), status, "; ".join(n for n in [message, *notes] if n)
+
+    def _screened_start(self) -> tuple[Array, str]:
+        """The parameters the fit starts from and why: with the exact least squares, the end
+        of the lowest short run (:data:`SCREEN`) from the candidate starts
+        (:meth:`ioc.learn.fit.Fit.start_candidates`), with its start corrections.
+        """
+        screen = self.learner.screen
+        if not (screen and self.residual_form and isinstance(self.learner.gradient, ExactGradient)):
+            start, note = self.start_weights()
+            return self.parameters(start), note
+        found = self.start_candidates()
+        ended = {}
+        for name, (w, value, scale) in found.items():
+            if not np.isfinite(value):
+                continue
+            self.deltas = np.zeros_like(self.deltas)
+            try:
+                theta, _, _ = self.least_squares(self.parameters(w), screen)
+                loss = self.objective(self.weights(theta))
+            except FitStopped as stop:  # this start fails; the others may not
+                if stop.status is Status.STOPPED_BY_CALLBACK:
+                    raise
+                continue
+            ended[name] = (theta, self.deltas.copy(), loss, value, scale)
+        if not ended:  # every start failed: the fit says why from the best one
+            self.deltas = np.zeros_like(self.deltas)
+            return self.parameters(next(iter(found.values()))[0] if found else self.w0), ""
+        name = min(ended, key=lambda k: ended[k][2])
+        theta, self.deltas, loss = ended[name][:3]
+        listed = ", ".join(f"{k} x {v[4]:g}: {v[3]:.3e} -> {v[2]:.3e}" for k, v in ended.items())
+        return theta, (f"started from {name} (lowest loss after {screen} evaluations from each "
+                       f"start: {listed})")  # fmt: skip
 
     def _miss(self, records: list[PlanRecord]) -> tuple[float, float]:
         """The RMS residual of the plans and the noise the demonstrations show (their dynamics
@@ -332,7 +373,7 @@ class _Run(Fit):
             out.append(f"{unconverged} of {len(records)} final plans did not converge")
         if self.residual_form and records and self._far_above_noise(records):
             rms, noise = self._miss(records)
-            out.append(f"the plans miss the demonstrations by {rms:.1e} RMS, "
+            out.append(f"{MISS_DOUBT} by {rms:.1e} RMS, "
                        f"{rms / max(noise, DOUBT_FLOOR):.3g}x the noise they show "
                        f"({noise:.1e}): a local optimum, or features that cannot "
                        "explain them")  # fmt: skip
@@ -483,6 +524,8 @@ class DirectLossMinimization(BaseLearner):
         init: A learner whose estimate may start the fit (:meth:`ioc.learn.fit.Fit.start_weights`):
             :class:`~ioc.learn.inverse_kkt.InverseKKT` by default; None starts from
             ``weights_init``.
+        screen: Evaluations of a short run from each candidate start (``w0``, the ``init``
+            estimate) before the fit goes on from the lowest (:data:`SCREEN`); 0: none.
         verbose: 0 silent, 1 a summary line, 2 a line per iteration (never reaches the solver).
 
     The result's ``doubts`` (and message) say when it is not to be trusted: the plans miss the
@@ -508,6 +551,7 @@ class DirectLossMinimization(BaseLearner):
         refine_starts: bool | None = None,
         warm_start=None,
         init=DEFAULT_INIT,
+        screen: int = SCREEN,
         verbose: int = 0,
     ) -> None:
         self.solver, self.loss = solver, loss
@@ -524,6 +568,9 @@ class DirectLossMinimization(BaseLearner):
         self.max_iter, self.tol = int(max_iter), float(tol)
         self.refine_starts = None if refine_starts is None else bool(refine_starts)
         self.init, self.verbose = init, int(verbose)
+        if int(screen) < 0:
+            raise ValueError(f"screen must be >= 0 evaluations; got {screen}")
+        self.screen = int(screen)
 
     def evaluate(self, demos, template: Problem, weights) -> tuple[float, Array]:
         """The objective ``F(w)`` and its gradient with respect to all weights, by this route.

@@ -273,9 +273,25 @@ class Fit:
         Raises:
             FitStopped: If the objective cannot be evaluated (diverging plans) at any of them.
         """
+        found = self.start_candidates()
+        if not found:
+            return self.w0, ""
+        name, (w, value, scale) = next(iter(found.items()))
+        others = ", ".join(f"{k} {v[1]:.3e}" for k, v in found.items() if k != name)
+        return w, (f"started from {name} with the free weights x {scale:g} (objective "
+                   f"{value:.3e}; {others})")  # fmt: skip
+
+    def start_candidates(self) -> dict[str, tuple[Array, float, float]]:
+        """The candidate starts, best first by the learner's objective: ``w0`` and the
+        ``init`` learner's estimate made positive, each at its best scale (weights, objective,
+        factor); empty without an ``init`` learner.
+
+        Raises:
+            FitStopped: If the objective cannot be evaluated (diverging plans) at any of them.
+        """
         init = getattr(self.learner, "init", None)
         if init is None:
-            return self.w0, ""
+            return {}
         if hasattr(init, "fixed"):  # the chain shares the weight that fixes the scale
             init = copy.copy(init)
             init.fixed = self.fixed
@@ -285,17 +301,13 @@ class Fit:
         if positive is not None:
             candidates[f"the {estimate.method} estimate"] = positive
         found = {name: self._best_scale(w) for name, w in candidates.items()}
-        name = min(found, key=lambda k: found[k][1])
-        w, value, scale = found[name]
-        if not np.isfinite(value):
+        if not any(np.isfinite(v[1]) for v in found.values()):
             raise FitStopped(
                 Status.NUMERICAL_ERROR,
                 "the loss is not finite from every starting weight (diverging plans, or "
                 "demonstrations too large to square)",
             )
-        others = ", ".join(f"{k} {v[1]:.3e}" for k, v in found.items() if k != name)
-        return w, (f"started from {name} with the free weights x {scale:g} (objective "
-                   f"{value:.3e}; {others})")  # fmt: skip
+        return dict(sorted(found.items(), key=lambda item: item[1][1]))
 
     def _best_scale(self, w: Array) -> tuple[Array, float, float]:
         """The multiple ``10^k`` of the free weights with the lowest objective (a coarse search

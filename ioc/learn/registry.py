@@ -277,6 +277,8 @@ DLM_OPTIONS = {
                          choices=("demo", "previous")),
     "nonnegative": Option(bool, "keep the weights positive (log-weights)"),
     "init": INIT, "multi_start": MULTI_START,
+    "screen": Option(int, "evaluations of the short run from each candidate start (0: none)",
+                     minimum=0),
 }  # fmt: skip
 register("dlm", _dlm, DLM_OPTIONS, "direct loss minimization (Doerr et al. 2015)")
 register("dlm_starts", _dlm, DLM_OPTIONS, "DLM that also estimates the demonstrations' starts",
