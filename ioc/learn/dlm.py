@@ -82,6 +82,10 @@ recordings and noisy demonstrations by their noise."""
 DOUBT_RATIO = 2.5
 """A fit whose plans miss the demonstrations by more than this many times the noise the
 demonstrations show (their dynamics defects / sqrt 2) is reported as doubtful."""
+STOP_OFFSET = 0.1
+"""The least squares stops when its loss falls by less than ``STOP_OFFSET^2 / (m - p)`` of itself
+(``m`` residuals, ``p`` parameters): near the optimum ``F - F* = z^2 sigma^2 / 2``, ``sigma^2 =
+2 F* / (m - p)``, so the weights are then ``z`` ~ 0.1 standard errors from it."""
 MISS_DOUBT = "the plans miss the demonstrations"
 """How that doubt begins (what a benchmark looks for in ``doubts``)."""
 DOUBT_FLOOR = 1e-5
@@ -254,8 +258,7 @@ class _Run(Fit):
             theta, status, message = minimise(self, theta)
         theta, status, message = self._tighten(theta, status, message, notes)
         if self.auto_loss:
-            notes.append(f"controls weighted {self.control_weight:.3g} "
-                         "against the states (the noise ratio of the residuals)")  # fmt: skip
+            notes.append(f"controls weighted {self.control_weight:.3g} against the states")
         if self.standard_errors is not None:
             names = self.template.cost.names
             listed = ", ".join(f"{names[k]} +/-{100 * self.standard_errors[k]:.2g}%"
@@ -265,8 +268,7 @@ class _Run(Fit):
 
     def _screened_start(self) -> tuple[Array, str]:
         """The parameters the fit starts from and why: with the exact least squares, the end
-        of the lowest short run (:data:`SCREEN`) from the candidate starts
-        (:meth:`ioc.learn.fit.Fit.start_candidates`), with its start corrections.
+        of the lowest short run (:data:`SCREEN`) from :meth:`Fit.start_candidates`.
         """
         screen = self.learner.screen
         if not (screen and self.residual_form and isinstance(self.learner.gradient, ExactGradient)):
@@ -290,7 +292,7 @@ class _Run(Fit):
             self.deltas = np.zeros_like(self.deltas)
             return self.parameters(next(iter(found.values()))[0] if found else self.w0), ""
         name = min(ended, key=lambda k: ended[k][2])
-        theta, self.deltas, loss = ended[name][:3]
+        theta, self.deltas = ended[name][:2]
         listed = ", ".join(f"{k} x {v[4]:g}: {v[3]:.3e} -> {v[2]:.3e}" for k, v in ended.items())
         return theta, (f"started from {name} (lowest loss after {screen} evaluations from each "
                        f"start: {listed})")  # fmt: skip
@@ -351,8 +353,8 @@ class _Run(Fit):
         """
         xs2 = us2 = nx = nu = 0.0
         for (_, record), demo in zip(self.plans(w), self.demos, strict=True):
-            dx = np.array([self.space.difference(a, b) for a, b in zip(demo.xs, record.xs,
-                                                                         strict=True)])  # fmt: skip
+            dx = np.array([self.space.difference(a, b)
+                           for a, b in zip(demo.xs, record.xs, strict=True)])  # fmt: skip
             xs2, us2 = xs2 + float(np.sum(dx * dx)), us2 + float(np.sum((record.us - demo.us) ** 2))
             nx, nu = nx + dx.size, nu + record.us.size
         sx2, su2 = xs2 / nx, us2 / nu
@@ -361,10 +363,8 @@ class _Run(Fit):
         return float(np.clip(sx2 / su2, 1.0 / CONTROL_WEIGHT_RANGE, CONTROL_WEIGHT_RANGE))
 
     def _starts_note(self) -> str:
-        if self.refine:
-            return (f"starts refined (the demonstrations are off their dynamics by "
-                    f"{self.defects:.1e} RMS)")  # fmt: skip
-        return f"starts taken as exact (dynamics defects {self.defects:.1e} RMS)"
+        how = "refined" if self.refine else "taken as exact"
+        return f"starts {how} (the demonstrations are off their dynamics by {self.defects:.1e} RMS)"
 
     def doubts(self, w: Array, records: list[PlanRecord]) -> list[str]:
         out = super().doubts(w, records)
@@ -437,9 +437,10 @@ class _Run(Fit):
             upper = np.concatenate((np.broadcast_to(upper, len(self.free)),
                                     np.full(n, np.inf)))  # fmt: skip
         learner = self.learner
+        ftol = max(learner.tol, STOP_OFFSET**2 / max(fun(theta0).size - theta0.size, 1))
         out = scipy.optimize.least_squares(
             fun, theta0, jac=jac, bounds=(lower, upper), method="trf", x_scale="jac",
-            ftol=learner.tol, xtol=learner.tol, gtol=learner.tol,
+            ftol=ftol, xtol=learner.tol, gtol=learner.tol,
             max_nfev=evaluations or learner.max_iter,
         )  # fmt: skip
         self._set_starts(out.x)
@@ -513,7 +514,8 @@ class DirectLossMinimization(BaseLearner):
             :data:`ioc.learn.fit.WEIGHT_RANGE` of the fixed weight (without it the weights are
             free).
         max_iter: Outer iterations (least-squares/L-BFGS iterations, CMA-ES generations).
-        tol: Relative tolerance of the outer optimiser on the loss and the weights.
+        tol: Relative tolerance of the outer optimiser on the loss and the weights (the least
+            squares' loss tolerance is at least :data:`STOP_OFFSET`'s).
         refine_starts: Also estimate each demonstration's start state (errors in variables): a
             noisy recorded start otherwise biases the weights, since every plan starts from it.
             Needs the exact gradient and a residual-form loss; the plans in the result start
