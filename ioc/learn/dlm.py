@@ -152,9 +152,9 @@ class _Run(Fit):
             self.refine = refinable and self.defects > REFINE_ABOVE
         self.warm = [None] * len(self.demos)
         self._cache_key, self._cache = None, None
-        self._size, self.rejected, self.sigma = None, 0, float("nan")
+        self._size, self.rejected, self.sigma, self.ftol = None, 0, float("nan"), learner.tol
         """The number of residuals (known after the first evaluation), the rejected trials, the
-        noise the residuals show at the solution."""
+        noise the residuals show at the solution, the loss tolerance (:data:`STOP_OFFSET`)."""
 
     # -- evaluation -------------------------------------------------------------------------
 
@@ -333,7 +333,7 @@ class _Run(Fit):
                 if stop.status is Status.STOPPED_BY_CALLBACK:
                     raise
                 found_loss = np.inf
-            if not found_loss < loss:
+            if not found_loss < loss * (1.0 - self.ftol):  # within the stopping tolerance
                 self.solver, self.deltas, self.standard_errors, self.sigma = kept
                 self._cache_key = None
                 notes.append(f"inner tolerance {kept[0].tol * TIGHTER:.0e} tried: no lower loss")
@@ -437,10 +437,10 @@ class _Run(Fit):
             upper = np.concatenate((np.broadcast_to(upper, len(self.free)),
                                     np.full(n, np.inf)))  # fmt: skip
         learner = self.learner
-        ftol = max(learner.tol, STOP_OFFSET**2 / max(fun(theta0).size - theta0.size, 1))
+        self.ftol = max(learner.tol, STOP_OFFSET**2 / max(fun(theta0).size - theta0.size, 1))
         out = scipy.optimize.least_squares(
             fun, theta0, jac=jac, bounds=(lower, upper), method="trf", x_scale="jac",
-            ftol=ftol, xtol=learner.tol, gtol=learner.tol,
+            ftol=self.ftol, xtol=learner.tol, gtol=learner.tol,
             max_nfev=evaluations or learner.max_iter,
         )  # fmt: skip
         self._set_starts(out.x)
