@@ -227,6 +227,31 @@ def test_features_that_cannot_explain_the_demos_make_a_doubtful_fit():
     assert fit.doubts and "miss the demonstrations" in fit.doubts[0]
     assert "tried: no lower loss" in fit.message  # tighter inner solves do not help it
     assert "doubtful" in fit.message and fit.to_dict()["doubts"] == list(fit.doubts)
+    # residuals that are misfit, not noise, do not reweight the controls
+    assert "controls not reweighted" in fit.message and "controls weighted 1 " in fit.message
+    # both candidate starts had a short run, and the fit went on from the one that ended lowest
+    chosen, ended = _screened(fit.message)
+    assert len(ended) == 2 and ended[chosen] == min(ended.values())
+
+
+def _screened(message: str) -> tuple[str, dict[str, float]]:
+    """The start a screened fit went on from and the loss each short run ended at."""
+    import re
+
+    head = re.search(r"started from (.+?) \(lowest loss after \d+ evaluations from each start: "
+                     r"(.+?)\);", message)  # fmt: skip
+    assert head, message
+    ended = {m.group(1): float(m.group(2))
+             for m in re.finditer(r"(.+?) x [^:]+: [^ ]+ -> ([^,]+)(?:, |$)", head.group(2))}  # fmt: skip
+    return head.group(1), ended
+
+
+def test_without_screening_the_fit_starts_from_the_best_candidate_by_its_objective():
+    demos = noisy_demos(0.01, np.random.default_rng(3))
+    fit = DirectLossMinimization(SOLVER, screen=0, max_iter=3).fit(demos, template())
+    assert "started from" in fit.message and "lowest loss after" not in fit.message
+    with pytest.raises(ValueError, match="screen must be >= 0"):
+        DirectLossMinimization(SOLVER, screen=-1)
 
 
 def test_a_weight_the_demos_do_not_need_stays_positive_and_is_reported():
