@@ -22,7 +22,8 @@ init=InverseKKT())``) starts from whichever explains the demonstrations better b
 objective: ``weights_init``, or the ``init`` learner's estimate made positive (its zero entries
 set to :data:`ZERO_ESTIMATE` of its typical ratio to ``weights_init``) and rescaled so that the
 fixed weight keeps its value, each with its free weights at their best multiple
-(:data:`SCALE_FACTOR`, :meth:`Fit.start_weights`).
+(:data:`SCALE_FACTOR`, :meth:`Fit.start_weights`). DLM gives each of these candidates
+(:meth:`Fit.start_candidates`) a short run and goes on from the lowest (its ``screen``).
 """
 
 from __future__ import annotations
