@@ -63,6 +63,7 @@ from ioc.learn.inner import (
     loss_gradient,
     plan,
     residual_jacobian,
+    sensitive,
 )
 from ioc.learn.inverse_kkt import InverseKKT
 from ioc.learn.precision import gauss_newton_errors, imprecise
@@ -151,7 +152,7 @@ class _Run(Fit):
         if self.refine is None:  # from the data: noisy demonstrations have noisy starts
             self.refine = refinable and self.defects > REFINE_ABOVE
         self.warm = [None] * len(self.demos)
-        self._cache_key, self._cache = None, None
+        self._cache: dict[bytes, list] = {}
         self._size, self.rejected, self.sigma, self.ftol = None, 0, float("nan"), learner.tol
         """The number of residuals (known after the first evaluation), the rejected trials, the
         noise the residuals show at the solution, the loss tolerance (:data:`STOP_OFFSET`)."""
@@ -167,9 +168,11 @@ class _Run(Fit):
         return super().tasks(w, loss=self.loss, **fields)
 
     def plans(self, w: Array) -> list[tuple[InnerTask, PlanRecord]]:
-        """Solves every demonstration's problem at ``w`` (cached for the last w and starts)."""
+        """Solves every demonstration's problem at ``w`` (cached for the last four w and starts:
+        a short run's start, the point before a rejected trial step).
+        """
         key = w.tobytes() + self.deltas.tobytes()
-        if key != self._cache_key:
+        if key not in self._cache:
             tasks = self.tasks(w, **self.learner.warm_start.warm_starts(self))
             records = self.runner.map(plan, tasks)
             for i, record in enumerate(records):
@@ -178,8 +181,10 @@ class _Run(Fit):
                         Status.NUMERICAL_ERROR, f"inner solve {i} diverged: {record.message}"
                     )
                 self.warm[i] = record.us
-            self._cache_key, self._cache = key, list(zip(tasks, records, strict=True))
-        return self._cache
+            if len(self._cache) == 4:
+                del self._cache[next(iter(self._cache))]
+            self._cache[key] = list(zip(tasks, records, strict=True))
+        return self._cache[key]
 
     def objective(self, w: Array) -> float:
         return float(sum(record.loss for _, record in self.plans(w)))
@@ -197,7 +202,7 @@ class _Run(Fit):
 
     def exact_gradient(self, w: Array) -> Array:
         tasks, records = zip(*self._converged(w), strict=True)
-        blocks = _sensitive(self.runner.map(loss_gradient, tasks, records))
+        blocks = sensitive(self.runner.map(loss_gradient, tasks, records))
         return np.sum([g.gradient for g in blocks], axis=0)
 
     def residuals(self, w: Array) -> Array:
@@ -206,7 +211,7 @@ class _Run(Fit):
     def residual_jacobian(self, w: Array) -> Array:
         tasks, records = zip(*self._converged(w), strict=True)
         flags = [self.refine] * len(tasks)
-        blocks = _sensitive(self.runner.map(residual_jacobian, tasks, records, flags))
+        blocks = sensitive(self.runner.map(residual_jacobian, tasks, records, flags))
         jacobian = np.concatenate([b.weights for b in blocks])[:, self.free]
         if not self.refine:
             return jacobian
@@ -254,7 +259,7 @@ class _Run(Fit):
                 break
             self.control_weight = ratio
             self.loss = functools.partial(trajectory_loss, control_weight=ratio)
-            self._cache_key = None
+            self._cache.clear()
             theta, status, message = minimise(self, theta)
         theta, status, message = self._tighten(theta, status, message, notes)
         if self.auto_loss:
@@ -325,7 +330,7 @@ class _Run(Fit):
             kept = (self.solver, self.deltas.copy(), self.standard_errors, self.sigma)
             self.solver = copy.copy(self.solver)
             self.solver.tol = kept[0].tol * TIGHTER
-            self._cache_key = None
+            self._cache.clear()
             try:
                 found, _, _ = self.least_squares(theta, TIGHT_EVALUATIONS)
                 found_loss = self.objective(self.weights(found))
@@ -335,7 +340,7 @@ class _Run(Fit):
                 found_loss = np.inf
             if not found_loss < loss * (1.0 - self.ftol):  # within the stopping tolerance
                 self.solver, self.deltas, self.standard_errors, self.sigma = kept
-                self._cache_key = None
+                self._cache.clear()
                 notes.append(f"inner tolerance {kept[0].tol * TIGHTER:.0e} tried: no lower loss")
                 break
             notes.append(f"went on with the inner tolerance {self.solver.tol:.0e}: loss "
@@ -484,14 +489,6 @@ class _Run(Fit):
             options={"maxiter": learner.max_iter, "ftol": learner.tol, "gtol": learner.tol},
         )  # fmt: skip
         return out.x, lbfgs_status(out), f"L-BFGS-B: {out.message}"
-
-
-def _sensitive(blocks: list) -> list:
-    """The sensitivity records of a batch, or :class:`FitStopped` naming the first failure."""
-    for i, block in enumerate(blocks):
-        if block.error:
-            raise FitStopped(Status.NUMERICAL_ERROR, f"plan {i}: {block.error}")
-    return blocks
 
 
 class DirectLossMinimization(BaseLearner):

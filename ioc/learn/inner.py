@@ -22,6 +22,7 @@ from typing import ClassVar
 import numpy as np
 
 from ioc.costs import FeatureSet, LinearCost
+from ioc.learn.base import FitStopped
 from ioc.solvers import Problem, SolutionSensitivity, SolveResult, Status
 from ioc.types import Array, Trajectory
 
@@ -305,3 +306,13 @@ def tasks_for(template, solver, demos, weights, **fields) -> list[InnerTask]:
         values = {k: (v[i] if isinstance(v, list) else v) for k, v in fields.items()}
         out.append(replace(base, demo=demo, **values))
     return out
+
+
+def sensitive(blocks: list) -> list:
+    """The sensitivity records of a batch, or :class:`~ioc.learn.base.FitStopped` naming the
+    first failure.
+    """
+    for i, block in enumerate(blocks):
+        if block.error:
+            raise FitStopped(Status.NUMERICAL_ERROR, f"plan {i}: {block.error}")
+    return blocks
