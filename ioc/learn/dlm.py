@@ -443,6 +443,7 @@ class _Run(Fit):
                                     np.full(n, np.inf)))  # fmt: skip
         learner = self.learner
         self.ftol = max(learner.tol, STOP_OFFSET**2 / max(fun(theta0).size - theta0.size, 1))
+        self._size = None  # SciPy's first call is still the first point (cached)
         out = scipy.optimize.least_squares(
             fun, theta0, jac=jac, bounds=(lower, upper), method="trf", x_scale="jac",
             ftol=self.ftol, xtol=learner.tol, gtol=learner.tol,

@@ -273,15 +273,15 @@ class _FailsAtSomeWeights:
     """The test solver, but the solves at the second and third weights it meets end at their
     iteration limit: the least squares' first two trial points."""
 
-    def __init__(self):
-        self.seen = []
+    def __init__(self, failing=(1, 2)):
+        self.seen, self.failing = [], failing
 
     def solve(self, problem, us_init=None, xs_init=None):
         key = tuple(problem.cost.weights)
         if key not in self.seen:
             self.seen.append(key)
         result = SOLVER.solve(problem, us_init=us_init, xs_init=xs_init)
-        if self.seen.index(key) in (1, 2):
+        if self.seen.index(key) in self.failing:
             return dataclasses.replace(result, status=Status.MAX_ITER)
         return result
 
@@ -293,3 +293,10 @@ def test_a_trial_point_whose_inner_solve_fails_is_a_rejected_step():
     )
     assert fit.success and "2 trial steps rejected" in fit.message, fit.message
     assert len(solver.seen) > 3 and _relative_error(fit.weights) < 1e-6
+
+
+def test_an_unconverged_solve_at_the_first_point_stops_the_fit():
+    fit = DirectLossMinimization(_FailsAtSomeWeights(failing=(0,)), init=None).fit(
+        clean_demos()[:2], template(), weights_init=perturbed_weights(np.random.default_rng(2))
+    )
+    assert fit.status is Status.NUMERICAL_ERROR and "did not converge" in fit.message
