@@ -106,9 +106,9 @@ above it sees residuals the inner solves resolve no better than their tolerance 
 tolerance bounds the expected decrease of the cost, so a plan is off its optimum by about
 ``sqrt(tol / curvature)``, large for weakly weighted terms)."""
 SCREEN = 6
-"""Evaluations of the short run from each candidate start: the objective at a start ranks the
-basins poorly (on the development zoo a start at neutral weights x 0.01 beat the inverse-KKT
-estimate by it and ended at 34-100 % weight error); the run that ends lowest goes on."""
+"""Evaluations of the short run from each candidate start, best objective first, until one ends
+near the noise: the objective at a start ranks the basins poorly (on the development zoo neutral
+weights x 0.01 beat the inverse-KKT estimate by it and ended at 34-100 % weight error)."""
 DEFAULT_INIT = InverseKKT()
 """The default initialisation: inverse KKT, no inner solve (Englert et al. 2017)."""
 
@@ -293,6 +293,8 @@ class _Run(Fit):
                     raise
                 continue
             ended[name] = (theta, self.deltas.copy(), loss, value, scale)
+            if not self._far_above_noise([r for _, r in self.plans(self.weights(theta))]):
+                break  # this start explains the demonstrations to their noise: no better basin
         if not ended:  # every start failed: the fit says why from the best one
             self.deltas = np.zeros_like(self.deltas)
             return self.parameters(next(iter(found.values()))[0] if found else self.w0), ""
