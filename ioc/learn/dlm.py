@@ -63,6 +63,7 @@ from ioc.learn.inner import (
     loss_gradient,
     plan,
     residual_jacobian,
+    sensitive,
 )
 from ioc.learn.inverse_kkt import InverseKKT
 from ioc.learn.precision import gauss_newton_errors, imprecise
@@ -82,6 +83,12 @@ recordings and noisy demonstrations by their noise."""
 DOUBT_RATIO = 2.5
 """A fit whose plans miss the demonstrations by more than this many times the noise the
 demonstrations show (their dynamics defects / sqrt 2) is reported as doubtful."""
+STOP_OFFSET = 0.1
+"""The least squares stops when its loss falls by less than ``STOP_OFFSET^2 / (m - p)`` of itself
+(``m`` residuals, ``p`` parameters): near the optimum ``F - F* = z^2 sigma^2 / 2``, ``sigma^2 =
+2 F* / (m - p)``, so the weights are then ``z`` ~ 0.1 standard errors from it."""
+MISS_DOUBT = "the plans miss the demonstrations"
+"""How that doubt begins (what a benchmark looks for in ``doubts``)."""
 DOUBT_FLOOR = 1e-5
 """Noise level below which misses are not doubtful (rad, rad/s): the inner solves' accuracy."""
 TIGHTER = 1e-3
@@ -98,6 +105,10 @@ undone. The model: at the optimum the residuals are the noise; a trust region th
 above it sees residuals the inner solves resolve no better than their tolerance (an iLQR
 tolerance bounds the expected decrease of the cost, so a plan is off its optimum by about
 ``sqrt(tol / curvature)``, large for weakly weighted terms)."""
+SCREEN = 6
+"""Evaluations of the short run from each candidate start, best objective first, until one ends
+near the noise: the objective at a start ranks the basins poorly (on the development zoo neutral
+weights x 0.01 beat the inverse-KKT estimate by it and ended at 34-100 % weight error)."""
 DEFAULT_INIT = InverseKKT()
 """The default initialisation: inverse KKT, no inner solve (Englert et al. 2017)."""
 
@@ -141,10 +152,10 @@ class _Run(Fit):
         if self.refine is None:  # from the data: noisy demonstrations have noisy starts
             self.refine = refinable and self.defects > REFINE_ABOVE
         self.warm = [None] * len(self.demos)
-        self._cache_key, self._cache = None, None
-        self._size, self.rejected, self.sigma = None, 0, float("nan")
+        self._cache: dict[bytes, list] = {}
+        self._size, self.rejected, self.sigma, self.ftol = None, 0, float("nan"), learner.tol
         """The number of residuals (known after the first evaluation), the rejected trials, the
-        noise the residuals show at the solution."""
+        noise the residuals show at the solution, the loss tolerance (:data:`STOP_OFFSET`)."""
 
     # -- evaluation -------------------------------------------------------------------------
 
@@ -157,9 +168,11 @@ class _Run(Fit):
         return super().tasks(w, loss=self.loss, **fields)
 
     def plans(self, w: Array) -> list[tuple[InnerTask, PlanRecord]]:
-        """Solves every demonstration's problem at ``w`` (cached for the last w and starts)."""
+        """Solves every demonstration's problem at ``w`` (cached for the last four w and starts:
+        a short run's start, the point before a rejected trial step).
+        """
         key = w.tobytes() + self.deltas.tobytes()
-        if key != self._cache_key:
+        if key not in self._cache:
             tasks = self.tasks(w, **self.learner.warm_start.warm_starts(self))
             records = self.runner.map(plan, tasks)
             for i, record in enumerate(records):
@@ -168,8 +181,10 @@ class _Run(Fit):
                         Status.NUMERICAL_ERROR, f"inner solve {i} diverged: {record.message}"
                     )
                 self.warm[i] = record.us
-            self._cache_key, self._cache = key, list(zip(tasks, records, strict=True))
-        return self._cache
+            if len(self._cache) == 4:
+                del self._cache[next(iter(self._cache))]
+            self._cache[key] = list(zip(tasks, records, strict=True))
+        return self._cache[key]
 
     def objective(self, w: Array) -> float:
         return float(sum(record.loss for _, record in self.plans(w)))
@@ -187,7 +202,7 @@ class _Run(Fit):
 
     def exact_gradient(self, w: Array) -> Array:
         tasks, records = zip(*self._converged(w), strict=True)
-        blocks = _sensitive(self.runner.map(loss_gradient, tasks, records))
+        blocks = sensitive(self.runner.map(loss_gradient, tasks, records))
         return np.sum([g.gradient for g in blocks], axis=0)
 
     def residuals(self, w: Array) -> Array:
@@ -196,7 +211,7 @@ class _Run(Fit):
     def residual_jacobian(self, w: Array) -> Array:
         tasks, records = zip(*self._converged(w), strict=True)
         flags = [self.refine] * len(tasks)
-        blocks = _sensitive(self.runner.map(residual_jacobian, tasks, records, flags))
+        blocks = sensitive(self.runner.map(residual_jacobian, tasks, records, flags))
         jacobian = np.concatenate([b.weights for b in blocks])[:, self.free]
         if not self.refine:
             return jacobian
@@ -231,28 +246,63 @@ class _Run(Fit):
         self.record(w, self.objective(w), grad_norm)
 
     def learn(self) -> tuple[Array, Status, str]:
-        start, note = self.start_weights()
+        theta, note = self._screened_start()
         minimise = self.learner.gradient.minimise
-        theta, status, message = minimise(self, self.parameters(start))
+        theta, status, message = minimise(self, theta)
         notes = [note, self._starts_note()]
         for _ in range(REWEIGHTINGS if self.auto_loss else 0):
+            if self._far_above_noise([r for _, r in self.plans(self.weights(theta))]):
+                notes.append("controls not reweighted (the plans miss far above the noise)")
+                break
             ratio = self._noise_ratio(self.weights(theta))
             if ratio is None or abs(np.log(ratio / self.control_weight)) < 0.3:
                 break
             self.control_weight = ratio
             self.loss = functools.partial(trajectory_loss, control_weight=ratio)
-            self._cache_key = None
+            self._cache.clear()
             theta, status, message = minimise(self, theta)
         theta, status, message = self._tighten(theta, status, message, notes)
         if self.auto_loss:
-            notes.append(f"controls weighted {self.control_weight:.3g} "
-                         "against the states (the noise ratio of the residuals)")  # fmt: skip
+            notes.append(f"controls weighted {self.control_weight:.3g} against the states")
         if self.standard_errors is not None:
             names = self.template.cost.names
             listed = ", ".join(f"{names[k]} +/-{100 * self.standard_errors[k]:.2g}%"
                                for k in self.free)  # fmt: skip
             notes.append(f"standard errors {listed} (residual noise {self.sigma:.2e})")
         return self.weights(theta), status, "; ".join(n for n in [message, *notes] if n)
+
+    def _screened_start(self) -> tuple[Array, str]:
+        """The parameters the fit starts from and why: with the exact least squares, the end
+        of the lowest short run (:data:`SCREEN`) from :meth:`Fit.start_candidates`.
+        """
+        screen = self.learner.screen
+        if not (screen and self.residual_form and isinstance(self.learner.gradient, ExactGradient)):
+            start, note = self.start_weights()
+            return self.parameters(start), note
+        found = self.start_candidates()
+        ended = {}
+        for name, (w, value, scale) in found.items():
+            if not np.isfinite(value):
+                continue
+            self.deltas = np.zeros_like(self.deltas)
+            try:
+                theta, _, _ = self.least_squares(self.parameters(w), screen)
+                loss = self.objective(self.weights(theta))
+            except FitStopped as stop:  # this start fails; the others may not
+                if stop.status is Status.STOPPED_BY_CALLBACK:
+                    raise
+                continue
+            ended[name] = (theta, self.deltas.copy(), loss, value, scale)
+            if not self._far_above_noise([r for _, r in self.plans(self.weights(theta))]):
+                break  # this start explains the demonstrations to their noise: no better basin
+        if not ended:  # every start failed: the fit says why from the best one
+            self.deltas = np.zeros_like(self.deltas)
+            return self.parameters(next(iter(found.values()))[0] if found else self.w0), ""
+        name = min(ended, key=lambda k: ended[k][2])
+        theta, self.deltas = ended[name][:2]
+        listed = ", ".join(f"{k} x {v[4]:g}: {v[3]:.3e} -> {v[2]:.3e}" for k, v in ended.items())
+        return theta, (f"started from {name} (lowest loss after {screen} evaluations from each "
+                       f"start: {listed})")  # fmt: skip
 
     def _miss(self, records: list[PlanRecord]) -> tuple[float, float]:
         """The RMS residual of the plans and the noise the demonstrations show (their dynamics
@@ -282,7 +332,7 @@ class _Run(Fit):
             kept = (self.solver, self.deltas.copy(), self.standard_errors, self.sigma)
             self.solver = copy.copy(self.solver)
             self.solver.tol = kept[0].tol * TIGHTER
-            self._cache_key = None
+            self._cache.clear()
             try:
                 found, _, _ = self.least_squares(theta, TIGHT_EVALUATIONS)
                 found_loss = self.objective(self.weights(found))
@@ -290,9 +340,9 @@ class _Run(Fit):
                 if stop.status is Status.STOPPED_BY_CALLBACK:
                     raise
                 found_loss = np.inf
-            if not found_loss < loss:
+            if not found_loss < loss * (1.0 - self.ftol):  # within the stopping tolerance
                 self.solver, self.deltas, self.standard_errors, self.sigma = kept
-                self._cache_key = None
+                self._cache.clear()
                 notes.append(f"inner tolerance {kept[0].tol * TIGHTER:.0e} tried: no lower loss")
                 break
             notes.append(f"went on with the inner tolerance {self.solver.tol:.0e}: loss "
@@ -310,8 +360,8 @@ class _Run(Fit):
         """
         xs2 = us2 = nx = nu = 0.0
         for (_, record), demo in zip(self.plans(w), self.demos, strict=True):
-            dx = np.array([self.space.difference(a, b) for a, b in zip(demo.xs, record.xs,
-                                                                         strict=True)])  # fmt: skip
+            dx = np.array([self.space.difference(a, b)
+                           for a, b in zip(demo.xs, record.xs, strict=True)])  # fmt: skip
             xs2, us2 = xs2 + float(np.sum(dx * dx)), us2 + float(np.sum((record.us - demo.us) ** 2))
             nx, nu = nx + dx.size, nu + record.us.size
         sx2, su2 = xs2 / nx, us2 / nu
@@ -320,10 +370,8 @@ class _Run(Fit):
         return float(np.clip(sx2 / su2, 1.0 / CONTROL_WEIGHT_RANGE, CONTROL_WEIGHT_RANGE))
 
     def _starts_note(self) -> str:
-        if self.refine:
-            return (f"starts refined (the demonstrations are off their dynamics by "
-                    f"{self.defects:.1e} RMS)")  # fmt: skip
-        return f"starts taken as exact (dynamics defects {self.defects:.1e} RMS)"
+        how = "refined" if self.refine else "taken as exact"
+        return f"starts {how} (the demonstrations are off their dynamics by {self.defects:.1e} RMS)"
 
     def doubts(self, w: Array, records: list[PlanRecord]) -> list[str]:
         out = super().doubts(w, records)
@@ -332,7 +380,7 @@ class _Run(Fit):
             out.append(f"{unconverged} of {len(records)} final plans did not converge")
         if self.residual_form and records and self._far_above_noise(records):
             rms, noise = self._miss(records)
-            out.append(f"the plans miss the demonstrations by {rms:.1e} RMS, "
+            out.append(f"{MISS_DOUBT} by {rms:.1e} RMS, "
                        f"{rms / max(noise, DOUBT_FLOOR):.3g}x the noise they show "
                        f"({noise:.1e}): a local optimum, or features that cannot "
                        "explain them")  # fmt: skip
@@ -396,9 +444,11 @@ class _Run(Fit):
             upper = np.concatenate((np.broadcast_to(upper, len(self.free)),
                                     np.full(n, np.inf)))  # fmt: skip
         learner = self.learner
+        self.ftol = max(learner.tol, STOP_OFFSET**2 / max(fun(theta0).size - theta0.size, 1))
+        self._size = None  # SciPy's first call is still the first point (cached)
         out = scipy.optimize.least_squares(
             fun, theta0, jac=jac, bounds=(lower, upper), method="trf", x_scale="jac",
-            ftol=learner.tol, xtol=learner.tol, gtol=learner.tol,
+            ftol=self.ftol, xtol=learner.tol, gtol=learner.tol,
             max_nfev=evaluations or learner.max_iter,
         )  # fmt: skip
         self._set_starts(out.x)
@@ -444,14 +494,6 @@ class _Run(Fit):
         return out.x, lbfgs_status(out), f"L-BFGS-B: {out.message}"
 
 
-def _sensitive(blocks: list) -> list:
-    """The sensitivity records of a batch, or :class:`FitStopped` naming the first failure."""
-    for i, block in enumerate(blocks):
-        if block.error:
-            raise FitStopped(Status.NUMERICAL_ERROR, f"plan {i}: {block.error}")
-    return blocks
-
-
 class DirectLossMinimization(BaseLearner):
     """Learns cost weights by minimising the imitation loss of the plans (Doerr et al. 2015).
 
@@ -472,7 +514,8 @@ class DirectLossMinimization(BaseLearner):
             :data:`ioc.learn.fit.WEIGHT_RANGE` of the fixed weight (without it the weights are
             free).
         max_iter: Outer iterations (least-squares/L-BFGS iterations, CMA-ES generations).
-        tol: Relative tolerance of the outer optimiser on the loss and the weights.
+        tol: Relative tolerance of the outer optimiser on the loss and the weights (the least
+            squares' loss tolerance is at least :data:`STOP_OFFSET`'s).
         refine_starts: Also estimate each demonstration's start state (errors in variables): a
             noisy recorded start otherwise biases the weights, since every plan starts from it.
             Needs the exact gradient and a residual-form loss; the plans in the result start
@@ -483,6 +526,8 @@ class DirectLossMinimization(BaseLearner):
         init: A learner whose estimate may start the fit (:meth:`ioc.learn.fit.Fit.start_weights`):
             :class:`~ioc.learn.inverse_kkt.InverseKKT` by default; None starts from
             ``weights_init``.
+        screen: Evaluations of a short run from each candidate start (``w0``, the ``init``
+            estimate) before the fit goes on from the lowest (:data:`SCREEN`); 0: none.
         verbose: 0 silent, 1 a summary line, 2 a line per iteration (never reaches the solver).
 
     The result's ``doubts`` (and message) say when it is not to be trusted: the plans miss the
@@ -508,6 +553,7 @@ class DirectLossMinimization(BaseLearner):
         refine_starts: bool | None = None,
         warm_start=None,
         init=DEFAULT_INIT,
+        screen: int = SCREEN,
         verbose: int = 0,
     ) -> None:
         self.solver, self.loss = solver, loss
@@ -524,6 +570,9 @@ class DirectLossMinimization(BaseLearner):
         self.max_iter, self.tol = int(max_iter), float(tol)
         self.refine_starts = None if refine_starts is None else bool(refine_starts)
         self.init, self.verbose = init, int(verbose)
+        if int(screen) < 0:
+            raise ValueError(f"screen must be >= 0 evaluations; got {screen}")
+        self.screen = int(screen)
 
     def evaluate(self, demos, template: Problem, weights) -> tuple[float, Array]:
         """The objective ``F(w)`` and its gradient with respect to all weights, by this route.

@@ -227,6 +227,31 @@ def test_features_that_cannot_explain_the_demos_make_a_doubtful_fit():
     assert fit.doubts and "miss the demonstrations" in fit.doubts[0]
     assert "tried: no lower loss" in fit.message  # tighter inner solves do not help it
     assert "doubtful" in fit.message and fit.to_dict()["doubts"] == list(fit.doubts)
+    # residuals that are misfit, not noise, do not reweight the controls
+    assert "controls not reweighted" in fit.message and "controls weighted 1 " in fit.message
+    # both candidate starts had a short run, and the fit went on from the one that ended lowest
+    chosen, ended = _screened(fit.message)
+    assert len(ended) == 2 and ended[chosen] == min(ended.values())
+
+
+def _screened(message: str) -> tuple[str, dict[str, float]]:
+    """The start a screened fit went on from and the loss each short run ended at."""
+    import re
+
+    head = re.search(r"started from (.+?) \(lowest loss after \d+ evaluations from each start: "
+                     r"(.+?)\);", message)  # fmt: skip
+    assert head, message
+    ended = {m.group(1): float(m.group(2))
+             for m in re.finditer(r"(.+?) x [^:]+: [^ ]+ -> ([^,]+)(?:, |$)", head.group(2))}  # fmt: skip
+    return head.group(1), ended
+
+
+def test_without_screening_the_fit_starts_from_the_best_candidate_by_its_objective():
+    demos = noisy_demos(0.01, np.random.default_rng(3))
+    fit = DirectLossMinimization(SOLVER, screen=0, max_iter=3).fit(demos, template())
+    assert "started from" in fit.message and "lowest loss after" not in fit.message
+    with pytest.raises(ValueError, match="screen must be >= 0"):
+        DirectLossMinimization(SOLVER, screen=-1)
 
 
 def test_a_weight_the_demos_do_not_need_stays_positive_and_is_reported():
@@ -248,15 +273,15 @@ class _FailsAtSomeWeights:
     """The test solver, but the solves at the second and third weights it meets end at their
     iteration limit: the least squares' first two trial points."""
 
-    def __init__(self):
-        self.seen = []
+    def __init__(self, failing=(1, 2)):
+        self.seen, self.failing = [], failing
 
     def solve(self, problem, us_init=None, xs_init=None):
         key = tuple(problem.cost.weights)
         if key not in self.seen:
             self.seen.append(key)
         result = SOLVER.solve(problem, us_init=us_init, xs_init=xs_init)
-        if self.seen.index(key) in (1, 2):
+        if self.seen.index(key) in self.failing:
             return dataclasses.replace(result, status=Status.MAX_ITER)
         return result
 
@@ -268,3 +293,10 @@ def test_a_trial_point_whose_inner_solve_fails_is_a_rejected_step():
     )
     assert fit.success and "2 trial steps rejected" in fit.message, fit.message
     assert len(solver.seen) > 3 and _relative_error(fit.weights) < 1e-6
+
+
+def test_an_unconverged_solve_at_the_first_point_stops_the_fit():
+    fit = DirectLossMinimization(_FailsAtSomeWeights(failing=(0,)), init=None).fit(
+        clean_demos()[:2], template(), weights_init=perturbed_weights(np.random.default_rng(2))
+    )
+    assert fit.status is Status.NUMERICAL_ERROR and "did not converge" in fit.message
