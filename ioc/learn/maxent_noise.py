@@ -372,5 +372,6 @@ class NoisyRun(Fit):
         out = super().doubts(w, records)
         if self.standard_errors is not None:
             names = [self.template.cost.names[k] for k in self.free]
-            out.append(imprecise(names, self.standard_errors[self.free]))
+            source = "Laplace standard errors from the likelihood's curvature"
+            out.append(imprecise(names, self.standard_errors[self.free], source=source))
         return [doubt for doubt in out if doubt]

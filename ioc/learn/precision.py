@@ -54,11 +54,18 @@ def gauss_newton_errors(jacobian: Array, residuals: Array, n: int) -> tuple[Arra
     return np.sqrt(sigma2 * variances), float(np.sqrt(sigma2))
 
 
-def imprecise(names, errors: Array, bar: float = PRECISION_BAR) -> str:
-    """The doubt for weights known to worse than ``bar`` (relative), or an empty string."""
+def imprecise(
+    names,
+    errors: Array,
+    bar: float = PRECISION_BAR,
+    source: str = "Gauss-Newton standard errors at the noise of the residuals",
+) -> str:
+    """The doubt for weights known to worse than ``bar`` (relative), or an empty string.
+
+    ``source`` says where the standard errors come from (DLM's Gauss-Newton ones by default).
+    """
     bad = [(k, e) for k, e in zip(names, errors, strict=True) if not e <= bar]
     if not bad:
         return ""
     listed = ", ".join(f"{k!r} +/-{100 * e:.2g}%" for k, e in bad)
-    return (f"the demonstrations determine {listed} only to worse than +/-{100 * bar:g}% "
-            "(Gauss-Newton standard errors at the noise of the residuals)")  # fmt: skip
+    return f"the demonstrations determine {listed} only to worse than +/-{100 * bar:g}% ({source})"
