@@ -71,6 +71,10 @@ RESMOOTHINGS = 1
 smoothing assumes ``sigma_x = sigma_u``) and the fit resumed, this many times."""
 HESSIAN_STEP = 1e-5
 """Central-difference step on the parameters (logarithms) for the standard errors."""
+CURVATURE_RCOND = 1e-10
+"""Curvatures of the objective below this fraction of the largest are raised to it for the
+standard errors (:meth:`NoisyRun._errors`): the central differences of a gradient that is exact
+to about 1e-10 of its size resolve no less."""
 
 
 class NoisyDemo:
@@ -237,10 +241,14 @@ def total(demos: list[NoisyDemo], w: Array, nuisance: Array) -> tuple[float, Arr
     return value, g_w, g_n
 
 
-def nuisance_bounds() -> list[tuple[float, float]]:
-    """Bounds of ``(log beta, log sigma_x, log sigma_u)``."""
+def nuisance_bounds(pinned: Array | None = None) -> list[tuple[float, float]]:
+    """Bounds of ``(log beta, log sigma_x, log sigma_u)``; ``pinned`` (2,): the two log noise
+    levels held at these values.
+    """
     sigma = (float(np.log(SIGMA_MIN)), float(np.log(SIGMA_MAX)))
-    return [(-LOG_BETA_RANGE, LOG_BETA_RANGE), sigma, sigma]
+    if pinned is None:
+        return [(-LOG_BETA_RANGE, LOG_BETA_RANGE), sigma, sigma]
+    return [(-LOG_BETA_RANGE, LOG_BETA_RANGE), *((float(v), float(v)) for v in pinned)]
 
 
 class NoisyRun(Fit):
@@ -259,6 +267,9 @@ class NoisyRun(Fit):
         self.noisy = self._smoothed(1.0)
         defects = dynamics_defects(self.template, self.demos) / np.sqrt(2)
         start = float(np.log(np.clip(defects, 10 * SIGMA_MIN, SIGMA_MAX)))
+        self.estimated = np.array([start, start])
+        """The data's estimate of ``(log sigma_x, log sigma_u)``: the RMS dynamics defect over
+        sqrt 2 for both (a defect sees one state's noise and one step's)."""
         self.nuisance = np.array([0.0, start, start])
         self._cache: dict = {}
 
@@ -274,24 +285,31 @@ class NoisyRun(Fit):
         value, grad = self._cache[key]
         return value, grad.copy()
 
-    def profile(self, w: Array) -> float:
+    def profile(self, w: Array, pinned: bool = False) -> float:
         """The objective at ``w``, minimised over the temperature and noise levels (which it
-        keeps as the next start).
+        keeps as the next start); ``pinned``: over the temperature alone, the noise levels at
+        the data's estimate (:attr:`estimated`).
         """
+        bounds = nuisance_bounds(self.estimated if pinned else None)
+
         def fun(nuisance):
             value, _, g_n = total(self.noisy, w, nuisance)
             return value, g_n
 
-        out = scipy.optimize.minimize(fun, self.nuisance, jac=True, method="L-BFGS-B",
-                                      bounds=nuisance_bounds(),
+        start = np.r_[self.nuisance[0], self.estimated] if pinned else self.nuisance
+        out = scipy.optimize.minimize(fun, start, jac=True, method="L-BFGS-B", bounds=bounds,
                                       options={"maxiter": PROFILE_ITER})  # fmt: skip
         if np.isfinite(out.fun):
             self.nuisance = out.x
         return float(out.fun)
 
     def objective(self, w: Array) -> float:
+        """The start's criterion: the objective with the noise levels at the data's estimate
+        (a start judged with them free is judged by how much of the demonstrations a larger
+        control noise explains away: module docstring, "Stages").
+        """
         try:
-            return self.profile(w)
+            return self.profile(w, pinned=True)
         except FitStopped:
             return np.inf
 
@@ -300,22 +318,27 @@ class NoisyRun(Fit):
             value, grad = self._fun(theta)
             self.record(self.weights(theta), value, projected_norm(theta, grad, bounds))
 
+        def minimize(theta, bounds):
+            return scipy.optimize.minimize(
+                self._fun, theta, jac=True, method="L-BFGS-B",
+                bounds=[tuple(b) for b in bounds], callback=record,
+                options={"maxiter": learner.max_iter, "ftol": learner.tol, "gtol": learner.tol},
+            )  # fmt: skip
+
         learner = self.learner
         start, note = self.start_weights()
-        self.profile(start)
+        self.profile(start, pinned=True)
         free = self.theta_bounds(self.free.size)
         if free is None:
             free = np.tile([-np.inf, np.inf], (self.free.size, 1))
         bounds = np.vstack([free, nuisance_bounds()])
-        theta, moves = np.r_[self.parameters(start), self.nuisance], []
+        theta = np.r_[self.parameters(start), self.nuisance]
+        first = minimize(theta, np.vstack([free, nuisance_bounds(self.estimated)]))
+        theta, moves = first.x, []
         for smoothing in range(RESMOOTHINGS + 1):
             if smoothing:
                 self.noisy = self._smoothed(float(np.exp(theta[-2] - theta[-1])))
-            out = scipy.optimize.minimize(
-                self._fun, theta, jac=True, method="L-BFGS-B", bounds=[tuple(b) for b in bounds],
-                callback=record,
-                options={"maxiter": learner.max_iter, "ftol": learner.tol, "gtol": learner.tol},
-            )  # fmt: skip
+            out = minimize(theta, bounds)
             moves.append(float(np.max(np.abs(out.x - theta)[: self.free.size], initial=0.0)))
             theta = out.x
         w, self.nuisance = self._split(out.x)
@@ -323,8 +346,11 @@ class NoisyRun(Fit):
         log_beta, log_sx, log_su = self.nuisance
         listed = ", ".join(f"{self.template.cost.names[k]} +/-{100 * self.standard_errors[k]:.2g}%"
                            for k in self.free)  # fmt: skip
+        estimated = np.exp(self.estimated[0])
         notes = [
             f"L-BFGS-B: {out.message}", note,
+            f"first fitted with the noise levels at the data's estimate {estimated:.3g} "
+            f"(L-BFGS-B: {first.message})",
             f"observation noise sigma_x {np.exp(log_sx):.3g} (states), sigma_u "
             f"{np.exp(log_su):.3g} (controls), temperature {np.exp(log_beta):.4g} x the weights",
             f"standard errors {listed}",
@@ -340,10 +366,16 @@ class NoisyRun(Fit):
                 for p, d in zip(self.problems, self.demos, strict=True)]  # fmt: skip
 
     def _errors(self, theta: Array, bounds: Array) -> Array:
-        """Relative standard errors of the weights (n_features,; 0 for the fixed one, NaN where
-        the objective's Hessian is not positive definite): the square roots of the diagonal of
-        its inverse over the weights and the nuisance parameters inside their bounds, by central
-        differences of the exact gradient.
+        """Relative standard errors of the weights (n_features,; 0 for the fixed one): the
+        square roots of the diagonal of the inverse of the positive part of the objective's
+        Hessian over the weights and the nuisance parameters inside their bounds (by central
+        differences of the exact gradient).
+
+        The positive part: the eigenvalues below :data:`CURVATURE_RCOND` of the largest (flat
+        or negative curvature: a hinge feature inactive along the smoothed demonstrations, a
+        stop short of the minimum) are raised to it, so that a weight along such a direction
+        gets a huge, finite error and the others keep theirs (the Cholesky of the whole Hessian
+        once gave NaN for every weight in 20 of 30 test fits).
         """
         n = self.free.size
         inside = np.flatnonzero(
@@ -356,14 +388,14 @@ class NoisyRun(Fit):
             step[i] = HESSIAN_STEP
             difference = self._fun(theta + step)[1] - self._fun(theta - step)[1]
             hessian[:, a] = difference[inside] / (2 * HESSIAN_STEP)
-        hessian = 0.5 * (hessian + hessian.T)
         errors = np.zeros(len(self.w0))
-        try:
-            scipy.linalg.cho_factor(hessian)
-        except np.linalg.LinAlgError:
+        curvatures, vectors = np.linalg.eigh(0.5 * (hessian + hessian.T))
+        largest = float(np.max(np.abs(curvatures), initial=0.0))
+        if not largest > 0 or not np.all(np.isfinite(curvatures)):
             errors[self.free] = np.nan
             return errors
-        deviations = np.sqrt(np.diag(np.linalg.inv(hessian))[:n])
+        curvatures = np.maximum(curvatures, CURVATURE_RCOND * largest)
+        deviations = np.sqrt(np.sum(vectors[:n] ** 2 / curvatures, axis=1))
         w = self.weights(theta)[self.free]
         errors[self.free] = deviations if self.log else deviations / np.abs(w)
         return errors
