@@ -43,7 +43,7 @@ import scipy.optimize
 
 from ioc.learn.base import FitStopped, Status
 from ioc.learn.fit import Fit, dynamics_defects, lbfgs_status, projected_norm
-from ioc.learn.precision import imprecise
+from ioc.learn.precision import curvature_errors, imprecise
 from ioc.solvers import Problem
 from ioc.types import Array, Trajectory
 
@@ -71,10 +71,6 @@ RESMOOTHINGS = 1
 smoothing assumes ``sigma_x = sigma_u``) and the fit resumed, this many times."""
 HESSIAN_STEP = 1e-5
 """Central-difference step on the parameters (logarithms) for the standard errors."""
-CURVATURE_RCOND = 1e-10
-"""Curvatures of the objective below this fraction of the largest are raised to it for the
-standard errors (:meth:`NoisyRun._errors`): the central differences of a gradient that is exact
-to about 1e-10 of its size resolve no less."""
 
 
 class NoisyDemo:
@@ -366,16 +362,13 @@ class NoisyRun(Fit):
                 for p, d in zip(self.problems, self.demos, strict=True)]  # fmt: skip
 
     def _errors(self, theta: Array, bounds: Array) -> Array:
-        """Relative standard errors of the weights (n_features,; 0 for the fixed one): the
-        square roots of the diagonal of the inverse of the positive part of the objective's
-        Hessian over the weights and the nuisance parameters inside their bounds (by central
-        differences of the exact gradient).
-
-        The positive part: the eigenvalues below :data:`CURVATURE_RCOND` of the largest (flat
-        or negative curvature: a hinge feature inactive along the smoothed demonstrations, a
-        stop short of the minimum) are raised to it, so that a weight along such a direction
-        gets a huge, finite error and the others keep theirs (the Cholesky of the whole Hessian
-        once gave NaN for every weight in 20 of 30 test fits).
+        """Relative standard errors of the weights (n_features,; 0 for the fixed one): by
+        :func:`ioc.learn.precision.curvature_errors` (the positive part of the Hessian) of the
+        objective's Hessian over the weights and the nuisance parameters inside their bounds,
+        by central differences of the exact gradient. A flat or negative direction (a hinge
+        feature inactive along the smoothed demonstrations, a stop short of the minimum) gives
+        its weights huge errors and leaves the others theirs: the Cholesky of the whole Hessian
+        gave none in 20 of 30 test fits at noise 0.01.
         """
         n = self.free.size
         inside = np.flatnonzero(
@@ -389,13 +382,7 @@ class NoisyRun(Fit):
             difference = self._fun(theta + step)[1] - self._fun(theta - step)[1]
             hessian[:, a] = difference[inside] / (2 * HESSIAN_STEP)
         errors = np.zeros(len(self.w0))
-        curvatures, vectors = np.linalg.eigh(0.5 * (hessian + hessian.T))
-        largest = float(np.max(np.abs(curvatures), initial=0.0))
-        if not largest > 0 or not np.all(np.isfinite(curvatures)):
-            errors[self.free] = np.nan
-            return errors
-        curvatures = np.maximum(curvatures, CURVATURE_RCOND * largest)
-        deviations = np.sqrt(np.sum(vectors[:n] ** 2 / curvatures, axis=1))
+        deviations = curvature_errors(hessian, n)
         w = self.weights(theta)[self.free]
         errors[self.free] = deviations if self.log else deviations / np.abs(w)
         return errors

@@ -1,4 +1,5 @@
-"""How precisely noisy demonstrations determine the weights: Gauss-Newton standard errors.
+"""How precisely noisy demonstrations determine the weights: Gauss-Newton standard errors (and
+those of a likelihood's curvature, :func:`curvature_errors`).
 
 At the solution ``theta`` of a least-squares fit ``min 0.5 |r(theta)|^2`` of ``m`` residuals in
 ``p`` parameters, with residuals that are independent noise of one variance ``sigma^2`` (what
@@ -27,7 +28,11 @@ RCOND = 1e-14
 """Singular values of ``J`` below this fraction of the largest are treated as this fraction:
 a direction the residuals do not see gets a huge, finite variance."""
 
-__all__ = ["PRECISION_BAR", "gauss_newton_errors", "imprecise"]
+CURVATURE_RCOND = 1e-10
+"""Curvatures below this fraction of the largest are raised to it in :func:`curvature_errors`:
+the central differences of a gradient exact to about 1e-10 of its size resolve no less."""
+
+__all__ = ["PRECISION_BAR", "curvature_errors", "gauss_newton_errors", "imprecise"]
 
 
 def gauss_newton_errors(jacobian: Array, residuals: Array, n: int) -> tuple[Array, float]:
@@ -52,6 +57,30 @@ def gauss_newton_errors(jacobian: Array, residuals: Array, n: int) -> tuple[Arra
     # (J^T J)^-1 = V S^-2 V^T: the diagonal of its leading block
     variances = np.sum((vt[:, :n] / s[:, None]) ** 2, axis=0)
     return np.sqrt(sigma2 * variances), float(np.sqrt(sigma2))
+
+
+def curvature_errors(hessian: Array, n: int, rcond: float = CURVATURE_RCOND) -> Array:
+    """Standard errors of the first ``n`` parameters of a likelihood's minimum from the Hessian
+    of its negative logarithm (the Laplace posterior, or the observed information), by its
+    positive part.
+
+    The Hessian's eigenvalues below ``rcond`` times the largest (flat or negative curvature: a
+    parameter the likelihood does not see, a stop short of the minimum) are raised to it, so a
+    parameter along such a direction gets a huge, finite error and the others keep theirs (a
+    Cholesky of the whole Hessian gives none at all).
+
+    Returns:
+        The standard errors (n,); NaN if the Hessian has no positive curvature or is not finite.
+    """
+    H = np.asarray(hessian, dtype=float)
+    if not np.all(np.isfinite(H)):
+        return np.full(n, np.nan)
+    curvatures, vectors = np.linalg.eigh(0.5 * (H + H.T))
+    largest = float(np.max(curvatures, initial=0.0))
+    if not largest > 0:
+        return np.full(n, np.nan)
+    curvatures = np.maximum(curvatures, rcond * largest)
+    return np.sqrt(np.sum(vectors[:n] ** 2 / curvatures, axis=1))
 
 
 def imprecise(

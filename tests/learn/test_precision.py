@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from ioc.learn import DirectLossMinimization
-from ioc.learn.precision import gauss_newton_errors, imprecise
+from ioc.learn.precision import curvature_errors, gauss_newton_errors, imprecise
 from tests.learn.arm import SOLVER, W_TRUE, noisy_demos, template
 
 
@@ -24,6 +24,25 @@ def test_gauss_newton_errors_of_a_linear_regression():
     doubt = imprecise(["a", "b"], np.array([0.01, 0.05]))
     assert doubt.startswith("the demonstrations determine 'b' +/-5%")
     assert imprecise(["a"], np.array([0.01])) == ""
+
+
+def test_curvature_errors_keep_the_determined_parameters_beside_a_flat_or_negative_one():
+    """A positive-definite Hessian gives sqrt(diag(H^-1)); a flat or negative direction that
+    touches one parameter gives it a huge error and the others those of their own block (where
+    a Cholesky of the whole Hessian gave none)."""
+    rng = np.random.default_rng(1)
+    B = rng.standard_normal((3, 3))
+    block = B @ B.T + np.eye(3)
+    expected = np.sqrt(np.diag(np.linalg.inv(block)))
+    np.testing.assert_allclose(curvature_errors(block, 3), expected, rtol=1e-10)
+    for curvature in (0.0, -2.0):
+        H = np.zeros((4, 4))
+        H[:3, :3], H[3, 3] = block, curvature
+        errors = curvature_errors(H, 4)
+        np.testing.assert_allclose(errors[:3], expected, rtol=1e-8)
+        assert errors[3] > 1e4 * expected.max()
+        assert imprecise(["a", "b", "c", "d"], errors, bar=10 * expected.max()).count("'d'") == 1
+    assert np.all(np.isnan(curvature_errors(-block, 2)))  # no positive curvature at all
 
 
 @pytest.mark.slow
