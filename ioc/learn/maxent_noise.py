@@ -29,6 +29,13 @@ coordinates), minimised over the weights' direction, ``beta`` and the two noise 
 their logarithms). ``z*`` is the posterior mean: the smoothed demonstration. The gradient is
 exact: ``E(z*)`` by the envelope theorem, the log-determinants by ``tr(A^-1 dA)``.
 
+Stages. A start is judged, and the fit first run, with the two noise levels held at the data's
+estimate (the dynamics defects, :attr:`NoisyRun.estimated`); then all parameters are freed.
+Judged and started with them free, a poor start is one whose misfit a larger control noise
+explains away: on a planar arm of the development zoo the fit then ended at sigma_u 0.028 (the
+truth 0.01) on an abnormal line search, 234 above the objective at the true weights; pinned
+first, it ended 8 below it.
+
 As ``sigma -> 0`` the model tends to MaxEnt's Laplace likelihood (the observation pins ``z =
 0``); the noise levels are bounded below by :data:`SIGMA_MIN` so that exact demonstrations keep
 a finite optimum. Dense linear algebra in ``p = ndx + T nu`` (a few hundred in the zoo): one
@@ -301,8 +308,7 @@ class NoisyRun(Fit):
 
     def objective(self, w: Array) -> float:
         """The start's criterion: the objective with the noise levels at the data's estimate
-        (a start judged with them free is judged by how much of the demonstrations a larger
-        control noise explains away: module docstring, "Stages").
+        (module docstring, "Stages").
         """
         try:
             return self.profile(w, pinned=True)
