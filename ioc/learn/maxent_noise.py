@@ -29,13 +29,6 @@ coordinates), minimised over the weights' direction, ``beta`` and the two noise 
 their logarithms). ``z*`` is the posterior mean: the smoothed demonstration. The gradient is
 exact: ``E(z*)`` by the envelope theorem, the log-determinants by ``tr(A^-1 dA)``.
 
-Stages. A start is judged, and the fit first run, with the two noise levels held at the data's
-estimate (the dynamics defects, :attr:`NoisyRun.estimated`); then all parameters are freed.
-Judged and started with them free, a poor start is one whose misfit a larger control noise
-explains away: on a planar arm of the development zoo the fit then ended at sigma_u 0.028 (the
-truth 0.01) on an abnormal line search, 234 above the objective at the true weights; pinned
-first, it ended 8 below it.
-
 As ``sigma -> 0`` the model tends to MaxEnt's Laplace likelihood (the observation pins ``z =
 0``); the noise levels are bounded below by :data:`SIGMA_MIN` so that exact demonstrations keep
 a finite optimum. Dense linear algebra in ``p = ndx + T nu`` (a few hundred in the zoo): one
@@ -50,7 +43,7 @@ import scipy.optimize
 
 from ioc.learn.base import FitStopped, Status
 from ioc.learn.fit import Fit, dynamics_defects, lbfgs_status, projected_norm
-from ioc.learn.precision import curvature_errors, imprecise
+from ioc.learn.precision import CURVATURE_RCOND, curvature_errors, imprecise
 from ioc.solvers import Problem
 from ioc.types import Array, Trajectory
 
@@ -77,7 +70,15 @@ RESMOOTHINGS = 1
 """After the fit the demonstrations are smoothed again with the noise ratio it found (the first
 smoothing assumes ``sigma_x = sigma_u``) and the fit resumed, this many times."""
 HESSIAN_STEP = 1e-5
-"""Central-difference step on the parameters (logarithms) for the standard errors."""
+"""Central-difference step on the parameters (logarithms) for the Hessian."""
+NEWTON_STEPS = 5
+"""Newton steps after L-BFGS-B at most (:meth:`NoisyRun._polish`)."""
+NEWTON_HALVINGS = 6
+"""Halvings of a Newton step that does not decrease the objective before giving up."""
+DECREMENT_SE = 0.1
+"""A fit whose Newton step is shorter than this many standard errors has converged: the
+remaining change is far below what the demonstrations resolve (DLM stops at the same distance,
+:mod:`ioc.learn.dlm`)."""
 
 
 class NoisyDemo:
@@ -244,14 +245,10 @@ def total(demos: list[NoisyDemo], w: Array, nuisance: Array) -> tuple[float, Arr
     return value, g_w, g_n
 
 
-def nuisance_bounds(pinned: Array | None = None) -> list[tuple[float, float]]:
-    """Bounds of ``(log beta, log sigma_x, log sigma_u)``; ``pinned`` (2,): the two log noise
-    levels held at these values.
-    """
+def nuisance_bounds() -> list[tuple[float, float]]:
+    """Bounds of ``(log beta, log sigma_x, log sigma_u)``."""
     sigma = (float(np.log(SIGMA_MIN)), float(np.log(SIGMA_MAX)))
-    if pinned is None:
-        return [(-LOG_BETA_RANGE, LOG_BETA_RANGE), sigma, sigma]
-    return [(-LOG_BETA_RANGE, LOG_BETA_RANGE), *((float(v), float(v)) for v in pinned)]
+    return [(-LOG_BETA_RANGE, LOG_BETA_RANGE), sigma, sigma]
 
 
 class NoisyRun(Fit):
@@ -270,9 +267,6 @@ class NoisyRun(Fit):
         self.noisy = self._smoothed(1.0)
         defects = dynamics_defects(self.template, self.demos) / np.sqrt(2)
         start = float(np.log(np.clip(defects, 10 * SIGMA_MIN, SIGMA_MAX)))
-        self.estimated = np.array([start, start])
-        """The data's estimate of ``(log sigma_x, log sigma_u)``: the RMS dynamics defect over
-        sqrt 2 for both (a defect sees one state's noise and one step's)."""
         self.nuisance = np.array([0.0, start, start])
         self._cache: dict = {}
 
@@ -288,30 +282,24 @@ class NoisyRun(Fit):
         value, grad = self._cache[key]
         return value, grad.copy()
 
-    def profile(self, w: Array, pinned: bool = False) -> float:
+    def profile(self, w: Array) -> float:
         """The objective at ``w``, minimised over the temperature and noise levels (which it
-        keeps as the next start); ``pinned``: over the temperature alone, the noise levels at
-        the data's estimate (:attr:`estimated`).
+        keeps as the next start).
         """
-        bounds = nuisance_bounds(self.estimated if pinned else None)
-
         def fun(nuisance):
             value, _, g_n = total(self.noisy, w, nuisance)
             return value, g_n
 
-        start = np.r_[self.nuisance[0], self.estimated] if pinned else self.nuisance
-        out = scipy.optimize.minimize(fun, start, jac=True, method="L-BFGS-B", bounds=bounds,
+        out = scipy.optimize.minimize(fun, self.nuisance, jac=True, method="L-BFGS-B",
+                                      bounds=nuisance_bounds(),
                                       options={"maxiter": PROFILE_ITER})  # fmt: skip
         if np.isfinite(out.fun):
             self.nuisance = out.x
         return float(out.fun)
 
     def objective(self, w: Array) -> float:
-        """The start's criterion: the objective with the noise levels at the data's estimate
-        (module docstring, "Stages").
-        """
         try:
-            return self.profile(w, pinned=True)
+            return self.profile(w)
         except FitStopped:
             return np.inf
 
@@ -320,46 +308,42 @@ class NoisyRun(Fit):
             value, grad = self._fun(theta)
             self.record(self.weights(theta), value, projected_norm(theta, grad, bounds))
 
-        def minimize(theta, bounds):
-            return scipy.optimize.minimize(
-                self._fun, theta, jac=True, method="L-BFGS-B",
-                bounds=[tuple(b) for b in bounds], callback=record,
-                options={"maxiter": learner.max_iter, "ftol": learner.tol, "gtol": learner.tol},
-            )  # fmt: skip
-
         learner = self.learner
         start, note = self.start_weights()
-        self.profile(start, pinned=True)
+        self.profile(start)
         free = self.theta_bounds(self.free.size)
         if free is None:
             free = np.tile([-np.inf, np.inf], (self.free.size, 1))
         bounds = np.vstack([free, nuisance_bounds()])
-        theta = np.r_[self.parameters(start), self.nuisance]
-        first = minimize(theta, np.vstack([free, nuisance_bounds(self.estimated)]))
-        theta, moves = first.x, []
+        theta, moves = np.r_[self.parameters(start), self.nuisance], []
         for smoothing in range(RESMOOTHINGS + 1):
             if smoothing:
                 self.noisy = self._smoothed(float(np.exp(theta[-2] - theta[-1])))
-            out = minimize(theta, bounds)
+            out = scipy.optimize.minimize(
+                self._fun, theta, jac=True, method="L-BFGS-B", bounds=[tuple(b) for b in bounds],
+                callback=record,
+                options={"maxiter": learner.max_iter, "ftol": learner.tol, "gtol": learner.tol},
+            )  # fmt: skip
             moves.append(float(np.max(np.abs(out.x - theta)[: self.free.size], initial=0.0)))
             theta = out.x
-        w, self.nuisance = self._split(out.x)
-        self.standard_errors = self._errors(out.x, bounds)
+        theta, hessian, decrement, steps = self._polish(out.x, bounds)
+        w, self.nuisance = self._split(theta)
+        self.standard_errors = self._errors(theta, hessian)
         log_beta, log_sx, log_su = self.nuisance
         listed = ", ".join(f"{self.template.cost.names[k]} +/-{100 * self.standard_errors[k]:.2g}%"
                            for k in self.free)  # fmt: skip
-        estimated = np.exp(self.estimated[0])
         notes = [
             f"L-BFGS-B: {out.message}", note,
-            f"first fitted with the noise levels at the data's estimate {estimated:.3g} "
-            f"(L-BFGS-B: {first.message})",
+            f"then {steps} Newton steps, ending {decrement:.2g} standard errors from the minimum "
+            "(the Newton decrement; inf: negative curvature)",
             f"observation noise sigma_x {np.exp(log_sx):.3g} (states), sigma_u "
             f"{np.exp(log_su):.3g} (controls), temperature {np.exp(log_beta):.4g} x the weights",
             f"standard errors {listed}",
             f"linearized about the demonstrations smoothed through the dynamics, {len(moves)} fits "
             f"(log-weights moved {', '.join(f'{m:.1e}' for m in moves)})",
         ]  # fmt: skip
-        return w, lbfgs_status(out), "; ".join(n for n in notes if n)
+        status = Status.CONVERGED if decrement <= DECREMENT_SE else lbfgs_status(out)
+        return w, status, "; ".join(n for n in notes if n)
 
     def _smoothed(self, ratio: float) -> list[NoisyDemo]:
         """Every demonstration about its smoothed trajectory (:meth:`NoisyDemo.smooth`)."""
@@ -367,28 +351,84 @@ class NoisyRun(Fit):
         return [NoisyDemo(p, d).smooth(p, d, ratio)
                 for p, d in zip(self.problems, self.demos, strict=True)]  # fmt: skip
 
-    def _errors(self, theta: Array, bounds: Array) -> Array:
-        """Relative standard errors of the weights (n_features,; 0 for the fixed one): by
-        :func:`ioc.learn.precision.curvature_errors` (the positive part of the Hessian) of the
-        objective's Hessian over the weights and the nuisance parameters inside their bounds,
-        by central differences of the exact gradient. A flat or negative direction (a hinge
-        feature inactive along the smoothed demonstrations, a stop short of the minimum) gives
-        its weights huge errors and leaves the others theirs: the Cholesky of the whole Hessian
-        gave none in 20 of 30 test fits at noise 0.01.
+    def _hessian(self, theta: Array, bounds: Array) -> tuple[Array, Array]:
+        """The objective's Hessian over the weights and the nuisance parameters inside their
+        bounds, by central differences of the exact gradient: those parameters' indices and the
+        (symmetrised) Hessian.
         """
-        n = self.free.size
         inside = np.flatnonzero(
-            (np.arange(theta.size) < n)
+            (np.arange(theta.size) < self.free.size)
             | ((theta > bounds[:, 0] + HESSIAN_STEP) & (theta < bounds[:, 1] - HESSIAN_STEP))
         )
-        hessian = np.empty((inside.size, inside.size))
+        hessian = np.full((inside.size, inside.size), np.nan)
         for a, i in enumerate(inside):
             step = np.zeros(theta.size)
             step[i] = HESSIAN_STEP
-            difference = self._fun(theta + step)[1] - self._fun(theta - step)[1]
+            try:
+                difference = self._fun(theta + step)[1] - self._fun(theta - step)[1]
+            except FitStopped:  # a neighbour without a Laplace Hessian: no curvature known
+                return inside, hessian
             hessian[:, a] = difference[inside] / (2 * HESSIAN_STEP)
+        return inside, 0.5 * (hessian + hessian.T)
+
+    def _polish(self, theta: Array, bounds: Array) -> tuple[Array, Array, float, int]:
+        """Newton steps from L-BFGS-B's end, by the positive part of the Hessian (its
+        directions of curvature above :data:`ioc.learn.precision.CURVATURE_RCOND` of the
+        largest; none along the others), halved until the objective decreases, until the step
+        is shorter than :data:`DECREMENT_SE` standard errors (``sqrt(g' H^-1 g)``, the Newton
+        decrement; infinite where a curvature is negative beyond that fraction: a saddle) or
+        for :data:`NEWTON_STEPS` steps.
+
+        L-BFGS-B ends on abnormal line searches where rounding hides the decrease its model
+        predicts (11 of 30 test fits at noise 0.01); the Newton decrement says how far from the
+        minimum that is, in the units the data resolve.
+
+        Returns:
+            The parameters, the Hessian at them (the standard errors' one), the last step's
+            length in standard errors and the number of steps taken.
+        """
+        lower, upper = bounds[:, 0], bounds[:, 1]
+        value, steps = self._fun(theta)[0], 0
+        while True:
+            inside, hessian = self._hessian(theta, bounds)
+            g = self._fun(theta)[1][inside]
+            curvatures, vectors = np.linalg.eigh(hessian)
+            kept = curvatures > CURVATURE_RCOND * max(float(np.max(curvatures)), 0.0)
+            if not np.all(np.isfinite(hessian)) or not np.any(kept):
+                return theta, hessian, np.inf, steps
+            projected = vectors[:, kept].T @ g
+            decrement = float(np.sqrt(np.sum(projected**2 / curvatures[kept])))
+            if curvatures[0] < -CURVATURE_RCOND * curvatures[-1]:
+                decrement = np.inf  # a saddle: no minimum to be near
+            if decrement <= DECREMENT_SE or steps == NEWTON_STEPS:
+                return theta, hessian, decrement, steps
+            step = -(vectors[:, kept] @ (projected / curvatures[kept]))
+            for length in 0.5 ** np.arange(NEWTON_HALVINGS):
+                candidate = theta.copy()
+                candidate[inside] += length * step
+                candidate = np.clip(candidate, lower, upper)
+                try:
+                    trial = self._fun(candidate)[0]
+                except FitStopped:
+                    continue
+                if trial < value:
+                    break
+            else:
+                return theta, hessian, decrement, steps
+            theta, value, steps = candidate, trial, steps + 1
+            self.record(self.weights(theta), value, float(np.linalg.norm(g)))
+
+    def _errors(self, theta: Array, hessian: Array) -> Array:
+        """Relative standard errors of the weights (n_features,; 0 for the fixed one) from the
+        objective's Hessian at ``theta`` (:meth:`_hessian`) by
+        :func:`ioc.learn.precision.curvature_errors`. A flat or negative
+        direction (a hinge feature inactive along the smoothed demonstrations, a stop short of
+        the minimum) makes the weight it moves most undetermined (infinite error) and leaves
+        the others theirs: the Cholesky of the whole Hessian gave none in 20 of 30 test fits at
+        noise 0.01.
+        """
         errors = np.zeros(len(self.w0))
-        deviations = curvature_errors(hessian, n)
+        deviations = curvature_errors(hessian, self.free.size)
         w = self.weights(theta)[self.free]
         errors[self.free] = deviations if self.log else deviations / np.abs(w)
         return errors

@@ -61,26 +61,36 @@ def gauss_newton_errors(jacobian: Array, residuals: Array, n: int) -> tuple[Arra
 
 def curvature_errors(hessian: Array, n: int, rcond: float = CURVATURE_RCOND) -> Array:
     """Standard errors of the first ``n`` parameters of a likelihood's minimum from the Hessian
-    of its negative logarithm (the Laplace posterior, or the observed information), by its
-    positive part.
+    of its negative logarithm (the Laplace posterior, or the observed information).
 
-    The Hessian's eigenvalues below ``rcond`` times the largest (flat or negative curvature: a
-    parameter the likelihood does not see, a stop short of the minimum) are raised to it, so a
-    parameter along such a direction gets a huge, finite error and the others keep theirs (a
-    Cholesky of the whole Hessian gives none at all).
+    While the Hessian has a curvature below ``rcond`` times its largest (flat or negative: a
+    parameter the likelihood does not see, a stop short of the minimum), the parameter that
+    direction moves most is undetermined (an infinite error) and left out; the others get the
+    errors of the positive-definite rest, conditional on the undetermined ones (a Cholesky of
+    the whole Hessian gives none at all).
 
     Returns:
-        The standard errors (n,); NaN if the Hessian has no positive curvature or is not finite.
+        The standard errors (n,): infinite for the undetermined parameters; NaN if the
+        Hessian is not finite or has no positive curvature.
     """
     H = np.asarray(hessian, dtype=float)
     if not np.all(np.isfinite(H)):
         return np.full(n, np.nan)
-    curvatures, vectors = np.linalg.eigh(0.5 * (H + H.T))
-    largest = float(np.max(curvatures, initial=0.0))
-    if not largest > 0:
+    H = 0.5 * (H + H.T)
+    kept = list(range(H.shape[0]))
+    while kept:
+        curvatures, vectors = np.linalg.eigh(H[np.ix_(kept, kept)])
+        if curvatures[0] > rcond * curvatures[-1]:
+            break
+        kept.pop(int(np.argmax(np.abs(vectors[:, 0]))))
+    if not kept or not curvatures[-1] > 0:
         return np.full(n, np.nan)
-    curvatures = np.maximum(curvatures, rcond * largest)
-    return np.sqrt(np.sum(vectors[:n] ** 2 / curvatures, axis=1))
+    errors = np.full(n, np.inf)
+    variances = np.diag(np.linalg.inv(H[np.ix_(kept, kept)]))
+    for i, variance in zip(kept, variances, strict=True):
+        if i < n:
+            errors[i] = np.sqrt(variance)
+    return errors
 
 
 def imprecise(

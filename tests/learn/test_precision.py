@@ -27,9 +27,9 @@ def test_gauss_newton_errors_of_a_linear_regression():
 
 
 def test_curvature_errors_keep_the_determined_parameters_beside_a_flat_or_negative_one():
-    """A positive-definite Hessian gives sqrt(diag(H^-1)); a flat or negative direction that
-    touches one parameter gives it a huge error and the others those of their own block (where
-    a Cholesky of the whole Hessian gave none)."""
+    """A positive-definite Hessian gives sqrt(diag(H^-1)); a flat or negative direction along
+    one parameter makes it undetermined (infinite error) and leaves the others those of their
+    own block (where a Cholesky of the whole Hessian gave none)."""
     rng = np.random.default_rng(1)
     B = rng.standard_normal((3, 3))
     block = B @ B.T + np.eye(3)
@@ -40,7 +40,7 @@ def test_curvature_errors_keep_the_determined_parameters_beside_a_flat_or_negati
         H[:3, :3], H[3, 3] = block, curvature
         errors = curvature_errors(H, 4)
         np.testing.assert_allclose(errors[:3], expected, rtol=1e-8)
-        assert errors[3] > 1e4 * expected.max()
+        assert errors[3] == np.inf
         assert imprecise(["a", "b", "c", "d"], errors, bar=10 * expected.max()).count("'d'") == 1
     assert np.all(np.isnan(curvature_errors(-block, 2)))  # no positive curvature at all
 
