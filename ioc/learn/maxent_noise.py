@@ -71,9 +71,9 @@ RESMOOTHINGS = 1
 smoothing assumes ``sigma_x = sigma_u``) and the fit resumed, this many times."""
 HESSIAN_STEP = 1e-5
 """Central-difference step on the parameters (logarithms) for the Hessian."""
-NEWTON_STEPS = 5
+NEWTON_STEPS = 10
 """Newton steps after L-BFGS-B at most (:meth:`NoisyRun._polish`)."""
-NEWTON_HALVINGS = 6
+NEWTON_HALVINGS = 20
 """Halvings of a Newton step that does not decrease the objective before giving up."""
 DECREMENT_SE = 0.1
 """A fit whose Newton step is shorter than this many standard errors has converged: the
@@ -335,7 +335,7 @@ class NoisyRun(Fit):
         notes = [
             f"L-BFGS-B: {out.message}", note,
             f"then {steps} Newton steps, ending {decrement:.2g} standard errors from the minimum "
-            "(the Newton decrement; inf: negative curvature)",
+            "(the Newton decrement)",
             f"observation noise sigma_x {np.exp(log_sx):.3g} (states), sigma_u "
             f"{np.exp(log_su):.3g} (controls), temperature {np.exp(log_beta):.4g} x the weights",
             f"standard errors {listed}",
@@ -376,8 +376,8 @@ class NoisyRun(Fit):
         directions of curvature above :data:`ioc.learn.precision.CURVATURE_RCOND` of the
         largest; none along the others), halved until the objective decreases, until the step
         is shorter than :data:`DECREMENT_SE` standard errors (``sqrt(g' H^-1 g)``, the Newton
-        decrement; infinite where a curvature is negative beyond that fraction: a saddle) or
-        for :data:`NEWTON_STEPS` steps.
+        decrement over the directions of positive curvature; the central differences do not
+        resolve the sign of the others) or for :data:`NEWTON_STEPS` steps.
 
         L-BFGS-B ends on abnormal line searches where rounding hides the decrease its model
         predicts (11 of 30 test fits at noise 0.01); the Newton decrement says how far from the
@@ -398,8 +398,6 @@ class NoisyRun(Fit):
                 return theta, hessian, np.inf, steps
             projected = vectors[:, kept].T @ g
             decrement = float(np.sqrt(np.sum(projected**2 / curvatures[kept])))
-            if curvatures[0] < -CURVATURE_RCOND * curvatures[-1]:
-                decrement = np.inf  # a saddle: no minimum to be near
             if decrement <= DECREMENT_SE or steps == NEWTON_STEPS:
                 return theta, hessian, decrement, steps
             step = -(vectors[:, kept] @ (projected / curvatures[kept]))
