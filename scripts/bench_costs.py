@@ -18,6 +18,7 @@ import numpy as np
 import pinocchio as pin
 
 import robots
+from ioc import native
 from ioc.costs import ControlEffort, FramePosition, LinearCost, StateRegularization
 from ioc.dynamics import MultibodyDynamics
 
@@ -38,6 +39,7 @@ def main(argv=None):
     parser.add_argument("--repeats", type=int, default=200)
     parser.add_argument("--json", help="also write the numbers to this file")
     args = parser.parse_args(argv)
+    print(f"path: {native.path()}")  # the times depend on it
 
     robot = robots.load("ur5")
     dynamics = MultibodyDynamics.from_robot(robot, 0.01)

@@ -19,7 +19,7 @@ import numpy as np
 import pinocchio as pin
 
 import robots
-from ioc import RK4, ExplicitEuler, MultibodyDynamics, SemiImplicitEuler
+from ioc import RK4, ExplicitEuler, MultibodyDynamics, SemiImplicitEuler, native
 
 
 def bench(name: str, integrator, knots: int, repeats: int, rng: np.random.Generator) -> dict:
@@ -71,6 +71,7 @@ def main(argv=None) -> None:
     )
     parser.add_argument("--json", help="write the results to this file")
     args = parser.parse_args(argv)
+    print(f"path: {native.path()}")  # the times depend on it
     rng = np.random.default_rng(0)
     integrators = [SemiImplicitEuler()] + ([ExplicitEuler(), RK4()] if args.all_integrators else [])
     rows = [bench(n, i, args.knots, args.repeats, rng) for n in args.robots for i in integrators]

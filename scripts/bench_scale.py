@@ -28,6 +28,7 @@ import numpy as np
 from bench_solvers import build as reaching  # the Crocoddyl reaching problem, quasi-static start
 
 import robots
+from ioc import native
 from ioc.app.specs import ProblemSpec
 from ioc.app.tasks import OBSTACLE_REACHING_WEIGHTS
 from ioc.learn import DirectLossMinimization, Runner
@@ -145,6 +146,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--skip-fits", action="store_true")
     args = parser.parse_args()
+    print(f"path: {native.path()}")  # the times depend on it
     if not args.skip_fits:
         fits(args.repeats)
     horizons(args.repeats)

@@ -162,7 +162,7 @@ def main(argv=None):
             f"no Crocoddyl python at {args.crocoddyl_python}: timing ours only "
             "(create it with scripts/reference/setup_venv.sh)"
         )
-    print(f"ours: {'compiled kernels (ioc.native)' if native.kernels() else 'Python path'}")
+    print(f"ours: {native.path()}")
     cases = [(n, s, T) for T in args.horizons for n in args.robots for s in args.solvers]
     cases += [("ur5", "fddp", T) for T in args.scaling if T not in args.horizons]
     rows = []

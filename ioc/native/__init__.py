@@ -35,7 +35,7 @@ from typing import Any
 
 from ioc.native.build import BuildError, build_module, cache_dir, command
 
-__all__ = ["BuildError", "build_module", "cache_dir", "kernels"]
+__all__ = ["BuildError", "build_module", "cache_dir", "kernels", "path"]
 
 logger = logging.getLogger(__name__)
 
@@ -52,6 +52,11 @@ def kernels() -> ModuleType | None:
     if _loaded is _UNSET:
         _loaded = _load()
     return _loaded
+
+
+def path() -> str:
+    """Which path this process runs, in words, for benchmarks to print beside their times."""
+    return "compiled kernels (ioc.native)" if kernels() is not None else "Python (no native build)"
 
 
 def _load() -> ModuleType | None:

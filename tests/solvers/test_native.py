@@ -95,6 +95,7 @@ def test_missing_module_falls_back_with_one_note(monkeypatch, tmp_path, caplog):
         assert native.kernels() is None
     notes = [r for r in caplog.records if "Python path" in r.getMessage()]
     assert len(notes) == 2 and not any(r.exc_info for r in caplog.records)
+    assert native.path().startswith("Python")  # what the benchmarks print beside their times
     assert notes[1].levelno == logging.WARNING and "no-such-compiler" in notes[1].getMessage()
     problem, _, arrays = reaching_problem("ur5")
     assert ILQR(max_iter=5).solve(problem, us_init=arrays["us_init"]).iterations == 5
