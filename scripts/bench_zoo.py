@@ -649,7 +649,7 @@ def markdown(summary: list[dict], rows: list[dict], problems: list[dict], settin
         f"Zoo `{settings['split']}` (salt {settings['salt']}): {settings['built']} problems, "
         f"zoo {settings['zoo_fingerprint'][:12]}, demos {settings['demos_fingerprint'][:12]}, "
         f"recovery: relative weight error <= {RECOVERY_TOL:.0%}; code {settings['commit']}; "
-        f"path: {settings['path']}.",
+        f"path: {settings['path']}; BLAS: {settings.get('blas', 'not recorded')}.",
         "",
         "| learner | noise | fits | recovered | rate | recovered or within 3 SE, no miss | "
         "within 3 SE (of those with SE) | median error | median SE | median cost error | "
@@ -835,12 +835,35 @@ def _commit() -> str | None:
     return head + ("+dirty" if dirty else "")
 
 
+BLAS_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
 def _pool(workers: int):
-    if workers <= 1:
-        return contextlib.nullcontext(None)
-    for variable in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    """Where the fits run, with BLAS on one thread per fit (a threaded BLAS on a loaded machine
+    made one small solve 15x slower): here under ``threadpoolctl`` when ``workers`` is 1 and it
+    is installed (or the thread variables were 1 when this process started), otherwise in
+    ``workers`` spawned processes that inherit the thread variables
+    (set before they import numpy). Returns the executor's context (None: here) and what ran.
+    """
+    try:
+        import threadpoolctl
+    except ImportError:
+        threadpoolctl = None
+    if workers <= 1 and threadpoolctl is not None:
+        return _here(threadpoolctl.threadpool_limits(1)), "threadpoolctl, 1 thread"
+    if workers <= 1 and all(os.environ.get(v) == "1" for v in BLAS_VARIABLES[:2]):
+        return _here(contextlib.nullcontext()), "OMP_NUM_THREADS=OPENBLAS_NUM_THREADS=1 at start"
+    for variable in BLAS_VARIABLES:
         os.environ.setdefault(variable, "1")  # the workers inherit it: one thread each
-    return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+    pinned = ", ".join(f"{v}={os.environ[v]}" for v in BLAS_VARIABLES)
+    executor = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+    return executor, f"{workers} spawned process(es) with {pinned}"
+
+
+@contextlib.contextmanager
+def _here(limits):
+    with limits:
+        yield None
 
 
 def _map(executor, function, tasks, log, describe):
@@ -914,7 +937,9 @@ def main(argv=None) -> dict:
 
     log(f"path: {_path()}")
     start = time.perf_counter()
-    with _pool(args.workers) as executor:
+    pool, blas = _pool(args.workers)
+    log(f"BLAS: {blas}")
+    with pool as executor:
         code = code_fingerprint()
         generator = f"{code} {hashlib.sha256(Path(__file__).read_bytes()).hexdigest()}"
         tasks = [(split, i, args.salt, noises, out, generator, args.resume)
@@ -955,7 +980,7 @@ def main(argv=None) -> dict:
                 "noise": noises, "learners": learners, "timeout": args.timeout,
                 "workers": args.workers, "recovery_tol": RECOVERY_TOL,
                 "zoo_fingerprint": zoo, "demos_fingerprint": demos, "commit": _commit(),
-                "code_fingerprint": code, "path": _path(),
+                "code_fingerprint": code, "path": _path(), "blas": blas,
                 "wall": time.perf_counter() - start}  # fmt: skip
     table = markdown(summary, rows, problems, settings)
     write_text(out / "results.md", table)
