@@ -15,6 +15,7 @@ from ioc.learn.dlm import (
     ExactGradient,
     PerturbationGradient,
     PreviousPlan,
+    Restart,
 )
 from ioc.learn.feature_matching import (
     MWAL,
@@ -68,6 +69,7 @@ __all__ = [
     "PolicyResult",
     "PreviousPlan",
     "PrintLearnIterations",
+    "Restart",
     "Runner",
     "Subgradient",
     "ProMP",

@@ -40,7 +40,6 @@ relative weight error 0.99 against 6e-4. The strategies live in :mod:`ioc.learn.
 
 from __future__ import annotations
 
-import copy
 import functools
 from collections.abc import Callable
 
@@ -48,6 +47,7 @@ import numpy as np
 import scipy.optimize
 
 from ioc.learn.base import FitStopped, Status
+from ioc.learn.dlm_rescue import Restart, tighten
 from ioc.learn.dlm_routes import (
     BlackBox,
     DemoControls,
@@ -91,26 +91,14 @@ MISS_DOUBT = "the plans miss the demonstrations"
 """How that doubt begins (what a benchmark looks for in ``doubts``)."""
 DOUBT_FLOOR = 1e-5
 """Noise level below which misses are not doubtful (rad, rad/s): the inner solves' accuracy."""
-TIGHTER = 1e-3
-"""Factor of the inner solver's tolerance when a fit goes on (:data:`TIGHTENINGS`)."""
-TIGHT_EVALUATIONS = 20
-"""Evaluations of each round with the tighter inner tolerance (:data:`TIGHTENINGS`)."""
-TIGHTENINGS = 2
-"""A least-squares fit on demonstrations that show less noise than :data:`DOUBT_FLOOR` (the
-inner solves' accuracy) that stops with its plans missing them by more than
-:data:`DOUBT_RATIO` times that floor goes on from where it stopped with the inner
-tolerance times :data:`TIGHTER` for at most :data:`TIGHT_EVALUATIONS` evaluations, at most
-this many times, while each round at least halves the loss; a round that does not lower it is
-undone. The model: at the optimum the residuals are the noise; a trust region that collapses far
-above it sees residuals the inner solves resolve no better than their tolerance (an iLQR
-tolerance bounds the expected decrease of the cost, so a plan is off its optimum by about
-``sqrt(tol / curvature)``, large for weakly weighted terms)."""
 SCREEN = 6
 """Evaluations of the short run from each candidate start, best objective first, until one ends
 near the noise: the objective at a start ranks the basins poorly (on the development zoo neutral
 weights x 0.01 beat the inverse-KKT estimate by it and ended at 34-100 % weight error)."""
 DEFAULT_INIT = InverseKKT()
 """The default initialisation: inverse KKT, no inner solve (Englert et al. 2017)."""
+DEFAULT_RESTART = Restart()
+"""What a fit that ends far above the noise tries next (:mod:`ioc.learn.dlm_rescue`)."""
 
 __all__ = [
     "BlackBox",
@@ -119,6 +107,7 @@ __all__ = [
     "ExactGradient",
     "PerturbationGradient",
     "PreviousPlan",
+    "Restart",
     "trajectory_loss",
 ]
 
@@ -152,6 +141,9 @@ class _Run(Fit):
         if self.refine is None:  # from the data: noisy demonstrations have noisy starts
             self.refine = refinable and self.defects > REFINE_ABOVE
         self.warm = [None] * len(self.demos)
+        self.screened: dict[str, tuple] | None = None
+        """The screen's other candidates (parameters, start corrections, loss or None if not
+        run) for :class:`~ioc.learn.dlm_rescue.Restart`; None without a screen."""
         self._cache: dict[bytes, list] = {}
         self._size, self.rejected, self.sigma, self.ftol = None, 0, float("nan"), learner.tol
         """The number of residuals (known after the first evaluation), the rejected trials, the
@@ -247,21 +239,15 @@ class _Run(Fit):
 
     def learn(self) -> tuple[Array, Status, str]:
         theta, note = self._screened_start()
-        minimise = self.learner.gradient.minimise
-        theta, status, message = minimise(self, theta)
+        theta, status, message = self.learner.gradient.minimise(self, theta)
         notes = [note, self._starts_note()]
-        for _ in range(REWEIGHTINGS if self.auto_loss else 0):
-            if self._far_above_noise([r for _, r in self.plans(self.weights(theta))]):
-                notes.append("controls not reweighted (the plans miss far above the noise)")
-                break
-            ratio = self._noise_ratio(self.weights(theta))
-            if ratio is None or abs(np.log(ratio / self.control_weight)) < 0.3:
-                break
-            self.control_weight = ratio
-            self.loss = functools.partial(trajectory_loss, control_weight=ratio)
-            self._cache.clear()
-            theta, status, message = minimise(self, theta)
-        theta, status, message = self._tighten(theta, status, message, notes)
+        restart = self.learner.restart
+        if restart is not None and self.screened is not None and self.misses(theta):
+            theta, status, message, note = restart.rescue(self, theta, status, message)
+            notes.append(note)
+        theta, status, message = self._reweight(theta, status, message, notes)
+        if self._tightenable(status):
+            theta = tighten(self, theta, notes)
         if self.auto_loss:
             notes.append(f"controls weighted {self.control_weight:.3g} against the states")
         if self.standard_errors is not None:
@@ -271,6 +257,39 @@ class _Run(Fit):
             notes.append(f"standard errors {listed} (residual noise {self.sigma:.2e})")
         return self.weights(theta), status, "; ".join(n for n in [message, *notes] if n)
 
+    def _reweight(self, theta, status, message, notes) -> tuple[Array, Status, str]:
+        """With the default loss, goes on with the controls weighted by the noise ratio the
+        residuals show (:data:`REWEIGHTINGS`).
+        """
+        for _ in range(REWEIGHTINGS if self.auto_loss else 0):
+            if self.misses(theta):
+                notes.append("controls not reweighted (the plans miss far above the noise)")
+                break
+            ratio = self._noise_ratio(self.weights(theta))
+            if ratio is None or abs(np.log(ratio / self.control_weight)) < 0.3:
+                break
+            self.control_weight = ratio
+            self.loss = functools.partial(trajectory_loss, control_weight=ratio)
+            self.clear_plans()
+            theta, status, message = self.learner.gradient.minimise(self, theta)
+        return theta, status, message
+
+    def misses(self, theta: Array) -> bool:
+        """Whether the plans at ``theta`` miss the demonstrations far above their noise."""
+        return self._far_above_noise([r for _, r in self.plans(self.weights(theta))])
+
+    def snapshot(self) -> tuple:
+        """What a rejected restart puts back (:meth:`restore`)."""
+        return self.deltas.copy(), self.standard_errors, self.sigma, self.rejected
+
+    def restore(self, kept: tuple) -> None:
+        """Puts back a :meth:`snapshot`."""
+        self.deltas, self.standard_errors, self.sigma, self.rejected = kept
+
+    def clear_plans(self) -> None:
+        """Forgets the cached plans (after the loss or the solver changed)."""
+        self._cache.clear()
+
     def _screened_start(self) -> tuple[Array, str]:
         """The parameters the fit starts from and why: with the exact least squares, the end
         of the lowest short run (:data:`SCREEN`) from :meth:`Fit.start_candidates`.
@@ -279,7 +298,9 @@ class _Run(Fit):
         if not (screen and self.residual_form and isinstance(self.learner.gradient, ExactGradient)):
             start, note = self.start_weights()
             return self.parameters(start), note
-        found = self.start_candidates()
+        found, zero = self.start_candidates(), np.zeros_like(self.deltas)
+        self.screened = {name: (self.parameters(w), zero, None) for name, (w, value, _)
+                         in found.items() if np.isfinite(value)}  # fmt: skip
         ended = {}
         for name, (w, value, scale) in found.items():
             if not np.isfinite(value):
@@ -293,13 +314,15 @@ class _Run(Fit):
                     raise
                 continue
             ended[name] = (theta, self.deltas.copy(), loss, value, scale)
-            if not self._far_above_noise([r for _, r in self.plans(self.weights(theta))]):
+            self.screened[name] = ended[name][:3]
+            if not self.misses(theta):
                 break  # this start explains the demonstrations to their noise: no better basin
         if not ended:  # every start failed: the fit says why from the best one
             self.deltas = np.zeros_like(self.deltas)
             return self.parameters(next(iter(found.values()))[0] if found else self.w0), ""
         name = min(ended, key=lambda k: ended[k][2])
         theta, self.deltas = ended[name][:2]
+        del self.screened[name]  # the others are the restart's first candidates
         listed = ", ".join(f"{k} x {v[4]:g}: {v[3]:.3e} -> {v[2]:.3e}" for k, v in ended.items())
         return theta, (f"started from {name} (lowest loss after {screen} evaluations from each "
                        f"start: {listed})")  # fmt: skip
@@ -316,42 +339,12 @@ class _Run(Fit):
         rms, noise = self._miss(records)
         return rms > DOUBT_RATIO * max(noise, DOUBT_FLOOR)
 
-    def _tighten(self, theta, status, message, notes) -> tuple[Array, Status, str]:
-        """Goes on with tighter inner solves while the plans miss far above the noise
-        (:data:`TIGHTENINGS`), keeping a round only if it lowers the loss.
-        """
-        exact = self.defects / np.sqrt(2.0) < DOUBT_FLOOR  # noisier data outweigh the solves
-        if (not exact or not self.residual_form or status is not Status.CONVERGED
-                or not isinstance(self.learner.gradient, ExactGradient)
-                or getattr(self.solver, "tol", None) is None):
-            return theta, status, message  # fmt: skip
-        loss = self.objective(self.weights(theta))
-        for _ in range(TIGHTENINGS):
-            if not self._far_above_noise([r for _, r in self.plans(self.weights(theta))]):
-                break
-            kept = (self.solver, self.deltas.copy(), self.standard_errors, self.sigma)
-            self.solver = copy.copy(self.solver)
-            self.solver.tol = kept[0].tol * TIGHTER
-            self._cache.clear()
-            try:
-                found, _, _ = self.least_squares(theta, TIGHT_EVALUATIONS)
-                found_loss = self.objective(self.weights(found))
-            except FitStopped as stop:  # the tighter solves fail: keep what the looser ones gave
-                if stop.status is Status.STOPPED_BY_CALLBACK:
-                    raise
-                found_loss = np.inf
-            if not found_loss < loss * (1.0 - self.ftol):  # within the stopping tolerance
-                self.solver, self.deltas, self.standard_errors, self.sigma = kept
-                self._cache.clear()
-                notes.append(f"inner tolerance {kept[0].tol * TIGHTER:.0e} tried: no lower loss")
-                break
-            notes.append(f"went on with the inner tolerance {self.solver.tol:.0e}: loss "
-                         f"{loss:.3e} -> {found_loss:.3e} (the plans missed the "
-                         "demonstrations far above their noise)")  # fmt: skip
-            theta, (loss, previous) = found, (found_loss, loss)
-            if not loss < 0.5 * previous:
-                break
-        return theta, status, message
+    def _tightenable(self, status: Status) -> bool:
+        """Whether tighter inner solves may help (:func:`~ioc.learn.dlm_rescue.tighten`): the
+        least squares converged on demonstrations less noisy than :data:`DOUBT_FLOOR`."""
+        return (self.defects / np.sqrt(2.0) < DOUBT_FLOOR and self.residual_form
+                and status is Status.CONVERGED and isinstance(self.learner.gradient, ExactGradient)
+                and getattr(self.solver, "tol", None) is not None)  # fmt: skip
 
     def _noise_ratio(self, w: Array) -> float | None:
         """``sigma_x^2 / sigma_u^2`` of the plans' residuals at ``w``: the weight of the
@@ -528,6 +521,9 @@ class DirectLossMinimization(BaseLearner):
             ``weights_init``.
         screen: Evaluations of a short run from each candidate start (``w0``, the ``init``
             estimate) before the fit goes on from the lowest (:data:`SCREEN`); 0: none.
+        restart: What a screened fit whose plans end far above the noise tries next
+            (:class:`~ioc.learn.dlm_rescue.Restart`: the other candidates, the max-margin
+            estimate, perturbations); None: nothing.
         verbose: 0 silent, 1 a summary line, 2 a line per iteration (never reaches the solver).
 
     The result's ``doubts`` (and message) say when it is not to be trusted: the plans miss the
@@ -554,6 +550,7 @@ class DirectLossMinimization(BaseLearner):
         warm_start=None,
         init=DEFAULT_INIT,
         screen: int = SCREEN,
+        restart: Restart | None = DEFAULT_RESTART,
         verbose: int = 0,
     ) -> None:
         self.solver, self.loss = solver, loss
@@ -573,6 +570,9 @@ class DirectLossMinimization(BaseLearner):
         if int(screen) < 0:
             raise ValueError(f"screen must be >= 0 evaluations; got {screen}")
         self.screen = int(screen)
+        if restart is not None and not callable(getattr(restart, "rescue", None)):
+            raise TypeError(f"restart must be Restart(...) or None; got {restart!r}")
+        self.restart = restart
 
     def evaluate(self, demos, template: Problem, weights) -> tuple[float, Array]:
         """The objective ``F(w)`` and its gradient with respect to all weights, by this route.

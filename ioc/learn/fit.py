@@ -301,7 +301,7 @@ class Fit:
         positive = positive_estimate(estimate.weights, self.w0, self.fixed)
         if positive is not None:
             candidates[f"the {estimate.method} estimate"] = positive
-        found = {name: self._best_scale(w) for name, w in candidates.items()}
+        found = {name: self.best_scale(w) for name, w in candidates.items()}
         if not any(np.isfinite(v[1]) for v in found.values()):
             raise FitStopped(
                 Status.NUMERICAL_ERROR,
@@ -310,7 +310,7 @@ class Fit:
             )
         return dict(sorted(found.items(), key=lambda item: item[1][1]))
 
-    def _best_scale(self, w: Array) -> tuple[Array, float, float]:
+    def best_scale(self, w: Array) -> tuple[Array, float, float]:
         """The multiple ``10^k`` of the free weights with the lowest objective (a coarse search
         of at most :data:`SCALE_STEPS` steps from ``k = 0``): the weights, their objective and
         the factor.

@@ -33,6 +33,7 @@ from ioc.learn.dlm import (
     ExactGradient,
     PerturbationGradient,
     PreviousPlan,
+    Restart,
 )
 from ioc.learn.feature_matching import (
     MWAL,
@@ -243,7 +244,7 @@ LOSS = Option(str, "the imitation loss: states and controls (auto), states, boun
 def _dlm(solver, *, gradient: str = "exact", epsilon: float = 1e-4, sigma: float = 0.3,
          population: int | None = None, seed: int = 0, warm_start: str = "demo",
          loss: str = "auto", init: str = "inverse_kkt", multi_start: int = 1,
-         **options):  # fmt: skip
+         restarts: int = Restart().candidates, **options):  # fmt: skip
     routes = {
         "exact": ExactGradient,
         "perturbation": lambda: PerturbationGradient(epsilon),
@@ -251,7 +252,8 @@ def _dlm(solver, *, gradient: str = "exact", epsilon: float = 1e-4, sigma: float
     }
     learner = DirectLossMinimization(
         solver, gradient=routes[gradient](), loss=LOSSES[loss], init=INITS[init](),
-        warm_start=PreviousPlan() if warm_start == "previous" else DemoControls(), **options,
+        warm_start=PreviousPlan() if warm_start == "previous" else DemoControls(),
+        restart=Restart(candidates=restarts) if restarts else None, **options,
     )  # fmt: skip
     return _multi(learner, multi_start)
 
@@ -279,6 +281,8 @@ DLM_OPTIONS = {
     "init": INIT, "multi_start": MULTI_START,
     "screen": Option(int, "evaluations of the short run from each candidate start (0: none)",
                      minimum=0),
+    "restarts": Option(int, "other starts tried when the plans end far above the noise "
+                       "(0: none)", minimum=0),
 }  # fmt: skip
 register("dlm", _dlm, DLM_OPTIONS, "direct loss minimization (Doerr et al. 2015)")
 register("dlm_starts", _dlm, DLM_OPTIONS, "DLM that also estimates the demonstrations' starts",

@@ -1,0 +1,207 @@
+"""What a DLM fit does when its plans end far above the noise: tighter solves, other starts.
+
+At the optimum of the maximum-likelihood loss the plans miss the demonstrations by their noise;
+a fit that ends missing them by more than :data:`ioc.learn.dlm.DOUBT_RATIO` times it (the "plans
+miss" doubt) is in a wrong basin of the imitation loss, or its features cannot explain the
+demonstrations. On the development zoo at noise 0.01 such fits ended at 34-253 % weight error
+while the same problems recovered at noise 0: the screened start (:data:`ioc.learn.dlm.SCREEN`)
+had picked the wrong candidate. :class:`Restart` then tries, in order and while its budget
+lasts:
+
+1. the screen's other candidates (the end of their short run, or a short run from the start the
+   screen did not reach);
+2. the max-margin estimate (Ratliff et al. 2006, a few subgradient iterations from
+   ``weights_init``) made positive and rescaled to the fixed weight
+   (:func:`ioc.learn.fit.positive_estimate`), at its best scale;
+3. the best point's log-weights perturbed by ``spread`` decades (seeded).
+
+Each candidate without a run gets a short one (the screen's evaluations), the candidates stop at
+the first run that ends near the noise, and the fit goes on (at most ``evaluations`` batches of
+plans) from the lowest end. Its result is kept when its loss is below the first fit's; the
+message lists what was tried. A fit that ends near the noise pays nothing.
+
+On exact demonstrations (less noise than :data:`ioc.learn.dlm.DOUBT_FLOOR`, the inner solves'
+accuracy) the miss may be the solves' own: :func:`tighten` goes on with tighter inner solves.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import numpy as np
+
+from ioc.learn.base import FitStopped, Status
+from ioc.learn.fit import positive_estimate
+from ioc.learn.max_margin import MaxMarginPlanning
+from ioc.types import Array
+
+__all__ = ["Restart", "tighten"]
+
+TIGHTER = 1e-3
+"""Factor of the inner solver's tolerance when a fit goes on (:data:`TIGHTENINGS`)."""
+TIGHT_EVALUATIONS = 20
+"""Evaluations of each round with the tighter inner tolerance (:data:`TIGHTENINGS`)."""
+TIGHTENINGS = 2
+"""A least-squares fit on demonstrations that show less noise than
+:data:`ioc.learn.dlm.DOUBT_FLOOR` (the inner solves' accuracy) that stops with its plans
+missing them by more than :data:`ioc.learn.dlm.DOUBT_RATIO` times that floor goes on from where
+it stopped with the inner tolerance times :data:`TIGHTER` for at most :data:`TIGHT_EVALUATIONS` evaluations, at most
+this many times, while each round at least halves the loss; a round that does not lower it is
+undone. The model: at the optimum the residuals are the noise; a trust region that collapses far
+above it sees residuals the inner solves resolve no better than their tolerance (an iLQR
+tolerance bounds the expected decrease of the cost, so a plan is off its optimum by about
+``sqrt(tol / curvature)``, large for weakly weighted terms)."""
+
+
+@dataclass(frozen=True)
+class Restart:
+    """The restart of a DLM fit whose plans end far above the noise (the module docstring).
+
+    Args:
+        candidates: Short runs at most (the screen's ends cost none).
+        evaluations: Batches of plans of the fit from the lowest end.
+        perturbed: Perturbed copies of the best point among the candidates.
+        spread: Standard deviation of the perturbations of the log-weights, in decades.
+        margin_iter: Subgradient iterations of the max-margin estimate (0: none).
+        seed: Seed of the perturbations.
+    """
+
+    candidates: int = 4
+    evaluations: int = 40
+    perturbed: int = 2
+    spread: float = 0.5
+    margin_iter: int = 10
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if min(self.candidates, self.evaluations, self.perturbed, self.margin_iter) < 0:
+            raise ValueError(f"Restart needs counts >= 0; got {self!r}")
+        if not self.spread > 0:
+            raise ValueError(f"Restart spread must be positive (decades); got {self.spread}")
+
+    def rescue(self, run, theta: Array, status: Status, message: str):
+        """The fit ``run`` ended at ``theta`` far above the noise: the better of it and the fit
+        from the lowest candidate, and a note saying what was tried.
+
+        Returns:
+            The parameters, status and message to keep, and the note.
+        """
+        loss0 = run.objective(run.weights(theta))
+        kept = run.snapshot()
+        ends, tried = [], []
+        for name, start in self._starts(run, theta):
+            if len(tried) >= self.candidates:
+                break
+            end = self._end(run, start)
+            tried.append(f"{name}: {_number(end[2] if end else np.inf)}")
+            if end is None:
+                continue
+            ends.append((end[2], name, end))
+            run.deltas = end[1]
+            if not run.misses(end[0]):
+                break  # this one explains the demonstrations to their noise
+        if not ends:
+            run.restore(kept)
+            return theta, status, message, f"restart: no candidate ran ({', '.join(tried)})"
+        _, name, (start, deltas, _) = min(ends, key=lambda e: e[0])
+        run.deltas = deltas
+        try:
+            found, found_status, found_message = run.least_squares(start, self.evaluations)
+            found_loss = run.objective(run.weights(found))
+        except FitStopped as stop:
+            if stop.status is Status.STOPPED_BY_CALLBACK:
+                raise
+            found_loss = np.inf
+        listed = ", ".join(tried)
+        if not found_loss < loss0:
+            run.restore(kept)
+            run.objective(run.weights(theta))  # the kept point's plans, cached again
+            return theta, status, message, (f"restarted (the plans missed far above the "
+                                            f"noise; tried {listed}; from {name}: "
+                                            f"{_number(found_loss)}): no lower loss than "
+                                            f"{loss0:.3e}, the first fit kept")  # fmt: skip
+        return found, found_status, found_message, (
+            f"restarted from {name} (the first fit's plans missed far above the noise, loss "
+            f"{loss0:.3e}; tried {listed}): loss {found_loss:.3e}"
+        )
+
+    def _starts(self, run, theta: Array):
+        """The candidate starts, in order: (name, (theta, deltas, loss or None))."""
+        zero = np.zeros_like(run.deltas)
+        yield from run.screened.items()
+        w = run.weights(theta)
+        if self.margin_iter:
+            estimate = self._margin_estimate(run)
+            if estimate is not None:
+                yield "the max-margin estimate", (run.parameters(estimate), zero, None)
+        rng = np.random.default_rng(self.seed)
+        best = min(run.screened.values(), key=lambda e: e[2], default=(run.parameters(w),))[0]
+        for k in range(self.perturbed):
+            step = self.spread * np.log(10.0) * rng.standard_normal(best.shape)
+            yield f"perturbation {k + 1}", (best + step, zero, None)
+
+    def _margin_estimate(self, run) -> Array | None:
+        learner = MaxMarginPlanning(run.solver, max_iter=self.margin_iter)
+        try:
+            fit = learner.fit(run.demos, run.source, weights_init=run.w0, runner=run.runner)
+        except FitStopped:
+            return None
+        w = positive_estimate(fit.weights, run.w0, run.fixed)
+        if w is None:
+            return None
+        w, value, _ = run.best_scale(w)
+        return w if np.isfinite(value) else None
+
+    def _end(self, run, start):
+        """Where ``start`` leads: a screened end as it is (its loss under the current loss), or
+        the end of a short run (the screen's evaluations); None if its plans fail.
+        """
+        theta, deltas, loss = start
+        run.deltas = deltas
+        try:
+            if loss is None:
+                theta, _, _ = run.least_squares(theta, run.learner.screen or 6)
+            return theta, run.deltas.copy(), run.objective(run.weights(theta))
+        except FitStopped as stop:
+            if stop.status is Status.STOPPED_BY_CALLBACK:
+                raise
+            return None
+
+
+def tighten(run, theta: Array, notes: list[str]) -> Array:
+    """Goes on from ``theta`` with tighter inner solves while the plans miss far above the
+    noise (:data:`TIGHTENINGS`), keeping a round only if it lowers the loss; notes what it did.
+    """
+    loss = run.objective(run.weights(theta))
+    for _ in range(TIGHTENINGS):
+        if not run.misses(theta):
+            break
+        solver, kept = run.solver, run.snapshot()
+        run.solver = copy.copy(solver)
+        run.solver.tol = solver.tol * TIGHTER
+        run.clear_plans()
+        try:
+            found, _, _ = run.least_squares(theta, TIGHT_EVALUATIONS)
+            found_loss = run.objective(run.weights(found))
+        except FitStopped as stop:  # the tighter solves fail: keep what the looser ones gave
+            if stop.status is Status.STOPPED_BY_CALLBACK:
+                raise
+            found_loss = np.inf
+        if not found_loss < loss * (1.0 - run.ftol):  # within the stopping tolerance
+            run.solver = solver
+            run.restore(kept)
+            run.clear_plans()
+            notes.append(f"inner tolerance {solver.tol * TIGHTER:.0e} tried: no lower loss")
+            break
+        notes.append(f"went on with the inner tolerance {run.solver.tol:.0e}: loss "
+                     f"{loss:.3e} -> {found_loss:.3e} (the plans missed the "
+                     "demonstrations far above their noise)")  # fmt: skip
+        theta, (loss, previous) = found, (found_loss, loss)
+        if not loss < 0.5 * previous:
+            break
+    return theta
+
+
+def _number(value: float) -> str:
+    return f"{value:.3e}" if np.isfinite(value) else "failed"
