@@ -10,10 +10,18 @@ lasts:
 
 1. the screen's other candidates (the end of their short run, or a short run from the start the
    screen did not reach);
-2. the max-margin estimate (Ratliff et al. 2006, a few subgradient iterations from
-   ``weights_init``) made positive and rescaled to the fixed weight
-   (:func:`ioc.learn.fit.positive_estimate`), at its best scale;
-3. the best point's log-weights perturbed by ``spread`` decades (seeded).
+2. the inverse-KKT estimate of the demonstrations smoothed through the dynamics (the
+   trajectory of the linearized dynamics nearest each recording, as MaxEnt's noise model
+   smooths them, :meth:`ioc.learn.maxent_noise.NoisyDemo.smooth`): the estimate of the noisy
+   recordings is poor because their states and controls do not satisfy the dynamics (on the
+   speed split's UR5 problem at noise 0.01: weight error 0.99 raw, 0.18 smoothed, and a loss
+   at its best scale of 6.8e4 against 7.3e2);
+3. the max-margin estimate (Ratliff et al. 2006, subgradient iterations from ``weights_init``);
+4. the first fit's log-weights perturbed by ``spread`` decades (seeded).
+
+The estimates are made positive and rescaled to the fixed weight
+(:func:`ioc.learn.fit.positive_estimate`), at their best scale. They are computed only when
+the candidates before them did not reach the noise.
 
 Each candidate without a run gets a short one (the screen's evaluations), the candidates stop at
 the first run that ends near the noise, and the fit goes on (at most ``evaluations`` batches of
@@ -33,7 +41,9 @@ import numpy as np
 
 from ioc.learn.base import FitStopped, Status
 from ioc.learn.fit import positive_estimate
+from ioc.learn.inverse_kkt import InverseKKT
 from ioc.learn.max_margin import MaxMarginPlanning
+from ioc.learn.maxent_noise import NoisyDemo
 from ioc.types import Array
 
 __all__ = ["Restart", "tighten"]
@@ -63,7 +73,9 @@ class Restart:
         evaluations: Batches of plans of the fit from the lowest end.
         perturbed: Perturbed copies of the best point among the candidates.
         spread: Standard deviation of the perturbations of the log-weights, in decades.
-        margin_iter: Subgradient iterations of the max-margin estimate (0: none).
+        smoothed: Try the inverse-KKT estimate of the smoothed demonstrations.
+        margin_iter: Subgradient iterations of the max-margin estimate (0: none; its first
+            iterations only search its scale).
         seed: Seed of the perturbations.
     """
 
@@ -71,7 +83,8 @@ class Restart:
     evaluations: int = 40
     perturbed: int = 2
     spread: float = 0.5
-    margin_iter: int = 10
+    smoothed: bool = True
+    margin_iter: int = 30
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -121,37 +134,35 @@ class Restart:
                                             f"noise; tried {listed}; from {name}: "
                                             f"{_number(found_loss)}): no lower loss than "
                                             f"{loss0:.3e}, the first fit kept")  # fmt: skip
-        return found, found_status, found_message, (
-            f"restarted from {name} (the first fit's plans missed far above the noise, loss "
-            f"{loss0:.3e}; tried {listed}): loss {found_loss:.3e}"
-        )
+        note = (f"restarted from {name} (the first fit's plans missed far above the noise, "
+                f"loss {loss0:.3e}; tried {listed}): loss {found_loss:.3e}")  # fmt: skip
+        return found, found_status, found_message, note
 
     def _starts(self, run, theta: Array):
         """The candidate starts, in order: (name, (theta, deltas, loss or None))."""
         zero = np.zeros_like(run.deltas)
         yield from run.screened.items()
-        w = run.weights(theta)
-        if self.margin_iter:
-            estimate = self._margin_estimate(run)
-            if estimate is not None:
-                yield "the max-margin estimate", (run.parameters(estimate), zero, None)
+        estimates = {"the inverse_kkt estimate of the smoothed demonstrations": self.smoothed
+                     and self._smoothed_estimate, "the max-margin estimate": self.margin_iter
+                     and self._margin_estimate}  # fmt: skip
+        for name, estimate in estimates.items():
+            found = estimate(run) if estimate else None
+            if found is not None:
+                yield name, (run.parameters(found), zero, None)
         rng = np.random.default_rng(self.seed)
-        best = min(run.screened.values(), key=lambda e: e[2], default=(run.parameters(w),))[0]
-        for k in range(self.perturbed):
-            step = self.spread * np.log(10.0) * rng.standard_normal(best.shape)
-            yield f"perturbation {k + 1}", (best + step, zero, None)
+        for k in range(self.perturbed):  # around the first fit's end, the lowest point known
+            step = self.spread * np.log(10.0) * rng.standard_normal(theta.shape)
+            yield f"perturbation {k + 1}", (theta + step, zero, None)
+
+    def _smoothed_estimate(self, run) -> Array | None:
+        smoothed = []
+        for demo in run.demos:
+            problem = run.template.for_demonstration(demo)
+            smoothed.append(NoisyDemo(problem, demo).smooth(problem, demo, 1.0).about)
+        return _scaled(run, InverseKKT(fixed=run.fixed), smoothed)
 
     def _margin_estimate(self, run) -> Array | None:
-        learner = MaxMarginPlanning(run.solver, max_iter=self.margin_iter)
-        try:
-            fit = learner.fit(run.demos, run.source, weights_init=run.w0, runner=run.runner)
-        except FitStopped:
-            return None
-        w = positive_estimate(fit.weights, run.w0, run.fixed)
-        if w is None:
-            return None
-        w, value, _ = run.best_scale(w)
-        return w if np.isfinite(value) else None
+        return _scaled(run, MaxMarginPlanning(run.solver, max_iter=self.margin_iter), run.demos)
 
     def _end(self, run, start):
         """Where ``start`` leads: a screened end as it is (its loss under the current loss), or
@@ -201,6 +212,21 @@ def tighten(run, theta: Array, notes: list[str]) -> Array:
         if not loss < 0.5 * previous:
             break
     return theta
+
+
+def _scaled(run, learner, demos) -> Array | None:
+    """``learner``'s estimate from ``demos``, positive, rescaled and at its best scale; None if
+    it fails or has no positive weight.
+    """
+    try:
+        fit = learner.fit(demos, run.source, weights_init=run.w0, runner=run.runner)
+    except (FitStopped, ValueError, np.linalg.LinAlgError):
+        return None
+    w = positive_estimate(fit.weights, run.w0, run.fixed)
+    if w is None:
+        return None
+    w, value, _ = run.best_scale(w)
+    return w if np.isfinite(value) else None
 
 
 def _number(value: float) -> str:
