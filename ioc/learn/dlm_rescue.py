@@ -58,10 +58,11 @@ TIGHTENINGS = 2
 missing them by more than :data:`ioc.learn.dlm.DOUBT_RATIO` times that floor goes on from where
 it stopped with the inner tolerance times :data:`TIGHTER` for at most
 :data:`TIGHT_EVALUATIONS` evaluations, at most this many times, while each round at least
-halves the loss; a round that does not lower it is undone. The model: at the optimum the residuals are the noise; a trust region that collapses far
-above it sees residuals the inner solves resolve no better than their tolerance (an iLQR
-tolerance bounds the expected decrease of the cost, so a plan is off its optimum by about
-``sqrt(tol / curvature)``, large for weakly weighted terms)."""
+halves the loss; a round that does not lower it is undone. The model: at the optimum the
+residuals are the noise; a trust region that collapses far above it sees residuals the inner
+solves resolve no better than their tolerance (an iLQR tolerance bounds the expected decrease
+of the cost, so a plan is off its optimum by about ``sqrt(tol / curvature)``, large for weakly
+weighted terms)."""
 
 
 @dataclass(frozen=True)
