@@ -59,7 +59,6 @@ from ioc.learn.fit import BaseLearner, Fit, dynamics_defects, lbfgs_status, traj
 from ioc.learn.inner import (
     InnerTask,
     PlanRecord,
-    as_feature,
     loss_gradient,
     plan,
     residual_jacobian,
@@ -142,8 +141,8 @@ class _Run(Fit):
             self.refine = refinable and self.defects > REFINE_ABOVE
         self.warm = [None] * len(self.demos)
         self.screened: dict[str, tuple] | None = None
-        """The screen's other candidates (parameters, start corrections, loss or None if not
-        run) for :class:`~ioc.learn.dlm_rescue.Restart`; None without a screen."""
+        """The screen's candidates (parameters, start corrections, loss or None if not run; None
+        for the one the fit went on from) for :class:`~ioc.learn.dlm_rescue.Restart`."""
         self._cache: dict[bytes, list] = {}
         self._size, self.rejected, self.sigma, self.ftol = None, 0, float("nan"), learner.tol
         """The number of residuals (known after the first evaluation), the rejected trials, the
@@ -216,21 +215,6 @@ class _Run(Fit):
             row += rows
         return np.hstack((jacobian, starts))
 
-    def perturbation_gradient(self, w: Array, epsilon: float) -> Array:
-        solved = self.plans(w)
-        F = self.objective(w)
-        total_cost = sum(record.cost for _, record in solved)
-        eps = epsilon * max(total_cost, 1e-12) / max(F, 1e-12)
-        K = len(w)
-        tasks = self.tasks(w, us_init=[r.us for _, r in solved], augment=as_feature,
-                           augment_weight=eps)  # fmt: skip
-        perturbed = self.runner.map(plan, tasks)
-        return np.sum(
-            [(p.counts[:K] - r.counts) / eps
-             for p, (_, r) in zip(perturbed, solved, strict=True)],
-            axis=0,
-        )  # fmt: skip
-
     # -- outer loops ------------------------------------------------------------------------
 
     def record_theta(self, theta: Array, grad_norm: float) -> None:
@@ -302,7 +286,7 @@ class _Run(Fit):
         self.screened = {name: (self.parameters(w), zero, None) for name, (w, value, _)
                          in found.items() if np.isfinite(value)}  # fmt: skip
         ended = {}
-        for name, (w, value, scale) in found.items():
+        for name, (w, value, scale) in self._screen_candidates(found):
             if not np.isfinite(value):
                 continue
             self.deltas = np.zeros_like(self.deltas)
@@ -322,10 +306,20 @@ class _Run(Fit):
             return self.parameters(next(iter(found.values()))[0] if found else self.w0), ""
         name = min(ended, key=lambda k: ended[k][2])
         theta, self.deltas = ended[name][:2]
-        del self.screened[name]  # the others are the restart's first candidates
+        self.screened[name] = None  # where the fit starts; the others: the restart's first
         listed = ", ".join(f"{k} x {v[4]:g}: {v[3]:.3e} -> {v[2]:.3e}" for k, v in ended.items())
         return theta, (f"started from {name} (lowest loss after {screen} evaluations from each "
                        f"start: {listed})")  # fmt: skip
+
+    def _screen_candidates(self, found: dict):
+        """The screen's candidates, then, lazily (once none of them ends near the noise), the
+        restart's estimates (:meth:`~ioc.learn.dlm_rescue.Restart.screen_candidates`).
+        """
+        yield from found.items()
+        if self.learner.restart is not None:
+            for name, candidate in self.learner.restart.screen_candidates(self):
+                self.screened[name] = (self.parameters(candidate[0]), self.deltas * 0, None)
+                yield name, candidate
 
     def _miss(self, records: list[PlanRecord]) -> tuple[float, float]:
         """The RMS residual of the plans and the noise the demonstrations show (their dynamics
@@ -341,7 +335,8 @@ class _Run(Fit):
 
     def _tightenable(self, status: Status) -> bool:
         """Whether tighter inner solves may help (:func:`~ioc.learn.dlm_rescue.tighten`): the
-        least squares converged on demonstrations less noisy than :data:`DOUBT_FLOOR`."""
+        least squares converged on demonstrations less noisy than :data:`DOUBT_FLOOR`.
+        """
         return (self.defects / np.sqrt(2.0) < DOUBT_FLOOR and self.residual_form
                 and status is Status.CONVERGED and isinstance(self.learner.gradient, ExactGradient)
                 and getattr(self.solver, "tol", None) is not None)  # fmt: skip

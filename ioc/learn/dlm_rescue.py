@@ -9,7 +9,8 @@ had picked the wrong candidate. :class:`Restart` then tries, in order and while 
 lasts:
 
 1. the screen's other candidates (the end of their short run, or a short run from the start the
-   screen did not reach);
+   screen did not reach), among them, when none of the screen's own ends near the noise, the
+   one the screen adds (:meth:`Restart.screen_candidates`):
 2. the inverse-KKT estimate of the demonstrations smoothed through the dynamics (the
    trajectory of the linearized dynamics nearest each recording, as MaxEnt's noise model
    smooths them, :meth:`ioc.learn.maxent_noise.NoisyDemo.smooth`): the estimate of the noisy
@@ -142,28 +143,34 @@ class Restart:
     def _starts(self, run, theta: Array):
         """The candidate starts, in order: (name, (theta, deltas, loss or None))."""
         zero = np.zeros_like(run.deltas)
-        yield from run.screened.items()
-        estimates = {"the inverse_kkt estimate of the smoothed demonstrations": self.smoothed
-                     and self._smoothed_estimate, "the max-margin estimate": self.margin_iter
-                     and self._margin_estimate}  # fmt: skip
-        for name, estimate in estimates.items():
-            found = estimate(run) if estimate else None
+        yield from ((name, end) for name, end in run.screened.items() if end is not None)
+        for name, (w, _, _) in self.screen_candidates(run, skip=run.screened):
+            yield name, (run.parameters(w), zero, None)
+        if self.margin_iter:
+            found = _scaled(run, MaxMarginPlanning(run.solver, max_iter=self.margin_iter),
+                            run.demos)  # fmt: skip
             if found is not None:
-                yield name, (run.parameters(found), zero, None)
+                yield "the max-margin estimate", (run.parameters(found[0]), zero, None)
         rng = np.random.default_rng(self.seed)
         for k in range(self.perturbed):  # around the first fit's end, the lowest point known
             step = self.spread * np.log(10.0) * rng.standard_normal(theta.shape)
             yield f"perturbation {k + 1}", (theta + step, zero, None)
 
-    def _smoothed_estimate(self, run) -> Array | None:
+    def screen_candidates(self, run, skip=()):
+        """What the screen tries once none of its candidates ends near the noise: the
+        inverse-KKT estimate of the smoothed demonstrations, (name, (weights, objective,
+        factor)); computed only then, and not if its name is in ``skip``.
+        """
+        name = "the inverse_kkt estimate of the smoothed demonstrations"
+        if not self.smoothed or name in skip:
+            return
         smoothed = []
         for demo in run.demos:
             problem = run.template.for_demonstration(demo)
             smoothed.append(NoisyDemo(problem, demo).smooth(problem, demo, 1.0).about)
-        return _scaled(run, InverseKKT(fixed=run.fixed), smoothed)
-
-    def _margin_estimate(self, run) -> Array | None:
-        return _scaled(run, MaxMarginPlanning(run.solver, max_iter=self.margin_iter), run.demos)
+        found = _scaled(run, InverseKKT(fixed=run.fixed), smoothed)
+        if found is not None:
+            yield name, found
 
     def _end(self, run, start):
         """Where ``start`` leads: a screened end as it is (its loss under the current loss), or
@@ -215,9 +222,9 @@ def tighten(run, theta: Array, notes: list[str]) -> Array:
     return theta
 
 
-def _scaled(run, learner, demos) -> Array | None:
-    """``learner``'s estimate from ``demos``, positive, rescaled and at its best scale; None if
-    it fails or has no positive weight.
+def _scaled(run, learner, demos) -> tuple[Array, float, float] | None:
+    """``learner``'s estimate from ``demos``, positive, rescaled and at its best scale (weights,
+    objective, factor); None if it fails or has no positive weight.
     """
     try:
         fit = learner.fit(demos, run.source, weights_init=run.w0, runner=run.runner)
@@ -226,8 +233,8 @@ def _scaled(run, learner, demos) -> Array | None:
     w = positive_estimate(fit.weights, run.w0, run.fixed)
     if w is None:
         return None
-    w, value, _ = run.best_scale(w)
-    return w if np.isfinite(value) else None
+    found = run.best_scale(w)
+    return found if np.isfinite(found[1]) else None
 
 
 def _number(value: float) -> str:

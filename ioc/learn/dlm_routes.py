@@ -11,7 +11,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from ioc.learn.base import Status
+from ioc.learn.inner import as_feature, plan
 from ioc.types import Array
 
 if TYPE_CHECKING:
@@ -71,8 +74,22 @@ class PerturbationGradient:
             raise ValueError(f"epsilon must be positive; got {self.epsilon}")
 
     def gradient(self, run: _Run, w: Array) -> Array:
-        """The estimate of ``dF/dw`` (n_features,)."""
-        return run.perturbation_gradient(w, self.epsilon)
+        """The estimate of ``dF/dw`` (n_features,): one loss-augmented solve per demonstration
+        from its plan, ``epsilon`` scaled by the plans' cost over the loss.
+        """
+        solved = run.plans(w)
+        F = run.objective(w)
+        total_cost = sum(record.cost for _, record in solved)
+        eps = self.epsilon * max(total_cost, 1e-12) / max(F, 1e-12)
+        K = len(w)
+        tasks = run.tasks(w, us_init=[r.us for _, r in solved], augment=as_feature,
+                          augment_weight=eps)  # fmt: skip
+        perturbed = run.runner.map(plan, tasks)
+        return np.sum(
+            [(p.counts[:K] - r.counts) / eps
+             for p, (_, r) in zip(perturbed, solved, strict=True)],
+            axis=0,
+        )  # fmt: skip
 
     def minimise(self, run: _Run, theta0: Array) -> tuple[Array, Status, str]:
         """L-BFGS-B on the estimated gradients."""

@@ -46,7 +46,7 @@ def test_a_fit_stuck_far_above_the_noise_restarts_and_finds_the_weights():
     # the screen's other candidate only (no max-margin estimate, no perturbation): the cheapest
     fit = _stuck_learner(Restart(margin_iter=0, perturbed=0)).fit(demos, template(),
                                                                   weights_init=w0)  # fmt: skip
-    assert "restarted from the inverse_kkt estimate" in fit.message, fit.message
+    assert "restarted from " in fit.message, fit.message
     assert not any("miss the demonstrations" in d for d in fit.doubts), fit.message
     assert _relative_error(fit.weights) < 0.02 < _relative_error(stuck.weights)
     assert fit.weights[-1] == W_TRUE[-1]
