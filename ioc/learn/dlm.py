@@ -136,9 +136,9 @@ class _Run(Fit):
                 "residual form (ioc.costs.imitation)"
             )
         self.defects = dynamics_defects(self.template, self.demos)
-        self.refine = learner.refine_starts
+        self.refine, self.noisy = learner.refine_starts, self.defects > REFINE_ABOVE
         if self.refine is None:  # from the data: noisy demonstrations have noisy starts
-            self.refine = refinable and self.defects > REFINE_ABOVE
+            self.refine = refinable and self.noisy
         self.warm = [None] * len(self.demos)
         self.screened: dict[str, tuple] | None = None
         """The screen's candidates (parameters, start corrections, loss or None if not run; None

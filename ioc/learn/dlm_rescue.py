@@ -129,7 +129,7 @@ class Restart:
                 raise
             found_loss = np.inf
         listed = ", ".join(tried)
-        if not found_loss < loss0:
+        if not found_loss < loss0 * (1.0 - run.ftol):  # lower beyond the stopping tolerance
             run.restore(kept)
             run.objective(run.weights(theta))  # the kept point's plans, cached again
             return theta, status, message, (f"restarted (the plans missed far above the "
@@ -162,7 +162,7 @@ class Restart:
         factor)); computed only then, and not if its name is in ``skip``.
         """
         name = "the inverse_kkt estimate of the smoothed demonstrations"
-        if not self.smoothed or name in skip:
+        if not (self.smoothed and run.noisy) or name in skip:  # exact ones: the same estimate
             return
         smoothed = []
         for demo in run.demos:

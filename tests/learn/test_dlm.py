@@ -229,10 +229,10 @@ def test_features_that_cannot_explain_the_demos_make_a_doubtful_fit():
     assert "doubtful" in fit.message and fit.to_dict()["doubts"] == list(fit.doubts)
     # residuals that are misfit, not noise, do not reweight the controls
     assert "controls not reweighted" in fit.message and "controls weighted 1 " in fit.message
-    # every candidate start had a short run (the two, then the smoothed demonstrations'
-    # estimate, since none ended near the noise) and the fit went on from the lowest
+    # both candidate starts had a short run, and the fit went on from the one that ended lowest
+    # (the exact demonstrations' smoothed estimate would be the same: not tried)
     chosen, ended = _screened(fit.message)
-    assert len(ended) == 3 and ended[chosen] == min(ended.values())
+    assert len(ended) == 2 and ended[chosen] == min(ended.values())
     assert "restarted" in fit.message and "the first fit kept" in fit.message  # nothing explains
 
 
