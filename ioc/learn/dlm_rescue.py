@@ -3,9 +3,9 @@
 At the optimum of the maximum-likelihood loss the plans miss the demonstrations by their noise;
 a fit that ends missing them by more than :data:`ioc.learn.dlm.DOUBT_RATIO` times it (the "plans
 miss" doubt) is in a wrong basin of the imitation loss, or its features cannot explain the
-demonstrations. On the development zoo at noise 0.01 such fits ended at 34-253 % weight error
-while the same problems recovered at noise 0: the screened start (:data:`ioc.learn.dlm.SCREEN`)
-had picked the wrong candidate. :class:`Restart` then tries, in order and while its budget
+demonstrations. In the zoo at noise 0.01 (``scripts/bench_zoo.py``, issue 13) such fits ended
+at 34-253 % weight error while the same problems recovered at noise 0: no screened start
+(:data:`ioc.learn.dlm.SCREEN`) was in the right basin. :class:`Restart` then tries, in order and while its budget
 lasts:
 
 1. the screen's other candidates (the end of their short run, or a short run from the start the

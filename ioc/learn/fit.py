@@ -23,7 +23,8 @@ objective: ``weights_init``, or the ``init`` learner's estimate made positive (i
 set to :data:`ZERO_ESTIMATE` of its typical ratio to ``weights_init``) and rescaled so that the
 fixed weight keeps its value, each with its free weights at their best multiple
 (:data:`SCALE_FACTOR`, :meth:`Fit.start_weights`). DLM gives each of these candidates
-(:meth:`Fit.start_candidates`) a short run and goes on from the lowest (its ``screen``).
+(:meth:`Fit.start_candidates`) a short run and goes on from the lowest (its ``screen``), and
+restarts a fit that ends far above the noise (:mod:`ioc.learn.dlm_rescue`).
 """
 
 from __future__ import annotations
