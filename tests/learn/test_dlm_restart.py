@@ -43,6 +43,8 @@ def test_a_fit_stuck_far_above_the_noise_restarts_and_finds_the_weights():
     w0[:-1] *= 30.0  # far from the truth: one screened evaluation does not reach the noise
     stuck = _stuck_learner(None).fit(demos, template(), weights_init=w0)
     assert any("miss the demonstrations" in d for d in stuck.doubts), stuck.message
+    # no screened run ended near the noise: the screen added the smoothed demonstrations' estimate
+    assert "the inverse_kkt estimate of the smoothed demonstrations x" in stuck.message
     # the screen's other candidate only (no max-margin estimate, no perturbation): the cheapest
     fit = _stuck_learner(Restart(margin_iter=0, perturbed=0)).fit(demos, template(),
                                                                   weights_init=w0)  # fmt: skip
