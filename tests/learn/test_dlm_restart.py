@@ -43,12 +43,12 @@ def test_a_fit_stuck_far_above_the_noise_restarts_and_finds_the_weights():
     w0[:-1] *= 30.0  # far from the truth: one screened evaluation does not reach the noise
     stuck = _stuck_learner(None).fit(demos, template(), weights_init=w0)
     assert any("miss the demonstrations" in d for d in stuck.doubts), stuck.message
-    # no screened run ended near the noise: the screen added the smoothed demonstrations' estimate
-    assert "the inverse_kkt estimate of the smoothed demonstrations x" in stuck.message
     # the screen's other candidate only (no max-margin estimate, no perturbation): the cheapest
     fit = _stuck_learner(Restart(margin_iter=0, perturbed=0)).fit(demos, template(),
                                                                   weights_init=w0)  # fmt: skip
     assert "restarted from " in fit.message, fit.message
+    # no screened run ended near the noise: the screen added the smoothed demonstrations' estimate
+    assert "the inverse_kkt estimate of the smoothed demonstrations x" in fit.message
     assert not any("miss the demonstrations" in d for d in fit.doubts), fit.message
     assert _relative_error(fit.weights) < 0.02 < _relative_error(stuck.weights)
     assert fit.weights[-1] == W_TRUE[-1]
