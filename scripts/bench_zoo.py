@@ -97,6 +97,7 @@ import numpy as np
 import pinocchio as pin
 
 import ioc
+import ioc.native
 import robots
 from ioc.app import cli
 from ioc.app import config as config_module
@@ -895,13 +896,6 @@ def _describe_row(r: dict) -> str:
             f"error {_number(r['rel_error'], '.2e'):>9}  {r['time']:8.2f} s")  # fmt: skip
 
 
-def _path() -> str:
-    """Which path the fits run: the compiled kernels or Python (the times depend on it)."""
-    import ioc.native
-
-    return "compiled kernels" if ioc.native.kernels() is not None else "Python (no native build)"
-
-
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -935,7 +929,7 @@ def main(argv=None) -> dict:
     def log(line):
         print(line, file=sys.stderr, flush=True)
 
-    log(f"path: {_path()}")
+    log(f"path: {ioc.native.path()}")
     start = time.perf_counter()
     pool, blas = _pool(args.workers)
     log(f"BLAS: {blas}")
@@ -980,7 +974,7 @@ def main(argv=None) -> dict:
                 "noise": noises, "learners": learners, "timeout": args.timeout,
                 "workers": args.workers, "recovery_tol": RECOVERY_TOL,
                 "zoo_fingerprint": zoo, "demos_fingerprint": demos, "commit": _commit(),
-                "code_fingerprint": code, "path": _path(), "blas": blas,
+                "code_fingerprint": code, "path": ioc.native.path(), "blas": blas,
                 "wall": time.perf_counter() - start}  # fmt: skip
     table = markdown(summary, rows, problems, settings)
     write_text(out / "results.md", table)
