@@ -226,7 +226,7 @@ class _Run(Fit):
         theta, status, message = self.learner.gradient.minimise(self, theta)
         notes = [note, self._starts_note()]
         restart = self.learner.restart
-        if restart is not None and self.screened is not None and self.misses(theta):
+        if restart is not None and self.screened is not None and self.misses(theta, restart.floor):
             theta, status, message, note = restart.rescue(self, theta, status, message)
             notes.append(note)
         theta, status, message = self._reweight(theta, status, message, notes)
@@ -258,9 +258,9 @@ class _Run(Fit):
             theta, status, message = self.learner.gradient.minimise(self, theta)
         return theta, status, message
 
-    def misses(self, theta: Array) -> bool:
+    def misses(self, theta: Array, floor: float = DOUBT_FLOOR) -> bool:
         """Whether the plans at ``theta`` miss the demonstrations far above their noise."""
-        return self._far_above_noise([r for _, r in self.plans(self.weights(theta))])
+        return self._far_above_noise([r for _, r in self.plans(self.weights(theta))], floor)
 
     def snapshot(self) -> tuple:
         """What a rejected restart puts back (:meth:`restore`)."""
@@ -329,9 +329,9 @@ class _Run(Fit):
         rms = float(np.sqrt(sum(r.residual @ r.residual for r in records) / n))
         return rms, self.defects / np.sqrt(2.0)
 
-    def _far_above_noise(self, records: list[PlanRecord]) -> bool:
+    def _far_above_noise(self, records: list[PlanRecord], floor: float = DOUBT_FLOOR) -> bool:
         rms, noise = self._miss(records)
-        return rms > DOUBT_RATIO * max(noise, DOUBT_FLOOR)
+        return rms > DOUBT_RATIO * max(noise, floor)
 
     def _tightenable(self, status: Status) -> bool:
         """Whether tighter inner solves may help (:func:`~ioc.learn.dlm_rescue.tighten`): the

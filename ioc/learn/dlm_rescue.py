@@ -79,6 +79,11 @@ class Restart:
         margin_iter: Subgradient iterations of the max-margin estimate (0: none; its first
             iterations only search its scale).
         seed: Seed of the perturbations.
+        floor: The restart runs only when the plans miss by more than
+            :data:`ioc.learn.dlm.DOUBT_RATIO` times the larger of the noise and this (rad,
+            rad/s): exact demonstrations that a fit recovers are missed by the inner solves'
+            accuracy (2.8e-5 RMS on a 4-link arm of a salted development zoo, error 4e-5),
+            wrong basins by a large fraction of a radian.
     """
 
     candidates: int = 4
@@ -86,14 +91,15 @@ class Restart:
     perturbed: int = 2
     spread: float = 0.5
     smoothed: bool = True
+    floor: float = 1e-3
     margin_iter: int = 30
     seed: int = 0
 
     def __post_init__(self) -> None:
         if min(self.candidates, self.evaluations, self.perturbed, self.margin_iter) < 0:
             raise ValueError(f"Restart needs counts >= 0; got {self!r}")
-        if not self.spread > 0:
-            raise ValueError(f"Restart spread must be positive (decades); got {self.spread}")
+        if not (self.spread > 0 and self.floor >= 0):
+            raise ValueError(f"Restart needs spread > 0 (decades) and floor >= 0; got {self!r}")
 
     def rescue(self, run, theta: Array, status: Status, message: str):
         """The fit ``run`` ended at ``theta`` far above the noise: the better of it and the fit

@@ -63,7 +63,7 @@ def test_a_fit_that_ends_near_the_noise_pays_no_restart():
 
 
 def test_restart_options_are_checked():
-    with pytest.raises(ValueError, match="spread must be positive"):
+    with pytest.raises(ValueError, match="spread > 0"):
         Restart(spread=0.0)
     with pytest.raises(ValueError, match="counts >= 0"):
         Restart(candidates=-1)
