@@ -23,7 +23,8 @@ objective: ``weights_init``, or the ``init`` learner's estimate made positive (i
 set to :data:`ZERO_ESTIMATE` of its typical ratio to ``weights_init``) and rescaled so that the
 fixed weight keeps its value, each with its free weights at their best multiple
 (:data:`SCALE_FACTOR`, :meth:`Fit.start_weights`). DLM gives each of these candidates
-(:meth:`Fit.start_candidates`) a short run and goes on from the lowest (its ``screen``).
+(:meth:`Fit.start_candidates`) a short run and goes on from the lowest (its ``screen``), and
+restarts a fit that ends far above the noise (:mod:`ioc.learn.dlm_rescue`).
 """
 
 from __future__ import annotations
@@ -301,7 +302,7 @@ class Fit:
         positive = positive_estimate(estimate.weights, self.w0, self.fixed)
         if positive is not None:
             candidates[f"the {estimate.method} estimate"] = positive
-        found = {name: self._best_scale(w) for name, w in candidates.items()}
+        found = {name: self.best_scale(w) for name, w in candidates.items()}
         if not any(np.isfinite(v[1]) for v in found.values()):
             raise FitStopped(
                 Status.NUMERICAL_ERROR,
@@ -310,7 +311,7 @@ class Fit:
             )
         return dict(sorted(found.items(), key=lambda item: item[1][1]))
 
-    def _best_scale(self, w: Array) -> tuple[Array, float, float]:
+    def best_scale(self, w: Array) -> tuple[Array, float, float]:
         """The multiple ``10^k`` of the free weights with the lowest objective (a coarse search
         of at most :data:`SCALE_STEPS` steps from ``k = 0``): the weights, their objective and
         the factor.
