@@ -98,13 +98,16 @@ from ioc.learn.primitives import minimum_jerk
 TASKS_3D = ["3D-cube-pick", "3D_Cshape_top", "3D_sink", "3D_viapoint_1", "3D_viapoint_2"]
 TASKS_2D = ["2D_Ashape", "2D_Lshape", "2D_messy-snake", "2D_multi-behavior"]
 DEFAULTS = {
-    "tasks": TASKS_3D + TASKS_2D,
+    # smallest first: an interrupted full run has the most sets (the sets are independent)
+    "tasks": [*TASKS_2D, "3D_sink", "3D_Cshape_top", "3D-cube-pick", "3D_viapoint_2",
+              "3D_viapoint_1"],  # fmt: skip
     "protocols": ["demo", "task"],
     "dt": 0.1,
     "folds": 0,
     "max_train": 8,
     "task_demos": 4,
     "same_motion": 2.0,
+    "warm_start": True,
     "arm": False,
     "gap_factor": 8.0,
     "placement_3d": {"scale": 0.6, "yaw_deg": 180.0, "center": [0.45, 0.0, 0.4]},
@@ -135,7 +138,7 @@ DEFAULTS = {
         "via_width": 0.1,
     },
     "solver": {"max_iter": 100, "tol": 1e-8},
-    "learner": {"max_iter": 60, "tol": 1e-6},
+    "learner": {"max_iter": 60, "tol": 1e-4},
     "quick": {
         "tasks": ["2D_Lshape"],
         "protocols": ["demo"],
@@ -187,13 +190,13 @@ def main(argv: list[str] | None = None) -> dict:
     for name, task in tasks.items():
         if "demo" in config["protocols"]:
             results["demo"][name] = leave_one_demo_out(task, config, args.seed)
-            _progress("leave-one-demo-out", name, results["demo"][name], start)
+            _progress("leave-one-demo-out", name, results, start, args.out)
         if "task" in config["protocols"]:
             others = [t for n, t in tasks.items() if n != name and t.dim == task.dim]
             others = [t for t in others if not same_motion(task, t, config["same_motion"])]
             if others:
                 results["task"][name] = leave_one_task_out(task, others, config, args.seed)
-                _progress("leave-one-task-out", name, results["task"][name], start)
+                _progress("leave-one-task-out", name, results, start, args.out)
     summary = {
         "skipped": False,
         "config": config,
@@ -542,10 +545,17 @@ class TaskTemplate(Problem):
     geometry: Geometry | None = None
     weights: dict | None = None
     """Initial weights by feature family (``[features]``)."""
+    costs: dict = dataclasses.field(default_factory=dict, compare=False, repr=False)
+    """The costs built so far, by end points: the learner rebuilds every demonstration's
+    problem at each of its evaluations, and the features (with their cached phase grids) depend
+    on the end points only."""
 
     def task_cost(self, start: np.ndarray, goal: np.ndarray) -> LinearCost:
         """The features of the motion from ``start`` to ``goal``, with the initial weights."""
-        return cost_for(self.body, start, goal, self.geometry, self.weights)
+        key = (start.tobytes(), goal.tobytes())
+        if key not in self.costs:
+            self.costs[key] = cost_for(self.body, start, goal, self.geometry, self.weights)
+        return self.costs[key]
 
     def for_demonstration(self, demo) -> Problem:
         """The problem of the demo: its start, horizon, and the features of its end points."""
@@ -577,7 +587,7 @@ def leave_one_demo_out(task: Task, config: dict, seed: int) -> dict:
     held = np.arange(len(task.paths))
     if config["folds"]:
         held = np.sort(rng.permutation(held)[: config["folds"]])
-    folds = []
+    folds, warm = [], None
     for i in held:
         others = [j for j in range(len(task.paths)) if j != i]
         learn = others
@@ -588,7 +598,10 @@ def leave_one_demo_out(task: Task, config: dict, seed: int) -> dict:
         geometry = estimate_geometry(learn_paths, task.dim, config)
         copies = [on_grid(task.paths[j], T) for j in others]
         test = on_grid(task.paths[i], T)
-        folds.append(run_fold(task, [test], learn_paths, copies, geometry, config))
+        fold = run_fold(task, [test], learn_paths, copies, geometry, config, warm)
+        folds.append(fold)
+        if config["warm_start"]:
+            warm = dict(zip(fold["features"], fold["fit"].weights, strict=True))
     return summarize(task, folds, [task.names[i] for i in held])
 
 
@@ -643,7 +656,7 @@ def horizon(durations: np.ndarray, dt: float) -> int:
     return max(2, round(float(np.median(durations)) / dt))
 
 
-def run_fold(task, tests, learn_paths, copies, geometry, config) -> dict:
+def run_fold(task, tests, learn_paths, copies, geometry, config, warm=None) -> dict:
     """Learns on ``learn_paths``, predicts every test path from its ends by every method.
 
     Args:
@@ -653,6 +666,8 @@ def run_fold(task, tests, learn_paths, copies, geometry, config) -> dict:
         copies: The baselines' demos, paths (T + 1, 3) on the fold's grid.
         geometry: Task parameters of the cost.
         config: The configuration.
+        warm: Weights by feature name the fit starts from (the features it lacks start from
+            ``[features]``), or None: all from ``[features]``. The ``initial`` plans keep those.
     """
     T = tests[0].shape[0] - 1
     bod = body(task.dim, config["dt"], config["arm"])
@@ -669,7 +684,11 @@ def run_fold(task, tests, learn_paths, copies, geometry, config) -> dict:
     learner = DirectLossMinimization(
         solver, loss=bod.loss, fixed=FIXED, refine_starts=False, init=None, **config["learner"]
     )
-    fit = learner.fit(demos, tmpl)
+    fit_from = tmpl
+    if warm is not None:
+        w0 = [warm.get(n, w) for n, w in zip(tmpl.cost.names, tmpl.cost.weights, strict=True)]
+        fit_from = dataclasses.replace(tmpl, cost=tmpl.cost.with_weights(w0))
+    fit = learner.fit(demos, fit_from)
     dmp = DMP().fit(copies, config["dt"])
     promp = ProMP().fit(copies)
     warped = on_grid(dtw_barycenter(copies), T)
@@ -803,14 +822,19 @@ def _update(config: dict, overrides: dict, where: str) -> None:
             config[key] = value
 
 
-def _progress(protocol: str, name: str, result: dict, start: float) -> None:
-    m = result["metrics"]
+def _progress(protocol: str, name: str, results: dict, start: float, out: Path | None) -> None:
+    """Prints the set's line; with ``out``, writes the sets so far to ``partial.json``."""
+    m = results["demo" if protocol == "leave-one-demo-out" else "task"][name]["metrics"]
     print(
         f"{protocol} {name}: learned {m['rmse']['learned']:.4g}, best baseline "
         f"{m['best_baseline']} {m['rmse'][m['best_baseline']]:.4g} "
         f"({time.perf_counter() - start:.0f} s)",
         flush=True,
     )
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        done = {p: {n: r["metrics"] for n, r in res.items()} for p, res in results.items()}
+        write_json(out / "partial.json", {"protocols": done, "bars": bars(results)})
 
 
 def print_table(summary: dict) -> None:
