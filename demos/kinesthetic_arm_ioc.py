@@ -99,8 +99,14 @@ TASKS_3D = ["3D-cube-pick", "3D_Cshape_top", "3D_sink", "3D_viapoint_1", "3D_via
 TASKS_2D = ["2D_Ashape", "2D_Lshape", "2D_messy-snake", "2D_multi-behavior"]
 DEFAULTS = {
     # smallest first: an interrupted full run has the most sets (the sets are independent)
-    "tasks": [*TASKS_2D, "3D_sink", "3D_Cshape_top", "3D-cube-pick", "3D_viapoint_2",
-              "3D_viapoint_1"],  # fmt: skip
+    "tasks": [
+        *TASKS_2D,
+        "3D_sink",
+        "3D_Cshape_top",
+        "3D-cube-pick",
+        "3D_viapoint_2",
+        "3D_viapoint_1",
+    ],
     "protocols": ["demo", "task"],
     "dt": 0.1,
     "folds": 0,
@@ -709,12 +715,38 @@ def run_fold(task, tests, learn_paths, copies, geometry, config, warm=None) -> d
         "tests": tests,
         "predictions": predictions,
         "fit": fit,
+        "convergence": convergence(fit, learn_paths, bod, task.scale),
         "converged": converged,
         "features": tmpl.cost.names,
         "initial": tmpl.cost.weights,
         "train": copies,
         "geometry": geometry,
     }
+
+
+def convergence(fit, paths: list, bod: Body, scale: float) -> dict:
+    """Why a fit stopped, in numbers (``why``): the last relative change of its loss, and more.
+
+    The more: its plans' miss of the training demos (RMSE, recording units) against their
+    spread (their RMSE to their mean path, on the normalised time grid of the first): a miss
+    above the spread is a fit the features cannot close, however long it runs.
+    """
+    losses = [h.loss for h in fit.history]
+    change = abs(losses[-1] - losses[-2]) / max(abs(losses[-2]), 1e-300) if len(losses) > 1 else 0.0
+    miss = spread = float("nan")
+    if len(fit.plans) == len(paths):
+        pairs = zip(fit.plans, paths, strict=True)
+        miss = float(np.mean([_rmse(bod.positions(t.xs), p) for t, p in pairs]))
+        grid = [on_grid(p, paths[0].shape[0] - 1) for p in paths]
+        mean = np.mean(grid, axis=0)
+        spread = float(np.mean([_rmse(p, mean) for p in grid]))
+    stop = "converged" if fit.status.name == "CONVERGED" else fit.status.name.lower()
+    why = (
+        f"{stop} after {fit.iterations} iterations, last change in loss {change:.1e}; "
+        f"training miss {miss / scale:.3g} against the demos' spread {spread / scale:.3g}"
+    )
+    return {"last_change": change, "train_miss": miss / scale, "train_spread": spread / scale,
+            "why": why}  # fmt: skip
 
 
 def baselines(copies, s, g, dmp, promp, warped) -> dict:
@@ -772,6 +804,7 @@ def summarize(task: Task, folds: list, held_names: list) -> dict:
                 "status": f.status.name,
                 "message": f.message,
                 "iterations": f.iterations,
+                **folds[k]["convergence"],
                 "weights": dict(zip(folds[k]["features"], f.weights.tolist(), strict=True)),
             }
             for k, f in enumerate(fits)
