@@ -24,7 +24,11 @@ DMP (Ijspeert et al. 2013) and ProMP conditioning (Paraschos et al. 2013), and t
 minimum-jerk line. Direct loss minimisation learns the weights on the training demos only.
 
 Protocols: leave-one-demo-out over every demo of a task (the via regions and the approach
-direction are estimated from the training demos of the fold), and leave-one-task-out: weights
+direction are estimated from the training demos of the fold; with ``warm_start`` each fold's
+fit starts from the previous fold's learned weights, a fit that may have seen this fold's
+held-out demo: only its starting point, the fit then runs on this fold's demos to its own
+tolerance; on two cube-pick folds the learned RMSE moved by 0.5% with the looser learner
+tolerance, at a third of the time), and leave-one-task-out: weights
 learned on ``task_demos`` demos of each other task of the same dimension plan every demo of
 the held-out task from its start to its goal, with the task-general features only (approach
 from above in 3-D); the baselines then copy the other tasks' demos. A task that records the

@@ -1,10 +1,11 @@
 """The generalization story: recorded motions planned from held-out starts to held-out ends.
 
 Quick mode (seed 0) is the leave-one-demo-out of ``2D_Lshape`` (3 demos) on the point mass with
-15 learner evaluations. Measured on that run (RMSE in GUI units x 1000): learned plans 190.5,
+15 learner evaluations, each fold's fit from the previous fold's weights. Measured on that run
+(RMSE in GUI units x 1000): learned plans 183.3 (190.5 with every fit from [features]),
 initial weights 944.7, minimum-jerk line 1055.8, best baseline (nearest demo, anchored) 168.1,
-mean anchored 187.5, ProMP 215.0, DMP 227.9; final-point error of the learned plans 0.6; the
-error along the chord (timing) of the learned plans 100.5, of ProMP 121.0. Before the chord
+mean anchored 187.5, ProMP 215.0, DMP 227.9; final-point error of the learned plans < 0.01; the
+error along the chord (timing) of the learned plans 93.2, of ProMP 121.0. Before the chord
 profiles (progress windows, line deviation only): learned 214.3, initial 427.1.
 The bounds below keep wide margins; nothing is asserted against the copying baselines, which
 win in quick mode (and on most sets: see the story's closing table).
@@ -132,6 +133,11 @@ def test_quick_story_learns_and_reports_every_method(quick, story):
     assert all(math.isfinite(w) and w >= 0 for f in m["fits"] for w in f["weights"].values())
     # Recorded paths without torques: the starts are exact, not refined (see run_fold).
     assert all("starts taken as exact" in f["message"] for f in m["fits"])
+    for f in m["fits"]:  # each fit says why it stopped, in numbers
+        assert f["why"].startswith(("converged", "max_iter")) and "last change in loss" in f["why"]
+        # measured: misses 0.079-0.14 against spreads 0.066-0.12 (the plans miss their own
+        # training demos by more than the demos' spread about their mean)
+        assert 0 < f["train_miss"] < 1.0 and 0 < f["train_spread"] < 1.0
     assert m["rmse"]["learned"] < 0.8 * m["rmse"]["initial"]  # learning helps
     assert m["rmse"]["learned"] < 0.5 * m["rmse"]["line"]
     assert m["final"]["learned"] < 0.02  # GUI units: the plans end at the given goal
@@ -148,6 +154,8 @@ def test_quick_story_writes_its_metrics(quick):
         == (summary["protocols"]["demo"]["2D_Lshape"]["rmse"])
     )
     assert written["config"]["dt"] == 0.1 and written["seed"] == 0
+    partial = json.loads((out / "partial.json").read_text())  # what an interrupted run keeps
+    assert partial["protocols"]["demo"] == written["protocols"]["demo"]
 
 
 @needs_data
