@@ -47,9 +47,9 @@ at their mean speed (``gap_factor = 0`` keeps the jumps).
 
 ``--quick``: one 2-D task (3 demos, leave-one-demo-out) in a few seconds. The full table (the
 default configuration, 100 fits) takes about 35 minutes of CPU on one core (22-28 s per 3-D
-fold, measured on its first six sets); ``--out`` writes ``metrics.json`` (and ``partial.json`` after each set), ``--plot``
-``kinesthetic_arm.png`` (each task's first held-out demo against every method), ``--display``
-the HTML replay of one 3-D plan.
+fold, measured on its first six sets). ``--out`` writes ``metrics.json`` (and ``partial.json``
+after each set), ``--plot`` ``kinesthetic_arm.png`` (each task's first held-out demo against
+every method), ``--display`` the HTML replay of one 3-D plan.
 """
 
 from __future__ import annotations
