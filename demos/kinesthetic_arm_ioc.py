@@ -24,7 +24,11 @@ DMP (Ijspeert et al. 2013) and ProMP conditioning (Paraschos et al. 2013), and t
 minimum-jerk line. Direct loss minimisation learns the weights on the training demos only.
 
 Protocols: leave-one-demo-out over every demo of a task (the via regions and the approach
-direction are estimated from the training demos of the fold), and leave-one-task-out: weights
+direction are estimated from the training demos of the fold; with ``warm_start`` each fold's
+fit starts from the previous fold's learned weights, a fit that may have seen this fold's
+held-out demo: only its starting point, the fit then runs on this fold's demos to its own
+tolerance; on two cube-pick folds the learned RMSE moved by 0.5% with the looser learner
+tolerance, at a third of the time), and leave-one-task-out: weights
 learned on ``task_demos`` demos of each other task of the same dimension plan every demo of
 the held-out task from its start to its goal, with the task-general features only (approach
 from above in 3-D); the baselines then copy the other tasks' demos. A task that records the
@@ -42,9 +46,10 @@ at their mean speed (``gap_factor = 0`` keeps the jumps).
         [--plot] [--display]
 
 ``--quick``: one 2-D task (3 demos, leave-one-demo-out) in a few seconds. The full table (the
-default configuration) runs for hours on one core. ``--out`` writes ``metrics.json``, ``--plot``
-``kinesthetic_arm.png`` (each task's first held-out demo against every method), ``--display``
-the HTML replay of one 3-D plan.
+default configuration, 100 fits) takes about 35 minutes of CPU on one core (22-28 s per 3-D
+fold, measured on its first six sets). ``--out`` writes ``metrics.json`` (and ``partial.json``
+after each set), ``--plot`` ``kinesthetic_arm.png`` (each task's first held-out demo against
+every method), ``--display`` the HTML replay of one 3-D plan.
 """
 
 from __future__ import annotations
@@ -98,13 +103,22 @@ from ioc.learn.primitives import minimum_jerk
 TASKS_3D = ["3D-cube-pick", "3D_Cshape_top", "3D_sink", "3D_viapoint_1", "3D_viapoint_2"]
 TASKS_2D = ["2D_Ashape", "2D_Lshape", "2D_messy-snake", "2D_multi-behavior"]
 DEFAULTS = {
-    "tasks": TASKS_3D + TASKS_2D,
+    # smallest first: an interrupted full run has the most sets (the sets are independent)
+    "tasks": [
+        *TASKS_2D,
+        "3D_sink",
+        "3D_Cshape_top",
+        "3D-cube-pick",
+        "3D_viapoint_2",
+        "3D_viapoint_1",
+    ],
     "protocols": ["demo", "task"],
     "dt": 0.1,
     "folds": 0,
     "max_train": 8,
     "task_demos": 4,
     "same_motion": 2.0,
+    "warm_start": True,
     "arm": False,
     "gap_factor": 8.0,
     "placement_3d": {"scale": 0.6, "yaw_deg": 180.0, "center": [0.45, 0.0, 0.4]},
@@ -135,7 +149,7 @@ DEFAULTS = {
         "via_width": 0.1,
     },
     "solver": {"max_iter": 100, "tol": 1e-8},
-    "learner": {"max_iter": 60, "tol": 1e-6},
+    "learner": {"max_iter": 60, "tol": 1e-4},
     "quick": {
         "tasks": ["2D_Lshape"],
         "protocols": ["demo"],
@@ -187,13 +201,13 @@ def main(argv: list[str] | None = None) -> dict:
     for name, task in tasks.items():
         if "demo" in config["protocols"]:
             results["demo"][name] = leave_one_demo_out(task, config, args.seed)
-            _progress("leave-one-demo-out", name, results["demo"][name], start)
+            _progress("leave-one-demo-out", name, results, start, args.out)
         if "task" in config["protocols"]:
             others = [t for n, t in tasks.items() if n != name and t.dim == task.dim]
             others = [t for t in others if not same_motion(task, t, config["same_motion"])]
             if others:
                 results["task"][name] = leave_one_task_out(task, others, config, args.seed)
-                _progress("leave-one-task-out", name, results["task"][name], start)
+                _progress("leave-one-task-out", name, results, start, args.out)
     summary = {
         "skipped": False,
         "config": config,
@@ -542,10 +556,17 @@ class TaskTemplate(Problem):
     geometry: Geometry | None = None
     weights: dict | None = None
     """Initial weights by feature family (``[features]``)."""
+    costs: dict = dataclasses.field(default_factory=dict, compare=False, repr=False)
+    """The costs built so far, by end points: the learner rebuilds every demonstration's
+    problem at each of its evaluations, and the features (with their cached phase grids) depend
+    on the end points only."""
 
     def task_cost(self, start: np.ndarray, goal: np.ndarray) -> LinearCost:
         """The features of the motion from ``start`` to ``goal``, with the initial weights."""
-        return cost_for(self.body, start, goal, self.geometry, self.weights)
+        key = (start.tobytes(), goal.tobytes())
+        if key not in self.costs:
+            self.costs[key] = cost_for(self.body, start, goal, self.geometry, self.weights)
+        return self.costs[key]
 
     def for_demonstration(self, demo) -> Problem:
         """The problem of the demo: its start, horizon, and the features of its end points."""
@@ -577,7 +598,7 @@ def leave_one_demo_out(task: Task, config: dict, seed: int) -> dict:
     held = np.arange(len(task.paths))
     if config["folds"]:
         held = np.sort(rng.permutation(held)[: config["folds"]])
-    folds = []
+    folds, warm = [], None
     for i in held:
         others = [j for j in range(len(task.paths)) if j != i]
         learn = others
@@ -588,7 +609,10 @@ def leave_one_demo_out(task: Task, config: dict, seed: int) -> dict:
         geometry = estimate_geometry(learn_paths, task.dim, config)
         copies = [on_grid(task.paths[j], T) for j in others]
         test = on_grid(task.paths[i], T)
-        folds.append(run_fold(task, [test], learn_paths, copies, geometry, config))
+        fold = run_fold(task, [test], learn_paths, copies, geometry, config, warm)
+        folds.append(fold)
+        if config["warm_start"]:
+            warm = dict(zip(fold["features"], fold["fit"].weights, strict=True))
     return summarize(task, folds, [task.names[i] for i in held])
 
 
@@ -643,7 +667,7 @@ def horizon(durations: np.ndarray, dt: float) -> int:
     return max(2, round(float(np.median(durations)) / dt))
 
 
-def run_fold(task, tests, learn_paths, copies, geometry, config) -> dict:
+def run_fold(task, tests, learn_paths, copies, geometry, config, warm=None) -> dict:
     """Learns on ``learn_paths``, predicts every test path from its ends by every method.
 
     Args:
@@ -653,6 +677,8 @@ def run_fold(task, tests, learn_paths, copies, geometry, config) -> dict:
         copies: The baselines' demos, paths (T + 1, 3) on the fold's grid.
         geometry: Task parameters of the cost.
         config: The configuration.
+        warm: Weights by feature name the fit starts from (the features it lacks start from
+            ``[features]``), or None: all from ``[features]``. The ``initial`` plans keep those.
     """
     T = tests[0].shape[0] - 1
     bod = body(task.dim, config["dt"], config["arm"])
@@ -669,7 +695,11 @@ def run_fold(task, tests, learn_paths, copies, geometry, config) -> dict:
     learner = DirectLossMinimization(
         solver, loss=bod.loss, fixed=FIXED, refine_starts=False, init=None, **config["learner"]
     )
-    fit = learner.fit(demos, tmpl)
+    fit_from = tmpl
+    if warm is not None:
+        w0 = [warm.get(n, w) for n, w in zip(tmpl.cost.names, tmpl.cost.weights, strict=True)]
+        fit_from = dataclasses.replace(tmpl, cost=tmpl.cost.with_weights(w0))
+    fit = learner.fit(demos, fit_from)
     dmp = DMP().fit(copies, config["dt"])
     promp = ProMP().fit(copies)
     warped = on_grid(dtw_barycenter(copies), T)
@@ -690,12 +720,38 @@ def run_fold(task, tests, learn_paths, copies, geometry, config) -> dict:
         "tests": tests,
         "predictions": predictions,
         "fit": fit,
+        "convergence": convergence(fit, learn_paths, bod, task.scale),
         "converged": converged,
         "features": tmpl.cost.names,
         "initial": tmpl.cost.weights,
         "train": copies,
         "geometry": geometry,
     }
+
+
+def convergence(fit, paths: list, bod: Body, scale: float) -> dict:
+    """Why a fit stopped, in numbers (``why``): the last relative change of its loss, and more.
+
+    The more: its plans' miss of the training demos (RMSE, recording units) against their
+    spread (their RMSE to their mean path, on the normalised time grid of the first): a miss
+    above the spread is a fit the features cannot close, however long it runs.
+    """
+    losses = [h.loss for h in fit.history]
+    change = abs(losses[-1] - losses[-2]) / max(abs(losses[-2]), 1e-300) if len(losses) > 1 else 0.0
+    miss = spread = float("nan")
+    if len(fit.plans) == len(paths):
+        pairs = zip(fit.plans, paths, strict=True)
+        miss = float(np.mean([_rmse(bod.positions(t.xs), p) for t, p in pairs]))
+        grid = [on_grid(p, paths[0].shape[0] - 1) for p in paths]
+        mean = np.mean(grid, axis=0)
+        spread = float(np.mean([_rmse(p, mean) for p in grid]))
+    stop = "converged" if fit.status.name == "CONVERGED" else fit.status.name.lower()
+    why = (
+        f"{stop} after {fit.iterations} iterations, last change in loss {change:.1e}; "
+        f"training miss {miss / scale:.3g} against the demos' spread {spread / scale:.3g}"
+    )
+    return {"last_change": change, "train_miss": miss / scale, "train_spread": spread / scale,
+            "why": why}  # fmt: skip
 
 
 def baselines(copies, s, g, dmp, promp, warped) -> dict:
@@ -753,6 +809,7 @@ def summarize(task: Task, folds: list, held_names: list) -> dict:
                 "status": f.status.name,
                 "message": f.message,
                 "iterations": f.iterations,
+                **folds[k]["convergence"],
                 "weights": dict(zip(folds[k]["features"], f.weights.tolist(), strict=True)),
             }
             for k, f in enumerate(fits)
@@ -803,14 +860,19 @@ def _update(config: dict, overrides: dict, where: str) -> None:
             config[key] = value
 
 
-def _progress(protocol: str, name: str, result: dict, start: float) -> None:
-    m = result["metrics"]
+def _progress(protocol: str, name: str, results: dict, start: float, out: Path | None) -> None:
+    """Prints the set's line; with ``out``, writes the sets so far to ``partial.json``."""
+    m = results["demo" if protocol == "leave-one-demo-out" else "task"][name]["metrics"]
     print(
         f"{protocol} {name}: learned {m['rmse']['learned']:.4g}, best baseline "
         f"{m['best_baseline']} {m['rmse'][m['best_baseline']]:.4g} "
         f"({time.perf_counter() - start:.0f} s)",
         flush=True,
     )
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        done = {p: {n: r["metrics"] for n, r in res.items()} for p, res in results.items()}
+        write_json(out / "partial.json", {"protocols": done, "bars": bars(results)})
 
 
 def print_table(summary: dict) -> None:
