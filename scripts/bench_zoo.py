@@ -63,6 +63,7 @@ A fit that raises is a row with status ``exception`` and the one-line message; w
     python scripts/bench_zoo.py --split dev --workers 2 --out results/zoo-dev
     python scripts/bench_zoo.py --split test --learners dlm maxent --noise 0.01
     python scripts/bench_zoo.py --quick --out /tmp/zoo
+    python scripts/bench_zoo.py --split test --learners dlm --noise 0.01 --start truth
     ioc fit results/zoo-dev/problems/dev-0007/fit.toml \\
         --demos results/zoo-dev/problems/dev-0007/demos_0.01.npz --method dlm --out fit.json
 
@@ -470,8 +471,8 @@ def _key(noise: float) -> str:
 # Fits
 
 
-def fit_command(method: str, fit_toml: str, demos: str, out: str) -> None:
-    """One fit as a user runs it: ``ioc fit fit.toml --demos ... --method M``.
+def fit_command(method: str, fit_toml: str, demos: str, out: str, options=()) -> None:
+    """One fit as a user runs it: ``ioc fit fit.toml --demos ... --method M [--option ...]``.
 
     Exit status 1 (the fit ran, but its ``fit.json`` says it is not to be trusted) is a result:
     the row takes the status of ``fit.json``.
@@ -480,9 +481,18 @@ def fit_command(method: str, fit_toml: str, demos: str, out: str) -> None:
         RuntimeError: If ``ioc fit`` exits with an error (the message is its one line).
     """
     argv = ["fit", fit_toml, "--demos", demos, "--method", method, "--out", out, "--quiet"]
+    argv += [arg for option in options for arg in ("--option", option)]
     status, message = _run_cli(argv)
     if status not in (0, 1) or (status == 1 and not Path(out).is_file()):
         raise RuntimeError(message)
+
+
+STARTS = {"neutral": ("fit", ()), "truth": ("truth", ("init=none",))}
+"""Where a fit starts: the configuration it reads (``fit.toml``, neutral weights, or
+``truth/<name>.toml``, the true ones) and its learner options. ``--start truth`` fits from the
+true weights with no initial estimate (for the learners that take one): the recovery that the
+learner's objective allows on these demonstrations (a ceiling for the default start), the wrong
+basins taken out."""
 
 
 def _run_cli(argv: list[str]) -> tuple[int, str]:
@@ -497,8 +507,9 @@ def _run_cli(argv: list[str]) -> tuple[int, str]:
     return status, (lines[-1] if lines else "")
 
 
-def run_cell(problem: dict, noise: float, method: str, folder: str, timeout: float | None):
-    """Fits one problem at one noise level with one learner; never raises.
+def run_cell(problem: dict, noise: float, method: str, folder: str, timeout, origin="neutral"):
+    """Fits one problem at one noise level with one learner from :data:`STARTS` ``[origin]``;
+    never raises.
 
     Returns:
         The fit's row without scores: problem, learner, noise, ``status``, one-line ``message``,
@@ -512,8 +523,11 @@ def run_cell(problem: dict, noise: float, method: str, folder: str, timeout: flo
     start = time.perf_counter()
     try:
         with _alarm(timeout):
-            fit_command(method, problem["files"]["fit"], problem["files"]["demos"][_key(noise)],
-                        str(out))  # fmt: skip
+            config, options = STARTS[origin]
+            known = learner_registry.options(method)
+            options = [o for o in options if o.split("=", 1)[0] in known]
+            fit_command(method, problem["files"][config],
+                        problem["files"]["demos"][_key(noise)], str(out), options)  # fmt: skip
         row["time"] = time.perf_counter() - start
         report = json.loads(out.read_text())
         report.pop("history", None)
@@ -649,6 +663,7 @@ def markdown(summary: list[dict], rows: list[dict], problems: list[dict], settin
     lines = [
         f"Zoo `{settings['split']}` (salt {settings['salt']}): {settings['built']} problems, "
         f"zoo {settings['zoo_fingerprint'][:12]}, demos {settings['demos_fingerprint'][:12]}, "
+        f"fits from {settings.get('start', 'neutral')} weights, "
         f"recovery: relative weight error <= {RECOVERY_TOL:.0%}; code {settings['commit']}; "
         f"path: {settings['path']}; BLAS: {settings.get('blas', 'not recorded')}.",
         "",
@@ -910,6 +925,8 @@ def main(argv=None) -> dict:
     parser.add_argument("--salt", type=int, default=0, help="draw a fresh zoo (default 0)")
     parser.add_argument("--out", type=Path, help="results folder (results/zoo-<split>)")
     parser.add_argument("--resume", action="store_true", help="keep the finished fits in --out")
+    parser.add_argument("--start", choices=sorted(STARTS), default="neutral",
+                        help="neutral weights (default: as a user) or the true ones")  # fmt: skip
     parser.add_argument("--quick", action="store_true",
                         help="3 small problems of the quick split, noise 0 and 0.01")  # fmt: skip
     args = parser.parse_args(argv)
@@ -951,7 +968,7 @@ def main(argv=None) -> dict:
             key = (p["name"], method, noise)
             path = out / "cells" / f"{p['name']}_{method}_{_key(noise)}.json"
             saved = json.loads(path.read_text()) if args.resume and path.exists() else {}
-            inputs = [code, p["sha256"]["truth"], p["sha256"]["demos"][_key(noise)]]
+            inputs = [code, p["sha256"]["truth"], p["sha256"]["demos"][_key(noise)], args.start]
             if saved.get("inputs") == inputs:
                 done[key] = saved["row"]
             else:
@@ -960,19 +977,20 @@ def main(argv=None) -> dict:
         def finish(row):
             key = (row["problem"], row["learner"], row["noise"])
             p = by_name[row["problem"]]
-            inputs = [code, p["sha256"]["truth"], p["sha256"]["demos"][_key(row["noise"])]]
+            inputs = [code, p["sha256"]["truth"], p["sha256"]["demos"][_key(row["noise"])],
+                      args.start]  # fmt: skip
             write_json(todo[key], {"inputs": inputs, "row": row})
             done[key] = row
             return _describe_row(score(row, by_name[row["problem"]]))
 
-        tasks = [(by_name[name], noise, method, str(out), args.timeout)
+        tasks = [(by_name[name], noise, method, str(out), args.timeout, args.start)
                  for name, method, noise in todo]  # fmt: skip
         _map(executor, run_cell, tasks, log, finish)
     rows = [score(done[p["name"], m, n], p) for p in built for m in learners for n in noises]
     summary = summarize(rows, learners, noises)
     settings = {"split": split, "salt": args.salt, "problems": n_problems, "built": len(built),
                 "noise": noises, "learners": learners, "timeout": args.timeout,
-                "workers": args.workers, "recovery_tol": RECOVERY_TOL,
+                "workers": args.workers, "recovery_tol": RECOVERY_TOL, "start": args.start,
                 "zoo_fingerprint": zoo, "demos_fingerprint": demos, "commit": _commit(),
                 "code_fingerprint": code, "path": ioc.native.path(), "blas": blas,
                 "wall": time.perf_counter() - start}  # fmt: skip

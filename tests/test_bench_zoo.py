@@ -100,6 +100,23 @@ def test_zoo_timeout_is_a_row(zoo, tmp_path):
     assert not zoo.score(row, problem)["recovered"]
 
 
+def test_zoo_fits_from_the_truth(zoo, tmp_path, monkeypatch):
+    problem = zoo.build_problem("quick", 0, 0, [0.0], tmp_path)
+    fit_command, calls = zoo.fit_command, []
+
+    def recorded(method, config, demos, out, options):
+        calls.append((method, config, list(options)))
+        return fit_command(method, config, demos, out, options)
+
+    monkeypatch.setattr(zoo, "fit_command", recorded)
+    rows = [zoo.run_cell(problem, 0.0, m, str(tmp_path), None, "truth")
+            for m in ("dlm", "inverse_kkt")]  # fmt: skip
+    truth = problem["files"]["truth"]
+    assert calls == [("dlm", truth, ["init=none"]), ("inverse_kkt", truth, [])]
+    for row in rows:  # exact demonstrations, started at their weights: recovered
+        assert row["status"] == "converged" and zoo.score(row, problem)["rel_error"] < 1e-3, row
+
+
 @pytest.mark.slow
 def test_zoo_quick(zoo, tmp_path):
     result = zoo.main(["--quick", "--out", str(tmp_path)])
