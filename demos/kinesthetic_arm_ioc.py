@@ -691,10 +691,14 @@ def run_fold(task, tests, learn_paths, copies, geometry, config, warm=None) -> d
     # recorded start, as the held-out plans start), and refining it (what the learner does by
     # default for demos off their dynamics) fits the training demos by moving their starts
     # instead of by the weights. And no inverse-KKT initialisation: it reads optimality from
-    # the demonstrated controls, which are not there. The fit starts from [features].
+    # the demonstrated controls, which are not there. The fit starts from [features]. No
+    # restart either: the plans of a cost of a few task features miss recorded paths far above
+    # the demos' noise at any weights (the model's limit, not a wrong basin), so a restart
+    # would run on every fold, from inverse-KKT estimates of those missing controls.
     learner = DirectLossMinimization(
-        solver, loss=bod.loss, fixed=FIXED, refine_starts=False, init=None, **config["learner"]
-    )
+        solver, loss=bod.loss, fixed=FIXED, refine_starts=False, init=None, restart=None,
+        **config["learner"],
+    )  # fmt: skip
     fit_from = tmpl
     if warm is not None:
         w0 = [warm.get(n, w) for n, w in zip(tmpl.cost.names, tmpl.cost.weights, strict=True)]
