@@ -59,7 +59,8 @@ class LearnResult(Outcome):
     cost: object
     """The learned ``LinearCost`` (the template's features with the learned weights)."""
     demo_losses: Array
-    """Imitation loss of each demonstration's plan under the learned weights (M,)."""
+    """Imitation loss of each demonstration's plan under the learned weights (M,); NaN when
+    there are no plans (a learner without a solver, or final plans that failed)."""
     status: Status
     message: str
     iterations: int
@@ -86,7 +87,9 @@ class LearnResult(Outcome):
     def __post_init__(self) -> None:
         # A loss or weight that is not finite makes the result untrustworthy whatever the outer
         # optimiser reported (a demo sample of 1e300 gives an infinite loss that never moves).
-        finite = np.all(np.isfinite(self.weights)) and np.all(np.isfinite(self.demo_losses))
+        # Without plans the losses were not measured: only the weights count.
+        losses = self.demo_losses if self.plans else np.zeros(0)
+        finite = np.all(np.isfinite(self.weights)) and np.all(np.isfinite(losses))
         if not finite and self.status in (Status.CONVERGED, Status.MAX_ITER):
             object.__setattr__(self, "status", Status.NUMERICAL_ERROR)
             object.__setattr__(

@@ -96,6 +96,11 @@ def test_fitted_temperature_recovers_the_weights(noise, bound):
         covariance = learner.weight_covariance(demos, template(), fit.weights)
         assert covariance.shape == (4, 4)
         assert np.all(np.linalg.eigvalsh(covariance) > 0)  # a strict maximum of the likelihood
+        # Without a solver: the same fit, no plans, losses not measured (NaN), not an error.
+        planless = MaxEntIOC(None).fit(demos, template(), weights_init=w0)
+        assert planless.status is fit.status, planless.message
+        np.testing.assert_allclose(planless.weights, fit.weights, rtol=1e-12)
+        assert planless.plans == () and np.all(np.isnan(planless.demo_losses))
 
 
 @pytest.mark.parametrize("scale, bound", [(1.0, None), (1e4, 1e-5)])
@@ -147,3 +152,20 @@ def test_fitted_temperature_recovers_the_ur5_obstacle_weights():
     fit = MaxEntIOC(fixed="control").fit(demos, template_ur5, weights_init=w0)
     cosine = fit.weights @ w_true / np.linalg.norm(fit.weights) / np.linalg.norm(w_true)
     assert cosine > 0.999, fit
+
+
+def test_a_result_without_plans_is_judged_by_its_weights():
+    """A solver-less fit has no plans and NaN losses; a good one stayed CONVERGED, not an error."""
+    from ioc.learn.base import LearnResult, Status
+
+    def result(weights, plans):
+        w = np.asarray(weights, dtype=float)
+        losses = np.full(2, np.nan) if not plans else np.array([0.1, np.inf])
+        return LearnResult(weights=w, cost=None, demo_losses=losses, status=Status.CONVERGED,
+                           message="", iterations=1, history=(), inner_solves=0,
+                           plans=plans)  # fmt: skip
+
+    assert result([1.0, 2.0], ()).status is Status.CONVERGED
+    assert result([1.0, np.nan], ()).status is Status.NUMERICAL_ERROR
+    demo = clean_demos()[0]
+    assert result([1.0, 2.0], (demo, demo)).status is Status.NUMERICAL_ERROR  # an infinite loss
