@@ -84,6 +84,8 @@ remaining change is far below what the demonstrations resolve (DLM stops at the 
 class NoisyDemo:
     """One demonstration's weight-independent terms: the linearized trajectory map and the
     quadratic expansion of every feature (module docstring).
+
+    The expansion (``M``, ``b``) is computed on first use: smoothing needs only the map.
     """
 
     def __init__(self, problem: Problem, demo: Trajectory, about: Trajectory | None = None) -> None:
@@ -102,27 +104,7 @@ class NoisyDemo:
             Phi[t + 1] = lin.fx[t] @ Phi[t]
             Phi[t + 1, :, ndx + t * nu : ndx + (t + 1) * nu] += lin.fu[t]
             c[t + 1] = lin.fx[t] @ c[t] + defect
-        f = problem.cost.features.derivatives(xs, us)
-        lx = np.array([a.lx for a in f])  # (K, T + 1, ndx)
-        lu = np.array([a.lu for a in f])  # (K, T, nu)
-        lxx = np.array([a.lxx for a in f])  # (K, T + 1, ndx, ndx)
-        lux = np.array([a.lux for a in f])  # (K, T, nu, ndx)
-        luu = np.array([a.luu for a in f])  # (K, T, nu, nu)
-        K = lx.shape[0]
         flat = Phi.reshape((T + 1) * ndx, p)
-        LPhi = np.einsum("ktij,tjq->ktiq", lxx, Phi).reshape(K, (T + 1) * ndx, p)
-        M = np.einsum("ip,kiq->kpq", flat, LPhi)
-        cross = np.einsum("ktaj,tjq->ktaq", lux, Phi[:-1]).reshape(K, T * nu, p)
-        M[:, ndx:, :] += cross
-        M[:, :, ndx:] += cross.transpose(0, 2, 1)
-        for t in range(T):
-            s = slice(ndx + t * nu, ndx + (t + 1) * nu)
-            M[:, s, s] += luu[:, t]
-        gx = lx + np.einsum("ktij,tj->kti", lxx, c)  # state gradient at the states c
-        gu = lu + np.einsum("ktaj,tj->kta", lux, c[:-1])
-        b = np.einsum("ip,ki->kp", flat, gx.reshape(K, -1))
-        b[:, ndx:] += gu.reshape(K, -1)
-        self.M, self.b = 0.5 * (M + M.transpose(0, 2, 1)), b
         self.Phi, self.PhiTPhi = flat, flat.T @ flat
         offset = np.array([space.difference(a, b) for a, b in zip(demo.xs, xs, strict=True)])
         self.carried = c.ravel()  # the state deviations at z = 0 (defects carried forward)
@@ -131,6 +113,51 @@ class NoisyDemo:
         self.space, self.about, self.shape = space, about, (T, ndx, nu)
         self.ndx, self.n, self.p = ndx, T * nu, p
         self.m_x, self.m_u = (T + 1) * ndx, T * nu
+        self._features, self._expansion = problem.cost.features, None
+
+    @property
+    def M(self) -> Array:
+        """The features' Hessians in ``z`` (K, p, p), symmetric."""
+        return self._expanded()[0]
+
+    @property
+    def b(self) -> Array:
+        """The features' gradients in ``z`` at ``z = 0`` (K, p)."""
+        return self._expanded()[1]
+
+    def _expanded(self) -> tuple[Array, Array]:
+        """``(M, b)``: every feature's quadratic expansion through the trajectory map.
+
+        Batched products: ``Phi_t' l_xx Phi_t`` summed over the knots, the ``l_ux`` cross
+        terms, ``l_uu`` on the diagonal blocks.
+        """
+        if self._expansion is not None:
+            return self._expansion
+        T, ndx, nu = self.shape
+        xs, us, p = self.about.xs, self.about.us, self.p
+        f = self._features.derivatives(xs, us)
+        lx = np.array([a.lx for a in f])  # (K, T + 1, ndx)
+        lu = np.array([a.lu for a in f])  # (K, T, nu)
+        lxx = np.array([a.lxx for a in f])  # (K, T + 1, ndx, ndx)
+        lux = np.array([a.lux for a in f])  # (K, T, nu, ndx)
+        luu = np.array([a.luu for a in f])  # (K, T, nu, nu)
+        K = lx.shape[0]
+        flat, Phi = self.Phi, self.Phi.reshape(T + 1, ndx, p)
+        c = self.carried.reshape(T + 1, ndx)
+        LPhi = np.matmul(lxx, Phi).reshape(K, (T + 1) * ndx, p)
+        M = np.matmul(flat.T, LPhi)
+        cross = np.matmul(lux, Phi[:-1]).reshape(K, T * nu, p)
+        M[:, ndx:, :] += cross
+        M[:, :, ndx:] += cross.transpose(0, 2, 1)
+        for t in range(T):
+            s = slice(ndx + t * nu, ndx + (t + 1) * nu)
+            M[:, s, s] += luu[:, t]
+        gx = lx + np.matmul(lxx, c[:, :, None])[..., 0]  # state gradient at the states c
+        gu = lu + np.matmul(lux, c[:-1, :, None])[..., 0]
+        b = gx.reshape(K, -1) @ flat
+        b[:, ndx:] += gu.reshape(K, -1)
+        self._expansion = (0.5 * (M + M.transpose(0, 2, 1)), b)
+        return self._expansion
 
     def _posterior(self, beta, cv, R, N, h, log_sx, log_su) -> tuple[Array, Array, float]:
         """``z* = A^-1 h``, ``A^-1`` and ``log det A``: by Cholesky of ``A``, or, when rounding
