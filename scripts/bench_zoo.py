@@ -947,7 +947,7 @@ def main(argv=None) -> dict:
         print(line, file=sys.stderr, flush=True)
 
     log(f"path: {ioc.native.path()}")
-    start = time.perf_counter()
+    start, commit = time.perf_counter(), _commit()  # the code the fits import, not the end's
     pool, blas = _pool(args.workers)
     log(f"BLAS: {blas}")
     with pool as executor:
@@ -991,7 +991,7 @@ def main(argv=None) -> dict:
     settings = {"split": split, "salt": args.salt, "problems": n_problems, "built": len(built),
                 "noise": noises, "learners": learners, "timeout": args.timeout,
                 "workers": args.workers, "recovery_tol": RECOVERY_TOL, "start": args.start,
-                "zoo_fingerprint": zoo, "demos_fingerprint": demos, "commit": _commit(),
+                "zoo_fingerprint": zoo, "demos_fingerprint": demos, "commit": commit,
                 "code_fingerprint": code, "path": ioc.native.path(), "blas": blas,
                 "wall": time.perf_counter() - start}  # fmt: skip
     table = markdown(summary, rows, problems, settings)
