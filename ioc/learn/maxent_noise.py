@@ -81,6 +81,11 @@ remaining change is far below what the demonstrations resolve (DLM stops at the 
 :mod:`ioc.learn.dlm`)."""
 
 
+TRIAL_STOP = "ABNORMAL: stopped at a trial point"
+"""How an L-BFGS-B run that a trial point without a Laplace Hessian ended says so
+(:meth:`NoisyRun._minimise`)."""
+
+
 class NoisyDemo:
     """One demonstration's weight-independent terms: the linearized trajectory map and the
     quadratic expansion of every feature (module docstring).
@@ -335,24 +340,21 @@ class NoisyRun(Fit):
             value, grad = self._fun(theta)
             self.record(self.weights(theta), value, projected_norm(theta, grad, bounds))
 
-        learner = self.learner
         start, note = self.start_weights()
         self.profile(start)
         free = self.theta_bounds(self.free.size)
         if free is None:
             free = np.tile([-np.inf, np.inf], (self.free.size, 1))
         bounds = np.vstack([free, nuisance_bounds()])
-        theta, moves = np.r_[self.parameters(start), self.nuisance], []
+        theta, moves, messages = np.r_[self.parameters(start), self.nuisance], [], []
         for smoothing in range(RESMOOTHINGS + 1):
             if smoothing:
                 self.noisy = self._smoothed(float(np.exp(theta[-2] - theta[-1])))
-            out = scipy.optimize.minimize(
-                self._fun, theta, jac=True, method="L-BFGS-B", bounds=[tuple(b) for b in bounds],
-                callback=record,
-                options={"maxiter": learner.max_iter, "ftol": learner.tol, "gtol": learner.tol},
-            )  # fmt: skip
+            out = self._minimise(theta, bounds, record)
             moves.append(float(np.max(np.abs(out.x - theta)[: self.free.size], initial=0.0)))
             theta = out.x
+            messages.append(str(out.message))
+        stops = sum(m.startswith(TRIAL_STOP) for m in messages[:-1])
         theta, hessian, decrement, steps = self._polish(out.x, bounds)
         w, self.nuisance = self._split(theta)
         self.standard_errors = self._errors(theta, hessian)
@@ -361,6 +363,7 @@ class NoisyRun(Fit):
                            for k in self.free)  # fmt: skip
         notes = [
             f"L-BFGS-B: {out.message}", note,
+            f"{stops} earlier L-BFGS-B run(s) stopped at a trial point" if stops else "",
             f"then {steps} Newton steps, ending {decrement:.2g} standard errors from the minimum "
             "(the Newton decrement)",
             f"observation noise sigma_x {np.exp(log_sx):.3g} (states), sigma_u "
@@ -371,6 +374,34 @@ class NoisyRun(Fit):
         ]  # fmt: skip
         status = Status.CONVERGED if decrement <= DECREMENT_SE else lbfgs_status(out)
         return w, status, "; ".join(n for n in notes if n)
+
+    def _minimise(self, theta: Array, bounds: Array, record) -> scipy.optimize.OptimizeResult:
+        """L-BFGS-B from ``theta``. A trial point without a Laplace Hessian (a step into weights
+        where a non-convex feature outweighs the others) ends it at its last iterate, as an
+        abnormal line search: the Newton steps that follow judge how far from the minimum that
+        is (:meth:`_polish`). It used to end the fit as a numerical error, with the iterate's
+        weights (a test fit at noise 0.01 at 0.5 % weight error, 70 iterations in).
+        """
+        last = [theta]
+
+        def accepted(x):
+            last[0] = x.copy()
+            record(x)
+
+        learner = self.learner
+        try:
+            return scipy.optimize.minimize(
+                self._fun, theta, jac=True, method="L-BFGS-B", bounds=[tuple(b) for b in bounds],
+                callback=accepted,
+                options={"maxiter": learner.max_iter, "ftol": learner.tol, "gtol": learner.tol},
+            )  # fmt: skip
+        except FitStopped as stop:
+            if stop.status is not Status.NUMERICAL_ERROR:
+                raise
+            value, grad = self._fun(last[0])
+            message = f"{TRIAL_STOP} ({stop.message.split(' at w =')[0]})"
+            return scipy.optimize.OptimizeResult(x=last[0], fun=value, jac=grad, success=False,
+                                                 message=message)  # fmt: skip
 
     def _smoothed(self, ratio: float) -> list[NoisyDemo]:
         """Every demonstration about its smoothed trajectory (:meth:`NoisyDemo.smooth`)."""

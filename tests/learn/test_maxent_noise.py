@@ -3,8 +3,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from ioc.learn.base import FitStopped, Status
 from ioc.learn.maxent import FixedTemperature, MaxEntIOC, _prepare, _total
-from ioc.learn.base import Status
 from ioc.learn.maxent_noise import NoisyDemo, NoisyRun
 from ioc.types import Trajectory
 from tests.helpers import central_gradient
@@ -75,4 +75,35 @@ def test_newton_steps_finish_a_fit_that_l_bfgs_b_stopped_short():
     assert "ITERATIONS REACHED LIMIT" in message and "Newton steps" in message, message
     assert status is Status.CONVERGED, message
     distance = np.abs(np.log(w_short / w_full))[:-1] / full.standard_errors[:-1]
+    assert np.all(distance < 0.2), (distance, message)
+
+
+@pytest.mark.slow  # 10 s
+def test_a_trial_point_without_a_laplace_hessian_ends_the_line_search_not_the_fit(monkeypatch):
+    """A test fit at noise 0.01 ended as a numerical error 70 iterations in, at 0.5 % weight
+    error, when one L-BFGS-B trial point had no Laplace Hessian. Here one trial fails: the fit
+    goes on from the last iterate and ends at the full fit's minimum, within 0.2 standard
+    errors."""
+    demos = noisy_demos(0.01, np.random.default_rng(2))
+    w0 = perturbed_weights(np.random.default_rng(1))
+
+    def run():
+        return NoisyRun(MaxEntIOC(None), demos, template(), w0, None, None)
+
+    full = run()
+    w_full, _, _ = full.learn()
+    fun, calls = NoisyRun._fun, []
+
+    def failing_once(self, theta):
+        calls.append(theta)
+        if len(calls) == 6:  # a trial point of the first L-BFGS-B run
+            raise FitStopped(Status.NUMERICAL_ERROR, "the Laplace Hessian is not positive "
+                             f"definite at w = {self.weights(theta)}")  # fmt: skip
+        return fun(self, theta)
+
+    monkeypatch.setattr(NoisyRun, "_fun", failing_once)
+    w, status, message = run().learn()
+    assert "1 earlier L-BFGS-B run(s) stopped at a trial point" in message
+    assert status is Status.CONVERGED, message
+    distance = np.abs(np.log(w / w_full))[:-1] / full.standard_errors[:-1]
     assert np.all(distance < 0.2), (distance, message)
