@@ -46,7 +46,8 @@ demonstrations at noise 0.01; DLM by default), whose median time is the speed me
 **Scores.** A fit recovers the weights when the relative error ``|s w - w*| / |w*| <= 2 %``,
 ``s = w*_fixed / w_fixed`` (weights are defined up to scale). For each learner and noise level:
 the recovery rate, the median error, the median and total wall time of ``ioc fit``, and the
-statuses (``silent`` counts the fits that report ``converged`` but did not recover the weights).
+statuses (``silent`` counts the fits that report ``converged`` with no doubt in ``doubts`` but
+did not recover the weights: wrong and not saying so).
 The relative error is dominated by the largest weights, in whatever units the features have; the
 ``cost error`` weighs each weight's error by its feature's count on the clean demonstrations
 (the share of the demonstrations' cost the learned weights misattribute) and is reported beside.
@@ -558,7 +559,7 @@ def score(row: dict, problem: dict) -> dict:
            "learner": row["learner"], "status": row["status"],
            "message": row["message"],
            "recovered": False, "rel_error": None, "cost_error": None, "cosine": None,
-           "std_error": None, "within_3se": None, "recovered_or_noise": False,
+           "std_error": None, "within_3se": None, "recovered_or_noise": False, "doubted": False,
            "time": row["time"], "learn_time": None, "iterations": None, "inner_solves": None,
            "weights": None}  # fmt: skip
     report = row.get("report")
@@ -577,11 +578,13 @@ def score(row: dict, problem: dict) -> dict:
     within = None if error is None or std_error is None else error <= 3.0 * std_error
     recovered = error is not None and error <= RECOVERY_TOL
     # In a wrong basin the residuals are misfit, so the standard errors are inflated by it.
-    missed = any(d.startswith(MISS_DOUBT) for d in report.get("doubts", ()))
+    doubts = report.get("doubts") or ()
+    missed = any(d.startswith(MISS_DOUBT) for d in doubts)
     timing = report.get("timing", {})
     out.update(
         recovered=recovered, rel_error=error, cost_error=cost_error, std_error=std_error,
         within_3se=within, recovered_or_noise=recovered or (bool(within) and not missed),
+        doubted=bool(doubts),
         cosine=cosine, learn_time=timing.get("learn", timing.get("total")),
         iterations=report.get("iterations"),
         inner_solves=report.get("inner_solves", timing.get("inner_solves")),
@@ -653,7 +656,8 @@ def summarize(rows: list[dict], learners, noises) -> list[dict]:
                 "median_cost_error": _json(np.median(cost_errors)),
                 "median_time": float(np.median(times)) if times else None,
                 "total_time": float(np.sum(times)) if times else None,
-                "silent": sum(r["status"] == "converged" and not r["recovered"] for r in cell),
+                "silent": sum(r["status"] == "converged" and not r["recovered"]
+                              and not r["doubted"] for r in cell),
                 "statuses": dict(sorted(statuses.items())),
             })  # fmt: skip
     return out

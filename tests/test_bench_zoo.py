@@ -150,3 +150,5 @@ def test_zoo_scores_standard_errors(zoo):
     summary = zoo.summarize([loose, tight], ["dlm"], [0.01])[0]
     assert (summary["recovered"], summary["recovered_or_noise"], summary["within_3se"],
             summary["with_std_error"]) == (0, 1, 1, 2)  # fmt: skip
+    # silent: converged, not recovered, and no doubt said so
+    assert summary["silent"] == 2 and zoo.summarize([missed], ["dlm"], [0.01])[0]["silent"] == 0
