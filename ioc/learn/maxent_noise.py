@@ -42,7 +42,8 @@ import scipy.linalg
 import scipy.optimize
 
 from ioc.learn.base import FitStopped, Status
-from ioc.learn.fit import Fit, dynamics_defects, lbfgs_status, projected_norm
+from ioc.learn.fit import Fit, dynamics_defects, lbfgs_status, positive_estimate, projected_norm
+from ioc.learn.inverse_kkt import InverseKKT
 from ioc.learn.precision import CURVATURE_RCOND, curvature_errors, imprecise
 from ioc.solvers import Problem
 from ioc.types import Array, Trajectory
@@ -75,6 +76,10 @@ NEWTON_STEPS = 10
 """Newton steps after L-BFGS-B at most (:meth:`NoisyRun._polish`)."""
 NEWTON_HALVINGS = 20
 """Halvings of a Newton step that does not decrease the objective before giving up."""
+SCREEN_ITER = 20
+"""L-BFGS-B iterations of the short run from each candidate start (:meth:`NoisyRun._screen`):
+the fit goes on from the lowest end. The objective at the starts themselves ranks the basins
+poorly, as DLM's screen found (:data:`ioc.learn.dlm.SCREEN`)."""
 DECREMENT_SE = 0.1
 """A fit whose Newton step is shorter than this many standard errors has converged: the
 remaining change is far below what the demonstrations resolve (DLM stops at the same distance,
@@ -340,13 +345,12 @@ class NoisyRun(Fit):
             value, grad = self._fun(theta)
             self.record(self.weights(theta), value, projected_norm(theta, grad, bounds))
 
-        start, note = self.start_weights()
-        self.profile(start)
         free = self.theta_bounds(self.free.size)
         if free is None:
             free = np.tile([-np.inf, np.inf], (self.free.size, 1))
         bounds = np.vstack([free, nuisance_bounds()])
-        theta, moves, messages = np.r_[self.parameters(start), self.nuisance], [], []
+        theta, note = self._screen(bounds)
+        moves, messages = [], []
         for smoothing in range(RESMOOTHINGS + 1):
             if smoothing:
                 self.noisy = self._smoothed(float(np.exp(theta[-2] - theta[-1])))
@@ -375,7 +379,51 @@ class NoisyRun(Fit):
         status = Status.CONVERGED if decrement <= DECREMENT_SE else lbfgs_status(out)
         return w, status, "; ".join(n for n in notes if n)
 
-    def _minimise(self, theta: Array, bounds: Array, record) -> scipy.optimize.OptimizeResult:
+    def _screen(self, bounds: Array) -> tuple[Array, str]:
+        """The parameters the fit starts from and why: the lowest end of a short run
+        (:data:`SCREEN_ITER`) from each of :meth:`Fit.start_candidates` and the inverse-KKT
+        estimate of the smoothed demonstrations, each at its best scale; the best start by the
+        objective alone when there is one candidate.
+        """
+        found = self.start_candidates()
+        smoothed = self._smoothed_estimate() if found else None
+        if smoothed is not None:
+            found["the inverse_kkt estimate of the smoothed demonstrations"] = smoothed
+        found = {k: v for k, v in found.items() if np.isfinite(v[1])}
+        if len(found) < 2:
+            start, note = self.start_weights() if not found else (
+                next(iter(found.values()))[0], "")  # fmt: skip
+            self.profile(start)
+            return np.r_[self.parameters(start), self.nuisance], note
+        ends = {}
+        for name, (w, value, scale) in found.items():
+            self.profile(w)
+            out = self._minimise(np.r_[self.parameters(w), self.nuisance], bounds, None,
+                                 SCREEN_ITER)  # fmt: skip
+            if np.isfinite(out.fun):
+                ends[name] = (out.x, float(out.fun), value, scale)
+        if not ends:
+            w = next(iter(found.values()))[0]
+            self.profile(w)
+            return np.r_[self.parameters(w), self.nuisance], ""
+        name = min(ends, key=lambda k: ends[k][1])
+        listed = ", ".join(f"{k} x {v[3]:g}: {v[2]:.3e} -> {v[1]:.3e}" for k, v in ends.items())
+        return ends[name][0], (f"started from {name} (lowest objective after {SCREEN_ITER} "
+                               f"iterations from each start: {listed})")  # fmt: skip
+
+    def _smoothed_estimate(self) -> tuple[Array, float, float] | None:
+        """The inverse-KKT estimate of the smoothed demonstrations, positive and at its best
+        scale (weights, objective, factor); None if it fails or has no positive weight.
+        """
+        try:
+            fit = InverseKKT(fixed=self.fixed).fit([d.about for d in self.noisy], self.source,
+                                                   weights_init=self.w0)  # fmt: skip
+        except (FitStopped, ValueError, np.linalg.LinAlgError):
+            return None
+        w = positive_estimate(fit.weights, self.w0, self.fixed)
+        return None if w is None else self.best_scale(w)
+
+    def _minimise(self, theta: Array, bounds: Array, record, max_iter: int | None = None):
         """L-BFGS-B from ``theta``. A trial point without a Laplace Hessian (a step into weights
         where a non-convex feature outweighs the others) ends it at its last iterate, as an
         abnormal line search: the Newton steps that follow judge how far from the minimum that
@@ -386,14 +434,16 @@ class NoisyRun(Fit):
 
         def accepted(x):
             last[0] = x.copy()
-            record(x)
+            if record is not None:
+                record(x)
 
         learner = self.learner
         try:
             return scipy.optimize.minimize(
                 self._fun, theta, jac=True, method="L-BFGS-B", bounds=[tuple(b) for b in bounds],
                 callback=accepted,
-                options={"maxiter": learner.max_iter, "ftol": learner.tol, "gtol": learner.tol},
+                options={"maxiter": max_iter or learner.max_iter, "ftol": learner.tol,
+                         "gtol": learner.tol},
             )  # fmt: skip
         except FitStopped as stop:
             if stop.status is not Status.NUMERICAL_ERROR:

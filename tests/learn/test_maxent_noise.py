@@ -1,8 +1,11 @@
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
+from ioc.learn import maxent_noise
 from ioc.learn.base import FitStopped, Status
 from ioc.learn.maxent import FixedTemperature, MaxEntIOC, _prepare, _total
 from ioc.learn.maxent_noise import NoisyDemo, NoisyRun
@@ -87,8 +90,8 @@ def test_a_trial_point_without_a_laplace_hessian_ends_the_line_search_not_the_fi
     demos = noisy_demos(0.01, np.random.default_rng(2))
     w0 = perturbed_weights(np.random.default_rng(1))
 
-    def run():
-        return NoisyRun(MaxEntIOC(None), demos, template(), w0, None, None)
+    def run():  # no initial estimate, no screen: the first L-BFGS-B run starts at w0
+        return NoisyRun(MaxEntIOC(None, init=None), demos, template(), w0, None, None)
 
     full = run()
     w_full, _, _ = full.learn()
@@ -107,3 +110,23 @@ def test_a_trial_point_without_a_laplace_hessian_ends_the_line_search_not_the_fi
     assert status is Status.CONVERGED, message
     distance = np.abs(np.log(w / w_full))[:-1] / full.standard_errors[:-1]
     assert np.all(distance < 0.2), (distance, message)
+
+
+def test_the_screen_goes_on_from_the_lowest_short_run():
+    """Each candidate start (w0, the inverse-KKT estimates of the recorded and of the smoothed
+    demonstrations) gets a short run; the fit goes on from the lowest end, and says so."""
+    demos = noisy_demos(0.01, np.random.default_rng(2))
+    w0 = perturbed_weights(np.random.default_rng(1))
+    run = NoisyRun(MaxEntIOC(None), demos, template(), w0, None, None)
+    bounds = np.vstack([run.theta_bounds(run.free.size), maxent_noise.nuisance_bounds()])
+    theta, note = run._screen(bounds)
+    ends = dict(re.findall(r"(weights_init|the inverse_kkt estimate[a-z ]*) x [^:]+: [^ ]+ -> "
+                           r"([-+.e0-9]+)", note))  # fmt: skip
+    assert set(ends) == {
+        "weights_init",
+        "the inverse_kkt estimate",
+        "the inverse_kkt estimate of the smoothed demonstrations",
+    }, note
+    lowest = min(ends, key=lambda k: float(ends[k]))
+    assert note.startswith(f"started from {lowest} "), note
+    np.testing.assert_allclose(run._fun(theta)[0], float(ends[lowest]), rtol=1e-3)
