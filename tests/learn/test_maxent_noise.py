@@ -112,6 +112,7 @@ def test_a_trial_point_without_a_laplace_hessian_ends_the_line_search_not_the_fi
     assert np.all(distance < 0.2), (distance, message)
 
 
+@pytest.mark.slow  # 6 s: the default run's budget is tight on a fresh machine
 def test_the_screen_goes_on_from_the_lowest_short_run():
     """Each candidate start (w0, the inverse-KKT estimates of the recorded and of the smoothed
     demonstrations) gets a short run; the fit goes on from the lowest end, and says so."""
