@@ -5,8 +5,8 @@ a fit that ends missing them by more than :data:`ioc.learn.dlm.DOUBT_RATIO` time
 miss" doubt) is in a wrong basin of the imitation loss, or its features cannot explain the
 demonstrations. In the zoo at noise 0.01 (``scripts/bench_zoo.py``, issue 13) such fits ended
 at 34-253 % weight error while the same problems recovered at noise 0: no screened start
-(:data:`ioc.learn.dlm.SCREEN`) was in the right basin. :class:`Restart` then tries, in order and while its budget
-lasts:
+(:data:`ioc.learn.dlm.SCREEN`) was in the right basin. :class:`Restart` then tries, in order
+and while its budget lasts:
 
 1. the screen's other candidates (the end of their short run, or a short run from the start the
    screen did not reach), among them, when none of the screen's own ends near the noise, the
@@ -41,7 +41,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from ioc.learn.base import FitStopped, Status
-from ioc.learn.fit import positive_estimate
 from ioc.learn.inverse_kkt import InverseKKT
 from ioc.learn.max_margin import MaxMarginPlanning
 from ioc.learn.maxent_noise import NoisyDemo
@@ -153,8 +152,8 @@ class Restart:
         for name, (w, _, _) in self.screen_candidates(run, skip=run.screened):
             yield name, (run.parameters(w), zero, None)
         if self.margin_iter:
-            found = _scaled(run, MaxMarginPlanning(run.solver, max_iter=self.margin_iter),
-                            run.demos)  # fmt: skip
+            found = run.scaled_estimate(MaxMarginPlanning(run.solver, max_iter=self.margin_iter),
+                                        run.demos)  # fmt: skip
             if found is not None:
                 yield "the max-margin estimate", (run.parameters(found[0]), zero, None)
         rng = np.random.default_rng(self.seed)
@@ -174,7 +173,7 @@ class Restart:
         for demo in run.demos:
             problem = run.template.for_demonstration(demo)
             smoothed.append(NoisyDemo(problem, demo).smooth(problem, demo, 1.0).about)
-        found = _scaled(run, InverseKKT(fixed=run.fixed), smoothed)
+        found = run.scaled_estimate(InverseKKT(fixed=run.fixed), smoothed)
         if found is not None:
             yield name, found
 
@@ -226,21 +225,6 @@ def tighten(run, theta: Array, notes: list[str]) -> Array:
         if not loss < 0.5 * previous:
             break
     return theta
-
-
-def _scaled(run, learner, demos) -> tuple[Array, float, float] | None:
-    """``learner``'s estimate from ``demos``, positive, rescaled and at its best scale (weights,
-    objective, factor); None if it fails or has no positive weight.
-    """
-    try:
-        fit = learner.fit(demos, run.source, weights_init=run.w0, runner=run.runner)
-    except (FitStopped, ValueError, np.linalg.LinAlgError):
-        return None
-    w = positive_estimate(fit.weights, run.w0, run.fixed)
-    if w is None:
-        return None
-    found = run.best_scale(w)
-    return found if np.isfinite(found[1]) else None
 
 
 def _number(value: float) -> str:

@@ -311,6 +311,22 @@ class Fit:
             )
         return dict(sorted(found.items(), key=lambda item: item[1][1]))
 
+    def scaled_estimate(self, learner, demos) -> tuple[Array, float, float] | None:
+        """``learner``'s estimate from ``demos`` as a start: made positive, rescaled to the fixed
+        weight and at its best scale (:func:`positive_estimate`, :meth:`best_scale`: weights,
+        objective, factor); None if the learner fails, the estimate has no positive weight or
+        its objective is not finite.
+        """
+        try:
+            fit = learner.fit(demos, self.source, weights_init=self.w0, runner=self.runner)
+        except (FitStopped, ValueError, np.linalg.LinAlgError):
+            return None
+        w = positive_estimate(fit.weights, self.w0, self.fixed)
+        if w is None:
+            return None
+        found = self.best_scale(w)
+        return found if np.isfinite(found[1]) else None
+
     def best_scale(self, w: Array) -> tuple[Array, float, float]:
         """The multiple ``10^k`` of the free weights with the lowest objective (a coarse search
         of at most :data:`SCALE_STEPS` steps from ``k = 0``): the weights, their objective and

@@ -42,7 +42,7 @@ import scipy.linalg
 import scipy.optimize
 
 from ioc.learn.base import FitStopped, Status
-from ioc.learn.fit import Fit, dynamics_defects, lbfgs_status, positive_estimate, projected_norm
+from ioc.learn.fit import Fit, dynamics_defects, lbfgs_status, projected_norm
 from ioc.learn.inverse_kkt import InverseKKT
 from ioc.learn.precision import CURVATURE_RCOND, curvature_errors, imprecise
 from ioc.solvers import Problem
@@ -386,7 +386,8 @@ class NoisyRun(Fit):
         objective alone when there is one candidate.
         """
         found = self.start_candidates()
-        smoothed = self._smoothed_estimate() if found else None
+        smoothed = None if not found else self.scaled_estimate(
+            InverseKKT(fixed=self.fixed), [d.about for d in self.noisy])  # fmt: skip
         if smoothed is not None:
             found["the inverse_kkt estimate of the smoothed demonstrations"] = smoothed
         found = {k: v for k, v in found.items() if np.isfinite(v[1])}
@@ -410,18 +411,6 @@ class NoisyRun(Fit):
         listed = ", ".join(f"{k} x {v[3]:g}: {v[2]:.3e} -> {v[1]:.3e}" for k, v in ends.items())
         return ends[name][0], (f"started from {name} (lowest objective after {SCREEN_ITER} "
                                f"iterations from each start: {listed})")  # fmt: skip
-
-    def _smoothed_estimate(self) -> tuple[Array, float, float] | None:
-        """The inverse-KKT estimate of the smoothed demonstrations, positive and at its best
-        scale (weights, objective, factor); None if it fails or has no positive weight.
-        """
-        try:
-            fit = InverseKKT(fixed=self.fixed).fit([d.about for d in self.noisy], self.source,
-                                                   weights_init=self.w0)  # fmt: skip
-        except (FitStopped, ValueError, np.linalg.LinAlgError):
-            return None
-        w = positive_estimate(fit.weights, self.w0, self.fixed)
-        return None if w is None else self.best_scale(w)
 
     def _minimise(self, theta: Array, bounds: Array, record, max_iter: int | None = None):
         """L-BFGS-B from ``theta``. A trial point without a Laplace Hessian (a step into weights
