@@ -22,6 +22,15 @@ anchored (both offsets blended in time) or similarity-transformed, the mean demo
 mean) anchored or similarity-transformed, the time-warped mean (DTW barycenter) anchored,
 DMP (Ijspeert et al. 2013) and ProMP conditioning (Paraschos et al. 2013), and the
 minimum-jerk line. Direct loss minimisation learns the weights on the training demos only.
+With ``oracle = true`` each fold also fits the weights on its held-out demos themselves and plans
+them (the ``oracle`` column): the best the features can do with any weights the learner finds,
+a ceiling that tells a model too weak from a learner that generalizes badly. With ``via_even =
+N`` the via regions are N points evenly along the training demos' DTW barycenter (a shape
+copied from the training path: not a task-general feature).
+
+Development: PbDlib's handwritten letters (``tasks = ["letter_A", ...]``, 2-D, 10-16 demos
+each) run like the 2-D sets; try a change of the cost or the learner on them, then let the nine
+ds-opt sets report it.
 
 Protocols: leave-one-demo-out over every demo of a task (the via regions and the approach
 direction are estimated from the training demos of the fold; with ``warm_start`` each fold's
@@ -93,7 +102,7 @@ from ioc import (
     dtw_barycenter,
 )
 from ioc.costs import frame_positions
-from ioc.data.importers import load_ds_opt, shared_data_dir
+from ioc.data.importers import load_ds_opt, load_pbdlib_letter, shared_data_dir
 from ioc.data.kinematic import inverse_kinematics
 from ioc.errors import ValidationError
 from ioc.files import write_json
@@ -102,6 +111,9 @@ from ioc.learn.primitives import minimum_jerk
 
 TASKS_3D = ["3D-cube-pick", "3D_Cshape_top", "3D_sink", "3D_viapoint_1", "3D_viapoint_2"]
 TASKS_2D = ["2D_Ashape", "2D_Lshape", "2D_messy-snake", "2D_multi-behavior"]
+LETTERS = [f"letter_{c}" for c in "ABCDEFGHIJKLM"]
+"""The development tasks: PbDlib's handwritten letters (2-D, 10-16 demos each), for trying a
+change of the cost or the learner before the ds-opt sets report it (``tasks = LETTERS``)."""
 DEFAULTS = {
     # smallest first: an interrupted full run has the most sets (the sets are independent)
     "tasks": [
@@ -119,6 +131,7 @@ DEFAULTS = {
     "task_demos": 4,
     "same_motion": 2.0,
     "warm_start": True,
+    "oracle": False,
     "arm": False,
     "gap_factor": 8.0,
     "placement_3d": {"scale": 0.6, "yaw_deg": 180.0, "center": [0.45, 0.0, 0.4]},
@@ -147,6 +160,7 @@ DEFAULTS = {
         "via_max": 2,
         "via_spread": 0.5,
         "via_width": 0.1,
+        "via_even": 0,
     },
     "solver": {"max_iter": 100, "tol": 1e-8},
     "learner": {"max_iter": 60, "tol": 1e-4},
@@ -173,6 +187,9 @@ BASELINES = (
     "promp",
 )
 METHODS = ("learned", "initial", *BASELINES)
+ORACLE = "oracle"
+"""With ``oracle = true``: the plans of the weights fitted on the held-out demos themselves, the
+best the cost's features can do with any weights the learner finds (a ceiling, not a method)."""
 IK_TOL = 1e-3
 """Largest inverse-kinematics error (m) accepted for a start or a demo path."""
 UP = np.array([0.0, 0.0, 1.0])
@@ -189,14 +206,15 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--display", action="store_true", help="HTML replay (needs meshcat)")
     args = parser.parse_args(argv)
     config = load_config(args.config, quick=args.quick)
-    folder = shared_data_dir()
-    folder = None if folder is None else folder / "ds_opt_demos"
-    if folder is None or not folder.is_dir():
-        print("kinesthetic_arm_ioc: no ds_opt_demos folder (set IOC_SHARED_DATA); skipped")
+    shared = shared_data_dir()
+    files = {n: _task_file(shared, n) for n in config["tasks"]} if shared is not None else {}
+    if shared is None or not all(f.is_file() for f in files.values()):
+        print("kinesthetic_arm_ioc: no ds_opt_demos or pbdlib_2Dletters folder in the shared "
+              "data (set IOC_SHARED_DATA); skipped")  # fmt: skip
         return {"skipped": True}
 
     start = time.perf_counter()
-    tasks = {name: prepare(folder / f"{name}.mat", config) for name in config["tasks"]}
+    tasks = {name: prepare(path, config) for name, path in files.items()}
     results = {"demo": {}, "task": {}}
     for name, task in tasks.items():
         if "demo" in config["protocols"]:
@@ -248,8 +266,11 @@ def load_config(path: Path | None = None, *, quick: bool = False) -> dict:
     if unknown:
         raise ValidationError(f"protocols must be 'demo' and/or 'task'; got {sorted(unknown)}")
     for name in config["tasks"]:
-        if name not in TASKS_3D + TASKS_2D:
-            raise ValidationError(f"unknown task {name!r}; known: {', '.join(DEFAULTS['tasks'])}")
+        if name not in TASKS_3D + TASKS_2D + LETTERS:
+            raise ValidationError(
+                f"unknown task {name!r}; known: {', '.join(DEFAULTS['tasks'])}, and the "
+                f"development letters {LETTERS[0]} .. {LETTERS[-1]}"
+            )
     return config
 
 
@@ -272,9 +293,23 @@ class Task:
     names: tuple
 
 
+def _task_file(shared: Path, name: str) -> Path:
+    """The file of a task in the shared data folder."""
+    if name in LETTERS:
+        return shared / "pbdlib_2Dletters" / f"{name.removeprefix('letter_')}.mat"
+    return shared / "ds_opt_demos" / f"{name}.mat"
+
+
 def prepare(path: Path, config: dict) -> Task:
-    """Loads a ds-opt file, closes each 3-D demo's recording gap and places it (module doc)."""
-    demos = load_ds_opt(path, point_mass=True)  # positions q and velocities v, any dimension
+    """Loads a ds-opt (or letter) file, closes each 3-D demo's recording gap and places it
+    (module doc).
+    """
+    if path.parent.name == "pbdlib_2Dletters":
+        demos = load_pbdlib_letter(path)
+        name = f"letter_{path.stem}"
+    else:
+        demos = load_ds_opt(path, point_mass=True)  # positions q and velocities v, any dimension
+        name = path.stem
     dim = demos[0].q.shape[1]
     closed = [
         close_gap(d.q, d.v, demos.dt, config["gap_factor"] if dim == 3 else 0.0) for d in demos
@@ -295,7 +330,7 @@ def prepare(path: Path, config: dict) -> Task:
     scale = float(placement["scale"])
     paths = tuple(offset + scale * (p - box) @ R.T for p in closed)
     durations = np.array([demos.dt * (len(p) - 1) for p in paths])
-    return Task(path.stem, dim, paths, durations, scale, tuple(d.name for d in demos))
+    return Task(name, dim, paths, durations, scale, tuple(d.name for d in demos))
 
 
 def close_gap(p: np.ndarray, v: np.ndarray, dt: float, factor: float) -> np.ndarray:
@@ -463,6 +498,9 @@ def estimate_geometry(paths: list, dim: int, config: dict) -> Geometry:
     for j in sorted(inner, key=lambda j: spread[j]):
         if len(chosen) < geo["via_max"] and all(abs(j - c) >= 0.2 * L for c in chosen):
             chosen.append(j)
+    n = geo["via_even"]
+    if n:
+        chosen = [round(k * (L - 1) / (n + 1)) for k in range(1, n + 1)]
     w = geo["via_width"]
     vias = tuple(
         (center[j], (max(0.0, phase[j] - w), min(1.0, phase[j] + w))) for j in sorted(chosen)
@@ -704,16 +742,20 @@ def run_fold(task, tests, learn_paths, copies, geometry, config, warm=None) -> d
         w0 = [warm.get(n, w) for n, w in zip(tmpl.cost.names, tmpl.cost.weights, strict=True)]
         fit_from = dataclasses.replace(tmpl, cost=tmpl.cost.with_weights(w0))
     fit = learner.fit(demos, fit_from)
+    planned = [("learned", fit.weights), ("initial", tmpl.cost.weights)]
+    if config["oracle"]:
+        held = learner.fit([bod.trajectory(p) for p in tests], fit_from)
+        planned.append((ORACLE, held.weights))
     dmp = DMP().fit(copies, config["dt"])
     promp = ProMP().fit(copies)
     warped = on_grid(dtw_barycenter(copies), T)
-    predictions = {m: [] for m in METHODS}
+    predictions = {m: [] for m in (*METHODS, *[m for m, _ in planned[2:]])}
     converged = []
     for path in tests:
         s, g = path[0], path[-1]
         problem = tmpl.task_cost(s, g)
         base = Problem(bod.dynamics, problem, bod.start_state(s), T)
-        for method, w in (("learned", fit.weights), ("initial", tmpl.cost.weights)):
+        for method, w in planned:
             plan = solver.solve(base.with_cost(problem.with_weights(w)))
             predictions[method].append(bod.positions(plan.xs))
             if method == "learned":
@@ -789,11 +831,12 @@ def summarize(task: Task, folds: list, held_names: list) -> dict:
     ``rmse_along`` is the RMS of the error's component along the held-out demo's chord: the
     part of the RMSE that timing explains (the rest is shape, across the chord).
     """
-    errors = {m: [] for m in METHODS}
-    finals = {m: [] for m in METHODS}
-    alongs = {m: [] for m in METHODS}
+    methods = list(folds[0]["predictions"])
+    errors = {m: [] for m in methods}
+    finals = {m: [] for m in methods}
+    alongs = {m: [] for m in methods}
     for fold in folds:
-        for m in METHODS:
+        for m in methods:
             for p, d in zip(fold["predictions"][m], fold["tests"], strict=True):
                 errors[m].append(_rmse(p, d) / task.scale)
                 finals[m].append(float(np.linalg.norm(p[-1] - d[-1])) / task.scale)
@@ -888,7 +931,7 @@ def print_table(summary: dict) -> None:
         print(f"\n{title}: held-out RMSE (recording units x 1000: mm for 3-D)")
         print(
             f"{'task':<19}{'n':>3}{'learned':>9}{'initial':>9}{'best baseline':>26}"
-            f"{'line':>8}{'dmp':>8}{'promp':>8}  fits"
+            f"{'line':>8}{'dmp':>8}{'promp':>8}{'oracle':>8}  fits"
         )
         for name, m in tasks.items():
             r = {k: 1e3 * v for k, v in m["rmse"].items()}
@@ -900,7 +943,7 @@ def print_table(summary: dict) -> None:
             print(
                 f"{name:<19}{len(m['held_out']):>3}{r['learned']:>9.1f}{r['initial']:>9.1f}"
                 f"{best:>17} {r[best]:>8.1f}{r['line']:>8.1f}{r['dmp']:>8.1f}"
-                f"{r['promp']:>8.1f}  {fits}"
+                f"{r['promp']:>8.1f}{r.get(ORACLE, float('nan')):>8.1f}  {fits}"
             )
         bar = summary["bars"][protocol]
         print(

@@ -106,6 +106,36 @@ def test_via_regions_and_approach_come_from_where_the_demos_agree(story):
     np.testing.assert_allclose(geometry.approach, (goal - via) / np.linalg.norm(goal - via))
 
 
+def test_even_via_regions_lie_along_the_demos(story):
+    config = story.load_config(None)
+    config["geometry"]["via_even"] = 4
+    T, goal = 50, np.array([0.5, 0.0, 0.0])
+    s = np.linspace(0.0, 1.0, T + 1)[:, None]
+    paths = [s * goal + [0.0, dy, 0.0] for dy in (-0.01, 0.0, 0.01)]
+    vias = story.estimate_geometry(paths, 3, config).vias
+    assert len(vias) == 4
+    for k, (center, (begin, end)) in enumerate(vias, start=1):
+        np.testing.assert_allclose(center, k / 5 * goal, atol=1e-9)  # on the mean path, evenly
+        np.testing.assert_allclose((begin + end) / 2, k / 5, atol=0.01)
+
+
+@pytest.mark.skipif(
+    DATA is None or not (DATA / "pbdlib_2Dletters").is_dir(),
+    reason="shared data folder with pbdlib_2Dletters absent",
+)
+def test_the_letters_are_a_development_set(story, tmp_path):
+    path = tmp_path / "letters.toml"
+    path.write_text('tasks = ["letter_C", "letter_M"]\n')
+    assert story.load_config(path)["tasks"] == ["letter_C", "letter_M"]
+    path.write_text('tasks = ["letter_Z"]\n')
+    with pytest.raises(ValidationError, match="unknown task 'letter_Z'.* letter_A .. letter_M"):
+        story.load_config(path)
+    task = story.prepare(story._task_file(DATA, "letter_C"), story.load_config(None))
+    assert task.name == "letter_C" and task.dim == 2 and len(task.paths) == 14
+    assert all(p.shape == (200, 3) and np.all(p[:, 2] == 0.0) for p in task.paths)
+    np.testing.assert_allclose(task.durations, 1.99)  # 200 samples at 0.01 s
+
+
 def test_each_demonstration_gets_the_features_of_its_own_ends(story):
     config = story.load_config(None)
     bod = story.body(2, config["dt"])
@@ -177,6 +207,23 @@ def test_the_arm_plans_a_held_out_3d_task(story, tmp_path):
     # here (4 learner iterations, 2 demos per training task) 116 mm against 126 mm.
     m = summary["protocols"]["demo"]["3D_viapoint_1"]
     assert m["rmse"]["learned"] < m["rmse"]["line"]
+
+
+@pytest.mark.skipif(
+    DATA is None or not (DATA / "pbdlib_2Dletters").is_dir(),
+    reason="shared data folder with pbdlib_2Dletters absent",
+)
+@pytest.mark.slow
+def test_the_oracle_fits_the_held_out_demos_themselves(story, tmp_path):
+    config = tmp_path / "oracle.toml"
+    config.write_text(
+        'tasks = ["letter_I"]\nprotocols = ["demo"]\nfolds = 2\noracle = true\n'
+        "[learner]\nmax_iter = 15\ntol = 1e-6\n"
+    )
+    m = story.main(["--config", str(config)])["protocols"]["demo"]["letter_I"]
+    # measured: oracle 1037, learned 1511, best baseline (mean similar) 1535 (x 1000)
+    assert m["rmse"][story.ORACLE] < 0.9 * m["rmse"]["learned"]  # fitted where it is scored
+    assert m["best_baseline"] in story.BASELINES and len(m["rmse_per_demo"]["oracle"]) == 2
 
 
 def test_story_skips_without_data(story, monkeypatch, tmp_path, capsys):
