@@ -23,8 +23,9 @@ mean) anchored or similarity-transformed, the time-warped mean (DTW barycenter) 
 DMP (Ijspeert et al. 2013) and ProMP conditioning (Paraschos et al. 2013), and the
 minimum-jerk line. Direct loss minimisation learns the weights on the training demos only.
 With ``oracle = true`` each fold also fits the weights on its held-out demos themselves and plans
-them (the ``oracle`` column): the best the features can do with any weights the learner finds,
-a ceiling that tells a model too weak from a learner that generalizes badly. With ``via_even =
+them (the ``oracle`` column): what the features can do with weights that have seen the demos
+they are scored on, an optimistic ceiling; below the baselines it means the features are too
+weak, above them that the learned weights do not carry over to the held-out demos. With ``via_even =
 N`` the via regions are N points evenly along the training demos' DTW barycenter (a shape
 copied from the training path: not a task-general feature).
 
@@ -33,7 +34,7 @@ each) run like the 2-D sets; try a change of the cost or the learner on them, th
 ds-opt sets report it.
 
 Protocols: leave-one-demo-out over every demo of a task (the via regions and the approach
-direction are estimated from the training demos of the fold; with ``warm_start`` each fold's
+direction are estimated from all the training demos of the fold, the baselines' copies; with ``warm_start`` each fold's
 fit starts from the previous fold's learned weights, a fit that may have seen this fold's
 held-out demo: only its starting point, the fit then runs on this fold's demos to its own
 tolerance; on two cube-pick folds the learned RMSE moved by 0.5% with the looser learner
@@ -644,8 +645,8 @@ def leave_one_demo_out(task: Task, config: dict, seed: int) -> dict:
             learn = sorted(rng.permutation(others)[: config["max_train"]].tolist())
         T = horizon(task.durations[learn], config["dt"])
         learn_paths = [on_grid(task.paths[j], T) for j in learn]
-        geometry = estimate_geometry(learn_paths, task.dim, config)
         copies = [on_grid(task.paths[j], T) for j in others]
+        geometry = estimate_geometry(copies, task.dim, config)  # from every training demo
         test = on_grid(task.paths[i], T)
         fold = run_fold(task, [test], learn_paths, copies, geometry, config, warm)
         folds.append(fold)
