@@ -929,10 +929,11 @@ def print_table(summary: dict) -> None:
         if not tasks:
             continue
         title = {"demo": "leave-one-demo-out", "task": "leave-one-task-out"}[protocol]
+        oracle = all(ORACLE in m["rmse"] for m in tasks.values())
         print(f"\n{title}: held-out RMSE (recording units x 1000: mm for 3-D)")
         print(
             f"{'task':<19}{'n':>3}{'learned':>9}{'initial':>9}{'best baseline':>26}"
-            f"{'line':>8}{'dmp':>8}{'promp':>8}{'oracle':>8}  fits"
+            f"{'line':>8}{'dmp':>8}{'promp':>8}{f'{ORACLE:>8}' if oracle else ''}  fits"
         )
         for name, m in tasks.items():
             r = {k: 1e3 * v for k, v in m["rmse"].items()}
@@ -944,7 +945,7 @@ def print_table(summary: dict) -> None:
             print(
                 f"{name:<19}{len(m['held_out']):>3}{r['learned']:>9.1f}{r['initial']:>9.1f}"
                 f"{best:>17} {r[best]:>8.1f}{r['line']:>8.1f}{r['dmp']:>8.1f}"
-                f"{r['promp']:>8.1f}{r.get(ORACLE, float('nan')):>8.1f}  {fits}"
+                f"{r['promp']:>8.1f}{f'{r[ORACLE]:>8.1f}' if oracle else ''}  {fits}"
             )
         bar = summary["bars"][protocol]
         print(
