@@ -108,7 +108,7 @@ from ioc.data import DemoSet
 from ioc.files import write_json, write_text
 from ioc.learn import identifiability
 from ioc.learn import registry as learner_registry
-from ioc.learn.dlm import MISS_DOUBT
+from ioc.learn.fit import MISS_DOUBT
 from ioc.solvers import quasi_static
 from ioc.types import Trajectory
 

@@ -55,7 +55,16 @@ from ioc.learn.dlm_routes import (
     PerturbationGradient,
     PreviousPlan,
 )
-from ioc.learn.fit import BaseLearner, Fit, dynamics_defects, lbfgs_status, trajectory_loss
+from ioc.learn.fit import (
+    DOUBT_FLOOR,
+    BaseLearner,
+    Fit,
+    dynamics_defects,
+    far_above_noise,
+    lbfgs_status,
+    miss_doubt,
+    trajectory_loss,
+)
 from ioc.learn.inner import (
     InnerTask,
     PlanRecord,
@@ -79,17 +88,10 @@ REFINE_ABOVE = 1e-6
 """With ``refine_starts=None`` the starts are refined when the demonstrations are off their
 dynamics by more than this (RMS per tangent coordinate): exact rollouts are off by round-off,
 recordings and noisy demonstrations by their noise."""
-DOUBT_RATIO = 2.5
-"""A fit whose plans miss the demonstrations by more than this many times the noise the
-demonstrations show (their dynamics defects / sqrt 2) is reported as doubtful."""
 STOP_OFFSET = 0.1
 """The least squares stops when its loss falls by less than ``STOP_OFFSET^2 / (m - p)`` of itself
 (``m`` residuals, ``p`` parameters): near the optimum ``F - F* = z^2 sigma^2 / 2``, ``sigma^2 =
 2 F* / (m - p)``, so the weights are then ``z`` ~ 0.1 standard errors from it."""
-MISS_DOUBT = "the plans miss the demonstrations"
-"""How that doubt begins (what a benchmark looks for in ``doubts``)."""
-DOUBT_FLOOR = 1e-5
-"""Noise level below which misses are not doubtful (rad, rad/s): the inner solves' accuracy."""
 SCREEN = 6
 """Evaluations of the short run from each candidate start, best objective first, until one ends
 near the noise: the objective at a start ranks the basins poorly (on the development zoo neutral
@@ -260,7 +262,8 @@ class _Run(Fit):
 
     def misses(self, theta: Array, floor: float = DOUBT_FLOOR) -> bool:
         """Whether the plans at ``theta`` miss the demonstrations far above their noise."""
-        return self._far_above_noise([r for _, r in self.plans(self.weights(theta))], floor)
+        return far_above_noise([r for _, r in self.plans(self.weights(theta))], self.defects,
+                               floor)  # fmt: skip
 
     def snapshot(self) -> tuple:
         """What a rejected restart puts back (:meth:`restore`)."""
@@ -321,18 +324,6 @@ class _Run(Fit):
                 self.screened[name] = (self.parameters(candidate[0]), self.deltas * 0, None)
                 yield name, candidate
 
-    def _miss(self, records: list[PlanRecord]) -> tuple[float, float]:
-        """The RMS residual of the plans and the noise the demonstrations show (their dynamics
-        defects / sqrt 2).
-        """
-        n = sum(r.residual.size for r in records)
-        rms = float(np.sqrt(sum(r.residual @ r.residual for r in records) / n))
-        return rms, self.defects / np.sqrt(2.0)
-
-    def _far_above_noise(self, records: list[PlanRecord], floor: float = DOUBT_FLOOR) -> bool:
-        rms, noise = self._miss(records)
-        return rms > DOUBT_RATIO * max(noise, floor)
-
     def _tightenable(self, status: Status) -> bool:
         """Whether tighter inner solves may help (:func:`~ioc.learn.dlm_rescue.tighten`): the
         least squares converged on demonstrations less noisy than :data:`DOUBT_FLOOR`.
@@ -366,12 +357,8 @@ class _Run(Fit):
         unconverged = sum(not r.converged for r in records)
         if unconverged:
             out.append(f"{unconverged} of {len(records)} final plans did not converge")
-        if self.residual_form and records and self._far_above_noise(records):
-            rms, noise = self._miss(records)
-            out.append(f"{MISS_DOUBT} by {rms:.1e} RMS, "
-                       f"{rms / max(noise, DOUBT_FLOOR):.3g}x the noise they show "
-                       f"({noise:.1e}): a local optimum, or features that cannot "
-                       "explain them")  # fmt: skip
+        if self.residual_form:
+            out.append(miss_doubt(records, self.defects))
         if self.standard_errors is not None:
             names = [self.template.cost.names[k] for k in self.free]
             out.append(imprecise(names, self.standard_errors[self.free]))
@@ -522,8 +509,8 @@ class DirectLossMinimization(BaseLearner):
         verbose: 0 silent, 1 a summary line, 2 a line per iteration (never reaches the solver).
 
     The result's ``doubts`` (and message) say when it is not to be trusted: the plans miss the
-    demonstrations by far more than their noise (:data:`DOUBT_RATIO`), a weight at an end of
-    its range, final plans that did not converge, a weight whose standard error exceeds
+    demonstrations by far more than their noise (:data:`ioc.learn.fit.DOUBT_RATIO`), a weight at
+    an end of its range, final plans that did not converge, a weight whose standard error exceeds
     :data:`ioc.learn.precision.PRECISION_BAR`. With a loss in residual form the result has the
     weights' standard errors (``standard_errors``, :mod:`ioc.learn.precision`).
     """

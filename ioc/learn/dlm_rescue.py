@@ -1,7 +1,7 @@
 """What a DLM fit does when its plans end far above the noise: tighter solves, other starts.
 
 At the optimum of the maximum-likelihood loss the plans miss the demonstrations by their noise;
-a fit that ends missing them by more than :data:`ioc.learn.dlm.DOUBT_RATIO` times it (the "plans
+a fit that ends missing them by more than :data:`ioc.learn.fit.DOUBT_RATIO` times it (the "plans
 miss" doubt) is in a wrong basin of the imitation loss, or its features cannot explain the
 demonstrations. In the zoo at noise 0.01 (``scripts/bench_zoo.py``, issue 13) such fits ended
 at 34-253 % weight error while the same problems recovered at noise 0: no screened start
@@ -29,7 +29,7 @@ the first run that ends near the noise, and the fit goes on (at most ``evaluatio
 plans) from the lowest end. Its result is kept when its loss is below the first fit's; the
 message lists what was tried. A fit that ends near the noise pays nothing.
 
-On exact demonstrations (less noise than :data:`ioc.learn.dlm.DOUBT_FLOOR`, the inner solves'
+On exact demonstrations (less noise than :data:`ioc.learn.fit.DOUBT_FLOOR`, the inner solves'
 accuracy) the miss may be the solves' own: :func:`tighten` goes on with tighter inner solves.
 """
 
@@ -42,8 +42,8 @@ import numpy as np
 
 from ioc.learn.base import FitStopped, Status
 from ioc.learn.inverse_kkt import InverseKKT
-from ioc.learn.max_margin import MaxMarginPlanning
 from ioc.learn.maxent_noise import NoisyDemo
+from ioc.learn.restart import margin_start, perturbations
 from ioc.types import Array
 
 __all__ = ["Restart", "tighten"]
@@ -54,8 +54,8 @@ TIGHT_EVALUATIONS = 20
 """Evaluations of each round with the tighter inner tolerance (:data:`TIGHTENINGS`)."""
 TIGHTENINGS = 2
 """A least-squares fit on demonstrations that show less noise than
-:data:`ioc.learn.dlm.DOUBT_FLOOR` (the inner solves' accuracy) that stops with its plans
-missing them by more than :data:`ioc.learn.dlm.DOUBT_RATIO` times that floor goes on from where
+:data:`ioc.learn.fit.DOUBT_FLOOR` (the inner solves' accuracy) that stops with its plans
+missing them by more than :data:`ioc.learn.fit.DOUBT_RATIO` times that floor goes on from where
 it stopped with the inner tolerance times :data:`TIGHTER` for at most
 :data:`TIGHT_EVALUATIONS` evaluations, at most this many times, while each round at least
 halves the loss; a round that does not lower it is undone. The model: at the optimum the
@@ -79,7 +79,7 @@ class Restart:
             iterations only search its scale).
         seed: Seed of the perturbations.
         floor: The restart runs only when the plans miss by more than
-            :data:`ioc.learn.dlm.DOUBT_RATIO` times the larger of the noise and this (rad,
+            :data:`ioc.learn.fit.DOUBT_RATIO` times the larger of the noise and this (rad,
             rad/s): exact demonstrations that a fit recovers are missed by the inner solves'
             accuracy (2.8e-5 RMS on a 4-link arm of a salted development zoo, error 4e-5),
             wrong basins by a large fraction of a radian.
@@ -151,15 +151,12 @@ class Restart:
         yield from ((name, end) for name, end in run.screened.items() if end is not None)
         for name, (w, _, _) in self.screen_candidates(run, skip=run.screened):
             yield name, (run.parameters(w), zero, None)
-        if self.margin_iter:
-            found = run.scaled_estimate(MaxMarginPlanning(run.solver, max_iter=self.margin_iter),
-                                        run.demos)  # fmt: skip
-            if found is not None:
-                yield "the max-margin estimate", (run.parameters(found[0]), zero, None)
-        rng = np.random.default_rng(self.seed)
-        for k in range(self.perturbed):  # around the first fit's end, the lowest point known
-            step = self.spread * np.log(10.0) * rng.standard_normal(theta.shape)
-            yield f"perturbation {k + 1}", (theta + step, zero, None)
+        found = margin_start(run, self.margin_iter)
+        if found is not None:
+            yield "the max-margin estimate", (run.parameters(found), zero, None)
+        # around the first fit's end, the lowest point known
+        for name, start in perturbations(theta, self.perturbed, self.spread, self.seed):
+            yield name, (start, zero, None)
 
     def screen_candidates(self, run, skip=()):
         """What the screen tries once none of its candidates ends near the noise: the

@@ -575,6 +575,43 @@ def projected_norm(theta: Array, grad: Array, bounds: Array | None) -> float:
     g = np.where(((theta <= lower) & (grad > 0)) | ((theta >= upper) & (grad < 0)), 0.0, grad)
     return float(np.linalg.norm(g))
 
+DOUBT_RATIO = 2.5
+"""A fit whose plans miss the demonstrations by more than this many times the noise the
+demonstrations show (their dynamics defects / sqrt 2) is reported as doubtful."""
+MISS_DOUBT = "the plans miss the demonstrations"
+"""How that doubt begins (what a benchmark looks for in ``doubts``)."""
+DOUBT_FLOOR = 1e-5
+"""Noise level below which misses are not doubtful (rad, rad/s): the inner solves' accuracy."""
+
+
+def plan_miss(records: list[PlanRecord], defects: float) -> tuple[float, float]:
+    """The RMS residual of the plans ``records`` and the noise the demonstrations show (their
+    dynamics defects / sqrt 2, :func:`dynamics_defects`).
+    """
+    n = sum(r.residual.size for r in records)
+    rms = float(np.sqrt(sum(r.residual @ r.residual for r in records) / n))
+    return rms, defects / np.sqrt(2.0)
+
+
+def far_above_noise(records: list[PlanRecord], defects: float, floor: float = DOUBT_FLOOR) -> bool:
+    """Whether the plans miss the demonstrations by more than :data:`DOUBT_RATIO` times the
+    larger of their noise and ``floor`` (False without plans).
+    """
+    if not records:
+        return False
+    rms, noise = plan_miss(records, defects)
+    return rms > DOUBT_RATIO * max(noise, floor)
+
+
+def miss_doubt(records: list[PlanRecord], defects: float) -> str:
+    """The doubt of plans far above the noise (:func:`far_above_noise`), or ``""``."""
+    if not far_above_noise(records, defects):
+        return ""
+    rms, noise = plan_miss(records, defects)
+    return (f"{MISS_DOUBT} by {rms:.1e} RMS, {rms / max(noise, DOUBT_FLOOR):.3g}x the noise they "
+            f"show ({noise:.1e}): a local optimum, or features that cannot explain them")
+
+
 def dynamics_defects(problem: Problem, demos) -> float:
     """How far the demonstrations are off the dynamics: the RMS per tangent coordinate of
     ``f(x_t, u_t) (-) x_{t+1}`` over every step (0 for exact rollouts; about ``sqrt(2)`` times

@@ -85,7 +85,7 @@ import scipy.optimize
 from ioc.learn.base import FitStopped, Status, demo_problems, split_weights, template_problem
 from ioc.learn.fit import BaseLearner, Fit, dynamics_defects, lbfgs_status, projected_norm
 from ioc.learn.inverse_kkt import InverseKKT
-from ioc.learn.maxent_noise import NoisyRun
+from ioc.learn.maxent_noise import DEFAULT_RESTART, NoisyRestart, NoisyRun
 from ioc.solvers import Problem
 from ioc.solvers.lq import LQProblem, RiccatiSolution, riccati
 from ioc.types import Array, Trajectory, as_vector
@@ -333,6 +333,9 @@ class MaxEntIOC(BaseLearner):
             the demonstrations are the model's trajectories (the paper's likelihood). None
             (default): from the data, True when the demonstrations are off their dynamics
             (:data:`EXACT_DEFECTS`), False for exact rollouts or with a fixed temperature.
+        restart: What a fit under observation noise that ends doubtful (not converged, plans
+            far above the noise, a degenerate noise level) tries next, keeping only a lower
+            objective (:class:`~ioc.learn.maxent_noise.NoisyRestart`); None: nothing.
         verbose: 0 silent, 1 a summary line, 2 a line per iteration.
     """
 
@@ -361,9 +364,13 @@ class MaxEntIOC(BaseLearner):
         nonnegative: bool = True,
         init=DEFAULT_INIT,
         observation_noise: bool | None = None,
+        restart: NoisyRestart | None = DEFAULT_RESTART,
         verbose: int = 0,
     ) -> None:
         self.nonnegative, self.init = bool(nonnegative), init
+        if restart is not None and not callable(getattr(restart, "rescue", None)):
+            raise TypeError(f"restart must be NoisyRestart(...) or None; got {restart!r}")
+        self.restart = restart
         self.temperature = FittedTemperature() if temperature is None else temperature
         if not callable(getattr(self.temperature, "combine", None)):
             raise TypeError(

@@ -37,14 +37,24 @@ a finite optimum. Dense linear algebra in ``p = ndx + T nu`` (a few hundred in t
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import scipy.linalg
 import scipy.optimize
 
 from ioc.learn.base import FitStopped, Status
-from ioc.learn.fit import Fit, dynamics_defects, lbfgs_status, projected_norm
+from ioc.learn.fit import (
+    Fit,
+    dynamics_defects,
+    far_above_noise,
+    lbfgs_status,
+    miss_doubt,
+    projected_norm,
+)
 from ioc.learn.inverse_kkt import InverseKKT
 from ioc.learn.precision import CURVATURE_RCOND, curvature_errors, imprecise
+from ioc.learn.restart import margin_start, perturbations
 from ioc.solvers import Problem
 from ioc.types import Array, Trajectory
 
@@ -288,6 +298,123 @@ def nuisance_bounds() -> list[tuple[float, float]]:
     return [(-LOG_BETA_RANGE, LOG_BETA_RANGE), sigma, sigma]
 
 
+@dataclass(frozen=True)
+class NoisyRestart:
+    """The restart of a MaxEnt fit under observation noise that ends doubtful: not converged,
+    its plans missing the demonstrations far above their noise
+    (:func:`ioc.learn.fit.far_above_noise`), or a noise level fitted far below the noise the
+    demonstrations show (a degenerate basin of the marginal likelihood: the controls, say,
+    taken as exact and the states as twice as noisy).
+
+    It tries, in order: the screen's other short runs (:meth:`NoisyRun._screen`), the fit's end
+    with the temperature and noise levels started afresh, the max-margin estimate
+    (:func:`ioc.learn.restart.margin_start`) and perturbations of the end
+    (:func:`ioc.learn.restart.perturbations`); each gets a short run (:data:`SCREEN_ITER`), the
+    ``continued`` lowest go on to the end (L-BFGS-B, then Newton steps) and the fit keeps the
+    lowest objective, only if it is lower than the first fit's by more than ``tol`` (relative):
+    the restart never makes the likelihood worse.
+
+    Args:
+        continued: Candidates run to the end, lowest short-run objective first.
+        perturbed: Perturbed copies of the end.
+        spread: Standard deviation of the perturbations of the log-weights, in decades.
+        margin_iter: Subgradient iterations of the max-margin estimate (0: none).
+        below: A noise level below this fraction of the demonstrations' noise is degenerate.
+        tol: Relative decrease of the objective a restart must reach to be kept.
+        seed: Seed of the perturbations.
+    """
+
+    continued: int = 2
+    perturbed: int = 2
+    spread: float = 0.5
+    margin_iter: int = 30
+    below: float = 0.1
+    tol: float = 1e-6
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if min(self.continued, self.perturbed, self.margin_iter) < 0:
+            raise ValueError(f"NoisyRestart needs counts >= 0; got {self!r}")
+        if not (self.spread > 0 and 0 <= self.below < 1 and self.tol >= 0):
+            raise ValueError(
+                f"NoisyRestart needs spread > 0, 0 <= below < 1 and tol >= 0; got {self!r}"
+            )
+
+    def doubt(self, run: NoisyRun, theta: Array, status: Status) -> str:
+        """Why the fit ending at ``theta`` with ``status`` restarts, or ``""``."""
+        if status is not Status.CONVERGED:
+            return f"it ended {status.name.lower()}"
+        noise = run.defects / np.sqrt(2.0)
+        sigma = np.exp(theta[-2:])
+        if np.any(sigma < self.below * noise):
+            return (f"a noise level {np.min(sigma):.1e} is far below the demonstrations' "
+                    f"{noise:.1e}")  # fmt: skip
+        try:
+            records = run.final_plans(run.weights(theta))
+        except FitStopped as stop:
+            return f"its plans fail ({stop.message})"
+        if far_above_noise(records, run.defects):
+            return "its plans miss the demonstrations far above their noise"
+        return ""
+
+    def rescue(self, run: NoisyRun, theta: Array, bounds: Array):
+        """The better of the fit ending at ``theta`` and the restarts (the class docstring).
+
+        Returns:
+            The parameters, the L-BFGS-B result that ended them (None: the first fit's) and
+            a note on what was tried.
+        """
+        value0 = run._fun(theta)[0]
+        ends = []
+        for name, start in self._starts(run, theta):
+            out = _attempt(run, start, bounds, SCREEN_ITER)
+            if out is not None:
+                ends.append((float(out.fun), name, out.x))
+        ends.sort(key=lambda e: e[0])
+        best, tried = (value0, None, None, None), []
+        for _, name, start in ends[: self.continued]:
+            out = _attempt(run, start, bounds, None)
+            tried.append(f"{name}: {'failed' if out is None else format(out.fun, '.6e')}")
+            if out is not None and out.fun < best[0]:
+                best = (float(out.fun), name, out.x, out)
+        listed = ", ".join(tried) or "no candidate ran"
+        if not best[0] < value0 - self.tol * abs(value0):
+            return theta, None, (f"restarted ({listed}): no lower objective than "
+                                 f"{value0:.6e}, the first fit kept")  # fmt: skip
+        return best[2], best[3], (f"restarted from {best[1]} ({listed}): objective "
+                                  f"{value0:.6e} -> {best[0]:.6e}")  # fmt: skip
+
+    def _starts(self, run: NoisyRun, theta: Array):
+        """The candidate starts, in order: (name, parameters)."""
+        yield from run.screened.items()
+        weights = theta[: run.free.size]
+        fresh = run.profiled(run.weights(theta), run.nuisance0)
+        yield "the end with fresh noise levels", np.r_[weights, fresh]
+        found = margin_start(run, self.margin_iter)
+        if found is not None:
+            yield "the max-margin estimate", np.r_[run.parameters(found),
+                                                   run.profiled(found, run.nuisance0)]
+        for name, start in perturbations(weights, self.perturbed, self.spread, self.seed):
+            yield name, np.r_[start, theta[run.free.size :]]
+
+
+def _attempt(run: NoisyRun, start: Array, bounds: Array, max_iter: int | None):
+    """L-BFGS-B from ``start`` (:meth:`NoisyRun._minimise`), or None if its objective cannot be
+    evaluated there or ends not finite.
+    """
+    try:
+        out = run._minimise(start, bounds, None, max_iter)
+    except FitStopped as stop:
+        if stop.status is Status.STOPPED_BY_CALLBACK:
+            raise
+        return None
+    return out if np.isfinite(out.fun) else None
+
+
+DEFAULT_RESTART = NoisyRestart()
+"""What a doubtful fit under observation noise tries next (:class:`NoisyRestart`)."""
+
+
 class NoisyRun(Fit):
     """One MaxEnt fit under observation noise: the weights, the temperature and the two noise
     levels by L-BFGS-B over their logarithms, then the weights' standard errors from the
@@ -302,10 +429,15 @@ class NoisyRun(Fit):
             )
         self.problems = [self.template.for_demonstration(d) for d in self.demos]
         self.noisy = self._smoothed(1.0)
-        defects = dynamics_defects(self.template, self.demos) / np.sqrt(2)
-        start = float(np.log(np.clip(defects, 10 * SIGMA_MIN, SIGMA_MAX)))
-        self.nuisance = np.array([0.0, start, start])
+        self.defects = dynamics_defects(self.template, self.demos)
+        start = float(np.log(np.clip(self.defects / np.sqrt(2), 10 * SIGMA_MIN, SIGMA_MAX)))
+        self.nuisance0 = np.array([0.0, start, start])
+        """The temperature and noise levels a profile starts afresh from (:meth:`profile`)."""
+        self.nuisance = self.nuisance0.copy()
+        self.screened: dict[str, Array] = {}
+        """The screen's short runs the fit did not go on from (:class:`NoisyRestart`)."""
         self._cache: dict = {}
+        self._plans: tuple | None = None
 
     def _split(self, theta: Array) -> tuple[Array, Array]:
         return self.weights(theta), theta[len(self.free):]
@@ -320,19 +452,41 @@ class NoisyRun(Fit):
         return value, grad.copy()
 
     def profile(self, w: Array) -> float:
-        """The objective at ``w``, minimised over the temperature and noise levels (which it
-        keeps as the next start).
+        """The objective at ``w``, minimised over the temperature and noise levels from the
+        last ones and afresh (:attr:`nuisance0`), the lower end kept as the next start.
+
+        From the last ones alone it depended on the order of the evaluations: on a planar arm of
+        the development zoo the objective at a fit's end was 1.1e3 higher after one at the true
+        weights (temperature 700x apart) than before, and the scale search chose by it.
         """
+        nuisance, value = self.nuisance, np.inf
+        starts = [self.nuisance] + ([] if np.array_equal(self.nuisance, self.nuisance0)
+                                    else [self.nuisance0])  # fmt: skip
+        for start in starts:
+            out = self._profile(w, start)
+            if out.fun < value:
+                nuisance, value = out.x, float(out.fun)
+        self.nuisance = nuisance
+        return value
+
+    def profiled(self, w: Array, start: Array) -> Array:
+        """The temperature and noise levels that minimise the objective at ``w`` from ``start``
+        (``start`` itself if it fails).
+        """
+        try:
+            out = self._profile(w, start)
+        except FitStopped:
+            return start.copy()
+        return out.x if np.isfinite(out.fun) else start.copy()
+
+    def _profile(self, w: Array, start: Array):
         def fun(nuisance):
             value, _, g_n = total(self.noisy, w, nuisance)
             return value, g_n
 
-        out = scipy.optimize.minimize(fun, self.nuisance, jac=True, method="L-BFGS-B",
-                                      bounds=nuisance_bounds(),
-                                      options={"maxiter": PROFILE_ITER})  # fmt: skip
-        if np.isfinite(out.fun):
-            self.nuisance = out.x
-        return float(out.fun)
+        return scipy.optimize.minimize(fun, start, jac=True, method="L-BFGS-B",
+                                       bounds=nuisance_bounds(),
+                                       options={"maxiter": PROFILE_ITER})  # fmt: skip
 
     def objective(self, w: Array) -> float:
         try:
@@ -360,6 +514,18 @@ class NoisyRun(Fit):
             messages.append(str(out.message))
         stops = sum(m.startswith(TRIAL_STOP) for m in messages[:-1])
         theta, hessian, decrement, steps = self._polish(out.x, bounds)
+        status = Status.CONVERGED if decrement <= DECREMENT_SE else lbfgs_status(out)
+        restart, restarted = self.learner.restart, ""
+        why = "" if restart is None else restart.doubt(self, theta, status)
+        if why:
+            found, found_out, restarted = restart.rescue(self, theta, bounds)
+            restarted = f"{restarted} (the first fit was doubtful: {why})"
+            if found_out is not None:
+                out = found_out
+                theta, hessian, decrement, steps = self._polish(found, bounds)
+                status = Status.CONVERGED if decrement <= DECREMENT_SE else lbfgs_status(out)
+            value, grad = self._fun(theta)
+            self.record(self.weights(theta), value, projected_norm(theta, grad, bounds))
         w, self.nuisance = self._split(theta)
         self.standard_errors = self._errors(theta, hessian)
         log_beta, log_sx, log_su = self.nuisance
@@ -374,9 +540,8 @@ class NoisyRun(Fit):
             f"{np.exp(log_su):.3g} (controls), temperature {np.exp(log_beta):.4g} x the weights",
             f"standard errors {listed}",
             f"linearized about the demonstrations smoothed through the dynamics, {len(moves)} fits "
-            f"(log-weights moved {', '.join(f'{m:.1e}' for m in moves)})",
+            f"(log-weights moved {', '.join(f'{m:.1e}' for m in moves)})", restarted,
         ]  # fmt: skip
-        status = Status.CONVERGED if decrement <= DECREMENT_SE else lbfgs_status(out)
         return w, status, "; ".join(n for n in notes if n)
 
     def _screen(self, bounds: Array) -> tuple[Array, str]:
@@ -408,6 +573,7 @@ class NoisyRun(Fit):
             self.profile(w)
             return np.r_[self.parameters(w), self.nuisance], ""
         name = min(ends, key=lambda k: ends[k][1])
+        self.screened = {k: v[0] for k, v in ends.items() if k != name}
         listed = ", ".join(f"{k} x {v[3]:g}: {v[2]:.3e} -> {v[1]:.3e}" for k, v in ends.items())
         return ends[name][0], (f"started from {name} (lowest objective after {SCREEN_ITER} "
                                f"iterations from each start: {listed})")  # fmt: skip
@@ -528,8 +694,18 @@ class NoisyRun(Fit):
         errors[self.free] = deviations if self.log else deviations / np.abs(w)
         return errors
 
+    def final_plans(self, w: Array):
+        """The plans under ``w`` (:meth:`Fit.final_plans`), kept for the same ``w`` (the restart's
+        test and the result share them).
+        """
+        key = w.tobytes()
+        if self._plans is None or self._plans[0] != key:
+            self._plans = (key, super().final_plans(w))
+        return self._plans[1]
+
     def doubts(self, w: Array, records) -> list[str]:
         out = super().doubts(w, records)
+        out.append(miss_doubt(records, self.defects))
         if self.standard_errors is not None:
             names = [self.template.cost.names[k] for k in self.free]
             source = "Laplace standard errors from the likelihood's curvature"

@@ -1,0 +1,37 @@
+"""The starts a learner's restart tries besides its own screen's: one home for both restarts
+(DLM's :class:`ioc.learn.dlm_rescue.Restart`, MaxEnt's
+:class:`ioc.learn.maxent_noise.NoisyRestart`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import numpy as np
+
+from ioc.learn.max_margin import MaxMarginPlanning
+from ioc.types import Array
+
+__all__ = ["margin_start", "perturbations"]
+
+
+def margin_start(run, max_iter: int) -> Array | None:
+    """The max-margin estimate (Ratliff et al. 2006, ``max_iter`` subgradient iterations from
+    ``weights_init``) as a start of ``run`` (:meth:`ioc.learn.fit.Fit.scaled_estimate`: positive,
+    rescaled, at its best scale); None if it fails or there is no solver to plan with.
+    """
+    if not max_iter or run.solver is None:
+        return None
+    found = run.scaled_estimate(MaxMarginPlanning(run.solver, max_iter=max_iter), run.demos)
+    return None if found is None else found[0]
+
+
+def perturbations(theta: Array, count: int, spread: float,
+                  seed: int) -> Iterator[tuple[str, Array]]:  # fmt: skip
+    """``count`` copies of the log-weights ``theta`` perturbed by ``spread`` decades (standard
+    deviation, seeded): (name, parameters).
+    """
+    rng = np.random.default_rng(seed)
+    for k in range(count):
+        step = spread * np.log(10.0) * rng.standard_normal(theta.shape)
+        yield f"perturbation {k + 1}", theta + step

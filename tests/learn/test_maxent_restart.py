@@ -1,0 +1,119 @@
+"""MaxEnt's restart under observation noise (:class:`ioc.learn.maxent_noise.NoisyRestart`) and
+its profile of the nuisance parameters, on the two-link arm."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ioc.learn import maxent_noise
+from ioc.learn.base import Status
+from ioc.learn.maxent import MaxEntIOC
+from ioc.learn.maxent_noise import NoisyRestart, NoisyRun
+from tests.learn.arm import W_TRUE, noisy_demos, perturbed_weights, template
+
+
+def _run(restart=maxent_noise.DEFAULT_RESTART, demos=None):
+    demos = noisy_demos(0.01, np.random.default_rng(2)) if demos is None else demos
+    w0 = perturbed_weights(np.random.default_rng(1))
+    return NoisyRun(MaxEntIOC(None, restart=restart), demos, template(), w0, None, None)
+
+
+def _bounds(run):
+    return np.vstack([run.theta_bounds(run.free.size), maxent_noise.nuisance_bounds()])
+
+
+def _theta(run, w):
+    run.profile(w)
+    return np.r_[run.parameters(w), run.nuisance]
+
+
+def test_the_profile_does_not_depend_on_what_was_evaluated_before():
+    """From the last nuisance parameters alone, the profile at a point depended on the point
+    evaluated before it; with the fresh start too, it is the lower end of both."""
+    run = _run()
+    far = W_TRUE.copy()
+    far[:-1] *= 1e-4  # the old profile at the truth after this one: 0.02 higher (noise 0.01)
+    first = run.profile(W_TRUE)
+    run.profile(far)
+    again = run.profile(W_TRUE)
+    assert again <= first + 1e-6 * abs(first)
+
+
+def test_a_converged_fit_near_the_noise_is_not_doubted():
+    run = _run()
+    theta = _theta(run, W_TRUE)
+    assert NoisyRestart().doubt(run, theta, Status.CONVERGED) == ""  # no solver: no plans
+    assert "line_search_failed" in NoisyRestart().doubt(run, theta, Status.LINE_SEARCH_FAILED)
+    degenerate = theta.copy()
+    degenerate[-1] = np.log(maxent_noise.SIGMA_MIN)  # the controls taken as exact
+    assert "far below" in NoisyRestart().doubt(run, degenerate, Status.CONVERGED)
+
+
+def test_the_restart_keeps_the_first_fit_unless_the_objective_is_lower(monkeypatch):
+    """A restart whose every candidate ends higher than the first fit changes nothing; one that
+    reaches a lower objective is kept, and says from where."""
+    run = _run()
+    bounds = _bounds(run)
+    low = run._minimise(_theta(run, W_TRUE), bounds, None).x  # the optimum
+    high = _theta(run, W_TRUE * np.r_[30.0, 0.03, 30.0, 0.03, 1.0])
+    value_low, value_high = run._fun(low)[0], run._fun(high)[0]
+    assert value_low < value_high
+
+    def only(start):
+        return lambda self, run, theta: iter([("the test's start", start.copy())])
+
+    restart = NoisyRestart(continued=1)
+    monkeypatch.setattr(NoisyRestart, "_starts", only(high))
+    kept, out, note = restart.rescue(run, low, bounds)
+    assert out is None and np.array_equal(kept, low), note
+    assert "the first fit kept" in note
+    monkeypatch.setattr(NoisyRestart, "_starts", only(low))
+    found, out, note = restart.rescue(run, high, bounds)
+    assert out is not None and note.startswith("restarted from the test's start"), note
+    assert run._fun(found)[0] < value_high
+
+
+def test_restart_options_are_checked():
+    with pytest.raises(ValueError, match="spread > 0"):
+        NoisyRestart(spread=0.0)
+    with pytest.raises(ValueError, match="counts >= 0"):
+        NoisyRestart(continued=-1)
+    with pytest.raises(TypeError, match="restart must be NoisyRestart"):
+        MaxEntIOC(None, restart="yes")
+
+
+@pytest.mark.slow  # 2 s on an idle machine, more loaded
+def test_a_fit_stuck_at_its_start_restarts_and_reaches_a_lower_objective(monkeypatch):
+    """The first fit stops where it starts (far from the truth) without converging; the restart
+    tries the screen's other ends, a fresh profile and perturbations, and its end has a lower
+    objective and better weights than the stuck fit."""
+    demos = noisy_demos(0.01, np.random.default_rng(2))
+    w0 = W_TRUE.copy()
+    w0[:-1] *= 30.0
+    minimise, polish = NoisyRun._minimise, NoisyRun._polish
+    calls = []
+
+    def stuck_first(self, theta, bounds, record, max_iter=None):
+        calls.append(max_iter)
+        if max_iter is None and calls.count(None) <= 2:  # the first fit and its resmoothing
+            return minimise(self, theta, bounds, record, 1)
+        return minimise(self, theta, bounds, record, max_iter)
+
+    def no_first_polish(self, theta, bounds):
+        if calls.count("polish") == 0:
+            calls.append("polish")
+            return theta, None, np.inf, 0
+        return polish(self, theta, bounds)
+
+    monkeypatch.setattr(NoisyRun, "_minimise", stuck_first)
+    monkeypatch.setattr(NoisyRun, "_polish", no_first_polish)
+    learner = MaxEntIOC(None, init=None, restart=NoisyRestart(margin_iter=0))
+    fit = learner.fit(demos, template(), weights_init=w0)
+    assert "restarted from " in fit.message, fit.message
+    error = np.linalg.norm(fit.weights - W_TRUE) / np.linalg.norm(W_TRUE)
+    calls.clear()
+    stuck = MaxEntIOC(None, init=None, restart=None).fit(demos, template(), weights_init=w0)
+    assert stuck.status is not Status.CONVERGED and "restart" not in stuck.message
+    assert fit.history[-1].loss < stuck.history[-1].loss
+    assert error < 0.02, fit.message
