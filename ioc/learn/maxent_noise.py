@@ -301,14 +301,15 @@ def nuisance_bounds() -> list[tuple[float, float]]:
 @dataclass(frozen=True)
 class NoisyRestart:
     """The restart of a MaxEnt fit under observation noise that ends doubtful: not converged,
-    its plans missing the demonstrations far above their noise
-    (:func:`ioc.learn.fit.far_above_noise`), or a noise level fitted far below the noise the
-    demonstrations show (a degenerate basin of the marginal likelihood: the controls, say,
-    taken as exact and the states as twice as noisy).
+    a noise level fitted far below the noise the demonstrations show (a degenerate basin of the
+    marginal likelihood: on a panda of the development zoo the controls taken as exact, the
+    states as twice as noisy, 6.8 % weight error), a weight at an end of its range (a flat
+    direction the fit drifted along: a kinova there, weight error 2e6), or its plans missing
+    the demonstrations far above their noise (:func:`ioc.learn.fit.far_above_noise`).
 
     It tries, in order: the screen's other short runs (:meth:`NoisyRun._screen`), the fit's end
     with the temperature and noise levels started afresh, the max-margin estimate
-    (:func:`ioc.learn.restart.margin_start`) and perturbations of the end
+    (:func:`ioc.learn.restart.margin_start`, with ``margin_iter``) and perturbations of the end
     (:func:`ioc.learn.restart.perturbations`); each gets a short run (:data:`SCREEN_ITER`), the
     ``continued`` lowest go on to the end (L-BFGS-B, then Newton steps) and the fit keeps the
     lowest objective, only if it is lower than the first fit's by more than ``tol`` (relative):
@@ -318,7 +319,9 @@ class NoisyRestart:
         continued: Candidates run to the end, lowest short-run objective first.
         perturbed: Perturbed copies of the end.
         spread: Standard deviation of the perturbations of the log-weights, in decades.
-        margin_iter: Subgradient iterations of the max-margin estimate (0: none).
+        margin_iter: Subgradient iterations of the max-margin estimate (0, the default: none;
+            its loss-augmented solves cost what MaxEnt does not otherwise pay: 30 iterations
+            took 208 s on a kinova problem of the development zoo, whose fit took 45 s).
         below: A noise level below this fraction of the demonstrations' noise is degenerate.
         tol: Relative decrease of the objective a restart must reach to be kept.
         seed: Seed of the perturbations.
@@ -327,7 +330,7 @@ class NoisyRestart:
     continued: int = 2
     perturbed: int = 2
     spread: float = 0.5
-    margin_iter: int = 30
+    margin_iter: int = 0
     below: float = 0.1
     tol: float = 1e-6
     seed: int = 0
@@ -349,6 +352,8 @@ class NoisyRestart:
         if np.any(sigma < self.below * noise):
             return (f"a noise level {np.min(sigma):.1e} is far below the demonstrations' "
                     f"{noise:.1e}")  # fmt: skip
+        if Fit.doubts(run, run.weights(theta), []):  # a weight at an end of its range
+            return "a weight at an end of its range"
         try:
             records = run.final_plans(run.weights(theta))
         except FitStopped as stop:
@@ -456,7 +461,7 @@ class NoisyRun(Fit):
         last ones and afresh (:attr:`nuisance0`), the lower end kept as the next start.
 
         From the last ones alone it depended on the order of the evaluations: on a planar arm of
-        the development zoo the objective at a fit's end was 1.1e3 higher after one at the true
+        the development zoo the objective at a fit's end was >= 1.1e3 higher after one at the true
         weights (temperature 700x apart) than before, and the scale search chose by it.
         """
         nuisance, value = self.nuisance, np.inf

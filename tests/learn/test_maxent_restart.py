@@ -48,6 +48,9 @@ def test_a_converged_fit_near_the_noise_is_not_doubted():
     degenerate = theta.copy()
     degenerate[-1] = np.log(maxent_noise.SIGMA_MIN)  # the controls taken as exact
     assert "far below" in NoisyRestart().doubt(run, degenerate, Status.CONVERGED)
+    edge = theta.copy()
+    edge[0] = run.theta_bounds(1)[0, 1]  # a weight at the ceiling of its range
+    assert "end of its range" in NoisyRestart().doubt(run, edge, Status.CONVERGED)
 
 
 def test_the_restart_keeps_the_first_fit_unless_the_objective_is_lower(monkeypatch):
