@@ -660,9 +660,14 @@ class NoisyRun(Fit):
         while True:
             inside, hessian = self._hessian(theta, bounds)
             g = self._fun(theta)[1][inside]
-            curvatures, vectors = np.linalg.eigh(hessian)
+            if not np.all(np.isfinite(hessian)):  # a neighbour without a Laplace Hessian
+                return theta, hessian, np.inf, steps
+            try:
+                curvatures, vectors = np.linalg.eigh(hessian)
+            except np.linalg.LinAlgError:  # finite but beyond LAPACK's range
+                return theta, hessian, np.inf, steps
             kept = curvatures > CURVATURE_RCOND * max(float(np.max(curvatures)), 0.0)
-            if not np.all(np.isfinite(hessian)) or not np.any(kept):
+            if not np.any(kept):
                 return theta, hessian, np.inf, steps
             projected = vectors[:, kept].T @ g
             decrement = float(np.sqrt(np.sum(projected**2 / curvatures[kept])))

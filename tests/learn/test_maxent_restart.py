@@ -120,3 +120,14 @@ def test_a_fit_stuck_at_its_start_restarts_and_reaches_a_lower_objective(monkeyp
     assert stuck.status is not Status.CONVERGED and "restart" not in stuck.message
     assert fit.history[-1].loss < stuck.history[-1].loss
     assert error < 0.02, fit.message
+
+
+def test_newton_steps_stop_without_raising_where_the_hessian_is_not_finite(monkeypatch):
+    """A neighbour without a Laplace Hessian leaves NaN curvatures: the Newton steps stop there
+    (the eigendecomposition of NaNs raised, dev-0013 of the development zoo after a restart)."""
+    run = _run()
+    theta = _theta(run, W_TRUE)
+    monkeypatch.setattr(NoisyRun, "_hessian", lambda self, t, b: (np.arange(t.size),
+                                                                  np.full((t.size,) * 2, np.nan)))
+    found, _, decrement, steps = run._polish(theta, _bounds(run))
+    assert np.array_equal(found, theta) and decrement == np.inf and steps == 0
