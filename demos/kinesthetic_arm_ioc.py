@@ -34,16 +34,16 @@ each) run like the 2-D sets; try a change of the cost or the learner on them, th
 ds-opt sets report it.
 
 Protocols: leave-one-demo-out over every demo of a task (the via regions and the approach
-direction are estimated from all the training demos of the fold, the baselines' copies; with ``warm_start`` each fold's
-fit starts from the previous fold's learned weights, a fit that may have seen this fold's
-held-out demo: only its starting point, the fit then runs on this fold's demos to its own
-tolerance; on two cube-pick folds the learned RMSE moved by 0.5% with the looser learner
-tolerance, at a third of the time), and leave-one-task-out: weights
-learned on ``task_demos`` demos of each other task of the same dimension plan every demo of
-the held-out task from its start to its goal, with the task-general features only (approach
-from above in 3-D); the baselines then copy the other tasks' demos. A task that records the
-same motion as the held-out one (:func:`same_motion`: the sink and both via-point sets start
-and end at the same points and follow one path) is not another task: it is left out with it.
+direction are estimated from all the training demos of the fold, the baselines' copies; with
+``warm_start`` each fold's fit starts from the previous fold's learned weights, a fit that may
+have seen this fold's held-out demo: only its starting point, the fit then runs on this fold's
+demos to its own tolerance; on two cube-pick folds the learned RMSE moved by 0.5% with the
+looser learner tolerance, at a third of the time), and leave-one-task-out: weights learned on
+``task_demos`` demos of each other task of the same dimension plan every demo of the held-out
+task from its start to its goal, with the task-general features only (approach from above in
+3-D); the baselines then copy the other tasks' demos. A task that records the same motion as the
+held-out one (:func:`same_motion`: the sink and both via-point sets start and end at the same
+points and follow one path) is not another task: it is left out with it.
 Errors are in the units of
 the recordings (mm for the 3-D tasks).
 
@@ -302,9 +302,7 @@ def _task_file(shared: Path, name: str) -> Path:
 
 
 def prepare(path: Path, config: dict) -> Task:
-    """Loads a ds-opt (or letter) file, closes each 3-D demo's recording gap and places it
-    (module doc).
-    """
+    """Loads a ds-opt (or letter) file, closes each 3-D demo's recording gap, places it."""
     if path.parent.name == "pbdlib_2Dletters":
         demos = load_pbdlib_letter(path)
         name = f"letter_{path.stem}"

@@ -34,6 +34,17 @@ needs_data = pytest.mark.skipif(
     DATA is None or not (DATA / "ds_opt_demos").is_dir(),
     reason="shared data folder with ds_opt_demos absent",
 )
+needs_letters = pytest.mark.skipif(
+    DATA is None or not (DATA / "pbdlib_2Dletters").is_dir(),
+    reason="shared data folder with pbdlib_2Dletters absent",
+)
+
+
+def _run(story, folder: Path, config: str) -> dict:
+    """The story's summary with the configuration ``config`` (TOML text)."""
+    path = folder / "config.toml"
+    path.write_text(config)
+    return story.main(["--config", str(path)])
 
 
 def _load():
@@ -119,10 +130,7 @@ def test_even_via_regions_lie_along_the_demos(story):
         np.testing.assert_allclose((begin + end) / 2, k / 5, atol=0.01)
 
 
-@pytest.mark.skipif(
-    DATA is None or not (DATA / "pbdlib_2Dletters").is_dir(),
-    reason="shared data folder with pbdlib_2Dletters absent",
-)
+@needs_letters
 def test_the_letters_are_a_development_set(story, tmp_path):
     path = tmp_path / "letters.toml"
     path.write_text('tasks = ["letter_C", "letter_M"]\n')
@@ -191,12 +199,12 @@ def test_quick_story_writes_its_metrics(quick):
 @needs_data
 @pytest.mark.slow
 def test_the_arm_plans_a_held_out_3d_task(story, tmp_path):
-    config = tmp_path / "arm.toml"
-    config.write_text(
+    # same_motion = 0: the two via-point sets record one motion, yet one trains the other
+    summary = _run(
+        story, tmp_path,
         'tasks = ["3D_viapoint_1", "3D_viapoint_2"]\narm = true\nfolds = 1\nmax_train = 3\n'
-        "task_demos = 2\nsame_motion = 0\n[learner]\nmax_iter = 4\n"
-    )  # same_motion = 0: the two via-point sets record one motion, yet one trains the other
-    summary = story.main(["--config", str(config)])
+        "task_demos = 2\nsame_motion = 0\n[learner]\nmax_iter = 4\n",
+    )  # fmt: skip
     for protocol in ("demo", "task"):
         m = summary["protocols"][protocol]["3D_viapoint_1"]
         assert all(math.isfinite(v) for v in m["rmse"].values())
@@ -209,18 +217,15 @@ def test_the_arm_plans_a_held_out_3d_task(story, tmp_path):
     assert m["rmse"]["learned"] < m["rmse"]["line"]
 
 
-@pytest.mark.skipif(
-    DATA is None or not (DATA / "pbdlib_2Dletters").is_dir(),
-    reason="shared data folder with pbdlib_2Dletters absent",
-)
+@needs_letters
 @pytest.mark.slow
 def test_the_oracle_fits_the_held_out_demos_themselves(story, tmp_path):
-    config = tmp_path / "oracle.toml"
-    config.write_text(
+    summary = _run(
+        story, tmp_path,
         'tasks = ["letter_I"]\nprotocols = ["demo"]\nfolds = 2\noracle = true\n'
-        "[learner]\nmax_iter = 15\ntol = 1e-6\n"
-    )
-    m = story.main(["--config", str(config)])["protocols"]["demo"]["letter_I"]
+        "[learner]\nmax_iter = 15\ntol = 1e-6\n",
+    )  # fmt: skip
+    m = summary["protocols"]["demo"]["letter_I"]
     # measured: oracle 1037, learned 1511, best baseline (mean similar) 1535 (x 1000)
     assert m["rmse"][story.ORACLE] < 0.9 * m["rmse"]["learned"]  # fitted where it is scored
     assert m["best_baseline"] in story.BASELINES and len(m["rmse_per_demo"]["oracle"]) == 2
