@@ -34,6 +34,7 @@ from ioc.learn.max_margin import (
     bounded_trajectory_loss,
 )
 from ioc.learn.maxent import FittedTemperature, FixedTemperature, MaxEntIOC
+from ioc.learn.maxent_noise import NoisyRestart
 from ioc.learn.multistart import MultiStart
 from ioc.learn.primitives import DMP, DMPModel, ProMP, ProMPModel, anchor, shift, similarity
 from ioc.learn.runner import Runner
@@ -65,6 +66,7 @@ __all__ = [
     "MaxMarginPlanning",
     "MixtureResult",
     "MultiStart",
+    "NoisyRestart",
     "PerturbationGradient",
     "PolicyResult",
     "PreviousPlan",
