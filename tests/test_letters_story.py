@@ -17,6 +17,7 @@ def _load(path: Path):
     return module
 
 
+@pytest.mark.slow  # a few seconds: the default run keeps under its 3-minute budget
 def test_letters_alignment_quick_numbers(capsys):
     summary = _load(DEMO).main(["--quick"])
     if summary.get("skipped"):

@@ -48,6 +48,7 @@ def test_generate_fit_solve_end_to_end(tmp_path, capsys):
     assert abs(solved[0].q[-1, 0] - np.pi / 2) < 0.1  # the plan reaches the posture target
 
 
+@pytest.mark.slow  # CI also runs the quickstart itself; the default run keeps under 3 minutes
 def test_quickstart_demo(tmp_path, capsys):
     status, out, _ = run(capsys, "demo", "--out", str(tmp_path / "q"))
     assert status == 0

@@ -215,6 +215,7 @@ def test_refine_starts_needs_the_exact_residual_route():
         )
 
 
+@pytest.mark.slow  # a few seconds: the default run keeps under its 3-minute budget
 def test_features_that_cannot_explain_the_demos_make_a_doubtful_fit():
     """Without the q1 and final-state features the plans cannot reach the demonstrations."""
     from ioc.costs import LinearCost

@@ -53,6 +53,7 @@ def test_a_converged_fit_near_the_noise_is_not_doubted():
     assert "end of its range" in NoisyRestart().doubt(run, edge, Status.CONVERGED)
 
 
+@pytest.mark.slow  # a few seconds: the default run keeps under its 3-minute budget
 def test_the_restart_keeps_the_first_fit_unless_the_objective_is_lower(monkeypatch):
     """A restart whose every candidate ends higher than the first fit changes nothing; one that
     reaches a lower objective is kept, and says from where."""
@@ -127,7 +128,8 @@ def test_newton_steps_stop_without_raising_where_the_hessian_is_not_finite(monke
     (the eigendecomposition of NaNs raised, dev-0013 of the development zoo after a restart)."""
     run = _run()
     theta = _theta(run, W_TRUE)
-    monkeypatch.setattr(NoisyRun, "_hessian", lambda self, t, b: (np.arange(t.size),
-                                                                  np.full((t.size,) * 2, np.nan)))
+    monkeypatch.setattr(
+        NoisyRun, "_hessian", lambda self, t, b: (np.arange(t.size), np.full((t.size,) * 2, np.nan))
+    )
     found, _, decrement, steps = run._polish(theta, _bounds(run))
     assert np.array_equal(found, theta) and decrement == np.inf and steps == 0

@@ -68,7 +68,13 @@ LEARNERS = {
 }
 
 
-@pytest.mark.parametrize("name", list(LEARNERS))
+SLOW = {"maxent"}
+"""The learners whose resume test runs with -m slow (5 s: MaxEnt's restart runs twice)."""
+
+
+@pytest.mark.parametrize(
+    "name", [pytest.param(n, marks=pytest.mark.slow) if n in SLOW else n for n in LEARNERS]
+)
 def test_an_interrupted_fit_resumes_to_the_uninterrupted_result(tmp_path, name):
     make = LEARNERS[name]
     full = make().fit(_demos(), template(), weights_init=W0)
