@@ -221,9 +221,17 @@ def test_huge_problems_are_refused_naming_the_figure(capsys, tmp_path):
 
 
 def _ioc(*argv, **kwargs):
+    """``ioc`` in a process of its own, with Ctrl-C's default disposition: a shell that runs the
+    tests in the background (``&`` without job control) ignores SIGINT, and the child would
+    inherit that and finish its fit instead of stopping (exit 0, not 130).
+    """
     return subprocess.Popen([sys.executable, "-m", "ioc.app.cli", *map(str, argv)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            **kwargs)  # fmt: skip
+                            preexec_fn=_default_sigint, **kwargs)  # fmt: skip
+
+
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _long_config(tmp_path) -> Path:
