@@ -575,6 +575,7 @@ def projected_norm(theta: Array, grad: Array, bounds: Array | None) -> float:
     g = np.where(((theta <= lower) & (grad > 0)) | ((theta >= upper) & (grad < 0)), 0.0, grad)
     return float(np.linalg.norm(g))
 
+
 DOUBT_RATIO = 2.5
 """A fit whose plans miss the demonstrations by more than this many times the noise the
 demonstrations show (their dynamics defects / sqrt 2) is reported as doubtful."""

@@ -564,24 +564,24 @@ class NoisyRun(Fit):
         if len(found) < 2:
             start, note = self.start_weights() if not found else (
                 next(iter(found.values()))[0], "")  # fmt: skip
-            self.profile(start)
-            return np.r_[self.parameters(start), self.nuisance], note
+            return self._start_at(start), note
         ends = {}
         for name, (w, value, scale) in found.items():
-            self.profile(w)
-            out = self._minimise(np.r_[self.parameters(w), self.nuisance], bounds, None,
-                                 SCREEN_ITER)  # fmt: skip
+            out = self._minimise(self._start_at(w), bounds, None, SCREEN_ITER)
             if np.isfinite(out.fun):
                 ends[name] = (out.x, float(out.fun), value, scale)
         if not ends:
-            w = next(iter(found.values()))[0]
-            self.profile(w)
-            return np.r_[self.parameters(w), self.nuisance], ""
+            return self._start_at(next(iter(found.values()))[0]), ""
         name = min(ends, key=lambda k: ends[k][1])
         self.screened = {k: v[0] for k, v in ends.items() if k != name}
         listed = ", ".join(f"{k} x {v[3]:g}: {v[2]:.3e} -> {v[1]:.3e}" for k, v in ends.items())
         return ends[name][0], (f"started from {name} (lowest objective after {SCREEN_ITER} "
                                f"iterations from each start: {listed})")  # fmt: skip
+
+    def _start_at(self, w: Array) -> Array:
+        """The parameters at ``w`` with the temperature and noise levels profiled there."""
+        self.profile(w)
+        return np.r_[self.parameters(w), self.nuisance]
 
     def _minimise(self, theta: Array, bounds: Array, record, max_iter: int | None = None):
         """L-BFGS-B from ``theta``. A trial point without a Laplace Hessian (a step into weights
