@@ -25,9 +25,11 @@ minimum-jerk line. Direct loss minimisation learns the weights on the training d
 With ``oracle = true`` each fold also fits the weights on its held-out demos themselves and plans
 them (the ``oracle`` column): what the features can do with weights that have seen the demos
 they are scored on, an optimistic ceiling; below the baselines it means the features are too
-weak, above them that the learned weights do not carry over to the held-out demos. With ``via_even =
-N`` the via regions are N points evenly along the training demos' DTW barycenter (a shape
-copied from the training path: not a task-general feature).
+weak, above them that the learned weights do not carry over to the held-out demos. With
+``joint = true`` the ``joint`` column fits the training and held-out demos together (one weight
+vector for all: an in-sample ceiling). With ``via_even = N`` the via regions are N points evenly
+along the training demos' DTW barycenter (a shape copied from the training path: not a
+task-general feature).
 
 Development: PbDlib's handwritten letters (``tasks = ["letter_A", ...]``, 2-D, 10-16 demos
 each) run like the 2-D sets; try a change of the cost or the learner on them, then let the nine
@@ -67,6 +69,7 @@ from __future__ import annotations
 import argparse
 import copy
 import dataclasses
+import sys
 import time
 import tomllib
 import zlib
@@ -133,6 +136,7 @@ DEFAULTS = {
     "same_motion": 2.0,
     "warm_start": True,
     "oracle": False,
+    "joint": False,
     "arm": False,
     "gap_factor": 8.0,
     "placement_3d": {"scale": 0.6, "yaw_deg": 180.0, "center": [0.45, 0.0, 0.4]},
@@ -191,6 +195,13 @@ METHODS = ("learned", "initial", *BASELINES)
 ORACLE = "oracle"
 """With ``oracle = true``: the plans of the weights fitted on the held-out demos themselves, the
 best the cost's features can do with any weights the learner finds (a ceiling, not a method)."""
+JOINT = "joint"
+"""With ``joint = true``: the plans of the weights fitted on the learner's demos and the held-out
+ones together, what one weight vector does on all of them (an in-sample ceiling, between the
+learned plans and the oracle's: near the learned plans, the features cannot fit the held-out
+demo and the training demos at once; near the oracle, the training demos alone do not pin the
+weights down)."""
+CEILINGS = (ORACLE, JOINT)
 IK_TOL = 1e-3
 """Largest inverse-kinematics error (m) accepted for a start or a demo path."""
 UP = np.array([0.0, 0.0, 1.0])
@@ -520,7 +531,7 @@ def general_geometry(dim: int, config: dict) -> Geometry:
     """
     geo = config["geometry"]
     if dim == 3:
-        return Geometry(UP, (), geo["lift"], approach_from=geo["approach_from"])
+        return Geometry(UP, lift=geo["lift"], approach_from=geo["approach_from"])
     return Geometry(None)
 
 
@@ -742,9 +753,10 @@ def run_fold(task, tests, learn_paths, copies, geometry, config, warm=None) -> d
         fit_from = dataclasses.replace(tmpl, cost=tmpl.cost.with_weights(w0))
     fit = learner.fit(demos, fit_from)
     planned = [("learned", fit.weights), ("initial", tmpl.cost.weights)]
-    if config["oracle"]:
-        held = learner.fit([bod.trajectory(p) for p in tests], fit_from)
-        planned.append((ORACLE, held.weights))
+    held = [bod.trajectory(p) for p in tests]
+    for ceiling, fitted in ((ORACLE, held), (JOINT, demos + held)):
+        if config[ceiling]:
+            planned.append((ceiling, learner.fit(fitted, fit_from).weights))
     dmp = DMP().fit(copies, config["dt"])
     promp = ProMP().fit(copies)
     warped = on_grid(dtw_barycenter(copies), T)
@@ -903,7 +915,26 @@ def _update(config: dict, overrides: dict, where: str) -> None:
                 raise ValidationError(f"{where}: key {key!r} must be a table")
             _update(config[key], value, f"{where} [{key}]")
         else:
-            config[key] = value
+            config[key] = _typed(value, config[key], f"{where}: key {key!r}")
+
+
+def _typed(value, default, where: str):
+    """``value`` if it has the type of ``default`` (bool, int, float, str, list), else an error
+    naming both; an int where a float is expected becomes a float."""
+    if isinstance(default, bool):
+        ok = isinstance(value, bool)
+    elif isinstance(default, float):
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+        value = float(value) if ok else value
+    elif isinstance(default, int):
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    else:
+        ok = isinstance(value, type(default))
+    if not ok:
+        raise ValidationError(
+            f"{where} must be {type(default).__name__} (like {default!r}); got {value!r}"
+        )
+    return value
 
 
 def _progress(protocol: str, name: str, results: dict, start: float, out: Path | None) -> None:
@@ -927,11 +958,11 @@ def print_table(summary: dict) -> None:
         if not tasks:
             continue
         title = {"demo": "leave-one-demo-out", "task": "leave-one-task-out"}[protocol]
-        oracle = all(ORACLE in m["rmse"] for m in tasks.values())
+        ceilings = [c for c in CEILINGS if all(c in m["rmse"] for m in tasks.values())]
         print(f"\n{title}: held-out RMSE (recording units x 1000: mm for 3-D)")
         print(
             f"{'task':<19}{'n':>3}{'learned':>9}{'initial':>9}{'best baseline':>26}"
-            f"{'line':>8}{'dmp':>8}{'promp':>8}{f'{ORACLE:>8}' if oracle else ''}  fits"
+            f"{'line':>8}{'dmp':>8}{'promp':>8}{''.join(f'{c:>8}' for c in ceilings)}  fits"
         )
         for name, m in tasks.items():
             r = {k: 1e3 * v for k, v in m["rmse"].items()}
@@ -943,7 +974,7 @@ def print_table(summary: dict) -> None:
             print(
                 f"{name:<19}{len(m['held_out']):>3}{r['learned']:>9.1f}{r['initial']:>9.1f}"
                 f"{best:>17} {r[best]:>8.1f}{r['line']:>8.1f}{r['dmp']:>8.1f}"
-                f"{r['promp']:>8.1f}{f'{r[ORACLE]:>8.1f}' if oracle else ''}  {fits}"
+                f"{r['promp']:>8.1f}{''.join(f'{r[c]:>8.1f}' for c in ceilings)}  {fits}"
             )
         bar = summary["bars"][protocol]
         print(
@@ -1008,4 +1039,8 @@ def _replay(results: dict, config: dict, path: Path) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except (ValidationError, OSError, tomllib.TOMLDecodeError) as error:
+        print(f"kinesthetic_arm_ioc: error: {error}", file=sys.stderr)
+        sys.exit(2)

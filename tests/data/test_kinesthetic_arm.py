@@ -87,6 +87,23 @@ def test_unknown_config_keys_are_errors(story, tmp_path):
         story.load_config(path)
 
 
+def test_config_values_of_the_wrong_type_are_errors(story, tmp_path):
+    path = tmp_path / "bad.toml"
+    for text, message in (
+        ('oracle = "yes"\n', "key 'oracle' must be bool .*got 'yes'"),
+        ("[geometry]\nvia_even = 2.5\n", r"\[geometry\]: key 'via_even' must be int .*got 2.5"),
+        ("dt = true\n", "key 'dt' must be float .*got True"),
+        ('tasks = "3D_sink"\n', "key 'tasks' must be list"),
+    ):
+        path.write_text(text)
+        with pytest.raises(ValidationError, match=message):
+            story.load_config(path)
+    path.write_text("dt = 1\n[geometry]\nvia_even = 3\n")
+    config = story.load_config(path)
+    assert config["dt"] == 1.0 and isinstance(config["dt"], float)
+    assert config["geometry"]["via_even"] == 3
+
+
 def test_a_recording_gap_is_bridged_at_the_recorded_speed(story):
     dt, speed = 0.01, 0.2
     t = np.arange(0.0, 1.0, dt)
@@ -219,15 +236,16 @@ def test_the_arm_plans_a_held_out_3d_task(story, tmp_path):
 
 @needs_letters
 @pytest.mark.slow
-def test_the_oracle_fits_the_held_out_demos_themselves(story, tmp_path):
+def test_the_ceilings_fit_the_held_out_demos(story, tmp_path):
     summary = _run(
         story, tmp_path,
-        'tasks = ["letter_I"]\nprotocols = ["demo"]\nfolds = 2\noracle = true\n'
+        'tasks = ["letter_I"]\nprotocols = ["demo"]\nfolds = 2\noracle = true\njoint = true\n'
         "[learner]\nmax_iter = 15\ntol = 1e-6\n",
     )  # fmt: skip
     m = summary["protocols"]["demo"]["letter_I"]
-    # measured: oracle 1037, learned 1511, best baseline (mean similar) 1535 (x 1000)
-    assert m["rmse"][story.ORACLE] < 0.9 * m["rmse"]["learned"]  # fitted where it is scored
+    # measured: oracle 1037, joint 1372, learned 1511, best baseline (mean similar) 1535 (x 1000)
+    assert m["rmse"][story.ORACLE] < 0.9 * m["rmse"][story.JOINT]  # fitted where it is scored
+    assert m["rmse"][story.JOINT] < 0.95 * m["rmse"]["learned"]  # ... with the training demos
     assert m["best_baseline"] in story.BASELINES and len(m["rmse_per_demo"]["oracle"]) == 2
 
 
