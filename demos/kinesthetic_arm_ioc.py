@@ -29,7 +29,9 @@ weak, above them that the learned weights do not carry over to the held-out demo
 ``joint = true`` the ``joint`` column fits the training and held-out demos together (one weight
 vector for all: an in-sample ceiling). With ``via_even = N`` the via regions are N points evenly
 along the training demos' DTW barycenter (a shape copied from the training path: not a
-task-general feature).
+task-general feature). With ``demo_timing = true`` the progress features follow the training
+demos' mean progress along their chords instead of the minimum-jerk timing (4 held-out demos per
+set: learned RMSE 2.7% lower on the median ds-opt set, none won; no change on the letters).
 
 Development: PbDlib's handwritten letters (``tasks = ["letter_A", ...]``, 2-D, 10-16 demos
 each) run like the 2-D sets; try a change of the cost or the learner on them, then let the nine
@@ -166,6 +168,7 @@ DEFAULTS = {
         "via_spread": 0.5,
         "via_width": 0.1,
         "via_even": 0,
+        "demo_timing": False,
     },
     "solver": {"max_iter": 100, "tol": 1e-8},
     "learner": {"max_iter": 60, "tol": 1e-4},
@@ -466,6 +469,9 @@ class Geometry:
     """Height (fraction of the chord) of each profile's bump, either way."""
     approach_from: float = 0.7
     """Phase from which the approach feature is active."""
+    timing: np.ndarray | None = None
+    """Reference progress of the progress features at even phases (the training demos' mean
+    progress along their own chords), or None: the minimum-jerk timing."""
 
 
 def estimate_geometry(paths: list, dim: int, config: dict) -> Geometry:
@@ -516,9 +522,17 @@ def estimate_geometry(paths: list, dim: int, config: dict) -> Geometry:
         (center[j], (max(0.0, phase[j] - w), min(1.0, phase[j] + w))) for j in sorted(chosen)
     )
     lift = geo["lift"] if dim == 3 else 0.0
+    timing = np.mean([_progress_along(p) for p in paths], axis=0) if geo["demo_timing"] else None
     return Geometry(
-        _unit(direction), vias, lift, approach_from=geo["approach_from"], **_profiles(dim, geo)
-    )
+        _unit(direction), vias, lift, approach_from=geo["approach_from"], timing=timing,
+        **_profiles(dim, geo),
+    )  # fmt: skip
+
+
+def _progress_along(path: np.ndarray) -> np.ndarray:
+    """The fraction of the start-goal distance covered at each sample, along the chord."""
+    chord = path[-1] - path[0]
+    return (path - path[0]) @ chord / (chord @ chord)
 
 
 def general_geometry(dim: int, config: dict) -> Geometry:
@@ -564,7 +578,9 @@ def cost_for(bod: Body, start, goal, geometry: Geometry, weights: dict) -> Linea
             ControlEffort(robot.nu, ndx=space.ndx, name="effort"),
         ]
     for i, window in enumerate(PROGRESS_WINDOWS):
-        features.append(GoalProgress(model, frame, start, goal, window=window, name=f"progress{i}"))
+        features.append(GoalProgress(
+            model, frame, start, goal, window=window, timing=geometry.timing, name=f"progress{i}"
+        ))  # fmt: skip
     features.append(LineDeviation(model, frame, start, goal, name="straight"))
     if geometry.lift > 0:
         for height, label in ((0.0, "low"), (geometry.lift, "high")):

@@ -28,7 +28,8 @@ with ``L = ||g - s||``, ``e = (g - s) / L``, the minimum-jerk profile
 ``sigma(phi) = 10 z^3 - 15 z^4 + 6 z^5`` of ``z = (phi - onset) / (offset - onset)`` clipped to
 [0, 1] (Flash & Hogan 1985), the unit approach direction ``d`` and the unit "up" direction
 ``u``. ``GoalProgress`` is the time-scaled progress along the motion: the fraction of the
-start-goal distance covered, against the minimum-jerk timing. ``LineDeviation`` measures how far
+start-goal distance covered, against the minimum-jerk timing or a given one (``sigma`` sampled
+at even phases, e.g. the demonstrations' mean progress). ``LineDeviation`` measures how far
 the path strays from the straight line, ``ApproachLine`` how far it is from the line through the
 goal along ``d`` near the end, ``ViaRegion`` how far from a via point during a phase window,
 ``Lift`` how far its height over the start-goal line is from a bump of height ``h``.
@@ -125,7 +126,7 @@ class _PhaseFeature(ResidualFeature):
 
 
 class GoalProgress(_PhaseFeature):
-    """Progress along the start-goal line against the minimum-jerk timing.
+    """Progress along the start-goal line against the minimum-jerk timing or a given one.
 
     ``r_t = e . (p_t - s) / L - sigma(phi_t)`` in the phase window (module docstring).
 
@@ -137,10 +138,15 @@ class GoalProgress(_PhaseFeature):
         onset: Phase at which the reference timing starts to move.
         offset: Phase at which it arrives (``> onset``).
         window: Phase interval ``(begin, end)`` where the feature is active.
+        timing: The reference progress ``sigma`` at ``n >= 2`` even phases ``0, 1 / (n - 1),
+            ..., 1``, linear in between (for example the demonstrations' mean progress, the
+            fraction of their own start-goal distance covered); None: the minimum-jerk profile
+            from ``onset`` to ``offset``.
         name: Feature name; ``"goal_progress"`` by default.
 
     Raises:
-        ValidationError: If the start and goal coincide, or a phase is out of range.
+        ValidationError: If the start and goal coincide, a phase is out of range, or ``timing``
+            is not a finite vector of at least 2 samples or comes with an onset or offset.
         ValueError: If the model has no such frame.
     """
 
@@ -154,9 +160,13 @@ class GoalProgress(_PhaseFeature):
         onset: float = 0.0,
         offset: float = 1.0,
         window: tuple[float, float] = (0.0, 1.0),
+        timing: npt.ArrayLike | None = None,
         name: str | None = None,
     ) -> None:
         self.start, self.goal = _point(start, "start"), _point(goal, "goal")
+        self.timing = None if timing is None else _timing(timing)
+        if self.timing is not None and (onset, offset) != (0.0, 1.0):
+            raise ValidationError("give GoalProgress a timing or an onset and offset, not both")
         chord = self.goal - self.start
         length = float(np.linalg.norm(chord))
         if length < MIN_LENGTH:
@@ -167,7 +177,10 @@ class GoalProgress(_PhaseFeature):
         self._setup(model, frame, chord / length**2, window, name or "goal_progress")
 
     def _reference(self, phases: Array) -> Array:
-        sigma = minimum_jerk_profile(phases, self.onset, self.offset)
+        if self.timing is None:
+            sigma = minimum_jerk_profile(phases, self.onset, self.offset)
+        else:
+            sigma = np.interp(phases, np.linspace(0.0, 1.0, self.timing.size), self.timing)
         return self.start + sigma[:, None] * (self.goal - self.start)
 
 
@@ -402,6 +415,17 @@ class ChordProfile(_PhaseFeature):
         if self.axis == "along":
             offset = offset + minimum_jerk_profile(phases)[:, None] * (self.goal - self.start)
         return self.start + offset
+
+
+def _timing(value: npt.ArrayLike) -> Array:
+    try:
+        timing = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        timing = None
+    if timing is None or timing.ndim != 1 or timing.size < 2 or not np.all(np.isfinite(timing)):
+        raise ValidationError(f"timing must be a finite vector of >= 2 samples; got {value!r:.80}")
+    timing.setflags(write=False)
+    return timing
 
 
 def _point(value: npt.ArrayLike, name: str) -> Array:

@@ -29,6 +29,7 @@ from tests.costs.checks import (
 
 KINDS = [
     "goal_progress",
+    "goal_progress_timing",
     "line_deviation",
     "approach_line",
     "via_region",
@@ -43,6 +44,9 @@ def make(kind, robot, rng):
     s, g = rng.standard_normal(3), rng.standard_normal(3)
     if kind == "goal_progress":
         return GoalProgress(model, frame, s, g, onset=0.1, offset=0.8, window=(0.1, 0.9))
+    if kind == "goal_progress_timing":
+        timing = np.sort(rng.uniform(size=7))
+        return GoalProgress(model, frame, s, g, timing=timing, window=(0.1, 0.9))
     if kind == "line_deviation":
         return LineDeviation(model, frame, s, g, window=(0.0, 0.6))
     if kind == "approach_line":
@@ -163,6 +167,23 @@ def test_a_progress_cost_sets_the_timing_of_the_plan(mass):
     assert late[T // 2] < 0.03 < early[T // 2] - 0.4
 
 
+def test_a_given_timing_is_the_progress_reference(mass, rng):
+    robot, _ = mass
+    model, frame, T = robot.model, robot.frame, 12
+    s, g = np.array([0.1, -0.2, 0.3]), np.array([0.5, 0.4, 0.2])
+    phases = np.arange(T + 1) / T
+    xs, us = _states(rng.standard_normal((T + 1, 3))), np.zeros((T, 3))
+    progress = (xs[:T, :3] - s) @ (g - s) / ((g - s) @ (g - s))
+    timing = np.array([0.0, 0.05, 0.3, 0.9, 1.0])  # samples at phases 0, 1/4, .., 1
+    values = GoalProgress(model, frame, s, g, timing=timing).values(xs, us)
+    reference = np.interp(phases[:T], np.linspace(0, 1, 5), timing)
+    np.testing.assert_allclose(values[:T], 0.5 * (progress - reference) ** 2, rtol=1e-12)
+    fine = minimum_jerk_profile(np.linspace(0.0, 1.0, 1201))  # sampled finely: the default
+    sampled = GoalProgress(model, frame, s, g, timing=fine).values(xs, us)
+    np.testing.assert_allclose(sampled, GoalProgress(model, frame, s, g).values(xs, us),
+                               rtol=1e-4, atol=1e-9)  # fmt: skip
+
+
 def test_motion_features_validate_their_parameters(mass):
     robot, _ = mass
     model, frame = robot.model, robot.frame
@@ -170,6 +191,11 @@ def test_motion_features_validate_their_parameters(mass):
         GoalProgress(model, frame, np.ones(3), np.ones(3))
     with pytest.raises(ValidationError, match="onset < offset"):
         GoalProgress(model, frame, np.zeros(3), np.ones(3), onset=0.5, offset=0.5)
+    for timing in ([0.5], [[0.0, 1.0]], [0.0, np.nan], "fast"):
+        with pytest.raises(ValidationError, match="timing must be a finite vector of >= 2"):
+            GoalProgress(model, frame, np.zeros(3), np.ones(3), timing=timing)
+    with pytest.raises(ValidationError, match="a timing or an onset and offset, not both"):
+        GoalProgress(model, frame, np.zeros(3), np.ones(3), timing=[0.0, 1.0], onset=0.2)
     with pytest.raises(ValidationError, match="window must satisfy"):
         ViaRegion(model, frame, np.zeros(3), window=(0.6, 0.4))
     with pytest.raises(ValidationError, match="direction has norm"):

@@ -147,6 +147,25 @@ def test_even_via_regions_lie_along_the_demos(story):
         np.testing.assert_allclose((begin + end) / 2, k / 5, atol=0.01)
 
 
+def test_demo_timing_is_the_demos_mean_progress(story):
+    config = story.load_config(None)
+    T, goal = 40, np.array([0.4, 0.2, 0.0])
+    s = np.linspace(0.0, 1.0, T + 1)
+    late = np.clip((s - 0.3) / 0.7, 0.0, 1.0) ** 2  # a slow start
+    paths = [start + late[:, None] * (goal - start) + np.outer(np.sin(np.pi * s), [0, 0, 0.05])
+             for start in (np.zeros(3), np.array([0.05, -0.1, 0.0]))]  # fmt: skip
+    assert story.estimate_geometry(paths, 3, config).timing is None  # the default: min-jerk
+    config["geometry"]["demo_timing"] = True
+    geometry = story.estimate_geometry(paths, 3, config)
+    np.testing.assert_allclose(geometry.timing, late, atol=1e-12)  # lift is across the chord
+    bod = story.body(3, 0.1, arm=False)
+    cost = story.cost_for(bod, np.zeros(3), goal, geometry, config["features"])
+    progress = [f for f in cost.features.features if f.name.startswith("progress")]
+    assert len(progress) == 3
+    for feature in progress:
+        np.testing.assert_array_equal(feature.timing, geometry.timing)
+
+
 @needs_letters
 def test_the_letters_are_a_development_set(story, tmp_path):
     path = tmp_path / "letters.toml"
