@@ -23,7 +23,7 @@ import numpy as np
 
 from ioc.costs import FeatureSet, LinearCost
 from ioc.learn.base import FitStopped
-from ioc.solvers import Problem, SolutionSensitivity, SolveResult, Status
+from ioc.solvers import FDDP, Problem, ShootingSolver, SolutionSensitivity, SolveResult, Status
 from ioc.types import Array, Trajectory
 
 
@@ -221,21 +221,29 @@ def _better(a, b):
 
 def plan(task: InnerTask) -> PlanRecord:
     """Solves the task's problem (with the appended feature, if any) from ``us_init`` (around
-    ``xs_init`` when given), or from the solver's own warm start where that diverges,
-    continuing a solve that reached its iteration limit (:data:`PLAN_CONTINUATIONS`).
+    ``xs_init`` when given), or from the solver's own warm start where that diverges, or, for
+    a single-shooting solver that fails from both, by multiple shooting (:class:`FDDP` with its
+    options) from ``xs_init``; continues a solve that reached its iteration limit
+    (:data:`PLAN_CONTINUATIONS`).
     """
     problem, loss, cost = task.build()
     problem = problem.with_cost(cost)
     start = time.perf_counter()
     around = {} if task.xs_init is None else {"xs_init": task.xs_init}
     result = task.solver.solve(problem, us_init=task.us_init, **around)
-    if task.us_init is not None and (
-        not _finite(result) or result.status not in (Status.CONVERGED, Status.MAX_ITER)
-    ):
+    if task.us_init is not None and _failed(result):
         # noisy demonstrated controls can make an unstable robot's open-loop rollout diverge
         # (to 1e58 on a kinova arm of the zoo, where the solve then fails at once): start again
         # from the solver's own warm start (quasi-static by default) and keep the better plan
         result = _better(task.solver.solve(problem), result)
+    single = isinstance(task.solver, ShootingSolver) and not task.solver.multiple_shooting
+    if task.xs_init is not None and _failed(result) and single:
+        # single shooting may diverge from both (a panda of the development zoo, dev-0013 at
+        # noise 0.01: its first closed-loop step around the demonstration goes to 1e107, the
+        # quasi-static rollout to 1e3 rad/s): multiple shooting from the demonstration's states
+        # closes the gaps gradually, and converged there
+        fddp = FDDP.like(task.solver)
+        result = _better(fddp.solve(problem, us_init=task.us_init, xs_init=task.xs_init), result)
     for _ in range(PLAN_CONTINUATIONS):
         if result.status is not Status.MAX_ITER or not np.all(np.isfinite(result.us)):
             break
@@ -257,6 +265,12 @@ def plan(task: InnerTask) -> PlanRecord:
 
 
 plan.record = PlanRecord
+
+
+def _failed(result: SolveResult) -> bool:
+    """Whether a solve ended without a usable plan: not finite, or stopped before its limit
+    without converging."""
+    return not _finite(result) or result.status not in (Status.CONVERGED, Status.MAX_ITER)
 
 
 def _finite(result: SolveResult) -> bool:

@@ -197,3 +197,13 @@ class FDDP(ShootingSolver):
     def __init__(self, *, accept_ratio_infeasible: float = 2.0, **options) -> None:
         super().__init__(**options)
         self.accept_ratio_infeasible = float(accept_ratio_infeasible)
+
+    @classmethod
+    def like(cls, solver: ShootingSolver) -> FDDP:
+        """An FDDP with the shared options of another shooting solver (tolerance, limits,
+        regularisation, acceptance, warm start), silent."""
+        return cls(
+            max_iter=solver.max_iter, tol=solver.tol, reg_init=solver.reg_init,
+            reg_min=solver.reg_min, reg_max=solver.reg_max, reg_factor=solver.reg_factor,
+            accept_ratio=solver.accept_ratio, initial_controls=solver.initial_controls,
+        )  # fmt: skip
