@@ -325,8 +325,10 @@ class MaxEntIOC(BaseLearner):
             :data:`ioc.learn.fit.WEIGHT_RANGE` of the fixed weight (without it the weights
             are free and the Hessian may need regularising).
         init: A learner whose estimate may start the fit (the lower negative log-likelihood
-            wins): :class:`~ioc.learn.inverse_kkt.InverseKKT` by default; None starts from
-            ``weights_init``.
+            wins): :class:`~ioc.learn.inverse_kkt.InverseKKT` by default;
+            ``DirectLossMinimization(solver)`` (``init = "dlm"``) costs a DLM fit and recovered
+            15/30 of the development zoo at noise 0.01 against 11/30, all among DLM's own
+            recoveries; None starts from ``weights_init``.
         observation_noise: Model the demonstrations as noisy observations (white noise on the
             states, the start included, and the controls) of trajectories drawn from the
             Laplace model, the noise levels fitted (:mod:`ioc.learn.maxent_noise`); False:

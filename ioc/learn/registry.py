@@ -251,7 +251,7 @@ def _dlm(solver, *, gradient: str = "exact", epsilon: float = 1e-4, sigma: float
         "blackbox": lambda: BlackBox(sigma, population, seed),
     }
     learner = DirectLossMinimization(
-        solver, gradient=routes[gradient](), loss=LOSSES[loss], init=INITS[init](),
+        solver, gradient=routes[gradient](), loss=LOSSES[loss], init=INITS[init](solver),
         warm_start=PreviousPlan() if warm_start == "previous" else DemoControls(),
         restart=Restart(candidates=restarts) if restarts else None, **options,
     )  # fmt: skip
@@ -262,8 +262,13 @@ def _multi(learner, starts: int):
     return learner if starts == 1 else MultiStart(learner, starts=starts)
 
 
-INITS = {"inverse_kkt": InverseKKT, "none": lambda: None}
-INIT = Option(str, "the estimate a fit may start from", choices=tuple(INITS))
+INITS = {"inverse_kkt": lambda solver: InverseKKT(), "dlm": DirectLossMinimization,
+         "none": lambda solver: None}  # fmt: skip
+"""The estimates a fit may start from, built with the fit's solver: inverse KKT (no inner
+solve), DLM's (``ioc fit --method dlm`` as it is; a MaxEnt init only, DLM would start from
+itself) or none (``weights_init``)."""
+INIT = Option(str, "the estimate a fit may start from",
+              choices=tuple(k for k in INITS if k != "dlm"))  # fmt: skip
 MULTI_START = Option(int, "fits from random starts, the lowest objective kept", minimum=1)
 
 
@@ -312,18 +317,21 @@ register(
 def _maxent(solver, *, temperature: str = "fit", init: str = "inverse_kkt",
             multi_start: int = 1, **options):  # fmt: skip
     strategy = FittedTemperature() if temperature == "fit" else FixedTemperature()
-    learner = MaxEntIOC(solver, temperature=strategy, init=INITS[init](), **options)
+    learner = MaxEntIOC(solver, temperature=strategy, init=INITS[init](solver), **options)
     return _multi(learner, multi_start)
 
 
-register(
-    "maxent", _maxent,
-    {"fixed": FIXED, "max_iter": MAX_ITER, "tol": TOL,
-     "temperature": Option(str, "the likelihood's scale", choices=("fit", "fixed")),
-     "nonnegative": Option(bool, "keep the weights positive (log-weights)"),
-     "init": INIT, "multi_start": MULTI_START},
-    "maximum entropy IOC, Laplace approximation (Levine & Koltun 2012)",
-)  # fmt: skip
+MAXENT_OPTIONS = {
+    "fixed": FIXED, "max_iter": MAX_ITER, "tol": TOL,
+    "temperature": Option(str, "the likelihood's scale", choices=("fit", "fixed")),
+    "nonnegative": Option(bool, "keep the weights positive (log-weights)"),
+    "init": Option(str, "the estimate a fit may start from", choices=tuple(INITS)),
+    "multi_start": MULTI_START,
+}  # fmt: skip
+register("maxent", _maxent, MAXENT_OPTIONS,
+         "maximum entropy IOC, Laplace approximation (Levine & Koltun 2012)")  # fmt: skip
+register("maxent_dlm", _maxent, MAXENT_OPTIONS, "MaxEnt that may start from DLM's estimate",
+         presets={"init": "dlm"})  # fmt: skip
 register(
     "inverse_kkt", InverseKKT,
     {"fixed": FIXED, "nonnegative": Option(bool, "keep the weights >= 0")},

@@ -12,7 +12,7 @@ import pytest
 
 from ioc.app import config as config_module
 from ioc.app.cli import main
-from ioc.learn import registry
+from ioc.learn import DirectLossMinimization, InverseKKT, registry
 from ioc.learn.registry import LearnerOptionError
 from tests.learn.arm import SOLVER
 
@@ -27,8 +27,9 @@ def _demos(folder: str) -> str:
     return str(path)
 
 
-SLOW = {"dlm_blackbox"}
-"""CMA-ES samples a population per iteration: 30 s here."""
+SLOW = {"dlm_blackbox", "maxent_dlm"}
+"""CMA-ES samples a population per iteration: 30 s here; MaxEnt's DLM start runs DLM to its
+end (``max_iter`` is MaxEnt's): 2 s."""
 
 
 @pytest.mark.parametrize(
@@ -57,6 +58,8 @@ def test_ioc_fit_runs_every_registered_learner_on_the_arm_config(tmp_path_factor
         assert set(weights) == {"q1", "q2", "velocity", "final_state", "control"}
         assert all(v >= 0 for v in weights.values()) and weights["control"] > 0
         assert report["history"] and report["iterations"] == len(report["history"])
+    if registry.entry(name).presets.get("init") == "dlm":  # a candidate start, named
+        assert "the dlm estimate" in report["message"], report["message"]
 
 
 def test_an_option_that_does_not_apply_is_an_error_when_explicit(tmp_path, capsys):
@@ -83,6 +86,17 @@ def test_options_are_checked_by_type_and_name():
     assert learner.margin == 2.0 and "does not apply to learner 'max_margin'" in str(
         caught[0].message
     )
+
+
+def test_maxent_may_start_from_dlm_with_the_fit_s_solver_and_dlm_not_from_itself():
+    assert isinstance(registry.create("maxent", SOLVER).init, InverseKKT)
+    for learner in (registry.create("maxent", SOLVER, {"init": "dlm"}),
+                    registry.create("maxent_dlm", SOLVER)):  # fmt: skip
+        assert isinstance(learner.init, DirectLossMinimization) and learner.init.solver is SOLVER
+    assert registry.create("maxent_dlm", SOLVER, {"init": "none"}).init is None
+    expected = r"init: expected one of \['inverse_kkt', 'none'\]; got 'dlm'"
+    with pytest.raises(LearnerOptionError, match=expected):  # DLM would start from itself
+        registry.create("dlm", SOLVER, {"init": "dlm"})
 
 
 def test_the_config_checks_the_chosen_learner_and_names_the_allowed_keys(tmp_path):
