@@ -161,6 +161,9 @@ class Fit:
         """The inner solver of the tasks (the learner's; a learner may tighten it)."""
         self.standard_errors: Array | None = None
         """What a learner that estimates them sets (:attr:`LearnResult.standard_errors`)."""
+        self.failure: str | None = None
+        """Why the objective last could not be evaluated (a diverging plan, an indefinite
+        Hessian), for the message of a fit that cannot start anywhere."""
         self.start = time.perf_counter()
         self._solves0, self._solve_time0 = self.runner.solves, self.runner.solve_time
 
@@ -304,11 +307,12 @@ class Fit:
             candidates[f"the {estimate.method} estimate"] = positive
         found = {name: self.best_scale(w) for name, w in candidates.items()}
         if not any(np.isfinite(v[1]) for v in found.values()):
+            why = self.failure or "diverging plans, or demonstrations too large to square"
             raise FitStopped(
                 Status.NUMERICAL_ERROR,
-                "the loss is not finite from every starting weight (diverging plans, or "
-                "demonstrations too large to square)",
-            )
+                f"the objective is not finite at any starting weight ({', '.join(found)}): "
+                f"{why}",
+            )  # fmt: skip
         return dict(sorted(found.items(), key=lambda item: item[1][1]))
 
     def scaled_estimate(self, learner, demos) -> tuple[Array, float, float] | None:
@@ -336,8 +340,8 @@ class Fit:
             if k not in tried:
                 try:
                     tried[k] = self.objective(scaled(k))
-                except FitStopped:
-                    tried[k] = np.inf
+                except FitStopped as stop:
+                    tried[k], self.failure = np.inf, stop.message
             return tried[k]
 
         def scaled(k: int) -> Array:

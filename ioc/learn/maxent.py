@@ -267,7 +267,8 @@ class _Run(Fit):
     def objective(self, w: Array) -> float:
         try:
             return float(_total(self.demo_terms, w, self.learner.temperature, self.floor)[0])
-        except FitStopped:
+        except FitStopped as stop:
+            self.failure = stop.message
             return np.inf
 
     def _fun(self, theta: Array) -> tuple[float, Array]:
@@ -300,7 +301,10 @@ class _Run(Fit):
     def _summary(self, w: Array, message: str) -> str:
         message += f"; {self.regularised} evaluations with a regularised Hessian"
         if isinstance(self.learner.temperature, FittedTemperature):
-            beta = _total(self.demo_terms, w, self.learner.temperature, self.floor)[3]
+            try:
+                beta = _total(self.demo_terms, w, self.learner.temperature, self.floor)[3]
+            except FitStopped:  # no likelihood at w (the fit stopped for that reason)
+                return message
             message += f"; maximum-likelihood scale {beta:.4g} x the weights"
         return message
 

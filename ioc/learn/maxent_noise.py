@@ -496,7 +496,8 @@ class NoisyRun(Fit):
     def objective(self, w: Array) -> float:
         try:
             return self.profile(w)
-        except FitStopped:
+        except FitStopped as stop:
+            self.failure = stop.message
             return np.inf
 
     def learn(self) -> tuple[Array, Status, str]:

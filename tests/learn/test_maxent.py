@@ -169,3 +169,24 @@ def test_a_result_without_plans_is_judged_by_its_weights():
     assert result([1.0, np.nan], ()).status is Status.NUMERICAL_ERROR
     demo = clean_demos()[0]
     assert result([1.0, 2.0], (demo, demo)).status is Status.NUMERICAL_ERROR  # an infinite loss
+
+
+@pytest.mark.parametrize("noisy", [False, True])
+def test_a_fit_that_cannot_start_anywhere_says_why(monkeypatch, noisy):
+    """The objective fails at every starting weight (dev-0014 of the zoo: an obstacle whose
+    Laplace Hessian is indefinite everywhere): the message names that, not diverging plans."""
+    import ioc.learn.maxent as maxent
+    import ioc.learn.maxent_noise as maxent_noise
+    from ioc.learn.base import FitStopped, Status
+
+    reason = "the Laplace Hessian is not positive definite at w = [...]"
+
+    def fails(*args, **kwargs):
+        raise FitStopped(Status.NUMERICAL_ERROR, reason)
+
+    monkeypatch.setattr(maxent_noise if noisy else maxent, "total" if noisy else "_total", fails)
+    demos = noisy_demos(0.01, np.random.default_rng(3)) if noisy else clean_demos()
+    fit = MaxEntIOC(SOLVER, observation_noise=noisy, restart=None).fit(demos, template())
+    assert fit.status is Status.NUMERICAL_ERROR
+    assert "not finite at any starting weight (weights_init, the inverse_kkt estimate)" in fit.message
+    assert reason in fit.message
