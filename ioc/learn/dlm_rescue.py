@@ -169,7 +169,10 @@ class Restart:
         smoothed = []
         for demo in run.demos:
             problem = run.template.for_demonstration(demo)
-            smoothed.append(NoisyDemo(problem, demo).smooth(problem, demo, 1.0).about)
+            try:
+                smoothed.append(NoisyDemo(problem, demo).smooth(problem, demo, 1.0).about)
+            except FitStopped:  # a demonstration far off the dynamics: no such estimate
+                return
         found = run.scaled_estimate(InverseKKT(fixed=run.fixed), smoothed)
         if found is not None:
             yield name, found

@@ -126,6 +126,8 @@ class _Run(Fit):
         return self.best_weights(), status, self._best_message(message)
 
     def stopped(self, stop: FitStopped) -> tuple[Array, Status, str]:
+        if not self.nus:  # the first plan failed: no policy to report
+            return self.w0.copy(), stop.status, f"{stop.message}; no policy was planned"
         return self.best_weights(), stop.status, self._best_message(stop.message)
 
     def respond(self, c: Array) -> Array:
@@ -163,18 +165,18 @@ class _Run(Fit):
         return f"{message}; best single policy {self._best()} of {len(self.nus)}"
 
     def final_plans(self, w: Array) -> list[PlanRecord]:
-        return self.records[self._best()]
+        return self.records[self._best()] if self.nus else []
 
     def mixture(self, learn: LearnResult) -> MixtureResult:
         """The :class:`MixtureResult` around the best single policy's result."""
-        nus = np.array(self.nus)
+        nus = np.array(self.nus).reshape(-1, len(self.w0))
         coefficients = np.zeros(len(nus))
         coefficients[: len(self.coefficients)] = self.coefficients
-        if coefficients.sum() <= 0:
+        if coefficients.size and coefficients.sum() <= 0:
             coefficients[-1] = 1.0
         return MixtureResult(
             learn=learn,
-            weights=np.array([self._reported(w) for w in self.weights]),
+            weights=np.array([self._reported(w) for w in self.weights]).reshape(nus.shape),
             feature_expectations=nus * self.scale,
             coefficients=coefficients,
             expert=self.expert.copy(),

@@ -264,6 +264,10 @@ class NoisyDemo:
         recording (:data:`SMOOTHING_STEPS` Gauss-Newton steps of ``min |Phi z + c|^2 + ratio^2
         |du + offset_u|^2``, ``ratio = sigma_x / sigma_u``; no cost: it does not depend on the
         weights).
+
+        Raises:
+            FitStopped: With ``NUMERICAL_ERROR`` if the linearized map is not finite (a
+                demonstration far off the dynamics: noise 10 on the planar arm).
         """
         current = self
         for _ in range(SMOOTHING_STEPS):
@@ -271,6 +275,12 @@ class NoisyDemo:
             selection[:, current.ndx :] = ratio * np.eye(current.n)
             stacked = np.vstack([current.Phi, selection])
             target = np.r_[current.c, ratio * current.offset_u]
+            if not (np.all(np.isfinite(stacked)) and np.all(np.isfinite(target))):
+                raise FitStopped(
+                    Status.NUMERICAL_ERROR,
+                    "smoothing a demonstration: its linearized trajectory map is not finite "
+                    "(a demonstration far off the dynamics)",
+                )  # fmt: skip
             z = -np.linalg.lstsq(stacked, target, rcond=None)[0]
             current = NoisyDemo(problem, demo, about=current.smoothed(z))
         return current
@@ -433,7 +443,9 @@ class NoisyRun(Fit):
                 f"the fixed weight {self.fixed} must be positive; got {self.w0[self.fixed]}"
             )
         self.problems = [self.template.for_demonstration(d) for d in self.demos]
-        self.noisy = self._smoothed(1.0)
+        self.noisy: list[NoisyDemo] = []
+        """The demonstrations about their smoothed trajectories (the first step of
+        :meth:`learn`: it may fail, and a failure is a status)."""
         self.defects = dynamics_defects(self.template, self.demos)
         start = float(np.log(np.clip(self.defects / np.sqrt(2), 10 * SIGMA_MIN, SIGMA_MAX)))
         self.nuisance0 = np.array([0.0, start, start])
@@ -509,6 +521,7 @@ class NoisyRun(Fit):
         if free is None:
             free = np.tile([-np.inf, np.inf], (self.free.size, 1))
         bounds = np.vstack([free, nuisance_bounds()])
+        self.noisy = self._smoothed(1.0)
         theta, note = self._screen(bounds)
         moves, messages = [], []
         for smoothing in range(RESMOOTHINGS + 1):

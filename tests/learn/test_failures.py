@@ -1,0 +1,50 @@
+"""Issue 13: every failure of a fit ends in a status, never in an exception (adversarial
+inputs on the two-link arm)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ioc.learn import registry
+from ioc.learn.base import FitStopped, Status
+from ioc.learn.maxent_noise import NoisyDemo
+from tests.learn.arm import SOLVER, noisy_demos, template
+
+
+def _wild(count=4):
+    """Demonstrations with noise 10: far off the dynamics (their plans and smoothing diverge)."""
+    return noisy_demos(10.0, np.random.default_rng(0))[:count]
+
+
+def test_smoothing_a_demonstration_far_off_the_dynamics_is_a_numerical_error():
+    demo = _wild(1)[0]
+    problem = template().for_demonstration(demo)
+    with pytest.raises(FitStopped, match="not finite") as caught:
+        NoisyDemo(problem, demo).smooth(problem, demo, 1.0)
+    assert caught.value.status is Status.NUMERICAL_ERROR
+
+
+def test_maxent_on_demonstrations_far_off_the_dynamics_ends_in_a_status():
+    """It raised LinAlgError ('SVD did not converge') from the smoothing."""
+    result = registry.create("maxent", SOLVER, {"max_iter": 5}).fit(_wild(1), template())
+    assert result.status is Status.NUMERICAL_ERROR
+    assert "smoothing" in result.message
+
+
+@pytest.mark.slow
+def test_dlm_on_demonstrations_far_off_the_dynamics_ends_in_a_status():
+    """Its screen's smoothed inverse-KKT start raised LinAlgError (8 s)."""
+    result = registry.create("dlm", SOLVER, {"max_iter": 5}).fit(_wild(), template())
+    assert result.status is not Status.CONVERGED
+
+
+@pytest.mark.parametrize("name", ["projection", "feature_max_margin", "mwal", "frank_wolfe"])
+def test_apprenticeship_whose_first_plan_diverges_ends_in_a_status(name):
+    """It raised ValueError('the initial policy could not be planned')."""
+    learner = registry.create(name, SOLVER, {"max_iter": 5})
+    result = learner.fit(_wild(1), template())
+    assert result.status is Status.NUMERICAL_ERROR
+    assert "no policy was planned" in result.message
+    np.testing.assert_array_equal(result.weights, template().cost.weights)
+    assert learner.fit_mixture(_wild(1), template()).learn.status is Status.NUMERICAL_ERROR
