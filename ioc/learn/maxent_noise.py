@@ -211,13 +211,19 @@ class NoisyDemo:
 
         Raises:
             FitStopped: With ``NUMERICAL_ERROR`` if MaxEnt's Hessian ``M_vv`` is not positive
-                definite at ``w`` (a non-convex feature outweighing the others).
+                definite at ``w`` (a non-convex feature outweighing the others), or the
+                expansion is not finite.
         """
         nx = self.ndx
         beta, sx2, su2 = np.exp(log_beta), np.exp(2 * log_sx), np.exp(2 * log_su)
         M = np.tensordot(w, self.M, 1)
         b = w @ self.b
         R, bv, Mvv = M[nx:], b[nx:], M[nx:, nx:]
+        if not (np.all(np.isfinite(M)) and np.all(np.isfinite(b))):
+            raise FitStopped(
+                Status.NUMERICAL_ERROR, f"the features' expansion is not finite at w = {w} (a "
+                "demonstration far off the dynamics)",
+            )  # fmt: skip
         try:
             cv = scipy.linalg.cho_factor(Mvv)
         except np.linalg.LinAlgError:

@@ -340,3 +340,16 @@ def test_nan_and_infinity_are_written_as_null(tmp_path):
     assert json.loads((tmp_path / "x.json").read_text()) == {"a": [1.0, None], "b": None}
     write_json(tmp_path / "y.json", {"c": np.float64("inf")})
     assert json.loads((tmp_path / "y.json").read_text()) == {"c": None}
+
+
+@pytest.mark.slow
+def test_maxent_on_demonstrations_far_off_the_dynamics_exits_1(capsys, tmp_path):
+    """Noise 10 on the arm: scipy's 'array must not contain infs or NaNs' (a ValueError from
+    the Laplace expansion) ended the fit with exit 2 instead of a status (2 s)."""
+    wild, out = tmp_path / "wild.npz", tmp_path / "fit.json"
+    assert run(capsys, "generate", CONFIG, "--starts", "3", "--noise", "10", "--seed", "0",
+               "--out", wild, "--quiet")[0] == 0  # fmt: skip
+    status, _, err = run(capsys, "fit", CONFIG, "--demos", wild, "--method", "maxent",
+                         "--option", "max_iter=5", "--out", out, "--quiet")  # fmt: skip
+    assert status == 1 and one_line_error(err), err
+    assert json.loads(out.read_text())["status"] == "numerical_error"
