@@ -138,7 +138,8 @@ class Fit:
     Raises:
         ShapeError: If a demonstration does not match the problem, or the weights' size.
         ValueError: If the weights are not finite, all zero, negative where the learner keeps
-            them non-negative, or ``fixed`` names no feature.
+            them non-negative, or ``fixed`` names no feature or a weight that is not positive
+            (for a learner that fixes one).
         TypeError: If ``template`` is neither a problem nor a spec.
     """
 
@@ -152,6 +153,11 @@ class Fit:
             cost.weights if weights_init is None else weights_init, len(cost.weights),
             getattr(learner, "nonnegative", True),
         )  # fmt: skip
+        if hasattr(learner, "fixed") and not self.w0[self.fixed] > 0:
+            raise ValueError(
+                f"the fixed weight {cost.names[self.fixed]!r} must be positive: it sets the "
+                f"scale of the others; got {self.w0[self.fixed]}"
+            )  # fmt: skip
         self.demos = [d for _, d in demo_problems(self.template, demos)]
         self.log = bool(getattr(learner, "nonnegative", True))
         self.history: list[LearnIterationInfo] = []

@@ -254,10 +254,6 @@ class _Run(Fit):
 
     def __init__(self, *args) -> None:
         super().__init__(*args)
-        if self.w0[self.fixed] <= 0:
-            raise ValueError(
-                f"the fixed weight {self.fixed} must be positive; got {self.w0[self.fixed]}"
-            )
         self.demo_terms = [_Demo(self.template.for_demonstration(d), d) for d in self.demos]
         self.floor = self.learner.temperature.floor * sum(
             d.terms(self.w0).quad for d in self.demo_terms

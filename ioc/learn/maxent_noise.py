@@ -444,10 +444,6 @@ class NoisyRun(Fit):
 
     def __init__(self, *args) -> None:
         super().__init__(*args)
-        if self.w0[self.fixed] <= 0:
-            raise ValueError(
-                f"the fixed weight {self.fixed} must be positive; got {self.w0[self.fixed]}"
-            )
         self.problems = [self.template.for_demonstration(d) for d in self.demos]
         self.noisy: list[NoisyDemo] = []
         """The demonstrations about their smoothed trajectories (the first step of

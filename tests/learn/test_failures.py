@@ -48,3 +48,14 @@ def test_apprenticeship_whose_first_plan_diverges_ends_in_a_status(name):
     assert "no policy was planned" in result.message
     np.testing.assert_array_equal(result.weights, template().cost.weights)
     assert learner.fit_mixture(_wild(1), template()).learn.status is Status.NUMERICAL_ERROR
+
+
+@pytest.mark.parametrize("name", ["dlm", "maxent", "inverse_kkt", "projection", "scale_search"])
+def test_a_fixed_weight_of_zero_is_refused_before_any_work(name):
+    """DLM raised scipy's 'Each lower bound must be strictly less than each upper bound' after
+    its screen; inverse KKT returned all-zero weights as CONVERGED."""
+    w = template().cost.weights.copy()
+    w[-1] = 0.0
+    learner = registry.create(name, SOLVER, {})
+    with pytest.raises(ValueError, match="fixed weight 'control' must be positive"):
+        learner.fit(_wild(1), template(), weights_init=w)
