@@ -122,6 +122,11 @@ class _Run(Fit):
         self.objective: list[float] = []
 
     def learn(self) -> tuple[Array, Status, str]:
+        if not np.all(np.isfinite(self.expert)):
+            raise FitStopped(
+                Status.NUMERICAL_ERROR, "the demonstrations' feature counts are not finite "
+                "(values too large to square)",
+            )  # fmt: skip
         status, message = self.learner._loop(self)
         return self.best_weights(), status, self._best_message(message)
 

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.optimize
 
-from ioc.learn.base import Status
+from ioc.learn.base import FitStopped, Status
 from ioc.learn.fit import BaseLearner, Fit
 from ioc.learn.identifiability import optimality_matrix
 from ioc.types import Array
@@ -27,6 +27,11 @@ from ioc.types import Array
 class _Run(Fit):
     def learn(self) -> tuple[Array, Status, str]:
         G = optimality_matrix(self.demos, self.template)
+        if not np.all(np.isfinite(G)):
+            raise FitStopped(
+                Status.NUMERICAL_ERROR, "inverse KKT: the optimality conditions are not finite "
+                "on the demonstrations (values too large to square)",
+            )  # fmt: skip
         fixed, free, w0 = self.fixed, self.free, self.w0
         lower = 0.0 if self.learner.nonnegative else -np.inf
         out = scipy.optimize.lsq_linear(

@@ -9,7 +9,8 @@ import pytest
 from ioc.learn import registry
 from ioc.learn.base import FitStopped, Status
 from ioc.learn.maxent_noise import NoisyDemo
-from tests.learn.arm import SOLVER, noisy_demos, template
+from ioc.types import Trajectory
+from tests.learn.arm import SOLVER, clean_demos, noisy_demos, template
 
 
 def _wild(count=4):
@@ -59,3 +60,17 @@ def test_a_fixed_weight_of_zero_is_refused_before_any_work(name):
     learner = registry.create(name, SOLVER, {})
     with pytest.raises(ValueError, match="fixed weight 'control' must be positive"):
         learner.fit(_wild(1), template(), weights_init=w)
+
+
+def _huge_controls():
+    """Clean demonstrations with controls x 1e200: their squares overflow."""
+    return [Trajectory(d.xs, d.us * 1e200) for d in clean_demos()]
+
+
+@pytest.mark.parametrize("name", ["inverse_kkt", "projection", "mwal"])
+def test_demonstrations_too_large_to_square_end_in_a_status(name):
+    """Inverse KKT raised LinAlgError ('SVD did not converge'), and with it DLM's and MaxEnt's
+    default start; the apprenticeship learners raised NonFiniteError from their first plan."""
+    result = registry.create(name, SOLVER, {}).fit(_huge_controls(), template())
+    assert result.status is Status.NUMERICAL_ERROR
+    assert "not finite" in result.message
