@@ -64,7 +64,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ioc.learn.base import FitStopped, LearnResult, Status
-from ioc.learn.fit import BaseLearner, Fit, trajectory_loss
+from ioc.learn.fit import BaseLearner, Fit, finite_counts, trajectory_loss
 from ioc.learn.inner import PlanRecord
 from ioc.solvers import Problem
 from ioc.types import Array
@@ -122,11 +122,7 @@ class _Run(Fit):
         self.objective: list[float] = []
 
     def learn(self) -> tuple[Array, Status, str]:
-        if not np.all(np.isfinite(self.expert)):
-            raise FitStopped(
-                Status.NUMERICAL_ERROR, "the demonstrations' feature counts are not finite "
-                "(values too large to square)",
-            )  # fmt: skip
+        finite_counts(self.expert)
         status, message = self.learner._loop(self)
         return self.best_weights(), status, self._best_message(message)
 
@@ -403,8 +399,11 @@ def _conic(H: Array, g: Array, A: Array, lba, uba, lbx, ubx):
 
 
 def _margin_qp(D: Array) -> Array | None:
-    """``argmin |w|^2`` s.t. ``D w >= 1``, ``w >= 0``; None when infeasible (margin 0)."""
+    """``argmin |w|^2`` s.t. ``D w >= 1``, ``w >= 0``; None when infeasible (margin 0) or ``D``
+    is not finite."""
     J, K = D.shape
+    if not np.all(np.isfinite(D)):
+        return None  # OSQP raises on such data ('new KKT matrix is not quasidefinite')
     if np.all(D.max(axis=0) <= 0):
         return None  # no w >= 0 separates: every collected policy dominates the expert
     w = _conic(np.eye(K), np.zeros(K), D, 1.0, np.inf, 0.0, np.inf)

@@ -557,6 +557,21 @@ def positive_estimate(estimate, w0: Array, fixed: int) -> Array | None:
     return np.where(w > 0, w, ZERO_ESTIMATE * ratio * np.maximum(w0, 0.0))
 
 
+def finite_counts(counts: Array) -> Array:
+    """The demonstrations' feature counts, checked.
+
+    Raises:
+        FitStopped: With ``NUMERICAL_ERROR`` if one is not finite (a demonstration sample of
+            1e300, controls of 1e200).
+    """
+    if not np.all(np.isfinite(counts)):
+        raise FitStopped(
+            Status.NUMERICAL_ERROR,
+            "the demonstrations' feature counts are not finite (values too large to square)",
+        )
+    return counts
+
+
 def lbfgs_status(out) -> Status:
     """The status of a ``scipy.optimize.minimize(method="L-BFGS-B")`` result: an abnormal line
     search is reported as such, not as an iteration limit, unless it happened at a stationary

@@ -64,7 +64,7 @@ import numpy as np
 from ioc.costs import CostDerivatives
 from ioc.costs.imitation import BoundedLoss, TrajectoryLoss
 from ioc.learn.base import FitStopped, Status
-from ioc.learn.fit import BaseLearner, Fit
+from ioc.learn.fit import BaseLearner, Fit, finite_counts
 from ioc.learn.inner import PlanRecord
 from ioc.solvers import Problem
 from ioc.types import Array
@@ -306,6 +306,7 @@ class _Run(Fit):
         return min(log_s.values(), key=lambda ev: ev.objective)
 
     def learn(self) -> tuple[Array, Status, str]:
+        finite_counts(self.demo_counts)
         status, message = self.learner.method.minimise(self)
         return self._best_weights(), status, self._with_slacks(message)
 

@@ -8,6 +8,7 @@ import pytest
 
 from ioc.learn import registry
 from ioc.learn.base import FitStopped, Status
+from ioc.learn.feature_matching import _margin_qp
 from ioc.learn.maxent_noise import NoisyDemo
 from ioc.types import Trajectory
 from tests.learn.arm import SOLVER, clean_demos, noisy_demos, template
@@ -67,10 +68,17 @@ def _huge_controls():
     return [Trajectory(d.xs, d.us * 1e200) for d in clean_demos()]
 
 
-@pytest.mark.parametrize("name", ["inverse_kkt", "projection", "mwal"])
+@pytest.mark.parametrize("name", ["inverse_kkt", "projection", "mwal", "max_margin"])
 def test_demonstrations_too_large_to_square_end_in_a_status(name):
     """Inverse KKT raised LinAlgError ('SVD did not converge'), and with it DLM's and MaxEnt's
-    default start; the apprenticeship learners raised NonFiniteError from their first plan."""
+    default start; the apprenticeship learners raised NonFiniteError from their first plan;
+    max-margin planning ended MAX_ITER with 'best objective nan'."""
     result = registry.create(name, SOLVER, {}).fit(_huge_controls(), template())
     assert result.status is Status.NUMERICAL_ERROR
     assert "not finite" in result.message
+
+
+def test_a_margin_qp_no_plugin_can_solve_is_infeasible_not_an_exception():
+    """OSQP raised RuntimeError ('new KKT matrix is not quasidefinite') out of the
+    feature-matching max-margin fit on a demonstration sample of 1e300."""
+    assert _margin_qp(np.array([[np.nan, 1.0], [1.0, np.inf]])) is None
