@@ -19,6 +19,7 @@ from typing import Protocol
 
 import numpy as np
 
+from ioc.errors import NonFiniteError
 from ioc.solvers import Problem
 from ioc.status import Outcome, Status
 from ioc.types import Array, Trajectory
@@ -187,9 +188,17 @@ def demo_trajectory(demo, template: Problem) -> Trajectory:
 
     Raises:
         ShapeError: If its state or control size differs from the problem's.
+        NonFiniteError: If it holds NaN or infinite entries.
     """
     trajectory = demo if isinstance(demo, Trajectory) else demo.to_trajectory()
     template.for_demonstration(trajectory)  # validates the sizes
+    for name, values in (("states", trajectory.xs), ("controls", trajectory.us)):
+        if not np.all(np.isfinite(values)):
+            rows = np.unique(np.nonzero(~np.isfinite(values))[0])
+            raise NonFiniteError(
+                f"a demonstration's {name} have non-finite entries at steps {rows}; expected "
+                "finite values"
+            )
     return trajectory
 
 

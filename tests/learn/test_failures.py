@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from ioc.errors import NonFiniteError
 from ioc.learn import registry
 from ioc.learn.base import FitStopped, Status
 from ioc.learn.feature_matching import _margin_qp
@@ -82,3 +83,16 @@ def test_a_margin_qp_no_plugin_can_solve_is_infeasible_not_an_exception():
     """OSQP raised RuntimeError ('new KKT matrix is not quasidefinite') out of the
     feature-matching max-margin fit on a demonstration sample of 1e300."""
     assert _margin_qp(np.array([[np.nan, 1.0], [1.0, np.inf]])) is None
+
+
+@pytest.mark.parametrize("name", ["dlm", "max_margin", "inverse_kkt", "projection", "bc"])
+def test_a_non_finite_demonstration_is_refused_before_any_work(name):
+    """A NaN state raised NonFiniteError ('xs has non-finite entries') from inside the fit,
+    after DLM's and MaxEnt's initial estimate; the policy baselines reported diverging
+    rollouts."""
+    demos = list(clean_demos())
+    xs = demos[0].xs.copy()
+    xs[3, 0] = np.nan
+    demos[0] = Trajectory(xs, demos[0].us)
+    with pytest.raises(NonFiniteError, match="demonstration's states have non-finite entries"):
+        registry.create(name, SOLVER, {}).fit(demos, template())
