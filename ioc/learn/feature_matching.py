@@ -200,6 +200,8 @@ class _Apprenticeship(BaseLearner):
         floor: float = FLOOR,
         verbose: int = 0,
     ) -> None:
+        if max_iter < 1:
+            raise ValueError(f"max_iter must be >= 1; got {max_iter}")
         self.solver, self.epsilon, self.max_iter = solver, float(epsilon), int(max_iter)
         self.fixed, self.floor, self.verbose = fixed, float(floor), int(verbose)
 

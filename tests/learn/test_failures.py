@@ -9,7 +9,8 @@ import pytest
 from ioc.errors import NonFiniteError
 from ioc.learn import registry
 from ioc.learn.base import FitStopped, Status
-from ioc.learn.feature_matching import _margin_qp
+from ioc.learn.dlm import DirectLossMinimization
+from ioc.learn.feature_matching import MWAL, AbbeelNgProjection, _margin_qp
 from ioc.learn.maxent_noise import NoisyDemo
 from ioc.types import Trajectory
 from tests.learn.arm import SOLVER, clean_demos, noisy_demos, template
@@ -96,3 +97,11 @@ def test_a_non_finite_demonstration_is_refused_before_any_work(name):
     demos[0] = Trajectory(xs, demos[0].us)
     with pytest.raises(NonFiniteError, match="demonstration's states have non-finite entries"):
         registry.create(name, SOLVER, {}).fit(demos, template())
+
+
+@pytest.mark.parametrize("learner", [DirectLossMinimization, MWAL, AbbeelNgProjection])
+def test_max_iter_0_is_refused_at_construction(learner):
+    """DLM raised scipy's '`max_nfev` must be None or positive integer' after its initial
+    estimate; MWAL raised UnboundLocalError."""
+    with pytest.raises(ValueError, match="max_iter must be >= 1; got 0"):
+        learner(SOLVER, max_iter=0)
