@@ -935,8 +935,11 @@ def _update(config: dict, overrides: dict, where: str) -> None:
 
 
 def _typed(value, default, where: str):
-    """``value`` if it has the type of ``default`` (bool, int, float, str, list), else an error
-    naming both; an int where a float is expected becomes a float."""
+    """``value`` if it has the type of ``default`` (bool, int, float, str, list).
+
+    An int where a float is expected becomes a float; any other mismatch is an error naming
+    both.
+    """
     if isinstance(default, bool):
         ok = isinstance(value, bool)
     elif isinstance(default, float):

@@ -401,8 +401,10 @@ def _conic(H: Array, g: Array, A: Array, lba, uba, lbx, ubx):
 
 
 def _margin_qp(D: Array) -> Array | None:
-    """``argmin |w|^2`` s.t. ``D w >= 1``, ``w >= 0``; None when infeasible (margin 0) or ``D``
-    is not finite."""
+    """``argmin |w|^2`` s.t. ``D w >= 1``, ``w >= 0``.
+
+    None when infeasible (margin 0) or when ``D`` is not finite.
+    """
     J, K = D.shape
     if not np.all(np.isfinite(D)):
         return None  # OSQP raises on such data ('new KKT matrix is not quasidefinite')

@@ -268,8 +268,10 @@ plan.record = PlanRecord
 
 
 def _failed(result: SolveResult) -> bool:
-    """Whether a solve ended without a usable plan: not finite, or stopped before its limit
-    without converging."""
+    """Whether a solve ended without a usable plan.
+
+    That is, not finite, or stopped before its iteration limit without converging.
+    """
     return not _finite(result) or result.status not in (Status.CONVERGED, Status.MAX_ITER)
 
 

@@ -200,8 +200,10 @@ class FDDP(ShootingSolver):
 
     @classmethod
     def like(cls, solver: ShootingSolver) -> FDDP:
-        """An FDDP with the shared options of another shooting solver (tolerance, limits,
-        regularisation, acceptance, warm start), silent."""
+        """An FDDP with the shared options of another shooting solver, silent.
+
+        The options: tolerance, iteration limit, regularisation, acceptance, warm start.
+        """
         return cls(
             max_iter=solver.max_iter, tol=solver.tol, reg_init=solver.reg_init,
             reg_min=solver.reg_min, reg_max=solver.reg_max, reg_factor=solver.reg_factor,

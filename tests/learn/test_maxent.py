@@ -188,5 +188,6 @@ def test_a_fit_that_cannot_start_anywhere_says_why(monkeypatch, noisy):
     demos = noisy_demos(0.01, np.random.default_rng(3)) if noisy else clean_demos()
     fit = MaxEntIOC(SOLVER, observation_noise=noisy, restart=None).fit(demos, template())
     assert fit.status is Status.NUMERICAL_ERROR
-    assert "not finite at any starting weight (weights_init, the inverse_kkt estimate)" in fit.message
+    starts = "not finite at any starting weight (weights_init, the inverse_kkt estimate)"
+    assert starts in fit.message
     assert reason in fit.message
