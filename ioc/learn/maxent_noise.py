@@ -445,9 +445,14 @@ class NoisyRun(Fit):
     def __init__(self, *args) -> None:
         super().__init__(*args)
         self.problems = [self.template.for_demonstration(d) for d in self.demos]
-        self.noisy: list[NoisyDemo] = []
-        """The demonstrations about their smoothed trajectories (the first step of
-        :meth:`learn`: it may fail, and a failure is a status)."""
+        self.smoothing_failure: FitStopped | None = None
+        """Why the demonstrations could not be smoothed (one far off the dynamics), raised by
+        :meth:`learn` so that it ends in a status."""
+        try:
+            self.noisy = self._smoothed(1.0)
+            """The demonstrations about their smoothed trajectories."""
+        except FitStopped as stop:
+            self.noisy, self.smoothing_failure = [], stop
         self.defects = dynamics_defects(self.template, self.demos)
         start = float(np.log(np.clip(self.defects / np.sqrt(2), 10 * SIGMA_MIN, SIGMA_MAX)))
         self.nuisance0 = np.array([0.0, start, start])
@@ -523,7 +528,8 @@ class NoisyRun(Fit):
         if free is None:
             free = np.tile([-np.inf, np.inf], (self.free.size, 1))
         bounds = np.vstack([free, nuisance_bounds()])
-        self.noisy = self._smoothed(1.0)
+        if self.smoothing_failure is not None:
+            raise self.smoothing_failure
         theta, note = self._screen(bounds)
         moves, messages = [], []
         for smoothing in range(RESMOOTHINGS + 1):
