@@ -31,7 +31,10 @@ vector for all: an in-sample ceiling). With ``via_even = N`` the via regions are
 along the training demos' DTW barycenter (a shape copied from the training path: not a
 task-general feature). With ``demo_timing = true`` the progress features follow the training
 demos' mean progress along their chords instead of the minimum-jerk timing (4 held-out demos per
-set: learned RMSE 2.7% lower on the median ds-opt set, none won; no change on the letters).
+set: learned RMSE 2.7% lower on the median ds-opt set, none won; no change on the letters); in
+the leave-one-task-out the other tasks' demos set that timing (4 held-out demos per set, seeds
+0-2: learned RMSE 0.5-1.7% lower on the median ds-opt set, 0, 2 and 1 of 9 won against 0, 2
+and 0 without it; 3.0% lower on the median letter, 3 of 13 won instead of 1).
 
 Development: PbDlib's handwritten letters (``tasks = ["letter_A", ...]``, 2-D, 10-16 demos
 each) run like the 2-D sets; try a change of the cost or the learner on them, then let the nine
@@ -535,18 +538,23 @@ def _progress_along(path: np.ndarray) -> np.ndarray:
     return (path - path[0]) @ chord / (chord @ chord)
 
 
-def general_geometry(dim: int, config: dict) -> Geometry:
+def general_geometry(dim: int, config: dict, paths: list = ()) -> Geometry:
     """The task-general parameters of the leave-one-task-out: approach from above in 3-D.
 
     No chord profiles: they carry a task's own timing and shape, and the ds-opt tasks differ in
     both (the chord-frame mean of the other tasks' demos is further from a held-out task's
     demos than the minimum-jerk line on 7 of 9 sets; learned on the other tasks, the profiles
-    made the held-out plans 15% worse than the initial weights on the median set).
+    made the held-out plans 15% worse than the initial weights on the median set). With
+    ``demo_timing`` the progress features follow the mean progress along their chords of
+    ``paths`` (the other tasks' demos, on one grid), else the minimum-jerk timing.
     """
     geo = config["geometry"]
+    timing = None
+    if geo["demo_timing"] and len(paths):
+        timing = np.mean([_progress_along(p) for p in paths], axis=0)
     if dim == 3:
-        return Geometry(UP, lift=geo["lift"], approach_from=geo["approach_from"])
-    return Geometry(None)
+        return Geometry(UP, lift=geo["lift"], approach_from=geo["approach_from"], timing=timing)
+    return Geometry(None, timing=timing)
 
 
 def _profiles(dim: int, geo: dict) -> dict:
@@ -699,7 +707,7 @@ def leave_one_task_out(task: Task, others: list, config: dict, seed: int) -> dic
     if config["folds"]:
         held = np.sort(rng.permutation(held)[: config["folds"]])
     tests = [on_grid(task.paths[i], T) for i in held]
-    geometry = general_geometry(task.dim, config)
+    geometry = general_geometry(task.dim, config, copies)
     fold = run_fold(task, tests, learn_paths, copies, geometry, config)
     result = summarize(task, [fold], [task.names[i] for i in held])
     result["metrics"]["trained_on"] = [o.name for o in others]

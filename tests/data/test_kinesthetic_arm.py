@@ -166,6 +166,22 @@ def test_demo_timing_is_the_demos_mean_progress(story):
         np.testing.assert_array_equal(feature.timing, geometry.timing)
 
 
+def test_demo_timing_in_the_leave_one_task_out_is_the_other_tasks_mean_progress(story):
+    config = story.load_config(None)
+    s = np.linspace(0.0, 1.0, 31)
+    early, late = np.sqrt(s), s**2
+    ends = ((np.zeros(3), np.array([0.3, 0.1, 0.0])), (np.array([0.1, 0.0, 0.2]), -np.ones(3)))
+    paths = [a + p[:, None] * (b - a) for p, (a, b) in zip((early, late), ends, strict=True)]
+    for dim in (2, 3):
+        assert story.general_geometry(dim, config, paths).timing is None  # the default: min-jerk
+    config["geometry"]["demo_timing"] = True
+    for dim in (2, 3):
+        geometry = story.general_geometry(dim, config, paths)
+        np.testing.assert_allclose(geometry.timing, (early + late) / 2, atol=1e-12)
+        assert geometry.bumps == 0  # still no chord profiles
+    assert story.general_geometry(3, config).timing is None  # no paths: min-jerk
+
+
 @needs_letters
 def test_the_letters_are_a_development_set(story, tmp_path):
     path = tmp_path / "letters.toml"
