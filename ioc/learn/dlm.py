@@ -146,6 +146,11 @@ class _Run(Fit):
         """The screen's candidates (parameters, start corrections, loss or None if not run; None
         for the one the fit went on from) for :class:`~ioc.learn.dlm_rescue.Restart`."""
         self._cache: dict[bytes, list] = {}
+        self._jacobians: dict[bytes, list] = {}
+        """The residual Jacobians' records of the cached plans (:meth:`_sensitivities`)."""
+        self._accepted = np.inf
+        """The loss at the least squares' current point: a trial point below it is a step
+        the trust region takes, so its plans must be strict minima (:meth:`trial_residuals`)."""
         self._size, self.rejected, self.sigma, self.ftol = None, 0, float("nan"), learner.tol
         """The number of residuals (known after the first evaluation), the rejected trials, the
         noise the residuals show at the solution, the loss tolerance (:data:`STOP_OFFSET`)."""
@@ -201,10 +206,21 @@ class _Run(Fit):
     def residuals(self, w: Array) -> Array:
         return np.concatenate([record.residual for _, record in self.plans(w)])
 
+    def _sensitivities(self, w: Array) -> list:
+        """The residual Jacobians' records at ``w``, failed ones included (cached like the
+        plans).
+        """
+        key = w.tobytes() + self.deltas.tobytes()
+        if key not in self._jacobians:
+            tasks, records = zip(*self._converged(w), strict=True)
+            flags = [self.refine] * len(tasks)
+            if len(self._jacobians) == 4:
+                del self._jacobians[next(iter(self._jacobians))]
+            self._jacobians[key] = self.runner.map(residual_jacobian, tasks, records, flags)
+        return self._jacobians[key]
+
     def residual_jacobian(self, w: Array) -> Array:
-        tasks, records = zip(*self._converged(w), strict=True)
-        flags = [self.refine] * len(tasks)
-        blocks = sensitive(self.runner.map(residual_jacobian, tasks, records, flags))
+        blocks = sensitive(self._sensitivities(w))
         jacobian = np.concatenate([b.weights for b in blocks])[:, self.free]
         if not self.refine:
             return jacobian
@@ -276,6 +292,7 @@ class _Run(Fit):
     def clear_plans(self) -> None:
         """Forgets the cached plans (after the loss or the solver changed)."""
         self._cache.clear()
+        self._jacobians.clear()
 
     def _screened_start(self) -> tuple[Array, str]:
         """The parameters the fit starts from and why: with the exact least squares, the end
@@ -375,9 +392,11 @@ class _Run(Fit):
 
     def trial_residuals(self, theta: Array) -> Array:
         """The residuals at a trial point of the least squares; infinite where an inner solve
-        diverges or does not converge, which the trust region treats as a failed step (it
-        shrinks and tries again). At the first point they are what they are: the Jacobian there
-        then stops the fit and says why.
+        diverges or does not converge, or where a step the trust region would take (a lower
+        loss) reaches a plan that is no strict local minimum (a saddle of the inner problem,
+        where the solution sensitivity is undefined), which the trust region treats as a failed
+        step (it shrinks and tries again). At the first point they are what they are: the
+        Jacobian there then stops the fit and says why.
         """
         self._set_starts(theta)
         w = self.weights(theta)
@@ -393,20 +412,26 @@ class _Run(Fit):
             return np.full(self._size, np.inf)
         residuals = self.residuals(w)
         self._size = residuals.size
+        if not first and 0.5 * residuals @ residuals < self._accepted:
+            if any(block.error for block in self._sensitivities(w)):
+                self.rejected += 1
+                return np.full(self._size, np.inf)
         return residuals
 
     def least_squares(self, theta0: Array, evaluations: int | None = None):
         """Bounded trust-region least squares from ``theta0`` (at most ``evaluations`` batches
         of plans, ``max_iter`` by default): the parameters, status and message.
         """
-        fun, self._size = self.trial_residuals, None
+        fun, self._size, self._accepted = self.trial_residuals, None, np.inf
 
         def jac(theta):
             self._set_starts(theta)
             w = self.weights(theta)
             J = self.residual_jacobian(w)
             J[:, : len(self.free)] = self.chain(w, J[:, : len(self.free)])
-            self.record_theta(theta, float(np.linalg.norm(J.T @ fun(theta))))
+            f = fun(theta)
+            self._accepted = 0.5 * f @ f
+            self.record_theta(theta, float(np.linalg.norm(J.T @ f)))
             return J
 
         lower, upper = self._bounds()
@@ -431,8 +456,8 @@ class _Run(Fit):
         status = Status.CONVERGED if out.status > 0 else Status.MAX_ITER
         message = f"least squares: {out.message}"
         if self.rejected:
-            message += (f" ({self.rejected} trial steps rejected: an inner solve diverged or did "
-                        "not converge)")  # fmt: skip
+            message += (f" ({self.rejected} trial steps rejected: an inner solve diverged, did "
+                        "not converge or reached no strict local minimum)")  # fmt: skip
         return out.x[: len(self.free)], status, message
 
     def _precision(self, out) -> None:

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from ioc.errors import ShapeError
+from ioc.learn import dlm as dlm_module
 from ioc.learn import (
     BlackBox,
     DirectLossMinimization,
@@ -13,6 +14,7 @@ from ioc.learn import (
     TaskSpaceLoss,
     TrajectoryLoss,
 )
+from ioc.learn.inner import JacobianRecord
 from ioc.status import Status
 from ioc.types import Trajectory
 from tests.helpers import central_gradient
@@ -303,3 +305,27 @@ def test_an_unconverged_solve_at_the_first_point_stops_the_fit():
         clean_demos()[:2], template(), weights_init=perturbed_weights(np.random.default_rng(2))
     )
     assert fit.status is Status.NUMERICAL_ERROR and "did not converge" in fit.message
+
+
+def test_a_trial_point_at_a_saddle_of_the_inner_problem_is_a_rejected_step(monkeypatch):
+    """A step the trust region would take (a lower loss) whose plan is no strict minimum (the
+    sensitivity's Riccati sweep fails there, as at a saddle of the inner problem) is rejected
+    like a diverged solve: the fit goes on, instead of stopping at the point it cannot
+    differentiate (test-0019 of the zoo's test split stopped with numerical_error so)."""
+    seen, real = [], dlm_module.residual_jacobian
+
+    def saddle_at_first_steps(task, record, starts=False):
+        key = tuple(task.weights)
+        if key not in seen:
+            seen.append(key)
+        if seen.index(key) in (1, 2):
+            return JacobianRecord(None, error="the reduced Hessian is not positive definite")
+        return real(task, record, starts)
+
+    monkeypatch.setattr(dlm_module, "residual_jacobian", saddle_at_first_steps)
+    fit = DirectLossMinimization(SOLVER, init=None).fit(
+        clean_demos()[:2], template(), weights_init=perturbed_weights(np.random.default_rng(2))
+    )
+    assert fit.success and "2 trial steps rejected" in fit.message, fit.message
+    assert "strict local minimum" in fit.message
+    assert len(seen) > 3 and _relative_error(fit.weights) < 1e-6
