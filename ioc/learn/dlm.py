@@ -59,10 +59,8 @@ from ioc.learn.fit import (
     DOUBT_FLOOR,
     BaseLearner,
     Fit,
-    dynamics_defects,
     far_above_noise,
     lbfgs_status,
-    miss_doubt,
     trajectory_loss,
 )
 from ioc.learn.inner import (
@@ -137,7 +135,6 @@ class _Run(Fit):
                 "refine_starts needs the exact gradient (ExactGradient) and losses in "
                 "residual form (ioc.costs.imitation)"
             )
-        self.defects = dynamics_defects(self.template, self.demos)
         self.refine, self.noisy = learner.refine_starts, self.defects > REFINE_ABOVE
         if self.refine is None:  # from the data: noisy demonstrations have noisy starts
             self.refine = refinable and self.noisy
@@ -207,9 +204,7 @@ class _Run(Fit):
         return np.concatenate([record.residual for _, record in self.plans(w)])
 
     def _sensitivities(self, w: Array) -> list:
-        """The residual Jacobians' records at ``w``, failed ones included (cached like the
-        plans).
-        """
+        """The residual Jacobians' records at ``w``, failed ones included (cached as the plans)."""
         key = w.tobytes() + self.deltas.tobytes()
         if key not in self._jacobians:
             tasks, records = zip(*self._converged(w), strict=True)
@@ -374,8 +369,6 @@ class _Run(Fit):
         unconverged = sum(not r.converged for r in records)
         if unconverged:
             out.append(f"{unconverged} of {len(records)} final plans did not converge")
-        if self.residual_form:
-            out.append(miss_doubt(records, self.defects))
         if self.standard_errors is not None:
             names = [self.template.cost.names[k] for k in self.free]
             out.append(imprecise(names, self.standard_errors[self.free]))

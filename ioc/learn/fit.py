@@ -381,9 +381,19 @@ class Fit:
             return []
         return self.solve_plans(w, loss=trajectory_loss, **self.around_demos())
 
+    @functools.cached_property
+    def defects(self) -> float:
+        """How far the demonstrations are off the dynamics (:func:`dynamics_defects`)."""
+        return dynamics_defects(self.template, self.demos)
+
     def doubts(self, w: Array, records: list[PlanRecord]) -> list[str]:
-        """Why the result may not be trustworthy: weights at an end of their range."""
+        """Why the result may not be trustworthy: final plans that miss the demonstrations far
+        above their noise (:func:`miss_doubt`, where the plans have residuals), weights at an
+        end of their range.
+        """
         out = []
+        if records and all(r.residual is not None for r in records):
+            out = [doubt for doubt in [miss_doubt(records, self.defects)] if doubt]
         if not self.log or not w[self.fixed] > 0:
             return out
         names = self.template.cost.names
@@ -645,11 +655,13 @@ def dynamics_defects(problem: Problem, demos) -> float:
     """
     dynamics, space = problem.dynamics, problem.dynamics.space
     squares, count = 0.0, 0
-    for demo in demos:
-        for t in range(len(demo.us)):
-            d = space.difference(demo.xs[t + 1], dynamics.step(demo.xs[t], demo.us[t], check=False))
-            squares += float(d @ d)
-            count += d.size
+    with np.errstate(over="ignore", invalid="ignore"):  # demonstrations too large: inf
+        for demo in demos:
+            for t in range(len(demo.us)):
+                x = dynamics.step(demo.xs[t], demo.us[t], check=False)
+                d = space.difference(demo.xs[t + 1], x)
+                squares += float(d @ d)
+                count += d.size
     return float(np.sqrt(squares / max(count, 1)))
 
 

@@ -46,10 +46,8 @@ import scipy.optimize
 from ioc.learn.base import FitStopped, Status
 from ioc.learn.fit import (
     Fit,
-    dynamics_defects,
     far_above_noise,
     lbfgs_status,
-    miss_doubt,
     projected_norm,
 )
 from ioc.learn.inverse_kkt import InverseKKT
@@ -453,7 +451,6 @@ class NoisyRun(Fit):
             """The demonstrations about their smoothed trajectories."""
         except FitStopped as stop:
             self.noisy, self.smoothing_failure = [], stop
-        self.defects = dynamics_defects(self.template, self.demos)
         start = float(np.log(np.clip(self.defects / np.sqrt(2), 10 * SIGMA_MIN, SIGMA_MAX)))
         self.nuisance0 = np.array([0.0, start, start])
         """The temperature and noise levels a profile starts afresh from (:meth:`profile`)."""
@@ -737,7 +734,6 @@ class NoisyRun(Fit):
 
     def doubts(self, w: Array, records) -> list[str]:
         out = super().doubts(w, records)
-        out.append(miss_doubt(records, self.defects))
         if self.standard_errors is not None:
             names = [self.template.cost.names[k] for k in self.free]
             source = "Laplace standard errors from the likelihood's curvature"
