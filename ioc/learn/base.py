@@ -159,6 +159,15 @@ class FitStopped(Exception):
         self.status, self.message = status, message
 
 
+def iteration_limit(max_iter) -> int:
+    """A learner's ``max_iter``, refused below 1 at its construction (not part-way through a
+    fit).
+    """
+    if not max_iter >= 1:
+        raise ValueError(f"max_iter must be >= 1; got {max_iter}")
+    return int(max_iter)
+
+
 def split_weights(cost, fixed: int | str) -> tuple[int, Array]:
     """The index of the weight that fixes the scale and the indices of the free ones.
 

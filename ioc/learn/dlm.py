@@ -46,7 +46,7 @@ from collections.abc import Callable
 import numpy as np
 import scipy.optimize
 
-from ioc.learn.base import FitStopped, Status
+from ioc.learn.base import FitStopped, Status, iteration_limit
 from ioc.learn.dlm_rescue import Restart, tighten
 from ioc.learn.dlm_routes import (
     BlackBox,
@@ -564,9 +564,7 @@ class DirectLossMinimization(BaseLearner):
         if not callable(getattr(self.warm_start, "warm_starts", None)):
             raise TypeError(f"warm_start must be DemoControls() or PreviousPlan(); got {warm_start!r}")
         self.fixed, self.nonnegative = fixed, bool(nonnegative)
-        if max_iter < 1:
-            raise ValueError(f"max_iter must be >= 1; got {max_iter}")
-        self.max_iter, self.tol = int(max_iter), float(tol)
+        self.max_iter, self.tol = iteration_limit(max_iter), float(tol)
         self.refine_starts = None if refine_starts is None else bool(refine_starts)
         self.init, self.verbose = init, int(verbose)
         if int(screen) < 0:

@@ -63,7 +63,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ioc.learn.base import FitStopped, LearnResult, Status
+from ioc.learn.base import FitStopped, LearnResult, Status, iteration_limit
 from ioc.learn.fit import BaseLearner, Fit, finite_counts, trajectory_loss
 from ioc.learn.inner import PlanRecord
 from ioc.solvers import Problem
@@ -200,9 +200,8 @@ class _Apprenticeship(BaseLearner):
         floor: float = FLOOR,
         verbose: int = 0,
     ) -> None:
-        if max_iter < 1:
-            raise ValueError(f"max_iter must be >= 1; got {max_iter}")
-        self.solver, self.epsilon, self.max_iter = solver, float(epsilon), int(max_iter)
+        self.solver, self.epsilon = solver, float(epsilon)
+        self.max_iter = iteration_limit(max_iter)
         self.fixed, self.floor, self.verbose = fixed, float(floor), int(verbose)
 
     def fit_mixture(self, demos, template: Problem, *, weights_init=None, callback=None,

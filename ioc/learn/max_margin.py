@@ -63,7 +63,7 @@ import numpy as np
 
 from ioc.costs import CostDerivatives
 from ioc.costs.imitation import BoundedLoss, TrajectoryLoss
-from ioc.learn.base import FitStopped, Status
+from ioc.learn.base import FitStopped, Status, iteration_limit
 from ioc.learn.fit import BaseLearner, Fit, finite_counts
 from ioc.learn.inner import PlanRecord
 from ioc.solvers import Problem
@@ -173,8 +173,8 @@ class Subgradient:
             ev = run.evaluate_iteration(w)
         best = 1 + min(range(len(run.history)), key=lambda k: run.history[k].loss)
         return Status.MAX_ITER, (
-            f"subgradient: best objective {run.best.objective:.6e} at iteration {best} of "
-            f"{learner.max_iter}"
+            f"subgradient: best objective {run.best.objective:.6e} at evaluation {best} of "
+            f"{len(run.history)} (the scale search's included)"
         )
 
 
@@ -367,11 +367,9 @@ class MaxMarginPlanning(BaseLearner):
         for name, value in (("margin", margin), ("reg", reg)):
             if not value > 0:
                 raise ValueError(f"{name} must be positive; got {value}")
-        if max_iter < 1:
-            raise ValueError(f"max_iter must be >= 1; got {max_iter}")
         self.solver, self.loss = solver, loss
         self.margin, self.reg = float(margin), float(reg)
-        self.max_iter, self.verbose = int(max_iter), int(verbose)
+        self.max_iter, self.verbose = iteration_limit(max_iter), int(verbose)
 
     def slacks(self, demos, template: Problem, weights) -> Array:
         """The slacks ``zeta_i(w)`` at given weights: one loss-augmented solve per demonstration.

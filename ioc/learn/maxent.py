@@ -82,7 +82,14 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.optimize
 
-from ioc.learn.base import FitStopped, Status, demo_problems, split_weights, template_problem
+from ioc.learn.base import (
+    FitStopped,
+    Status,
+    demo_problems,
+    iteration_limit,
+    split_weights,
+    template_problem,
+)
 from ioc.learn.fit import BaseLearner, Fit, dynamics_defects, lbfgs_status, projected_norm
 from ioc.learn.inverse_kkt import InverseKKT
 from ioc.learn.maxent_noise import DEFAULT_RESTART, NoisyRestart, NoisyRun
@@ -388,7 +395,8 @@ class MaxEntIOC(BaseLearner):
             observation_noise = False
         self.observation_noise = None if observation_noise is None else bool(observation_noise)
         self.solver, self.fixed = solver, fixed
-        self.max_iter, self.tol, self.verbose = int(max_iter), float(tol), int(verbose)
+        self.max_iter, self.tol = iteration_limit(max_iter), float(tol)
+        self.verbose = int(verbose)
 
     def evaluate(self, demos, template: Problem, weights) -> tuple[float, Array]:
         """The negative log-likelihood ``-sum_i log p(u_i | w)`` and its gradient (n_features,).

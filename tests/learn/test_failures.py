@@ -11,6 +11,8 @@ from ioc.learn import registry
 from ioc.learn.base import FitStopped, Status
 from ioc.learn.dlm import DirectLossMinimization
 from ioc.learn.feature_matching import MWAL, AbbeelNgProjection, _margin_qp
+from ioc.learn.max_margin import MaxMarginPlanning
+from ioc.learn.maxent import MaxEntIOC
 from ioc.learn.maxent_noise import NoisyDemo
 from ioc.types import Trajectory
 from tests.learn.arm import SOLVER, clean_demos, noisy_demos, template
@@ -99,9 +101,11 @@ def test_a_non_finite_demonstration_is_refused_before_any_work(name):
         registry.create(name, SOLVER, {}).fit(demos, template())
 
 
-@pytest.mark.parametrize("learner", [DirectLossMinimization, MWAL, AbbeelNgProjection])
+@pytest.mark.parametrize(
+    "learner", [DirectLossMinimization, MWAL, AbbeelNgProjection, MaxEntIOC, MaxMarginPlanning]
+)
 def test_max_iter_0_is_refused_at_construction(learner):
     """DLM raised scipy's '`max_nfev` must be None or positive integer' after its initial
-    estimate; MWAL raised UnboundLocalError."""
+    estimate; MWAL raised UnboundLocalError; MaxEnt accepted it."""
     with pytest.raises(ValueError, match="max_iter must be >= 1; got 0"):
         learner(SOLVER, max_iter=0)
