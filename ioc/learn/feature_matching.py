@@ -323,7 +323,11 @@ class AbbeelNgMaxMargin(_Apprenticeship):
         run.plan(run.w0)
         for _ in range(self.max_iter):
             D = np.array(run.nus) - 1.0  # mu_j - mu_E, normalised
-            w = _margin_qp(D)
+            # the margin is at most the positive part of every row: once a policy matches the
+            # expert to rounding, no QP is solved (every plugin fails on it, qpOASES printing
+            # its banner to stdout)
+            bound = float(np.min(np.linalg.norm(np.maximum(D, 0.0), axis=1)))
+            w = _margin_qp(D) if bound > self.epsilon else None
             t = 0.0 if w is None else 1.0 / float(np.linalg.norm(w))
             run.coefficients = _closest_mixture(np.array(run.nus))
             run.record_objective(t)

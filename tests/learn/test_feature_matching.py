@@ -117,3 +117,12 @@ def test_fit_returns_the_best_single_policy_and_callback_stops():
     assert fit.status.name == "STOPPED_BY_CALLBACK"
     assert fit.iterations == 3
     assert len(fit.plans) == len(clean_demos())
+
+
+def test_max_margin_from_the_expert_weights_solves_no_qp_and_prints_nothing(capfd):
+    """From the weights that made the demonstrations, the first policy matches the expert to
+    rounding (counts within 1e-9): the margin is then below epsilon without a QP, which every
+    plugin failed on (qpOASES, the last, printing its copyright banner to stdout)."""
+    fit = AbbeelNgMaxMargin(SOLVER, max_iter=3).fit(clean_demos()[:2], template())
+    assert fit.success and "t = 0.000e+00 <= epsilon" in fit.message, fit.message
+    assert capfd.readouterr().out == ""
