@@ -298,6 +298,9 @@ class _Run(Fit):
             start, note = self.start_weights()
             return self.parameters(start), note
         found, zero = self.start_candidates(), np.zeros_like(self.deltas)
+        if not found:  # no init learner: the fit starts from weights_init (the restart may not)
+            self.screened = {}
+            return self.parameters(self.w0), ""
         self.screened = {name: (self.parameters(w), zero, None) for name, (w, value, _)
                          in found.items() if np.isfinite(value)}  # fmt: skip
         ended = {}

@@ -329,3 +329,16 @@ def test_a_trial_point_at_a_saddle_of_the_inner_problem_is_a_rejected_step(monke
     assert fit.success and "2 trial steps rejected" in fit.message, fit.message
     assert "strict local minimum" in fit.message
     assert len(seen) > 3 and _relative_error(fit.weights) < 1e-6
+
+
+def test_without_an_init_learner_a_noisy_fit_starts_from_weights_init():
+    """``init=None`` starts from ``weights_init``, as documented: on noisy demonstrations the
+    screen used to start the fit from the inverse-KKT estimate of the smoothed demonstrations
+    instead (its zero entries filled from ``weights_init``), so a zoo fit 'from the truth'
+    (``scripts/bench_zoo.py --start truth``) did not start there."""
+    w0 = perturbed_weights(np.random.default_rng(4))
+    fit = DirectLossMinimization(SOLVER, init=None, max_iter=3).fit(
+        noisy_demos(0.01, np.random.default_rng(0))[:2], template(), weights_init=w0
+    )
+    assert np.array_equal(fit.history[0].weights, w0), fit.history[0].weights
+    assert "smoothed" not in fit.message, fit.message
