@@ -160,9 +160,7 @@ class FitStopped(Exception):
 
 
 def iteration_limit(max_iter) -> int:
-    """A learner's ``max_iter``, refused below 1 at its construction (not part-way through a
-    fit).
-    """
+    """A learner's ``max_iter``, refused below 1 at its construction (not during a fit)."""
     if not max_iter >= 1:
         raise ValueError(f"max_iter must be >= 1; got {max_iter}")
     return int(max_iter)

@@ -387,9 +387,10 @@ class Fit:
         return dynamics_defects(self.template, self.demos)
 
     def doubts(self, w: Array, records: list[PlanRecord]) -> list[str]:
-        """Why the result may not be trustworthy: final plans that miss the demonstrations far
-        above their noise (:func:`miss_doubt`, where the plans have residuals), weights at an
-        end of their range.
+        """Why the result may not be trustworthy: plans far off, weights at an end of their range.
+
+        The final plans are doubtful when they miss the demonstrations far above their noise
+        (:func:`miss_doubt`, where the plans have residuals).
         """
         out = []
         if records and all(r.residual is not None for r in records):

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from ioc.errors import ShapeError
-from ioc.learn import dlm as dlm_module
 from ioc.learn import (
     BlackBox,
     DirectLossMinimization,
@@ -14,6 +13,7 @@ from ioc.learn import (
     TaskSpaceLoss,
     TrajectoryLoss,
 )
+from ioc.learn import dlm as dlm_module
 from ioc.learn.inner import JacobianRecord
 from ioc.status import Status
 from ioc.types import Trajectory
