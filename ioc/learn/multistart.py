@@ -6,6 +6,14 @@ normal (seeded), and without the initialisation, so that the starts differ. The 
 runner, hence its executor and checkpoint (in order). The result is the best fit's, by the
 learner's own objective (the last ``history`` loss), with the inner solves and times of all
 of them and a message listing every start's objective.
+
+With ``on_miss`` the other starts run only while every fit so far ends with its plans missing
+the demonstrations far above their noise (the doubt :data:`ioc.learn.fit.MISS_DOUBT`: a wrong
+basin), and the first fit that does not is the result: a fit that explains the demonstrations
+costs nothing more. On a salted development zoo at noise 0.01 (``scripts/bench_zoo.py --split
+dev --salt 1``), three UR5 and planar-arm fits whose plans missed by 58-582x the noise, where
+fits from the true weights reach it (the inner problems have several local optima, and the
+demonstrations are not all the lowest), are recovered from the first or second random start.
 """
 
 from __future__ import annotations
@@ -17,7 +25,7 @@ import numpy as np
 
 from ioc.checkpoint import fingerprint
 from ioc.learn.base import LearnResult
-from ioc.learn.fit import Fit, describe
+from ioc.learn.fit import MISS_DOUBT, Fit, describe
 from ioc.learn.runner import Runner
 
 __all__ = ["MultiStart"]
@@ -31,17 +39,21 @@ class MultiStart:
         starts: Number of fits (>= 1).
         spread: Standard deviation of the random starts around ``weights_init``, in decades.
         seed: Seed of the random starts.
+        on_miss: Run the other starts only while the fits miss the demonstrations far above
+            their noise (the module docstring).
 
     Raises:
         ValueError: If ``starts < 1`` or ``spread <= 0``.
     """
 
-    def __init__(self, learner, *, starts: int = 4, spread: float = 1.0, seed: int = 0) -> None:
+    def __init__(self, learner, *, starts: int = 4, spread: float = 1.0, seed: int = 0,
+                 on_miss: bool = False) -> None:  # fmt: skip
         if starts < 1:
             raise ValueError(f"starts must be >= 1; got {starts}")
         if not spread > 0:
             raise ValueError(f"spread must be positive; got {spread}")
         self.learner, self.starts, self.spread, self.seed = learner, int(starts), float(spread), seed
+        self.on_miss = bool(on_miss)
 
     @property
     def name(self) -> str:
@@ -65,14 +77,21 @@ class MultiStart:
                 learner = self.learner if not results else _without_init(self.learner)
                 results.append(learner.fit(check.demos, template, weights_init=w,
                                            callback=callback, runner=runner))  # fmt: skip
+                if self.on_miss and not _misses(results[-1]):
+                    break
+        if len(results) == 1:
+            return results[0]
         objectives = [r.history[-1].loss if r.history else np.inf for r in results]
         best = int(np.argmin(objectives))
+        how = "best"
+        if self.on_miss and not _misses(results[-1]):
+            best, how = len(results) - 1, "the first whose plans do not miss far above the noise"
         listed = ", ".join(f"{v:.4e}" for v in objectives)
         timing = {k: float(sum(r.timing.get(k, 0.0) for r in results))
                   for k in results[best].timing}  # fmt: skip
         return dataclasses.replace(
             results[best], inner_solves=sum(r.inner_solves for r in results), timing=timing,
-            message=f"{results[best].message}; best of {len(results)} starts (start {best}; "
+            message=f"{results[best].message}; {how} of {len(results)} starts (start {best}; "
                     f"objectives {listed})",
         )  # fmt: skip
 
@@ -86,7 +105,14 @@ class MultiStart:
         return out
 
     def __repr__(self) -> str:
-        return f"MultiStart({self.learner!r}, starts={self.starts}, spread={self.spread:g})"
+        on_miss = ", on_miss=True" if self.on_miss else ""
+        return (f"MultiStart({self.learner!r}, starts={self.starts}, spread={self.spread:g}"
+                f"{on_miss})")  # fmt: skip
+
+
+def _misses(result: LearnResult) -> bool:
+    """Whether a fit ends with its plans far above the noise of the demonstrations."""
+    return any(doubt.startswith(MISS_DOUBT) for doubt in result.doubts)
 
 
 def _without_init(learner):

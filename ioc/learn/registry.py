@@ -239,12 +239,16 @@ TOL = Option(float, "tolerance of the outer optimiser", minimum=0)
 LOSSES = {"auto": None, "states": trajectory_loss, "bounded": bounded_trajectory_loss}
 LOSS = Option(str, "the imitation loss: states and controls (auto), states, bounded",
               choices=tuple(LOSSES))
+MISS_STARTS = 3
+"""DLM's random starts (:class:`~ioc.learn.multistart.MultiStart` with ``on_miss``), tried one
+after another while the fit's plans miss the demonstrations far above their noise."""
 
 
 def _dlm(solver, *, gradient: str = "exact", epsilon: float = 1e-4, sigma: float = 0.3,
          population: int | None = None, seed: int = 0, warm_start: str = "demo",
          loss: str = "auto", init: str = "inverse_kkt", multi_start: int = 1,
-         restarts: int = Restart().candidates, **options):  # fmt: skip
+         restarts: int = Restart().candidates, miss_starts: int = MISS_STARTS,
+         **options):  # fmt: skip
     routes = {
         "exact": ExactGradient,
         "perturbation": lambda: PerturbationGradient(epsilon),
@@ -255,6 +259,8 @@ def _dlm(solver, *, gradient: str = "exact", epsilon: float = 1e-4, sigma: float
         warm_start=PreviousPlan() if warm_start == "previous" else DemoControls(),
         restart=Restart(candidates=restarts) if restarts else None, **options,
     )  # fmt: skip
+    if multi_start == 1 and miss_starts:
+        return MultiStart(learner, starts=1 + miss_starts, on_miss=True)
     return _multi(learner, multi_start)
 
 
@@ -288,6 +294,8 @@ DLM_OPTIONS = {
                      minimum=0),
     "restarts": Option(int, "other starts tried when the plans end far above the noise "
                        "(0: none)", minimum=0),
+    "miss_starts": Option(int, "fits from random starts, one after another while the plans "
+                          "end far above the noise (0: none)", minimum=0),
 }  # fmt: skip
 register("dlm", _dlm, DLM_OPTIONS, "direct loss minimization (Doerr et al. 2015)")
 register("dlm_starts", _dlm, DLM_OPTIONS, "DLM that also estimates the demonstrations' starts",
