@@ -83,7 +83,7 @@ class MultiStart:
             return results[0]
         objectives = [r.history[-1].loss if r.history else np.inf for r in results]
         best = int(np.argmin(objectives))
-        how = "best"
+        how = "the lowest objective"
         if self.on_miss and not _misses(results[-1]):
             best, how = len(results) - 1, "the first whose plans do not miss far above the noise"
         listed = ", ".join(f"{v:.4e}" for v in objectives)
@@ -91,8 +91,8 @@ class MultiStart:
                   for k in results[best].timing}  # fmt: skip
         return dataclasses.replace(
             results[best], inner_solves=sum(r.inner_solves for r in results), timing=timing,
-            message=f"{results[best].message}; {how} of {len(results)} starts (start {best}; "
-                    f"objectives {listed})",
+            message=f"{results[best].message}; start {best} of {len(results)} starts, {how} "
+                    f"(objectives {listed})",
         )  # fmt: skip
 
     def _starting_weights(self, check: Fit) -> list[np.ndarray]:

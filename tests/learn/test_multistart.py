@@ -40,7 +40,7 @@ def test_on_miss_stops_at_the_first_start_whose_plans_do_not_miss():
     learner = _Scripted(missing=2)
     fit = MultiStart(learner, starts=4, on_miss=True).fit(clean_demos()[:2], template())
     assert len(learner.starts) == 3  # two missing fits, then the first that does not
-    assert not fit.doubts and "start 2;" in fit.message, fit.message
+    assert not fit.doubts and "start 2 of 3 starts, the first whose plans" in fit.message
     assert len({s.tobytes() for s in learner.starts}) == 3  # the starts differ
 
 
@@ -49,7 +49,7 @@ def test_multi_start_always_runs_every_start_and_keeps_the_lowest_objective():
     fit = MultiStart(learner, starts=3, seed=1).fit(
         clean_demos()[:2], template(), weights_init=perturbed_weights(np.random.default_rng(0))
     )
-    assert len(learner.starts) == 3 and "best of 3 starts" in fit.message
+    assert len(learner.starts) == 3 and "of 3 starts, the lowest objective" in fit.message
     objectives = [float(v) for v in fit.message.split("objectives ")[1].rstrip(")").split(", ")]
     assert np.isclose(fit.history[-1].loss, min(objectives), rtol=1e-4)
 
