@@ -2,9 +2,10 @@
 
 The ds-opt demonstrations (GPL-3.0, read at run time from the shared data folder, never shipped
 with ``ioc``): five 3-D tasks of a KUKA LWR guided by hand (end-effector paths, 11-21 demos
-each) and four 2-D shapes drawn with a mouse (3-6 demos each). The 3-D tasks are planned on
-the Panda with gravity compensated (its end effector placed on the demos by inverse
-kinematics), the 2-D ones on a point mass. Every motion is time-normalised to the horizon of
+each) and four 2-D shapes drawn with a mouse (3-6 demos each). Every task is planned on a point
+mass by default; with ``arm = true`` the 3-D tasks are planned on the Panda with gravity
+compensated (its end effector placed on the demos by inverse kinematics), where the arm's
+posture and torque features join the cost. Every motion is time-normalised to the horizon of
 its fold (the median duration of the training demos at the planner's ``dt``).
 
 Every method gets the held-out demo's start and end point. The learned cost plans from them:
