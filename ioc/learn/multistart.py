@@ -24,7 +24,7 @@ import dataclasses
 import numpy as np
 
 from ioc.checkpoint import fingerprint
-from ioc.learn.base import LearnResult
+from ioc.learn.base import LearnResult, Status
 from ioc.learn.fit import MISS_DOUBT, Fit, describe
 from ioc.learn.runner import Runner
 
@@ -77,6 +77,8 @@ class MultiStart:
                 learner = self.learner if not results else _without_init(self.learner)
                 results.append(learner.fit(check.demos, template, weights_init=w,
                                            callback=callback, runner=runner))  # fmt: skip
+                if results[-1].status is Status.STOPPED_BY_CALLBACK:
+                    break  # the caller asked to stop: no other start
                 if self.on_miss and not _misses(results[-1]):
                     break
         if len(results) == 1:

@@ -8,6 +8,7 @@ import numpy as np
 
 from ioc.learn import DirectLossMinimization, MultiStart, registry
 from ioc.learn.fit import MISS_DOUBT
+from ioc.status import Status
 from tests.learn.arm import SOLVER, clean_demos, perturbed_weights, template
 
 
@@ -15,9 +16,9 @@ class _Scripted:
     """DLM on the arm, its results marked as missing the demonstrations for the first
     ``missing`` fits (a wrong basin, as the doubt says)."""
 
-    def __init__(self, missing: int):
+    def __init__(self, missing: int, status=None):
         self.inner = DirectLossMinimization(SOLVER, max_iter=5)
-        self.missing, self.starts = missing, []
+        self.missing, self.starts, self.status = missing, [], status
         self.fixed, self.init = self.inner.fixed, self.inner.init
 
     def fit(self, demos, template, *, weights_init=None, callback=None, runner=None):
@@ -25,6 +26,8 @@ class _Scripted:
         fit = self.inner.fit(demos, template, weights_init=weights_init, runner=runner)
         if len(self.starts) <= self.missing:
             fit = dataclasses.replace(fit, doubts=(f"{MISS_DOUBT} by 1 RMS",))
+        if self.status is not None:
+            fit = dataclasses.replace(fit, status=self.status)
         return fit
 
 
@@ -42,6 +45,12 @@ def test_on_miss_stops_at_the_first_start_whose_plans_do_not_miss():
     assert len(learner.starts) == 3  # two missing fits, then the first that does not
     assert not fit.doubts and "start 2 of 3 starts, the first whose plans" in fit.message
     assert len({s.tobytes() for s in learner.starts}) == 3  # the starts differ
+
+
+def test_a_fit_stopped_by_its_callback_runs_no_other_start():
+    learner = _Scripted(missing=4, status=Status.STOPPED_BY_CALLBACK)
+    fit = MultiStart(learner, starts=4, on_miss=True).fit(clean_demos()[:2], template())
+    assert len(learner.starts) == 1 and fit.status is Status.STOPPED_BY_CALLBACK
 
 
 def test_multi_start_always_runs_every_start_and_keeps_the_lowest_objective():
