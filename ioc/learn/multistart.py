@@ -11,9 +11,10 @@ With ``on_miss`` the other starts run only while every fit so far ends with its 
 the demonstrations far above their noise (the doubt :data:`ioc.learn.fit.MISS_DOUBT`: a wrong
 basin), and the first fit that does not is the result: a fit that explains the demonstrations
 costs nothing more. On a salted development zoo at noise 0.01 (``scripts/bench_zoo.py --split
-dev --salt 1``), three UR5 and planar-arm fits whose plans missed by 58-582x the noise, where
-fits from the true weights reach it (the inner problems have several local optima, and the
-demonstrations are not all the lowest), are recovered from the first or second random start.
+dev --salt 1``) two of the three fits whose plans missed (by 58-582x the noise, where fits from
+the true weights reach it: the inner problems have several local optima, and the
+demonstrations are not all the lowest) recover from the first random start; on the test split
+one of three.
 """
 
 from __future__ import annotations
