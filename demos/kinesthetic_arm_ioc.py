@@ -526,11 +526,20 @@ def estimate_geometry(paths: list, dim: int, config: dict) -> Geometry:
         (center[j], (max(0.0, phase[j] - w), min(1.0, phase[j] + w))) for j in sorted(chosen)
     )
     lift = geo["lift"] if dim == 3 else 0.0
-    timing = np.mean([_progress_along(p) for p in paths], axis=0) if geo["demo_timing"] else None
     return Geometry(
-        _unit(direction), vias, lift, approach_from=geo["approach_from"], timing=timing,
-        **_profiles(dim, geo),
+        _unit(direction), vias, lift, approach_from=geo["approach_from"],
+        timing=_mean_timing(paths, geo), **_profiles(dim, geo),
     )  # fmt: skip
+
+
+def _mean_timing(paths, geo: dict) -> np.ndarray | None:
+    """The progress features' timing: ``paths``' mean progress along their chords, or None.
+
+    None (the minimum-jerk timing) unless ``demo_timing``; ``paths`` are on one grid.
+    """
+    if not (geo["demo_timing"] and len(paths)):
+        return None
+    return np.mean([_progress_along(p) for p in paths], axis=0)
 
 
 def _progress_along(path: np.ndarray) -> np.ndarray:
@@ -550,9 +559,7 @@ def general_geometry(dim: int, config: dict, paths: list = ()) -> Geometry:
     ``paths`` (the other tasks' demos, on one grid), else the minimum-jerk timing.
     """
     geo = config["geometry"]
-    timing = None
-    if geo["demo_timing"] and len(paths):
-        timing = np.mean([_progress_along(p) for p in paths], axis=0)
+    timing = _mean_timing(paths, geo)
     if dim == 3:
         return Geometry(UP, lift=geo["lift"], approach_from=geo["approach_from"], timing=timing)
     return Geometry(None, timing=timing)

@@ -271,8 +271,8 @@ def _multi(learner, starts: int):
 INITS = {"inverse_kkt": lambda solver: InverseKKT(), "dlm": DirectLossMinimization,
          "none": lambda solver: None}  # fmt: skip
 """The estimates a fit may start from, built with the fit's solver: inverse KKT (no inner
-solve), DLM's (``ioc fit --method dlm`` as it is; a MaxEnt init only, DLM would start from
-itself) or none (``weights_init``)."""
+solve), DLM's (``ioc fit --method dlm`` without its random starts; a MaxEnt init only, DLM
+would start from itself) or none (``weights_init``)."""
 INIT = Option(str, "the estimate a fit may start from",
               choices=tuple(k for k in INITS if k != "dlm"))  # fmt: skip
 MULTI_START = Option(int, "fits from random starts, the lowest objective kept", minimum=1)
