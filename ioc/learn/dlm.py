@@ -273,8 +273,8 @@ class _Run(Fit):
 
     def misses(self, theta: Array, floor: float = DOUBT_FLOOR) -> bool:
         """Whether the plans at ``theta`` miss the demonstrations far above their noise."""
-        return far_above_noise([r for _, r in self.plans(self.weights(theta))], self.defects,
-                               floor)  # fmt: skip
+        return far_above_noise([r for _, r in self.plans(self.weights(theta))],
+                               self.noise.states, floor)  # fmt: skip
 
     def snapshot(self) -> tuple:
         """What a rejected restart puts back (:meth:`restore`)."""
@@ -343,7 +343,7 @@ class _Run(Fit):
         """Whether tighter inner solves may help (:func:`~ioc.learn.dlm_rescue.tighten`): the
         least squares converged on demonstrations less noisy than :data:`DOUBT_FLOOR`.
         """
-        return (self.defects / np.sqrt(2.0) < DOUBT_FLOOR and self.residual_form
+        return (self.noise.states < DOUBT_FLOOR and self.residual_form
                 and status is Status.CONVERGED and isinstance(self.learner.gradient, ExactGradient)
                 and getattr(self.solver, "tol", None) is not None)  # fmt: skip
 

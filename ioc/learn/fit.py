@@ -50,6 +50,7 @@ from ioc.learn.base import (
     template_problem,
 )
 from ioc.learn.inner import PlanRecord, plan, tasks_for
+from ioc.learn.noise import NoiseEstimate, demonstration_noise
 from ioc.learn.runner import Runner
 from ioc.solvers import Problem
 from ioc.types import Array, as_vector
@@ -386,6 +387,11 @@ class Fit:
         """How far the demonstrations are off the dynamics (:func:`dynamics_defects`)."""
         return dynamics_defects(self.template, self.demos)
 
+    @functools.cached_property
+    def noise(self) -> NoiseEstimate:
+        """The noise the demonstrations show (:func:`ioc.learn.noise.demonstration_noise`)."""
+        return demonstration_noise(self.template, self.demos)
+
     def doubts(self, w: Array, records: list[PlanRecord]) -> list[str]:
         """Why the result may not be trustworthy: plans far off, weights at an end of their range.
 
@@ -394,7 +400,7 @@ class Fit:
         """
         out = []
         if records and all(r.residual is not None for r in records):
-            out = [doubt for doubt in [miss_doubt(records, self.defects)] if doubt]
+            out = [doubt for doubt in [miss_doubt(records, self.noise.states)] if doubt]
         if not self.log or not w[self.fixed] > 0:
             return out
         names = self.template.cost.names
@@ -612,39 +618,38 @@ def projected_norm(theta: Array, grad: Array, bounds: Array | None) -> float:
     return float(np.linalg.norm(g))
 
 
-DOUBT_RATIO = 2.5
+DOUBT_RATIO = 1.5
 """A fit whose plans miss the demonstrations by more than this many times the noise the
-demonstrations show (their dynamics defects / sqrt 2) is reported as doubtful."""
+demonstrations show (:attr:`Fit.noise`, their state noise) is reported as doubtful. At the
+weights the demonstrations were made with, the plans miss them by about that noise; on the
+development zoo's recovered fits at noise 0.01 by 0.97 to 1.36 times it (against 1.6 to 720
+times for the fits in other basins)."""
 MISS_DOUBT = "the plans miss the demonstrations"
 """How that doubt begins (what a benchmark looks for in ``doubts``)."""
 DOUBT_FLOOR = 1e-5
 """Noise level below which misses are not doubtful (rad, rad/s): the inner solves' accuracy."""
 
 
-def plan_miss(records: list[PlanRecord], defects: float) -> tuple[float, float]:
-    """The RMS residual of the plans ``records`` and the noise the demonstrations show (their
-    dynamics defects / sqrt 2, :func:`dynamics_defects`).
-    """
+def plan_miss(records: list[PlanRecord]) -> float:
+    """The RMS residual of the plans ``records``."""
     n = sum(r.residual.size for r in records)
-    rms = float(np.sqrt(sum(r.residual @ r.residual for r in records) / n))
-    return rms, defects / np.sqrt(2.0)
+    return float(np.sqrt(sum(r.residual @ r.residual for r in records) / n))
 
 
-def far_above_noise(records: list[PlanRecord], defects: float, floor: float = DOUBT_FLOOR) -> bool:
+def far_above_noise(records: list[PlanRecord], noise: float, floor: float = DOUBT_FLOOR) -> bool:
     """Whether the plans miss the demonstrations by more than :data:`DOUBT_RATIO` times the
-    larger of their noise and ``floor`` (False without plans).
+    larger of their state ``noise`` and ``floor`` (False without plans).
     """
     if not records:
         return False
-    rms, noise = plan_miss(records, defects)
-    return rms > DOUBT_RATIO * max(noise, floor)
+    return plan_miss(records) > DOUBT_RATIO * max(noise, floor)
 
 
-def miss_doubt(records: list[PlanRecord], defects: float) -> str:
-    """The doubt of plans far above the noise (:func:`far_above_noise`), or ``""``."""
-    if not far_above_noise(records, defects):
+def miss_doubt(records: list[PlanRecord], noise: float) -> str:
+    """The doubt of plans far above the state ``noise`` (:func:`far_above_noise`), or ``""``."""
+    if not far_above_noise(records, noise):
         return ""
-    rms, noise = plan_miss(records, defects)
+    rms = plan_miss(records)
     return (f"{MISS_DOUBT} by {rms:.1e} RMS, {rms / max(noise, DOUBT_FLOOR):.3g}x the noise they "
             f"show ({noise:.1e}): a local optimum, or features that cannot explain them")
 
@@ -652,7 +657,8 @@ def miss_doubt(records: list[PlanRecord], defects: float) -> str:
 def dynamics_defects(problem: Problem, demos) -> float:
     """How far the demonstrations are off the dynamics: the RMS per tangent coordinate of
     ``f(x_t, u_t) (-) x_{t+1}`` over every step (0 for exact rollouts; about ``sqrt(2)`` times
-    the noise for states with white noise).
+    the noise for white noise on the states alone, and more with noisy controls: the noise
+    itself is :func:`ioc.learn.noise.demonstration_noise`).
     """
     dynamics, space = problem.dynamics, problem.dynamics.space
     squares, count = 0.0, 0

@@ -361,18 +361,20 @@ class NoisyRestart:
         """Why the fit ending at ``theta`` with ``status`` restarts, or ``""``."""
         if status is not Status.CONVERGED:
             return f"it ended {status.name.lower()}"
-        noise = run.defects / np.sqrt(2.0)
+        noise = np.array([run.noise.states, run.noise.controls])
         sigma = np.exp(theta[-2:])
-        if np.any(sigma < self.below * noise):
-            return (f"a noise level {np.min(sigma):.1e} is far below the demonstrations' "
-                    f"{noise:.1e}")  # fmt: skip
+        low = sigma < self.below * noise
+        if np.any(low):
+            i = int(np.argmax(low))
+            return (f"a noise level {sigma[i]:.1e} is far below the demonstrations' "
+                    f"{noise[i]:.1e}")  # fmt: skip
         if Fit.doubts(run, run.weights(theta), []):  # a weight at an end of its range
             return "a weight at an end of its range"
         try:
             records = run.final_plans(run.weights(theta))
         except FitStopped as stop:
             return f"its plans fail ({stop.message})"
-        if far_above_noise(records, run.defects):
+        if far_above_noise(records, run.noise.states):
             return "its plans miss the demonstrations far above their noise"
         return ""
 
@@ -451,8 +453,8 @@ class NoisyRun(Fit):
             """The demonstrations about their smoothed trajectories."""
         except FitStopped as stop:
             self.noisy, self.smoothing_failure = [], stop
-        start = float(np.log(np.clip(self.defects / np.sqrt(2), 10 * SIGMA_MIN, SIGMA_MAX)))
-        self.nuisance0 = np.array([0.0, start, start])
+        noise = [self.noise.states, self.noise.controls]
+        self.nuisance0 = np.concatenate(([0.0], np.log(np.clip(noise, 10 * SIGMA_MIN, SIGMA_MAX))))
         """The temperature and noise levels a profile starts afresh from (:meth:`profile`)."""
         self.nuisance = self.nuisance0.copy()
         self.screened: dict[str, Array] = {}
