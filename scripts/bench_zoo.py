@@ -58,6 +58,13 @@ recovered the weights *or* are within three standard errors with no "plans miss 
 demonstrations" doubt (``recovered_or_noise``: what the noise lets any estimator do; in a wrong
 basin the misfit inflates the standard errors, so they say nothing), beside the strict count,
 which it never replaces.
+Before any fit, each noisy level of a problem gets the precision of an efficient estimator at
+the true weights (``precision``: :meth:`ioc.learn.DirectLossMinimization.precision` on the clean
+demonstrations, the Cramer-Rao bound of the noise ``ioc generate`` adds, the starts estimated
+too) and from it the chance that such an estimator recovers the weights (``recovery_chance``).
+A cell's sum of chances (``efficient``) is what the noise lets any unbiased estimator do, to
+first order; the problems with a chance of at least ``DETERMINED`` are the *determined* ones,
+and ``recovered_determined`` counts the learner's recoveries among them.
 A fit that raises is a row with status ``exception`` and the one-line message; with
 ``--timeout`` a fit still running is stopped and counted as ``timeout``.
 
@@ -106,7 +113,7 @@ from ioc.app import config as config_module
 from ioc.costs import registry
 from ioc.data import DemoSet
 from ioc.files import write_json, write_text
-from ioc.learn import identifiability
+from ioc.learn import DirectLossMinimization, identifiability
 from ioc.learn import registry as learner_registry
 from ioc.learn.fit import MISS_DOUBT
 from ioc.solvers import quasi_static
@@ -119,6 +126,9 @@ NOISES = (0.0, 0.01, 0.03)
 LEARNERS = ("dlm", "maxent", "max_margin", "inverse_kkt")
 RECOVERY_TOL = 0.02
 """Relative weight error at or below which a fit recovers the weights."""
+DETERMINED = 0.5
+"""A problem's weights are *determined* at a noise level when an efficient estimator would
+recover them with at least this chance (``recovery_chance``, :func:`_precision`)."""
 IMPORTANCE = (-2.0, 2.0)
 """log10 range of the true weights relative to each feature's magnitude: four decades."""
 SEPARATION_MIN = 1e-6
@@ -240,6 +250,7 @@ def build_problem(split, index: int, salt: int, noises, root: Path, code=None, r
                 path = _demos_file(folder, noise)
                 _generate(record["files"]["truth"], path, record, noise)
                 record["files"]["demos"][_key(noise)] = str(path)
+        record["precision"] = {_key(noise): _precision(record, noise) for noise in noises if noise}
         record["sha256"] = _sha256(record)
         problem = {"name": name, "split": split, "index": index, "seed": seed, "salt": salt,
                    "family": family, "attempt": attempt, "built": True, "rejected": rejected,
@@ -336,6 +347,25 @@ def _draw(family: dict, rng: np.random.Generator, folder: Path, truth: Path) -> 
     if not report.separation > SEPARATION_MIN:
         raise Rejected(f"separation {report.separation:.2e} <= {SEPARATION_MIN:g}")
     return record
+
+
+def _precision(record: dict, noise: float) -> dict:
+    """What the demonstrations at ``noise`` let an efficient estimator do: the chance that it
+    recovers the weights (``recovery_chance``, of :data:`RECOVERY_TOL`) and the weights'
+    relative standard errors, at the true weights from the clean demonstrations
+    (:meth:`ioc.learn.DirectLossMinimization.precision`: the Cramer-Rao bound of the noise
+    that ``ioc generate`` adds, the starts estimated too). Learner-independent: no fit runs.
+    """
+    cfg = config_module.load(record["files"]["truth"])
+    clean = DemoSet.load(record["files"]["demos"]["0"])
+    weights = np.array([record["weights_true"][k] for k in record["features"]])
+    try:
+        bound = DirectLossMinimization(cfg.solver).precision(clean, cfg.problem, weights, noise)
+    except ValueError as error:
+        return {"recovery_chance": None, "standard_errors": None, "error": _one_line(error)}
+    errors = dict(zip(record["features"], map(_json, bound.standard_errors), strict=True))
+    return {"recovery_chance": bound.recovery_chance(weights, RECOVERY_TOL),
+            "standard_errors": errors}  # fmt: skip
 
 
 def _configurations(robot, family: dict, rng) -> tuple[np.ndarray, np.ndarray]:
@@ -561,7 +591,7 @@ def score(row: dict, problem: dict) -> dict:
            "recovered": False, "rel_error": None, "cost_error": None, "cosine": None,
            "std_error": None, "within_3se": None, "recovered_or_noise": False, "doubted": False,
            "time": row["time"], "learn_time": None, "iterations": None, "inner_solves": None,
-           "weights": None}  # fmt: skip
+           "weights": None, "recovery_chance": recovery_chance(problem, row["noise"])}  # fmt: skip
     report = row.get("report")
     if report is None:
         return out
@@ -591,6 +621,14 @@ def score(row: dict, problem: dict) -> dict:
         weights=dict(zip(names, map(_json, w), strict=True)),
     )  # fmt: skip
     return out
+
+
+def recovery_chance(problem: dict, noise: float) -> float | None:
+    """The chance that an efficient estimator recovers the problem's weights at ``noise``
+    (:func:`_precision`; 1 without noise), None where it could not be computed."""
+    if not noise:
+        return 1.0
+    return (problem.get("precision") or {}).get(_key(noise), {}).get("recovery_chance")
 
 
 def _std_error(errors: dict | None, names, w: np.ndarray, fixed: int) -> float | None:
@@ -644,11 +682,16 @@ def summarize(rows: list[dict], learners, noises) -> list[dict]:
             cost_errors = [_inf(r["cost_error"]) for r in cell]
             times = [r["time"] for r in cell if r["time"] is not None]
             statuses = Counter(r["status"] for r in cell)
+            chances = [r["recovery_chance"] for r in cell if r["recovery_chance"] is not None]
+            determined = [r for r in cell if (r["recovery_chance"] or 0) >= DETERMINED]
             out.append({
                 "learner": method, "noise": noise, "fits": len(cell),
                 "recovered": sum(r["recovered"] for r in cell),
                 "rate": sum(r["recovered"] for r in cell) / len(cell),
                 "recovered_or_noise": sum(r["recovered_or_noise"] for r in cell),
+                "efficient": _json(np.sum(chances)) if chances else None,
+                "determined": len(determined),
+                "recovered_determined": sum(r["recovered"] for r in determined),
                 "with_std_error": sum(r["within_3se"] is not None for r in cell),
                 "within_3se": sum(bool(r["within_3se"]) for r in cell),
                 "median_std_error": _json(np.median([_inf(r["std_error"]) for r in cell])),
@@ -671,16 +714,18 @@ def markdown(summary: list[dict], rows: list[dict], problems: list[dict], settin
         f"recovery: relative weight error <= {RECOVERY_TOL:.0%}; code {settings['commit']}; "
         f"path: {settings['path']}; BLAS: {settings.get('blas', 'not recorded')}.",
         "",
-        "| learner | noise | fits | recovered | rate | recovered or within 3 SE, no miss | "
+        "| learner | noise | fits | recovered | rate | an efficient estimator's expected "
+        "recoveries | recovered of the determined | recovered or within 3 SE, no miss | "
         "within 3 SE (of those with SE) | median error | median SE | median cost error | "
         "median time (s) | total time (s) | silent | statuses |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
     ]
     for s in summary:
         statuses = ", ".join(f"{k} {v}" for k, v in s["statuses"].items())
         lines.append(
             f"| {s['learner']} | {s['noise']:g} | {s['fits']} | {s['recovered']} | "
-            f"{s['rate']:.0%} | {s['recovered_or_noise']} | "
+            f"{s['rate']:.0%} | {_number(s['efficient'], '.1f')} | "
+            f"{s['recovered_determined']}/{s['determined']} | {s['recovered_or_noise']} | "
             f"{s['within_3se']}/{s['with_std_error']} | {_number(s['median_error'], '.2e')} | "
             f"{_number(s['median_std_error'], '.2e')} | "
             f"{_number(s['median_cost_error'], '.2e')} | "
@@ -701,10 +746,13 @@ def markdown(summary: list[dict], rows: list[dict], problems: list[dict], settin
             median = f", {np.median(times):.3g} s" if times else ""
             entries.append(f"{sum(r['recovered'] for r in group)}/{len(group)}{median}")
         lines.append(f"| {family} | " + " | ".join(entries) + " |")
-    lines += ["", "Relative error per problem (status when not converged):", "",
+    noisy = [n for n in dict.fromkeys(n for _, n in cells) if n]
+    lines += ["", "Relative error per problem (status when not converged), and the chance that "
+              "an efficient estimator recovers the weights at each noise:", "",
               "| problem | robot | features | demos | separation | "
+              + "".join(f"chance {n:g} | " for n in noisy)
               + " | ".join(f"{m} {n:g}" for m, n in cells) + " |",
-              "|---|---|---:|---:|---:|" + "---:|" * len(cells)]  # fmt: skip
+              "|---|---|---:|---:|---:|" + "---:|" * (len(noisy) + len(cells))]  # fmt: skip
     by_key = {(r["problem"], r["learner"], r["noise"]): r for r in rows}
     for p in problems:
         if not p["built"]:
@@ -719,8 +767,9 @@ def markdown(summary: list[dict], rows: list[dict], problems: list[dict], settin
             entries.append(text if r["status"] == "converged" else f"{text} {r['status']}")
         robot = p["robot"] + "".join(f" {k}={v}" for k, v in p["robot_options"].items())
         separation = p["identifiability"]["separation"]
+        chances = "".join(f"{_number(recovery_chance(p, n), '.2f')} | " for n in noisy)
         lines.append(f"| {p['name']} | {robot} | {len(p['features'])} | {p['demos']} | "
-                     f"{separation:.1e} | " + " | ".join(entries) + " |")  # fmt: skip
+                     f"{separation:.1e} | {chances}" + " | ".join(entries) + " |")  # fmt: skip
     messages = Counter(
         (r["learner"], r["status"], r["message"]) for r in rows if r["status"] != "converged"
     )

@@ -93,6 +93,19 @@ def test_zoo_problems_are_seeded_and_splits_disjoint(zoo, tmp_path):
         zoo.problem_seed("dev", zoo.SPLIT_SIZE)
 
 
+def test_zoo_precision_is_the_bound_of_each_noise_level(zoo, tmp_path):
+    """Each noisy level of a problem carries an efficient estimator's standard errors at the
+    true weights (linear in the noise) and its chance to recover them (lower at more noise)."""
+    problem = zoo.build_problem("quick", 0, 0, [0.0, 0.01, 0.03], tmp_path)
+    low, high = problem["precision"]["0.01"], problem["precision"]["0.03"]
+    assert set(problem["precision"]) == {"0.01", "0.03"}
+    for name in problem["features"][:-1]:
+        assert high["standard_errors"][name] == pytest.approx(3 * low["standard_errors"][name])
+    assert high["standard_errors"][zoo.FIXED] == 0.0
+    assert 0 <= high["recovery_chance"] <= low["recovery_chance"] <= 1
+    assert zoo.recovery_chance(problem, 0.0) == 1.0
+
+
 def test_zoo_timeout_is_a_row(zoo, tmp_path):
     problem = zoo.build_problem("quick", 0, 0, [0.0], tmp_path)
     row = zoo.run_cell(problem, 0.0, "dlm", str(tmp_path), 1e-3)
@@ -129,7 +142,8 @@ def test_zoo_quick(zoo, tmp_path):
 def test_zoo_scores_standard_errors(zoo):
     problem = {"name": "p", "family": "f", "robot": "r", "demos": 3,
                "features": ["a", zoo.FIXED], "weights_true": {"a": 2.0, zoo.FIXED: 1.0},
-               "counts": {"a": 1.0, zoo.FIXED: 1.0}}  # fmt: skip
+               "counts": {"a": 1.0, zoo.FIXED: 1.0},
+               "precision": {"0.01": {"recovery_chance": 0.75}}}  # fmt: skip
 
     def scored(error_a, doubts=()):
         report = {"weights": {"a": 2.1, zoo.FIXED: 1.0}, "timing": {}, "doubts": list(doubts),
@@ -150,5 +164,8 @@ def test_zoo_scores_standard_errors(zoo):
     summary = zoo.summarize([loose, tight], ["dlm"], [0.01])[0]
     assert (summary["recovered"], summary["recovered_or_noise"], summary["within_3se"],
             summary["with_std_error"]) == (0, 1, 1, 2)  # fmt: skip
+    # what an efficient estimator would do: 0.75 + 0.75 expected recoveries, both determined
+    assert (summary["efficient"], summary["determined"], summary["recovered_determined"]) == (
+        1.5, 2, 0)
     # silent: converged, not recovered, and no doubt said so
     assert summary["silent"] == 2 and zoo.summarize([missed], ["dlm"], [0.01])[0]["silent"] == 0

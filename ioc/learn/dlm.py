@@ -40,6 +40,7 @@ relative weight error 0.99 against 6e-4. The strategies live in :mod:`ioc.learn.
 
 from __future__ import annotations
 
+import copy
 import functools
 from collections.abc import Callable
 
@@ -72,7 +73,7 @@ from ioc.learn.inner import (
     sensitive,
 )
 from ioc.learn.inverse_kkt import InverseKKT
-from ioc.learn.precision import gauss_newton_errors, imprecise
+from ioc.learn.precision import Precision, covariance, gauss_newton_errors, imprecise
 from ioc.solvers import Problem
 from ioc.types import Array
 
@@ -598,6 +599,37 @@ class DirectLossMinimization(BaseLearner):
         except FitStopped as stop:
             raise ValueError(stop.message) from None
         return run.objective(run.w0), g
+
+    def precision(self, demos, template: Problem, weights, noise: float) -> Precision:
+        """How precisely demonstrations like ``demos`` would determine the weights if they were
+        recorded with white noise ``noise`` on every state coordinate and control (what
+        ``ioc generate --noise`` adds): an experiment's design, or a benchmark's bound.
+
+        ``demos`` are the exact optima under ``weights``. The result is the first-order
+        covariance of the log-weights of this learner's estimate (the Gauss-Newton one of
+        :mod:`ioc.learn.precision` at the noise given, not at the residuals'), with the starts
+        refined unless ``refine_starts`` is False. With this loss the estimate is the maximum
+        likelihood one of that noise, so the covariance is also the Cramer-Rao bound of any
+        unbiased estimator from such data.
+
+        Raises:
+            ValueError: If ``noise`` is negative, or a plan at ``weights`` is no strict local
+                minimum (the sensitivity is undefined) or does not converge.
+        """
+        noise = float(noise)
+        if not noise >= 0:
+            raise ValueError(f"noise must be a non-negative standard deviation; got {noise!r}")
+        learner = copy.copy(self)
+        learner.refine_starts = noise > 0 and self.refine_starts is not False
+        run = self.Run(learner, demos, template, weights, None, None)
+        w, n = run.w0, len(run.free)
+        try:
+            J = run.residual_jacobian(w)
+        except FitStopped as stop:
+            raise ValueError(stop.message) from None
+        J[:, :n] = J[:, :n] * w[run.free]  # with respect to the log-weights
+        names = run.template.cost.names
+        return Precision(names, run.free, noise**2 * covariance(J, n))
 
     def __repr__(self) -> str:
         return f"DirectLossMinimization(gradient={self.gradient!r}, max_iter={self.max_iter})"

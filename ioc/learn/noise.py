@@ -13,7 +13,8 @@ of the benchmark zoo the RMS defect was 16 times the state noise. The estimate h
 the Gaussian likelihood of the defects, knot by knot, over the two variances (the defects of
 neighbouring knots share ``e_{t+1}``; treating them as independent keeps the estimate
 consistent). For a ratio ``rho = sigma_u^2 / sigma_x^2`` the state variance has the closed form
-``mean_t d_t^T (A_t + rho B_t)^-1 d_t / n``; the ratio is searched on a logarithmic grid and refined.
+``mean_t d_t^T (A_t + rho B_t)^-1 d_t / n``; the ratio is searched on a logarithmic grid and
+refined.
 On the 30 problems of the development zoo at noise 0.01 it gave 0.0096 to 0.0104.
 """
 

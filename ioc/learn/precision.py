@@ -17,6 +17,8 @@ weights' block of the covariance is the marginal one, their uncertainty included
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from ioc.types import Array
@@ -32,7 +34,61 @@ CURVATURE_RCOND = 1e-10
 """Curvatures below this fraction of the largest are raised to it in :func:`curvature_errors`:
 the central differences of a gradient exact to about 1e-10 of its size resolve no less."""
 
-__all__ = ["PRECISION_BAR", "curvature_errors", "gauss_newton_errors", "imprecise"]
+__all__ = ["PRECISION_BAR", "Precision", "covariance", "curvature_errors", "gauss_newton_errors",
+           "imprecise"]  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Precision:
+    """How precisely demonstrations determine the weights before any fit: the covariance of an
+    efficient estimate at given weights and noise
+    (:meth:`ioc.learn.DirectLossMinimization.precision`).
+    """
+
+    names: tuple[str, ...]
+    """Feature names."""
+    free: Array
+    """Indices of the free weights (all but the fixed one)."""
+    covariance: Array
+    """Covariance (n_free, n_free) of the free weights' logarithms: relative errors."""
+
+    @property
+    def standard_errors(self) -> Array:
+        """Relative standard error of every weight (K,); 0 for the fixed weight."""
+        out = np.zeros(len(self.names))
+        out[self.free] = np.sqrt(np.diag(self.covariance))
+        return out
+
+    def recovery_chance(
+        self, weights: Array, tol: float, samples: int = 4000, seed: int = 0
+    ) -> float:
+        """The probability that an estimate with this covariance about ``weights`` has the
+        relative error ``|w - weights| / |weights| <= tol`` (the fixed weight exact; Monte Carlo
+        over ``samples`` draws of the log-weights, seeded).
+        """
+        w = np.asarray(weights, dtype=float)
+        values, vectors = np.linalg.eigh(0.5 * (self.covariance + self.covariance.T))
+        if not np.all(np.isfinite(values)):
+            return float("nan")
+        root = vectors * np.sqrt(np.maximum(values, 0.0))
+        draws = np.random.default_rng(seed).standard_normal((samples, len(self.free))) @ root.T
+        W = np.tile(w, (samples, 1))
+        with np.errstate(over="ignore", invalid="ignore"):
+            W[:, self.free] *= np.exp(draws)
+            errors = np.linalg.norm(W - w, axis=1) / np.linalg.norm(w)
+        return float(np.mean(errors <= tol))
+
+
+def covariance(jacobian: Array, n: int) -> Array:
+    """The leading ``n x n`` block of ``(J^T J)^-1`` (singular values below :data:`RCOND` of the
+    largest raised to it): the covariance of the first ``n`` parameters of a least-squares fit
+    with unit residual noise, the others' uncertainty included.
+    """
+    J = np.asarray(jacobian, dtype=float)
+    _, s, vt = np.linalg.svd(J, full_matrices=False)
+    s = np.maximum(s, RCOND * s[0]) if s[0] > 0 else np.full_like(s, np.inf)
+    v = vt[:, :n] / s[:, None]
+    return v.T @ v
 
 
 def gauss_newton_errors(jacobian: Array, residuals: Array, n: int) -> tuple[Array, float]:
@@ -52,11 +108,7 @@ def gauss_newton_errors(jacobian: Array, residuals: Array, n: int) -> tuple[Arra
     if m <= p or not np.all(np.isfinite(J)) or not np.all(np.isfinite(r)):
         return np.full(n, np.nan), float("nan")
     sigma2 = float(r @ r) / (m - p)
-    _, s, vt = np.linalg.svd(J, full_matrices=False)
-    s = np.maximum(s, RCOND * s[0]) if s[0] > 0 else np.full_like(s, np.inf)
-    # (J^T J)^-1 = V S^-2 V^T: the diagonal of its leading block
-    variances = np.sum((vt[:, :n] / s[:, None]) ** 2, axis=0)
-    return np.sqrt(sigma2 * variances), float(np.sqrt(sigma2))
+    return np.sqrt(sigma2 * np.diag(covariance(J, n))), float(np.sqrt(sigma2))
 
 
 def curvature_errors(hessian: Array, n: int, rcond: float = CURVATURE_RCOND) -> Array:

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.stats
 
 from ioc.learn import DirectLossMinimization
-from ioc.learn.precision import curvature_errors, gauss_newton_errors, imprecise
-from tests.learn.arm import SOLVER, W_TRUE, noisy_demos, template
+from ioc.learn.precision import Precision, curvature_errors, gauss_newton_errors, imprecise
+from tests.learn.arm import SOLVER, W_TRUE, clean_demos, noisy_demos, template
 
 
 def test_gauss_newton_errors_of_a_linear_regression():
@@ -63,8 +64,42 @@ def test_standard_errors_match_the_spread_over_noise_draws():
         estimates.append(np.log(fit.weights[:-1]))
         errors.append(fit.standard_errors[:-1])
         assert fit.standard_errors[-1] == 0.0  # the fixed weight
-    ratio = np.std(estimates, axis=0, ddof=1) / np.median(errors, axis=0)
+    spread = np.std(estimates, axis=0, ddof=1)
+    ratio = spread / np.median(errors, axis=0)
     assert np.all((0.5 < ratio) & (ratio < 2.0)), ratio
+    # and so does the precision predicted before any fit, from the exact demonstrations
+    predicted = DirectLossMinimization(SOLVER).precision(clean_demos(), template(), W_TRUE, 0.02)
+    ratio = spread / predicted.standard_errors[:-1]
+    assert np.all((0.5 < ratio) & (ratio < 2.0)), ratio
+
+
+def test_predicted_precision_is_that_of_a_fit_at_the_noise_it_assumes():
+    """Before any fit, from the exact demonstrations: the standard errors that a fit of noisy
+    ones reports (at the noise its residuals show), linear in the noise, none without it."""
+    learner = DirectLossMinimization(SOLVER, init=None, max_iter=20)
+    predicted = learner.precision(clean_demos(), template(), W_TRUE, 0.05)
+    fit = learner.fit(noisy_demos(0.05, np.random.default_rng(1)), template(), weights_init=W_TRUE)
+    assert predicted.names == fit.cost.names and predicted.standard_errors[-1] == 0.0
+    ratio = predicted.standard_errors[:-1] / fit.standard_errors[:-1]
+    assert np.all((0.67 < ratio) & (ratio < 1.5)), ratio
+    half = learner.precision(clean_demos(), template(), W_TRUE, 0.025)
+    np.testing.assert_allclose(half.standard_errors, predicted.standard_errors / 2, rtol=1e-9)
+    assert not np.any(learner.precision(clean_demos(), template(), W_TRUE, 0.0).standard_errors)
+    with pytest.raises(ValueError, match="non-negative"):
+        learner.precision(clean_demos(), template(), W_TRUE, -0.01)
+
+
+def test_recovery_chance_of_one_free_weight_is_the_normal_probability():
+    """w = (a exp(z), b), z ~ N(0, s^2): |w - w*| / |w*| <= tol exactly when
+    log(1 - c) <= z <= log(1 + c), c = tol |w*| / a."""
+    a, b, s, tol = 3.0, 4.0, 0.02, 0.01
+    precision = Precision(("a", "b"), np.array([0]), np.array([[s**2]]))
+    c = tol * 5.0 / a
+    exact = scipy.stats.norm.cdf(np.log1p(c) / s) - scipy.stats.norm.cdf(np.log1p(-c) / s)
+    assert precision.recovery_chance(np.array([a, b]), tol, samples=20000) == pytest.approx(
+        exact, abs=0.01
+    )
+    assert precision.standard_errors == pytest.approx([s, 0.0])
 
 
 def test_standard_errors_in_the_result_message_and_report():
