@@ -618,12 +618,13 @@ def projected_norm(theta: Array, grad: Array, bounds: Array | None) -> float:
     return float(np.linalg.norm(g))
 
 
-DOUBT_RATIO = 1.5
+DOUBT_RATIO = 2.0
 """A fit whose plans miss the demonstrations by more than this many times the noise the
 demonstrations show (:attr:`Fit.noise`, their state noise) is reported as doubtful. At the
 weights the demonstrations were made with, the plans miss them by about that noise; on the
-development zoo's recovered fits at noise 0.01 by 0.97 to 1.36 times it (against 1.6 to 720
-times for the fits in other basins)."""
+development zoos' fits at noise 0.01 that recovered the weights, by up to 1.59 times it (a demo
+whose plan from its noisy start finds another optimum), against 2.2 to 720 times for the fits
+in other basins."""
 MISS_DOUBT = "the plans miss the demonstrations"
 """How that doubt begins (what a benchmark looks for in ``doubts``)."""
 DOUBT_FLOOR = 1e-5
