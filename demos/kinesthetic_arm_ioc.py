@@ -51,7 +51,12 @@ looser learner tolerance, at a third of the time), and leave-one-task-out: weigh
 task from its start to its goal, with the task-general features only (approach from above in
 3-D); the baselines then copy the other tasks' demos. A task that records the same motion as the
 held-out one (:func:`same_motion`: the sink and both via-point sets start and end at the same
-points and follow one path) is not another task: it is left out with it.
+points and follow one path) is not another task: it is left out with it. In the
+leave-one-task-out the learned weights are the fit regularised toward the initial ones, with a
+strength picked on the training tasks alone (:func:`choose_transfer`: an inner
+leave-one-task-out among them): the fit's weights after ``k`` of its iterations (``task_stop``),
+their log-weights shrunk toward the initial ones, ``log w = (1 - a) log w0 + a log w_k``
+(``task_shrink``); the ``fitted`` column plans the fit as it is.
 Errors are in the units of
 the recordings (mm for the 3-D tasks).
 
@@ -145,6 +150,8 @@ DEFAULTS = {
     "joint": False,
     "arm": False,
     "gap_factor": 8.0,
+    "task_shrink": [1.0],
+    "task_stop": [0],
     "placement_3d": {"scale": 0.6, "yaw_deg": 180.0, "center": [0.45, 0.0, 0.4]},
     "placement_2d": {"scale": 0.1},
     "features": {
@@ -209,6 +216,9 @@ learned plans and the oracle's: near the learned plans, the features cannot fit 
 demo and the training demos at once; near the oracle, the training demos alone do not pin the
 weights down)."""
 CEILINGS = (ORACLE, JOINT)
+FITTED = "fitted"
+"""In the leave-one-task-out: the plans of the weights as fitted, before the regulariser
+(``task_shrink``, ``task_stop``) made them the learned weights."""
 IK_TOL = 1e-3
 """Largest inverse-kinematics error (m) accepted for a start or a demo path."""
 UP = np.array([0.0, 0.0, 1.0])
@@ -281,6 +291,15 @@ def load_config(path: Path | None = None, *, quick: bool = False) -> dict:
     overrides = config.pop("quick")
     if quick:
         _update(config, overrides, "[quick]")
+    shrink = config["task_shrink"]
+    if not shrink or not all(
+        isinstance(a, (int, float)) and not isinstance(a, bool) and 0 <= a <= 1 for a in shrink
+    ):
+        raise ValidationError(f"task_shrink must be numbers in [0, 1], at least one; got {shrink}")
+    config["task_shrink"] = [float(a) for a in shrink]
+    stop = config["task_stop"]
+    if not stop or not all(isinstance(k, int) and not isinstance(k, bool) and k >= 0 for k in stop):
+        raise ValidationError(f"task_stop must be integers >= 0, at least one; got {stop}")
     unknown = set(config["protocols"]) - {"demo", "task"}
     if unknown:
         raise ValidationError(f"protocols must be 'demo' and/or 'task'; got {sorted(unknown)}")
@@ -701,25 +720,105 @@ def leave_one_task_out(task: Task, others: list, config: dict, seed: int) -> dic
 
     Each training demo keeps its own task's horizon; the held-out task is planned over the
     median duration of all the other tasks' demos (nothing of it but its ends is given). The
-    baselines copy the same training demos, resampled to that horizon.
+    baselines copy the same training demos, resampled to that horizon. The learned weights are
+    the fit regularised as :func:`choose_transfer` picks on the training tasks alone.
     """
     rng = np.random.default_rng([seed, zlib.crc32(task.name.encode()), 1])
-    T = horizon(np.concatenate([o.durations for o in others]), config["dt"])
-    learn_paths, copies = [], []
-    for other in others:
-        chosen = rng.permutation(len(other.paths))[: config["task_demos"]]
-        own = horizon(other.durations, config["dt"])
-        learn_paths += [on_grid(other.paths[j], own) for j in chosen]
-        copies += [on_grid(other.paths[j], T) for j in chosen]
+    chosen = {o.name: rng.permutation(len(o.paths))[: config["task_demos"]] for o in others}
     held = np.arange(len(task.paths))
     if config["folds"]:
         held = np.sort(rng.permutation(held)[: config["folds"]])
+    T, learn_paths, copies = _task_paths(others, chosen, config)
     tests = [on_grid(task.paths[i], T) for i in held]
+    transfer, scores = choose_transfer(others, chosen, config)
     geometry = general_geometry(task.dim, config, copies)
-    fold = run_fold(task, tests, learn_paths, copies, geometry, config)
+    fold = run_fold(task, tests, learn_paths, copies, geometry, config, transfer=transfer)
     result = summarize(task, [fold], [task.names[i] for i in held])
     result["metrics"]["trained_on"] = [o.name for o in others]
+    result["metrics"]["transfer"] = {
+        "shrink": transfer[0], "stop": transfer[1], "candidates": transfers(config),
+        "inner": scores,
+    }  # fmt: skip
     return result
+
+
+def _task_paths(tasks: list, chosen: dict, config: dict) -> tuple:
+    """The horizon of ``tasks``' demos, the learner's paths and the baselines' copies.
+
+    Of the demos ``chosen[task name]``: the learner's on their task's own horizon, the copies on
+    the common one.
+    """
+    T = horizon(np.concatenate([t.durations for t in tasks]), config["dt"])
+    learn_paths, copies = [], []
+    for t in tasks:
+        own = horizon(t.durations, config["dt"])
+        learn_paths += [on_grid(t.paths[j], own) for j in chosen[t.name]]
+        copies += [on_grid(t.paths[j], T) for j in chosen[t.name]]
+    return T, learn_paths, copies
+
+
+def inner_folds(tasks: list, factor: float) -> list:
+    """The leave-one-task-out among ``tasks``: (held-out task, the tasks that learn) pairs.
+
+    As in the outer protocol, a task recording the same motion as the held-out one
+    (:func:`same_motion`) is left out with it; a task with no other left has no fold.
+    """
+    folds = []
+    for held in tasks:
+        train = [t for t in tasks if t is not held and not same_motion(held, t, factor)]
+        if train:
+            folds.append((held, train))
+    return folds
+
+
+def transfers(config: dict) -> list:
+    """The candidate regularisers of the leave-one-task-out: (shrinkage, stop) pairs.
+
+    Every ``task_shrink`` strength with every ``task_stop`` iteration count (:func:`regularised`).
+    """
+    return [(a, k) for a in config["task_shrink"] for k in config["task_stop"]]
+
+
+def regularised(fit, initial, transfer: tuple) -> np.ndarray:
+    """The weights of ``fit`` after ``k`` of its iterations (0: all), shrunk at strength ``a``.
+
+    ``transfer = (a, k)``: the weights of the fit's history at iteration ``k`` (its last, if
+    it ran fewer) are shrunk toward ``initial`` by :func:`shrunk` (``a = 1``: not at all).
+    """
+    a, k = transfer
+    weights = fit.weights if k == 0 else fit.history[min(k, len(fit.history) - 1)].weights
+    return shrunk(initial, weights, a)
+
+
+def choose_transfer(tasks: list, chosen: dict, config: dict) -> tuple[tuple, dict]:
+    """The regulariser among :func:`transfers`, by a leave-one-task-out of ``tasks`` alone.
+
+    ``tasks`` are the training tasks only, with the demos ``chosen`` of each (the outer fold's
+    training demos): each inner fold (:func:`inner_folds`) learns on its training tasks and
+    plans its held-out task's demos with the weights of every candidate. The candidate of the
+    lowest mean log-RMSE over the inner folds is chosen (the first of equals); with one
+    candidate, or no inner fold, the last. Returns it and the inner folds'
+    RMSE per candidate (recording units, by held-out task).
+    """
+    candidates = transfers(config)
+    scores: dict = {}
+    if len(candidates) > 1:
+        for held, train in inner_folds(tasks, config["same_motion"]):
+            T, learn_paths, copies = _task_paths(train, chosen, config)
+            geometry = general_geometry(held.dim, config, copies)
+            _, tmpl, _, fit = _fit(held.dim, learn_paths, geometry, config)
+            tests = [on_grid(held.paths[j], T) for j in chosen[held.name]]
+            scores[held.name] = [
+                float(np.mean([
+                    _rmse(tmpl.body.positions(_plan(tmpl, p[0], p[-1], T, w, config).xs), p)
+                    for p in tests
+                ])) / held.scale
+                for w in (regularised(fit, tmpl.cost.weights, t) for t in candidates)
+            ]  # fmt: skip
+    if not scores:
+        return candidates[-1], scores
+    logs = np.mean(np.log(list(scores.values())), axis=0)
+    return candidates[int(np.argmin(logs))], scores
 
 
 def same_motion(a: Task, b: Task, factor: float) -> bool:
@@ -747,7 +846,7 @@ def horizon(durations: np.ndarray, dt: float) -> int:
     return max(2, round(float(np.median(durations)) / dt))
 
 
-def run_fold(task, tests, learn_paths, copies, geometry, config, warm=None) -> dict:
+def run_fold(task, tests, learn_paths, copies, geometry, config, warm=None, transfer=None) -> dict:
     """Learns on ``learn_paths``, predicts every test path from its ends by every method.
 
     Args:
@@ -759,34 +858,18 @@ def run_fold(task, tests, learn_paths, copies, geometry, config, warm=None) -> d
         config: The configuration.
         warm: Weights by feature name the fit starts from (the features it lacks start from
             ``[features]``), or None: all from ``[features]``. The ``initial`` plans keep those.
+        transfer: The regulariser (shrinkage, stop) of the learned weights (:func:`regularised`),
+            or None: the fitted weights. With one, the fitted weights also plan, as ``fitted``.
     """
     T = tests[0].shape[0] - 1
-    bod = body(task.dim, config["dt"], config["arm"])
-    demos = [bod.trajectory(p) for p in learn_paths]
-    tmpl = template(bod, geometry, config["features"], demos[0])
-    solver = FDDP(**config["solver"])
-    # The demos are recorded paths without torques: their controls are placeholders (zeros)
-    # and their velocities finite differences, so they are off the dynamics by construction,
-    # not by noise. Hence no start refinement: every start is known exactly (at rest on the
-    # recorded start, as the held-out plans start), and refining it (what the learner does by
-    # default for demos off their dynamics) fits the training demos by moving their starts
-    # instead of by the weights. And no inverse-KKT initialisation: it reads optimality from
-    # the demonstrated controls, which are not there. The fit starts from [features]. No
-    # restart either: the plans of a cost of a few task features miss recorded paths far above
-    # the demos' noise at any weights (the model's limit, not a wrong basin), so a restart
-    # would run on every fold, from inverse-KKT estimates of those missing controls.
-    learner = DirectLossMinimization(
-        solver, loss=bod.loss, fixed=FIXED, refine_starts=False, init=None, restart=None,
-        **config["learner"],
-    )  # fmt: skip
-    fit_from = tmpl
-    if warm is not None:
-        w0 = [warm.get(n, w) for n, w in zip(tmpl.cost.names, tmpl.cost.weights, strict=True)]
-        fit_from = dataclasses.replace(tmpl, cost=tmpl.cost.with_weights(w0))
-    fit = learner.fit(demos, fit_from)
-    planned = [("learned", fit.weights), ("initial", tmpl.cost.weights)]
+    learner, tmpl, fit_from, fit = _fit(task.dim, learn_paths, geometry, config, warm)
+    bod, initial = tmpl.body, tmpl.cost.weights
+    planned = [("learned", fit.weights), ("initial", initial)]
+    if transfer is not None:
+        planned[0] = ("learned", regularised(fit, initial, transfer))
+        planned.append((FITTED, fit.weights))
     held = [bod.trajectory(p) for p in tests]
-    for ceiling, fitted in ((ORACLE, held), (JOINT, demos + held)):
+    for ceiling, fitted in ((ORACLE, held), (JOINT, [*map(bod.trajectory, learn_paths), *held])):
         if config[ceiling]:
             planned.append((ceiling, learner.fit(fitted, fit_from).weights))
     dmp = DMP().fit(copies, config["dt"])
@@ -796,10 +879,8 @@ def run_fold(task, tests, learn_paths, copies, geometry, config, warm=None) -> d
     converged = []
     for path in tests:
         s, g = path[0], path[-1]
-        problem = tmpl.task_cost(s, g)
-        base = Problem(bod.dynamics, problem, bod.start_state(s), T)
         for method, w in planned:
-            plan = solver.solve(base.with_cost(problem.with_weights(w)))
+            plan = _plan(tmpl, s, g, T, w, config)
             predictions[method].append(bod.positions(plan.xs))
             if method == "learned":
                 converged.append(plan.success)
@@ -812,10 +893,56 @@ def run_fold(task, tests, learn_paths, copies, geometry, config, warm=None) -> d
         "convergence": convergence(fit, learn_paths, bod, task.scale),
         "converged": converged,
         "features": tmpl.cost.names,
-        "initial": tmpl.cost.weights,
+        "initial": initial,
         "train": copies,
         "geometry": geometry,
     }
+
+
+def _fit(dim: int, learn_paths: list, geometry: Geometry, config: dict, warm=None) -> tuple:
+    """The learner, its template, the template the fit starts from, and the fit.
+
+    The template has the initial weights ``[features]``, the one the fit starts from ``warm``'s
+    (see :func:`run_fold`); the fit is on ``learn_paths``.
+    """
+    bod = body(dim, config["dt"], config["arm"])
+    demos = [bod.trajectory(p) for p in learn_paths]
+    tmpl = template(bod, geometry, config["features"], demos[0])
+    # The demos are recorded paths without torques: their controls are placeholders (zeros)
+    # and their velocities finite differences, so they are off the dynamics by construction,
+    # not by noise. Hence no start refinement: every start is known exactly (at rest on the
+    # recorded start, as the held-out plans start), and refining it (what the learner does by
+    # default for demos off their dynamics) fits the training demos by moving their starts
+    # instead of by the weights. And no inverse-KKT initialisation: it reads optimality from
+    # the demonstrated controls, which are not there. The fit starts from [features]. No
+    # restart either: the plans of a cost of a few task features miss recorded paths far above
+    # the demos' noise at any weights (the model's limit, not a wrong basin), so a restart
+    # would run on every fold, from inverse-KKT estimates of those missing controls.
+    learner = DirectLossMinimization(
+        FDDP(**config["solver"]), loss=bod.loss, fixed=FIXED, refine_starts=False, init=None,
+        restart=None, **config["learner"],
+    )  # fmt: skip
+    fit_from = tmpl
+    if warm is not None:
+        w0 = [warm.get(n, w) for n, w in zip(tmpl.cost.names, tmpl.cost.weights, strict=True)]
+        fit_from = dataclasses.replace(tmpl, cost=tmpl.cost.with_weights(w0))
+    return learner, tmpl, fit_from, learner.fit(demos, fit_from)
+
+
+def _plan(tmpl: TaskTemplate, s: np.ndarray, g: np.ndarray, T: int, weights, config: dict):
+    """The plan (a solver result) of the cost ``weights`` from ``s`` to ``g`` in ``T`` steps."""
+    bod = tmpl.body
+    cost = tmpl.task_cost(s, g).with_weights(weights)
+    return FDDP(**config["solver"]).solve(Problem(bod.dynamics, cost, bod.start_state(s), T))
+
+
+def shrunk(initial, fitted, strength: float) -> np.ndarray:
+    """The weights ``initial^(1 - a) * fitted^a``: the log-weights shrunk toward the initial ones.
+
+    ``a = strength``: 1 gives the fitted weights, 0 the initial ones, both exactly.
+    """
+    initial, fitted = np.asarray(initial, float), np.asarray(fitted, float)
+    return initial ** (1.0 - strength) * fitted**strength
 
 
 def convergence(fit, paths: list, bod: Body, scale: float) -> dict:
@@ -993,7 +1120,7 @@ def print_table(summary: dict) -> None:
         if not tasks:
             continue
         title = {"demo": "leave-one-demo-out", "task": "leave-one-task-out"}[protocol]
-        ceilings = [c for c in CEILINGS if all(c in m["rmse"] for m in tasks.values())]
+        ceilings = [c for c in (FITTED, *CEILINGS) if all(c in m["rmse"] for m in tasks.values())]
         print(f"\n{title}: held-out RMSE (recording units x 1000: mm for 3-D)")
         print(
             f"{'task':<19}{'n':>3}{'learned':>9}{'initial':>9}{'best baseline':>26}"
@@ -1006,6 +1133,8 @@ def print_table(summary: dict) -> None:
             for f in m["fits"]:
                 statuses[f["status"]] = statuses.get(f["status"], 0) + 1
             fits = ", ".join(f"{v} {k}" for k, v in statuses.items())
+            if "transfer" in m:
+                fits += f", shrink {m['transfer']['shrink']:g}, stop {m['transfer']['stop']}"
             print(
                 f"{name:<19}{len(m['held_out']):>3}{r['learned']:>9.1f}{r['initial']:>9.1f}"
                 f"{best:>17} {r[best]:>8.1f}{r['line']:>8.1f}{r['dmp']:>8.1f}"

@@ -13,12 +13,14 @@ win in quick mode (and on most sets: see the story's closing table).
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import json
 import math
 import sys
 import tomllib
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -304,3 +306,79 @@ def test_tasks_recording_one_motion_are_recognised(story, rng):
     assert story.same_motion(a, b, 2.0) and story.same_motion(b, a, 2.0)
     assert not story.same_motion(a, c, 2.0)
     assert not story.same_motion(a, b, 0.0)  # 0: never
+
+
+def test_the_regularised_weights_end_at_the_fit_and_at_the_initial_weights(story, rng):
+    initial, fitted = rng.uniform(0.01, 10.0, 6), rng.uniform(0.01, 10.0, 6)
+    np.testing.assert_array_equal(story.shrunk(initial, fitted, 1.0), fitted)  # exactly
+    np.testing.assert_array_equal(story.shrunk(initial, fitted, 0.0), initial)
+    half = story.shrunk(initial, fitted, 0.5)
+    np.testing.assert_allclose(np.log(half), (np.log(initial) + np.log(fitted)) / 2)
+    history = [SimpleNamespace(weights=initial * (k + 1)) for k in range(4)]  # start + 3 steps
+    fit = SimpleNamespace(weights=fitted, history=history)
+    np.testing.assert_array_equal(story.regularised(fit, initial, (1.0, 0)), fitted)  # all
+    np.testing.assert_array_equal(story.regularised(fit, initial, (1.0, 2)), 3 * initial)
+    np.testing.assert_array_equal(story.regularised(fit, initial, (1.0, 9)), 4 * initial)  # last
+    np.testing.assert_array_equal(story.regularised(fit, initial, (0.0, 2)), initial)
+
+
+def test_config_regularisers_are_checked(story, tmp_path):
+    path = tmp_path / "bad.toml"
+    for text, message in (
+        ("task_shrink = [0.5, 1.5]\n", "task_shrink must be numbers in .0, 1."),
+        ("task_shrink = []\n", "task_shrink must be"),
+        ("task_stop = [2, -1]\n", "task_stop must be integers >= 0"),
+        ("task_stop = [2.5]\n", "task_stop must be integers"),
+    ):
+        path.write_text(text)
+        with pytest.raises(ValidationError, match=message):
+            story.load_config(path)
+    path.write_text("task_shrink = [0, 1]\ntask_stop = [3, 0]\n")
+    config = story.load_config(path)
+    assert config["task_shrink"] == [0.0, 1.0]
+    assert story.transfers(config) == [(0.0, 3), (0.0, 0), (1.0, 3), (1.0, 0)]
+
+
+def test_inner_folds_hold_out_each_training_task_with_its_same_motion_ones(story, rng):
+    phase = np.linspace(0.0, 1.0, 41)[:, None]
+
+    def task(name, direction):
+        paths = tuple(phase * np.asarray(direction) + 0.01 * rng.standard_normal((41, 3))
+                      for _ in range(3))  # fmt: skip
+        return story.Task(name, 3, paths, np.full(3, 4.0), 1.0, ("0", "1", "2"))
+
+    a, b = task("a", [0.5, 0.0, 0.0]), task("b", [0.5, 0.0, 0.0])  # one motion
+    c, d = task("c", [0.0, 0.5, 0.0]), task("d", [0.0, 0.0, 0.5])
+    folds = story.inner_folds([a, b, c, d], 2.0)
+    folds = {held.name: [t.name for t in train] for held, train in folds}
+    assert folds == {"a": ["c", "d"], "b": ["c", "d"], "c": ["a", "b", "d"], "d": ["a", "b", "c"]}
+    # two tasks of one motion have no inner fold: nothing is left to learn from
+    assert story.inner_folds([a, b], 2.0) == []
+
+
+@needs_data
+@pytest.mark.slow
+def test_the_regulariser_is_chosen_without_the_held_out_task(story):
+    config = story.load_config(None)
+    config.update(task_demos=2, learner={"max_iter": 3, "tol": 1e-4})
+    config.update(task_shrink=[0.0, 1.0], task_stop=[1, 0])
+    tasks = [story.prepare(story._task_file(DATA, n), config) for n in story.TASKS_2D[:3]]
+    held, others = tasks[0], tasks[1:]
+    result = story.leave_one_task_out(held, others, config, 0)["metrics"]
+    transfer = result["transfer"]
+    assert set(transfer["inner"]) == {o.name for o in others}  # the inner folds: training tasks
+    assert (transfer["shrink"], transfer["stop"]) in story.transfers(config)
+    # The held-out demos' interior scrambled (their ends kept): the same choice, the same fit.
+    scrambled = tuple(np.vstack((p[:1], p[-2:0:-1], p[-1:])) for p in held.paths)  # reversed
+    blind = dataclasses.replace(held, paths=scrambled)
+    other = story.leave_one_task_out(blind, others, config, 0)["metrics"]
+    assert other["transfer"] == transfer
+    assert other["fits"][0]["weights"] == result["fits"][0]["weights"]
+    assert other["rmse"]["learned"] != result["rmse"]["learned"]  # scored on what was scrambled
+    # One candidate: no inner fold. (1, 0) is the fit as it is, (0, 0) the initial weights.
+    for candidate, same in (((1.0, 0), "fitted"), ((0.0, 0), "initial")):
+        config.update(task_shrink=[candidate[0]], task_stop=[candidate[1]])
+        m = story.leave_one_task_out(held, others, config, 0)["metrics"]
+        assert m["transfer"]["inner"] == {}
+        assert m["rmse_per_demo"]["learned"] == m["rmse_per_demo"][same]
+        assert m["fits"][0]["weights"] == result["fits"][0]["weights"]
