@@ -51,12 +51,22 @@ looser learner tolerance, at a third of the time), and leave-one-task-out: weigh
 task from its start to its goal, with the task-general features only (approach from above in
 3-D); the baselines then copy the other tasks' demos. A task that records the same motion as the
 held-out one (:func:`same_motion`: the sink and both via-point sets start and end at the same
-points and follow one path) is not another task: it is left out with it. In the
-leave-one-task-out the learned weights are the fit regularised toward the initial ones, with a
-strength picked on the training tasks alone (:func:`choose_transfer`: an inner
-leave-one-task-out among them): the fit's weights after ``k`` of its iterations (``task_stop``),
-their log-weights shrunk toward the initial ones, ``log w = (1 - a) log w0 + a log w_k``
-(``task_shrink``); the ``fitted`` column plans the fit as it is.
+points and follow one path) is not another task: it is left out with it. The weights fitted on
+the other tasks overfit them (on 2-4 of 9 sets, seeds 0-2, they plan the held-out task worse
+than the initial weights), so the leave-one-task-out regularises them, with a strength picked on
+the training tasks alone (:func:`choose_transfer`: an inner leave-one-task-out among them, each
+inner fold learning on the others and planning its held-out task's training demos): the learned
+weights are the fit's after ``k`` of its iterations (``task_stop``, early stopping), optionally
+with their log-weights shrunk toward the initial ones, ``log w = (1 - a) log w0 + a log w_k``
+(``task_shrink``); the ``fitted`` column plans the fit as it is. Measured on the nine sets,
+seeds 0-2 (held-out RMSE, against the fit as it is): early stopping (k among 1, 2, 3, 4, 6, 8
+and all) raises the median gain over the initial weights from 5%, 5%, 5% to 11%, 9%, 11%, and
+the sets won from 0, 1, 0 to 1, 1, 1 of 9 (the messy snake; the regularised weights plan better
+than the fitted ones on 7, 6 and 6 of 9: 5-19% better on the sink and both via points, 1-2%
+worse on the L-shape, 8% worse on the cube pick with seed 2); shrinkage alone (a among 0, 0.25,
+0.5, 0.75 and 1, seed 0) gives 0 of 9 and 0% (the held-out RMSE is not monotone along the
+shrinkage path: often worse midway than at either end); both together 1 of 9 and 6%. The inner
+folds take the leave-one-task-out from 26 s to 68 s.
 Errors are in the units of
 the recordings (mm for the 3-D tasks).
 
@@ -151,7 +161,7 @@ DEFAULTS = {
     "arm": False,
     "gap_factor": 8.0,
     "task_shrink": [1.0],
-    "task_stop": [0],
+    "task_stop": [1, 2, 3, 4, 6, 8, 0],
     "placement_3d": {"scale": 0.6, "yaw_deg": 180.0, "center": [0.45, 0.0, 0.4]},
     "placement_2d": {"scale": 0.1},
     "features": {
