@@ -96,6 +96,10 @@ def test_config_values_of_the_wrong_type_are_errors(story, tmp_path):
         ("[geometry]\nvia_even = 2.5\n", r"\[geometry\]: key 'via_even' must be int .*got 2.5"),
         ("dt = true\n", "key 'dt' must be float .*got True"),
         ('tasks = "3D_sink"\n', "key 'tasks' must be list"),
+        ("task_shrink = [0.5, 1.5]\n", "task_shrink must be numbers in .0, 1."),
+        ("task_shrink = []\n", "task_shrink must be"),
+        ("task_stop = [2, -1]\n", "task_stop must be integers >= 0"),
+        ("task_stop = [2.5]\n", "task_stop must be integers"),
     ):
         path.write_text(text)
         with pytest.raises(ValidationError, match=message):
@@ -104,6 +108,10 @@ def test_config_values_of_the_wrong_type_are_errors(story, tmp_path):
     config = story.load_config(path)
     assert config["dt"] == 1.0 and isinstance(config["dt"], float)
     assert config["geometry"]["via_even"] == 3
+    path.write_text("task_shrink = [0, 1]\ntask_stop = [3, 0]\n")
+    config = story.load_config(path)
+    assert config["task_shrink"] == [0.0, 1.0]  # floats, like the rest
+    assert story.transfers(config) == [(0.0, 3), (0.0, 0), (1.0, 3), (1.0, 0)]
 
 
 def test_a_recording_gap_is_bridged_at_the_recorded_speed(story):
@@ -320,23 +328,6 @@ def test_the_regularised_weights_end_at_the_fit_and_at_the_initial_weights(story
     np.testing.assert_array_equal(story.regularised(fit, initial, (1.0, 2)), 3 * initial)
     np.testing.assert_array_equal(story.regularised(fit, initial, (1.0, 9)), 4 * initial)  # last
     np.testing.assert_array_equal(story.regularised(fit, initial, (0.0, 2)), initial)
-
-
-def test_config_regularisers_are_checked(story, tmp_path):
-    path = tmp_path / "bad.toml"
-    for text, message in (
-        ("task_shrink = [0.5, 1.5]\n", "task_shrink must be numbers in .0, 1."),
-        ("task_shrink = []\n", "task_shrink must be"),
-        ("task_stop = [2, -1]\n", "task_stop must be integers >= 0"),
-        ("task_stop = [2.5]\n", "task_stop must be integers"),
-    ):
-        path.write_text(text)
-        with pytest.raises(ValidationError, match=message):
-            story.load_config(path)
-    path.write_text("task_shrink = [0, 1]\ntask_stop = [3, 0]\n")
-    config = story.load_config(path)
-    assert config["task_shrink"] == [0.0, 1.0]
-    assert story.transfers(config) == [(0.0, 3), (0.0, 0), (1.0, 3), (1.0, 0)]
 
 
 def test_inner_folds_hold_out_each_training_task_with_its_same_motion_ones(story, rng):
