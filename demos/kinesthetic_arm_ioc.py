@@ -56,8 +56,8 @@ the other tasks overfit them (on 2-4 of 9 sets, seeds 0-2, they plan the held-ou
 than the initial weights), so the leave-one-task-out regularises them, with a strength picked on
 the training tasks alone (:func:`choose_transfer`: an inner leave-one-task-out among them, each
 inner fold learning on the others and planning its held-out task's training demos): the learned
-weights are the fit's after ``k`` of its iterations (``task_stop``, early stopping), optionally
-with their log-weights shrunk toward the initial ones, ``log w = (1 - a) log w0 + a log w_k``
+weights are the fit's after ``k`` of its steps (``task_stop``, early stopping), optionally with
+their log-weights shrunk toward the initial ones, ``log w = (1 - a) log w0 + a log w_k``
 (``task_shrink``); the ``fitted`` column plans the fit as it is. Measured on the nine sets,
 seeds 0-2 (held-out RMSE, against the fit as it is): early stopping (k among 1, 2, 3, 4, 6, 8
 and all) raises the median gain over the initial weights from 5%, 5%, 5% to 11%, 9%, 11%, and
@@ -66,7 +66,9 @@ than the fitted ones on 7, 6 and 6 of 9: 5-19% better on the sink and both via p
 worse on the L-shape, 8% worse on the cube pick with seed 2); shrinkage alone (a among 0, 0.25,
 0.5, 0.75 and 1, seed 0) gives 0 of 9 and 0% (the held-out RMSE is not monotone along the
 shrinkage path: often worse midway than at either end); both together 1 of 9 and 6%. The inner
-folds take the leave-one-task-out from 26 s to 68 s.
+folds take the leave-one-task-out from 26 s to 68 s. On letters A-F (development, seed 0) the
+inner folds pick 6, 8 or all steps, at least as many as the fits make: their learned plans are
+the fitted ones.
 Errors are in the units of
 the recordings (mm for the 3-D tasks).
 
@@ -790,10 +792,11 @@ def transfers(config: dict) -> list:
 
 
 def regularised(fit, initial, transfer: tuple) -> np.ndarray:
-    """The weights of ``fit`` after ``k`` of its iterations (0: all), shrunk at strength ``a``.
+    """The weights of ``fit`` after ``k`` of its steps (0: all), shrunk at strength ``a``.
 
-    ``transfer = (a, k)``: the weights of the fit's history at iteration ``k`` (its last, if
-    it ran fewer) are shrunk toward ``initial`` by :func:`shrunk` (``a = 1``: not at all).
+    ``transfer = (a, k)``: the weights ``fit.history[k]`` (``history[0]`` is the fit's start,
+    the initial weights; its last entry if it made fewer steps) are shrunk toward ``initial``
+    by :func:`shrunk` (``a = 1``: not at all).
     """
     a, k = transfer
     weights = fit.weights if k == 0 else fit.history[min(k, len(fit.history) - 1)].weights
