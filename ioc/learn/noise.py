@@ -14,8 +14,9 @@ the Gaussian likelihood of the defects, knot by knot, over the two variances (th
 neighbouring knots share ``e_{t+1}``; treating them as independent keeps the estimate
 consistent). For a ratio ``rho = sigma_u^2 / sigma_x^2`` the state variance has the closed form
 ``mean_t d_t^T (A_t + rho B_t)^-1 d_t / n``; the ratio is searched on a logarithmic grid and
-refined.
-On the 30 problems of the development zoo at noise 0.01 it gave 0.0096 to 0.0104.
+refined. Knots far off the fitted noise (a glitch or a pause of a recording) are trimmed and the
+noise fitted again (:data:`TRIM`). On the 30 problems of the development zoo at noise 0.01 it
+gave 0.0093 to 0.0104 (0.0096 to 0.0104 without the trimming).
 """
 
 from __future__ import annotations
@@ -24,9 +25,17 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.optimize
+import scipy.stats
 
 from ioc.solvers import Problem
+from ioc.types import Array
 
+TRIM = 1e-3
+"""A knot whose whitened defect is beyond this upper quantile of its chi-square distribution at
+the fitted noise is an outlier (a glitch or a pause in a recording, a start off the manifold):
+the noise is fitted again without it (:data:`TRIM_ROUNDS` times at most). White noise loses
+0.1% of its knots, and its variance estimate 0.3-0.5% (more for fewer coordinates)."""
+TRIM_ROUNDS = 3
 RATIO_RANGE = (1e-8, 1e8)
 """The range of ``sigma_u^2 / sigma_x^2`` searched; at its ends one noise is all of it."""
 _GRID = 33
@@ -68,6 +77,21 @@ def demonstration_noise(problem: Problem, demos) -> NoiseEstimate:
         return NoiseEstimate(0.0, 0.0)
     if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
         return NoiseEstimate(np.inf, np.inf)
+    a, log_ratio = _likelihood_fit(d, A, B)
+    for _ in range(TRIM_ROUNDS):  # knots far off the fitted noise are outliers, not noise
+        S = a * (A + np.exp(log_ratio) * B)
+        quad = np.einsum("ti,ti->t", d, np.linalg.solve(S, d[..., None])[..., 0])
+        kept = quad <= scipy.stats.chi2.ppf(1.0 - TRIM, d.shape[1])
+        if kept.all() or kept.sum() < d.shape[0] // 2:
+            break
+        d, A, B = d[kept], A[kept], B[kept]
+        a, log_ratio = _likelihood_fit(d, A, B)
+    return NoiseEstimate(float(np.sqrt(a)), float(np.sqrt(a * np.exp(log_ratio))))
+
+
+def _likelihood_fit(d: Array, A: Array, B: Array) -> tuple[float, float]:
+    """The state variance and the log variance ratio of the maximum likelihood of the defects
+    ``d`` (N, n) with covariances ``a (A_t + rho B_t)`` (the module docstring)."""
     n = d.size
 
     def profile(log_ratio: float) -> tuple[float, float]:
@@ -84,5 +108,4 @@ def demonstration_noise(problem: Problem, demos) -> NoiseEstimate:
     best = scipy.optimize.minimize_scalar(lambda r: profile(r)[1], bounds=(lo, hi),
                                           method="bounded", options={"xatol": 1e-3})  # fmt: skip
     log_ratio = float(best.x) if best.fun <= values[i] else float(grid[i])
-    a = profile(log_ratio)[0]
-    return NoiseEstimate(float(np.sqrt(a)), float(np.sqrt(a * np.exp(log_ratio))))
+    return profile(log_ratio)[0], log_ratio

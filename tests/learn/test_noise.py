@@ -64,6 +64,17 @@ def test_unequal_noises_are_told_apart():
     assert abs(noise.states / 0.001 - 1) < 0.3 and abs(noise.controls / 0.03 - 1) < 0.1
 
 
+def test_a_glitch_in_a_recording_is_not_noise():
+    """One sample off by 0.5 in every coordinate (a pause or a glitch of the recording) raises
+    the untrimmed estimate fivefold; it is trimmed as an outlier."""
+    problem, demos = _noisy(0.01, 0.01)
+    xs = demos[1].xs.copy()
+    xs[20] = problem.dynamics.space.integrate(xs[20], np.full(problem.dynamics.space.ndx, 0.5))
+    glitched = [demos[0], Trajectory(xs, demos[1].us), demos[2]]
+    noise = demonstration_noise(problem, glitched)
+    assert abs(noise.states / 0.01 - 1) < 0.1 and abs(noise.controls / 0.01 - 1) < 0.2
+
+
 def test_exact_rollouts_show_no_noise_and_diverged_ones_infinite_noise():
     problem, rollouts = _kinova()
     noise = demonstration_noise(problem, rollouts)
