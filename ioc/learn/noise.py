@@ -91,7 +91,8 @@ def demonstration_noise(problem: Problem, demos) -> NoiseEstimate:
 
 def _likelihood_fit(d: Array, A: Array, B: Array) -> tuple[float, float]:
     """The state variance and the log variance ratio of the maximum likelihood of the defects
-    ``d`` (N, n) with covariances ``a (A_t + rho B_t)`` (the module docstring)."""
+    ``d`` (N, n) with covariances ``a (A_t + rho B_t)`` (the module docstring).
+    """
     n = d.size
 
     def profile(log_ratio: float) -> tuple[float, float]:
