@@ -50,7 +50,7 @@ from ioc.learn.base import (
     template_problem,
 )
 from ioc.learn.inner import PlanRecord, plan, tasks_for
-from ioc.learn.noise import NoiseEstimate, demonstration_noise
+from ioc.learn.noise import NoiseEstimate, demonstration_noise, step_defects
 from ioc.learn.runner import Runner
 from ioc.solvers import Problem
 from ioc.types import Array, as_vector
@@ -661,13 +661,10 @@ def dynamics_defects(problem: Problem, demos) -> float:
     the noise for white noise on the states alone, and more with noisy controls: the noise
     itself is :func:`ioc.learn.noise.demonstration_noise`).
     """
-    dynamics, space = problem.dynamics, problem.dynamics.space
     squares, count = 0.0, 0
     with np.errstate(over="ignore", invalid="ignore"):  # demonstrations too large: inf
         for demo in demos:
-            for t in range(len(demo.us)):
-                x = dynamics.step(demo.xs[t], demo.us[t], check=False)
-                d = space.difference(demo.xs[t + 1], x)
+            for d in step_defects(problem, demo):
                 squares += float(d @ d)
                 count += d.size
     return float(np.sqrt(squares / max(count, 1)))

@@ -51,6 +51,19 @@ class NoiseEstimate:
     """Per control."""
 
 
+def step_defects(problem: Problem, demo) -> Array:
+    """How far each recorded step of ``demo`` is off ``problem``'s dynamics:
+    ``f(x_t, u_t) (-) x_{t+1}`` (T, ndx), non-finite where the demonstration is too large.
+    """
+    dynamics, space = problem.dynamics, problem.dynamics.space
+    xs, us = np.asarray(demo.xs), np.asarray(demo.us)
+    out = np.empty((len(us), space.ndx))
+    with np.errstate(over="ignore", invalid="ignore"):
+        for t in range(len(us)):
+            out[t] = space.difference(xs[t + 1], dynamics.step(xs[t], us[t], check=False))
+    return out
+
+
 def demonstration_noise(problem: Problem, demos) -> NoiseEstimate:
     """The maximum-likelihood white noise on states and controls that explains the dynamics
     defects of ``demos`` (trajectories on ``problem``'s grid; the module docstring).
@@ -63,9 +76,7 @@ def demonstration_noise(problem: Problem, demos) -> NoiseEstimate:
     with np.errstate(over="ignore", invalid="ignore"):
         for demo in demos:
             xs, us = np.asarray(demo.xs), np.asarray(demo.us)
-            for t in range(len(us)):
-                x = dynamics.step(xs[t], us[t], check=False)
-                defects.append(space.difference(xs[t + 1], x))
+            defects += list(step_defects(problem, demo))
             if not all(np.all(np.isfinite(d)) for d in defects[-len(us):]):
                 return NoiseEstimate(np.inf, np.inf)
             lin = dynamics.linearize(xs, us)
