@@ -235,11 +235,16 @@ def _default_sigint() -> None:
 
 
 def _long_config(tmp_path) -> Path:
-    """The arm fit with CMA-ES for a thousand generations: minutes, for the signal tests."""
+    """The arm fit by CMA-ES with a thousand samples a generation: minutes, for the signal tests.
+
+    With the default population CMA-ES converged in 4 s, before the first progress line (5 s),
+    and the test that waits for that line read an empty standard error on a fast machine.
+    """
     path = tmp_path / "long.toml"
     text = CONFIG.read_text()
     assert "[learner]" in text
-    path.write_text(text.replace("[learner]", '[learner]\ngradient = "blackbox"\nmax_iter = 1000'))
+    long = '[learner]\ngradient = "blackbox"\nmax_iter = 1000\npopulation = 1000'
+    path.write_text(text.replace("[learner]", long))
     return path
 
 
