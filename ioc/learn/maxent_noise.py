@@ -29,6 +29,11 @@ coordinates), minimised over the weights' direction, ``beta`` and the two noise 
 their logarithms). ``z*`` is the posterior mean: the smoothed demonstration. The gradient is
 exact: ``E(z*)`` by the envelope theorem, the log-determinants by ``tr(A^-1 dA)``.
 
+The expansion point: a demonstration is first linearized about the trajectory of the dynamics
+nearest the recording (:data:`SMOOTHING_STEPS`), then, once fitted, about its posterior mean
+``z*`` at the fitted parameters (:data:`RELINEARIZATIONS`), where the cost's expansion is the
+one the model needs: that of the trajectory it says was intended.
+
 As ``sigma -> 0`` the model tends to MaxEnt's Laplace likelihood (the observation pins ``z =
 0``); the noise levels are bounded below by :data:`SIGMA_MIN` so that exact demonstrations keep
 a finite optimum. Dense linear algebra in ``p = ndx + T nu`` (a few hundred in the zoo): one
@@ -75,9 +80,16 @@ curvatures are those of states 0.01 rad off: on a planar arm of the development 
 negative log-likelihood at the true weights was 570 above its value about the clean
 trajectory), the one about the trajectory of the dynamics nearest the recording much less
 (40 above; its states 3.5x closer to the clean ones)."""
-RESMOOTHINGS = 1
-"""After the fit the demonstrations are smoothed again with the noise ratio it found (the first
-smoothing assumes ``sigma_x = sigma_u``) and the fit resumed, this many times."""
+RELINEARIZATIONS = 3
+"""After the fit every demonstration is linearized again about its posterior mean at the fitted
+parameters (``z*``: the trajectory the cost and the noise levels found make most likely) and
+the fit resumed, until the log-weights move less than :data:`RELINEARIZATION_TOL`, at most this
+many times. The smoothing alone knows no cost, and a feature that bends sharply near the
+demonstrations (an obstacle's hinge) was expanded about states noise away from where the cost
+puts them: on a UR5 of the development zoo at noise 0.01 the obstacle weight came out 35 % too
+high, and after three relinearizations its error is 0.45 %."""
+RELINEARIZATION_TOL = 1e-3
+"""Move of the log-weights (0.1 %) below which the linearization has settled."""
 HESSIAN_STEP = 1e-5
 """Central-difference step on the parameters (logarithms) for the Hessian."""
 NEWTON_STEPS = 10
@@ -531,9 +543,10 @@ class NoisyRun(Fit):
             raise self.smoothing_failure
         theta, note = self._screen(bounds)
         moves, messages = [], []
-        for smoothing in range(RESMOOTHINGS + 1):
-            if smoothing:
-                self.noisy = self._smoothed(float(np.exp(theta[-2] - theta[-1])))
+        for relinearization in range(RELINEARIZATIONS + 1):
+            settled = relinearization > 1 and moves[-1] < RELINEARIZATION_TOL
+            if relinearization and (settled or not self._relinearize(theta)):
+                break
             out = self._minimise(theta, bounds, record)
             moves.append(float(np.max(np.abs(out.x - theta)[: self.free.size], initial=0.0)))
             theta = out.x
@@ -565,8 +578,9 @@ class NoisyRun(Fit):
             f"observation noise sigma_x {np.exp(log_sx):.3g} (states), sigma_u "
             f"{np.exp(log_su):.3g} (controls), temperature {np.exp(log_beta):.4g} x the weights",
             f"standard errors {listed}",
-            f"linearized about the demonstrations smoothed through the dynamics, {len(moves)} fits "
-            f"(log-weights moved {', '.join(f'{m:.1e}' for m in moves)})", restarted,
+            f"linearized about the demonstrations smoothed through the dynamics, then about their "
+            f"posterior means, {len(moves)} fits (log-weights moved "
+            f"{', '.join(f'{m:.1e}' for m in moves)})", restarted,
         ]  # fmt: skip
         return w, status, "; ".join(n for n in notes if n)
 
@@ -639,6 +653,21 @@ class NoisyRun(Fit):
         self._cache = {}
         return [NoisyDemo(p, d).smooth(p, d, ratio)
                 for p, d in zip(self.problems, self.demos, strict=True)]  # fmt: skip
+
+    def _relinearize(self, theta: Array) -> bool:
+        """Linearizes every demonstration about its posterior mean at ``theta``
+        (:data:`RELINEARIZATIONS`); False, and the linearization kept, where ``theta`` has no
+        Laplace Hessian about it.
+        """
+        w, nuisance = self._split(theta)
+        try:
+            means = [demo.smoothed(demo.terms(w, *nuisance)[3]) for demo in self.noisy]
+            noisy = [NoisyDemo(p, d, about=m)
+                     for p, d, m in zip(self.problems, self.demos, means, strict=True)]  # fmt: skip
+        except FitStopped:
+            return False
+        self.noisy, self._cache = noisy, {}
+        return True
 
     def _hessian(self, theta: Array, bounds: Array) -> tuple[Array, Array]:
         """The objective's Hessian over the weights and the nuisance parameters inside their

@@ -45,6 +45,26 @@ def test_exact_demonstrations_tend_to_the_laplace_likelihood():
     np.testing.assert_allclose(g_w, fixed_gradient, rtol=1e-4, atol=1e-6 * np.abs(g_w).max())
 
 
+def test_the_posterior_mean_is_nearer_the_clean_trajectory_than_the_smoothing():
+    """At the true weights and the noise levels they make most likely, relinearizing about the
+    posterior means moves every expansion point nearer the clean demonstration than the
+    dynamics' smoothing put it (which knows no cost)."""
+    clean = clean_demos()
+    run = NoisyRun(MaxEntIOC(None), noisy_demos(0.01, np.random.default_rng(2)), template(),
+                   W_TRUE, None, None)  # fmt: skip
+    run.profile(W_TRUE)
+    theta = np.r_[run.parameters(W_TRUE), run.nuisance]
+
+    def distances():
+        return np.array([np.sqrt(np.mean((d.about.xs - c.xs) ** 2))
+                         for d, c in zip(run.noisy, clean, strict=True)])  # fmt: skip
+
+    smoothed = distances()
+    assert run._relinearize(theta)
+    posterior = distances()
+    assert np.all(posterior < 0.9 * smoothed), (posterior, smoothed)
+
+
 @pytest.mark.slow  # 15 s
 def test_noise_model_recovers_the_weights_and_the_noise():
     """State and control noise 0.01 on the two-link arm. Measured (seed 2): weights to 0.3 %,

@@ -95,14 +95,17 @@ def test_a_fit_stuck_at_its_start_restarts_and_reaches_a_lower_objective(monkeyp
     demos = noisy_demos(0.01, np.random.default_rng(2))
     w0 = W_TRUE.copy()
     w0[:-1] *= 30.0
-    minimise, polish = NoisyRun._minimise, NoisyRun._polish
+    minimise, polish, rescue = NoisyRun._minimise, NoisyRun._polish, NoisyRestart.rescue
     calls = []
 
     def stuck_first(self, theta, bounds, record, max_iter=None):
-        calls.append(max_iter)
-        if max_iter is None and calls.count(None) <= 2:  # the first fit and its resmoothing
+        if max_iter is None and "rescue" not in calls:  # the first fit, relinearized or not
             return minimise(self, theta, bounds, record, 1)
         return minimise(self, theta, bounds, record, max_iter)
+
+    def rescue_unstuck(self, run, theta, bounds):
+        calls.append("rescue")
+        return rescue(self, run, theta, bounds)
 
     def no_first_polish(self, theta, bounds):
         if calls.count("polish") == 0:
@@ -112,6 +115,7 @@ def test_a_fit_stuck_at_its_start_restarts_and_reaches_a_lower_objective(monkeyp
 
     monkeypatch.setattr(NoisyRun, "_minimise", stuck_first)
     monkeypatch.setattr(NoisyRun, "_polish", no_first_polish)
+    monkeypatch.setattr(NoisyRestart, "rescue", rescue_unstuck)
     learner = MaxEntIOC(None, init=None, restart=NoisyRestart(margin_iter=0))
     fit = learner.fit(demos, template(), weights_init=w0)
     assert "restarted from " in fit.message, fit.message
