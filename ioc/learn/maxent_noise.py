@@ -83,13 +83,13 @@ trajectory), the one about the trajectory of the dynamics nearest the recording 
 RELINEARIZATIONS = 3
 """After the fit every demonstration is linearized again about its posterior mean at the fitted
 parameters (``z*``: the trajectory the cost and the noise levels found make most likely) and
-the fit resumed, until the log-weights move less than :data:`RELINEARIZATION_TOL`, at most this
-many times. The smoothing alone knows no cost, and a feature that bends sharply near the
-demonstrations (an obstacle's hinge) was expanded about states noise away from where the cost
-puts them: on a UR5 of the development zoo at noise 0.01 the obstacle weight came out 35 % too
-high, and after three relinearizations its error is 0.45 %."""
-RELINEARIZATION_TOL = 1e-3
-"""Move of the log-weights (0.1 %) below which the linearization has settled."""
+the fit resumed, this many times. The smoothing alone knows no cost, and a feature that bends
+sharply near the demonstrations (an obstacle's hinge) was expanded about states noise away from
+where the cost puts them: on a UR5 of the development zoo at noise 0.01 the obstacle weight
+came out 35 % too high; after one relinearization its error was 5.2 %, after three 0.45 %. A
+relinearization moves the expansion point also where the weights do not move (an L-BFGS-B run
+that ends at once at a trial point): stopping when the weights stopped moving left another UR5
+there at 2.4 % instead of 0.12 %."""
 HESSIAN_STEP = 1e-5
 """Central-difference step on the parameters (logarithms) for the Hessian."""
 NEWTON_STEPS = 10
@@ -544,8 +544,7 @@ class NoisyRun(Fit):
         theta, note = self._screen(bounds)
         moves, messages = [], []
         for relinearization in range(RELINEARIZATIONS + 1):
-            settled = relinearization > 1 and moves[-1] < RELINEARIZATION_TOL
-            if relinearization and (settled or not self._relinearize(theta)):
+            if relinearization and not self._relinearize(theta):
                 break
             out = self._minimise(theta, bounds, record)
             moves.append(float(np.max(np.abs(out.x - theta)[: self.free.size], initial=0.0)))
