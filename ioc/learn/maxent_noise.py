@@ -339,7 +339,9 @@ class NoisyRestart:
     (:func:`ioc.learn.restart.perturbations`); each gets a short run (:data:`SCREEN_ITER`), the
     ``continued`` lowest go on to the end (L-BFGS-B, then Newton steps) and the fit keeps the
     lowest objective, only if it is lower than the first fit's by more than ``tol`` (relative):
-    the restart never makes the likelihood worse.
+    the restart never makes the likelihood worse. All of them, the first fit's end included, are
+    compared about the smoothed demonstrations, and the end kept is then relinearized about its
+    own posterior means (:data:`RELINEARIZATIONS`).
 
     Args:
         continued: Candidates run to the end, lowest short-run objective first.
@@ -542,28 +544,27 @@ class NoisyRun(Fit):
         if self.smoothing_failure is not None:
             raise self.smoothing_failure
         theta, note = self._screen(bounds)
-        moves, messages = [], []
-        for relinearization in range(RELINEARIZATIONS + 1):
-            if relinearization and not self._relinearize(theta):
-                break
-            out = self._minimise(theta, bounds, record)
-            moves.append(float(np.max(np.abs(out.x - theta)[: self.free.size], initial=0.0)))
-            theta = out.x
-            messages.append(str(out.message))
-        stops = sum(m.startswith(TRIAL_STOP) for m in messages[:-1])
-        theta, hessian, decrement, steps = self._polish(out.x, bounds)
+        smoothed = self.noisy
+        theta, out, moves, messages = self._relinearized(theta, bounds, record)
+        theta, hessian, decrement, steps = self._polish(theta, bounds)
         status = Status.CONVERGED if decrement <= DECREMENT_SE else lbfgs_status(out)
         restart, restarted = self.learner.restart, ""
         why = "" if restart is None else restart.doubt(self, theta, status)
         if why:
+            # The restarts compare their ends about the smoothed demonstrations: the posterior
+            # means of a doubtful fit are those of its own weights, not of another basin's.
+            relinearized, self.noisy, self._cache = self.noisy, smoothed, {}
             found, found_out, restarted = restart.rescue(self, theta, bounds)
             restarted = f"{restarted} (the first fit was doubtful: {why})"
-            if found_out is not None:
-                out = found_out
-                theta, hessian, decrement, steps = self._polish(found, bounds)
+            if found_out is None:
+                self.noisy, self._cache = relinearized, {}
+            else:
+                theta, out, moves, messages = self._relinearized(found, bounds, record)
+                theta, hessian, decrement, steps = self._polish(theta, bounds)
                 status = Status.CONVERGED if decrement <= DECREMENT_SE else lbfgs_status(out)
             value, grad = self._fun(theta)
             self.record(self.weights(theta), value, projected_norm(theta, grad, bounds))
+        stops = sum(m.startswith(TRIAL_STOP) for m in messages[:-1])
         w, self.nuisance = self._split(theta)
         self.standard_errors = self._errors(theta, hessian)
         log_beta, log_sx, log_su = self.nuisance
@@ -652,6 +653,21 @@ class NoisyRun(Fit):
         self._cache = {}
         return [NoisyDemo(p, d).smooth(p, d, ratio)
                 for p, d in zip(self.problems, self.demos, strict=True)]  # fmt: skip
+
+    def _relinearized(self, theta: Array, bounds: Array, record):
+        """The fit from ``theta``, resumed after each relinearization about the posterior means
+        (:data:`RELINEARIZATIONS`): the parameters, the last L-BFGS-B result, the log-weights'
+        move in each run and the runs' messages.
+        """
+        moves, messages = [], []
+        for relinearization in range(RELINEARIZATIONS + 1):
+            if relinearization and not self._relinearize(theta):
+                break
+            out = self._minimise(theta, bounds, record)
+            moves.append(float(np.max(np.abs(out.x - theta)[: self.free.size], initial=0.0)))
+            theta = out.x
+            messages.append(str(out.message))
+        return theta, out, moves, messages
 
     def _relinearize(self, theta: Array) -> bool:
         """Linearizes every demonstration about its posterior mean at ``theta``
