@@ -192,6 +192,10 @@ class Rejected(Exception):
     """A draw that does not make a fair problem; the message says why."""
 
 
+RING_AGAIN = 0.5
+"""Seconds between the rings of a timeout that the fit did not stop at (:func:`_alarm`)."""
+
+
 class FitTimeout(BaseException):
     """Raised by the alarm in a fit that runs past ``--timeout`` (no learner catches it)."""
 
@@ -645,12 +649,18 @@ def _std_error(errors: dict | None, names, w: np.ndarray, fixed: int) -> float |
 
 @contextlib.contextmanager
 def _alarm(timeout: float | None):
-    """Raises :class:`FitTimeout` in the block after ``timeout`` seconds (main thread only)."""
+    """Raises :class:`FitTimeout` in the block after ``timeout`` seconds (main thread only).
+
+    Each ring arms the next, :data:`RING_AGAIN` seconds later: an exception raised while Python
+    runs a finalizer is printed and dropped, and a single ring let a fit run to its end (once in
+    CI, with a 1 ms timeout). Leaving the block disarms it.
+    """
     if not timeout:
         yield
         return
 
     def ring(signum, frame):
+        signal.setitimer(signal.ITIMER_REAL, RING_AGAIN)
         raise FitTimeout
 
     previous = signal.signal(signal.SIGALRM, ring)
