@@ -6,6 +6,7 @@ import csv
 import importlib.util
 import json
 import sys
+import time
 import tomllib
 from pathlib import Path
 
@@ -106,11 +107,26 @@ def test_zoo_precision_is_the_bound_of_each_noise_level(zoo, tmp_path):
     assert zoo.recovery_chance(problem, 0.0) == 1.0
 
 
-def test_zoo_timeout_is_a_row(zoo, tmp_path):
+def test_zoo_timeout_is_a_row(zoo, tmp_path, monkeypatch):
+    """A fit past its timeout is a "timeout" row. The fit is a sleep here: a real fit given
+    1 ms went on to converge after the fuzz tests had run in the same process (the alarm's
+    exception dropped where it landed), twice in clean-clone CI runs."""
     problem = zoo.build_problem("quick", 0, 0, [0.0], tmp_path)
-    row = zoo.run_cell(problem, 0.0, "dlm", str(tmp_path), 1e-3)
-    assert row["status"] == "timeout" and row["report"] is None
+    monkeypatch.setattr(zoo, "fit_command", lambda *args: time.sleep(30))
+    row = zoo.run_cell(problem, 0.0, "dlm", str(tmp_path), 0.2)
+    assert row["status"] == "timeout" and row["report"] is None and row["time"] < 10
     assert not zoo.score(row, problem)["recovered"]
+
+
+def test_a_dropped_ring_rings_again(zoo):
+    dropped = 0
+    with pytest.raises(zoo.FitTimeout), zoo._alarm(0.05):
+        try:
+            time.sleep(5)
+        except zoo.FitTimeout:  # dropped, as an exception raised in a finalizer is
+            dropped += 1
+        time.sleep(5)
+    assert dropped == 1
 
 
 def test_zoo_fits_from_the_truth(zoo, tmp_path, monkeypatch):
