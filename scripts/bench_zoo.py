@@ -651,9 +651,10 @@ def _std_error(errors: dict | None, names, w: np.ndarray, fixed: int) -> float |
 def _alarm(timeout: float | None):
     """Raises :class:`FitTimeout` in the block after ``timeout`` seconds (main thread only).
 
-    Each ring arms the next, :data:`RING_AGAIN` seconds later: an exception raised while Python
-    runs a finalizer is printed and dropped, and a single ring let a fit run to its end (once in
-    CI, with a 1 ms timeout). Leaving the block disarms it.
+    Each ring arms the next, :data:`RING_AGAIN` seconds later: a single ring's exception was
+    dropped somewhere in a warm ``ioc fit`` (after the fuzz tests, in two clean-clone CI runs,
+    with a 1 ms timeout; where is not known, perhaps in a finalizer, which prints and drops
+    what it raises), and the fit ran to its end. Leaving the block disarms it.
     """
     if not timeout:
         yield

@@ -76,14 +76,15 @@ def demonstration_noise(problem: Problem, demos) -> NoiseEstimate:
     with np.errstate(over="ignore", invalid="ignore"):
         for demo in demos:
             xs, us = np.asarray(demo.xs), np.asarray(demo.us)
-            defects += list(step_defects(problem, demo))
-            if not all(np.all(np.isfinite(d)) for d in defects[-len(us):]):
+            steps = step_defects(problem, demo)
+            if not np.all(np.isfinite(steps)):
                 return NoiseEstimate(np.inf, np.inf)
+            defects.append(steps)
             lin = dynamics.linearize(xs, us)
             fx, fu = np.asarray(lin.fx)[: len(us)], np.asarray(lin.fu)[: len(us)]
             A.append(fx @ np.swapaxes(fx, 1, 2) + np.eye(space.ndx))
             B.append(fu @ np.swapaxes(fu, 1, 2))
-    d, A, B = np.array(defects), np.concatenate(A), np.concatenate(B)
+    d, A, B = np.concatenate(defects), np.concatenate(A), np.concatenate(B)
     if not d.size or not np.any(d):
         return NoiseEstimate(0.0, 0.0)
     if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
