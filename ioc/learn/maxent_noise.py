@@ -27,7 +27,10 @@ exponent ``E(z) = 0.5 z' A z - h' z + e``,
 (``S`` selects the controls, ``m_x``, ``m_u`` the numbers of observed state and control
 coordinates), minimised over the weights' direction, ``beta`` and the two noise levels (all by
 their logarithms). ``z*`` is the posterior mean: the smoothed demonstration. The gradient is
-exact: ``E(z*)`` by the envelope theorem, the log-determinants by ``tr(A^-1 dA)``.
+exact: ``E(z*)`` by the envelope theorem, the log-determinants by ``tr(A^-1 dA)``. Exact
+demonstrations drive ``beta`` as high as its bound allows, where ``A`` above loses the start's
+precision to rounding: :meth:`NoisyDemo.terms` computes all of it in the coordinates of the
+controls' deviation from the prior's mean when the temperature outweighs the control noise.
 
 The expansion point: a demonstration is first linearized about the trajectory of the dynamics
 nearest the recording (:data:`SMOOTHING_STEPS`), then, once fitted, about its posterior mean
@@ -189,46 +192,33 @@ class NoisyDemo:
         self._expansion = (0.5 * (M + M.transpose(0, 2, 1)), b)
         return self._expansion
 
-    def _posterior(self, beta, cv, R, N, h, log_sx, log_su) -> tuple[Array, Array, float]:
-        """``z* = A^-1 h``, ``A^-1`` and ``log det A``: by Cholesky of ``A``, or, when rounding
-        makes it fail (a temperature far above the noise's precision), by QR of the stacked
-        square roots ``[sqrt(beta) L^-1 R; Phi / sigma_x; S / sigma_u]`` (``M_vv = L L'``).
-        """
-        sx, su = np.exp(log_sx), np.exp(log_su)
-        A = beta * (R.T @ N) + self.PhiTPhi / sx**2
-        A[self.ndx :, self.ndx :] += np.eye(self.n) / su**2
-        try:
-            U = scipy.linalg.cholesky(0.5 * (A + A.T))
-        except np.linalg.LinAlgError:
-            L = np.tril(cv[0]) if cv[1] else np.triu(cv[0]).T
-            controls = np.zeros((self.n, self.p))
-            controls[:, self.ndx :] = np.eye(self.n) / su
-            G = np.sqrt(beta) * scipy.linalg.solve_triangular(L, R, lower=True)
-            U = scipy.linalg.qr(np.vstack([G, self.Phi / sx, controls]), mode="r")[0][: self.p]
-        diagonal = np.abs(np.diag(U))
-        if not np.all(diagonal > 0) or not np.all(np.isfinite(U)):
-            raise FitStopped(
-                Status.NUMERICAL_ERROR,
-                "the marginal precision is singular (noise levels at their bounds)",
-            )
-        U_inv = scipy.linalg.solve_triangular(U, np.eye(self.p))
-        Sigma = U_inv @ U_inv.T
-        return Sigma @ h, Sigma, 2.0 * float(np.log(diagonal).sum())
-
     def terms(self, w: Array, log_beta: float, log_sx: float, log_su: float):
         """The negative log marginal likelihood, its gradient with respect to ``w`` (K,) and to
         ``(log beta, log sigma_x, log sigma_u)`` (3,), and the posterior mean ``z*`` (p,).
 
+        Computed in the coordinates ``zeta = (dx_0, eps)``, ``eps = du + a (N_x dx_0 + n_v)``
+        (``z = T zeta + t0``, ``det T = 1``; ``du* = -(N_x dx_0 + n_v)`` the Laplace prior's
+        mean): ``a = 1`` makes ``eps`` the controls' deviation from it, so that the temperature
+        enters the precision only as ``beta M_vv`` on the ``eps`` block; ``a = 0`` is ``z``
+        itself, where the control noise enters only as ``I / sigma_u^2`` on the controls. Each
+        choice leaves one large term in the start block, which the start's own precision must
+        be recovered from by cancellation (``beta N_x' M_vv N_x``, ``N_x' N_x / sigma_u^2``);
+        the smaller one is chosen. In ``z`` alone, at the temperatures that exact
+        demonstrations drive the fit to (``beta`` near e^25 on a kinova of the test zoo), the
+        value was wrong in its 7th digit and the gradient in its first; in ``eps`` alone the
+        precision was singular where a profile took the control noise to 4e-6 and the
+        temperature to its floor.
+
         Raises:
             FitStopped: With ``NUMERICAL_ERROR`` if MaxEnt's Hessian ``M_vv`` is not positive
-                definite at ``w`` (a non-convex feature outweighing the others), or the
-                expansion is not finite.
+                definite at ``w`` (a non-convex feature outweighing the others), the expansion
+                is not finite, or the marginal precision is singular.
         """
-        nx = self.ndx
+        nx, n = self.ndx, self.n
         beta, sx2, su2 = np.exp(log_beta), np.exp(2 * log_sx), np.exp(2 * log_su)
         M = np.tensordot(w, self.M, 1)
         b = w @ self.b
-        R, bv, Mvv = M[nx:], b[nx:], M[nx:, nx:]
+        Mvv = M[nx:, nx:]
         if not (np.all(np.isfinite(M)) and np.all(np.isfinite(b))):
             raise FitStopped(
                 Status.NUMERICAL_ERROR, f"the features' expansion is not finite at w = {w} (a "
@@ -240,39 +230,76 @@ class NoisyDemo:
             raise FitStopped(
                 Status.NUMERICAL_ERROR, f"the Laplace Hessian is not positive definite at w = {w}"
             ) from None
-        N = scipy.linalg.cho_solve(cv, R)  # Mvv^-1 R
-        nv = scipy.linalg.cho_solve(cv, bv)
-        h = -(beta * (R.T @ nv) + self.Phi.T @ self.c / sx2)
-        h[nx:] -= self.offset_u / su2
-        z, Sigma, logdet_a = self._posterior(beta, cv, R, N, h, log_sx, log_su)
-        logdet_m = 2.0 * float(np.log(np.diag(cv[0])).sum())
-        residual_x = self.Phi @ z + self.c
+        Nx = scipy.linalg.cho_solve(cv, M[nx:, :nx])
+        nv = scipy.linalg.cho_solve(cv, b[nx:])
+        prior_start = beta * float(np.sum(Nx * (Mvv @ Nx)))
+        a = 1.0 if float(np.sum(Nx * Nx)) / su2 < prior_start else 0.0
+        # the prior's residual M_vv^-1 (R z + b_v) = P zeta + p0, the observations' Phi T, S T
+        P = np.hstack([(1 - a) * Nx, np.eye(n)])
+        p0 = (1 - a) * nv
+        Phi_v = self.Phi[:, nx:]
+        Phi_x = self.Phi[:, :nx] - a * (Phi_v @ Nx)
+        r0x, r0u = self.c - a * (Phi_v @ nv), self.offset_u - a * nv  # residuals at zeta = 0
+        G_x = np.empty((self.p, self.p))
+        G_x[:nx, :nx] = Phi_x.T @ Phi_x
+        G_x[:nx, nx:] = Phi_x.T @ Phi_v
+        G_x[nx:, :nx] = G_x[:nx, nx:].T
+        G_x[nx:, nx:] = self.PhiTPhi[nx:, nx:]
+        G_u = np.zeros((self.p, self.p))
+        G_u[:nx, :nx] = a * (Nx.T @ Nx)
+        G_u[:nx, nx:] = -a * Nx.T
+        G_u[nx:, :nx] = -a * Nx
+        G_u[nx:, nx:] = np.eye(n)
+        MP = Mvv @ P
+        A = G_x / sx2 + G_u / su2 + beta * (P.T @ MP)
+        h = -(np.r_[Phi_x.T @ r0x, Phi_v.T @ r0x] / sx2 + beta * (MP.T @ p0))
+        h[:nx] += a * (Nx.T @ r0u) / su2
+        h[nx:] -= r0u / su2
+        try:
+            U = scipy.linalg.cholesky(0.5 * (A + A.T))
+        except np.linalg.LinAlgError:
+            U = None
+        if U is None or not np.all(np.isfinite(U)) or not np.all(np.abs(np.diag(U)) > 0):
+            raise FitStopped(
+                Status.NUMERICAL_ERROR,
+                "the marginal precision is singular (noise levels at their bounds)",
+            )
+        U_inv = scipy.linalg.solve_triangular(U, np.eye(self.p))
+        Sigma = U_inv @ U_inv.T
+        zeta = Sigma @ h
+        logdet_a = 2.0 * float(np.log(np.abs(np.diag(U))).sum())
+        dx0 = zeta[:nx]
+        z = np.r_[dx0, zeta[nx:] - a * (Nx @ dx0 + nv)]
+        eta = P @ zeta + p0  # M_vv^-1 (R z* + b_v): the controls' deviation from the prior mean
+        residual_x = Phi_x @ dx0 + Phi_v @ zeta[nx:] + r0x
         v = z[nx:] + self.offset_u
-        # E(z*) term by term (no cancellation), y = R z + bv, eta = Mvv^-1 y.
-        y = R @ z + bv
-        eta = scipy.linalg.cho_solve(cv, y)
-        energy = 0.5 * (beta * (y @ eta) + (residual_x @ residual_x) / sx2 + (v @ v) / su2)
+        prior = beta * float(eta @ Mvv @ eta)
+        logdet_m = 2.0 * float(np.log(np.diag(cv[0])).sum())
         value = (
-            energy + 0.5 * logdet_a - 0.5 * (self.n * log_beta + logdet_m)
+            0.5 * (prior + (residual_x @ residual_x) / sx2 + (v @ v) / su2)
+            + 0.5 * logdet_a - 0.5 * (n * log_beta + logdet_m)
             + self.m_x * log_sx + self.m_u * log_su
             + 0.5 * (self.m_x + self.m_u - self.ndx) * np.log(2 * np.pi)
         )  # fmt: skip
-        # E(z*) through the envelope theorem
-        grad_y = np.einsum("kvp,p->kv", self.M[:, nx:, :], z) + self.b[:, nx:]
+        # E(z*) through the envelope theorem (at fixed z)
         Mvv_k = self.M[:, nx:, nx:]
+        grad_y = np.einsum("kvp,p->kv", self.M[:, nx:, :], z) + self.b[:, nx:]
         g_w = beta * (grad_y @ eta) - 0.5 * beta * np.einsum("a,kab,b->k", eta, Mvv_k, eta)
-        # 0.5 log det A: tr(Sigma dA)
-        P1 = N @ Sigma
-        P2 = P1 @ N.T
-        g_w += 0.5 * beta * (2 * np.einsum("vp,kvp->k", P1, self.M[:, nx:, :])
-                             - np.einsum("ab,kab->k", P2, Mvv_k))  # fmt: skip
+        # 0.5 log det A: 0.5 beta tr(Sigma_zeta (Q_k' P + P' Q_k - P' Mvv_k P)), Q_k = R_k T
+        PS = P @ Sigma
+        PSP = PS @ P.T
+        g_w += 0.5 * beta * (
+            2 * np.einsum("ab,kab->k", PS[:, :nx], self.M[:, nx:, :nx])
+            - 2 * a * np.einsum("ab,kab->k", PS[:, :nx] @ Nx.T, Mvv_k)
+            + 2 * np.einsum("ab,kab->k", PS[:, nx:], Mvv_k)
+            - np.einsum("ab,kab->k", PSP, Mvv_k)
+        )
         # -0.5 log det (beta Mvv)
-        Mvv_inv = scipy.linalg.cho_solve(cv, np.eye(self.n))
+        Mvv_inv = scipy.linalg.cho_solve(cv, np.eye(n))
         g_w -= 0.5 * np.einsum("ab,kab->k", Mvv_inv, Mvv_k)
-        g_beta = 0.5 * beta * (y @ eta) + 0.5 * beta * float(np.sum(P1 * R)) - 0.5 * self.n
-        g_sx = (-(residual_x @ residual_x) / sx2 - float(np.sum(Sigma * self.PhiTPhi)) / sx2
-                + self.m_x)  # fmt: skip
-        g_su = -(v @ v) / su2 - float(np.trace(Sigma[nx:, nx:])) / su2 + self.m_u
+        g_beta = 0.5 * prior + 0.5 * beta * float(np.sum(PSP * Mvv)) - 0.5 * n
+        g_sx = -(residual_x @ residual_x) / sx2 - float(np.sum(Sigma * G_x)) / sx2 + self.m_x
+        g_su = -(v @ v) / su2 - float(np.sum(Sigma * G_u)) / su2 + self.m_u
         return float(value), g_w, np.array([g_beta, g_sx, g_su]), z
 
     def smooth(self, problem: Problem, demo: Trajectory, ratio: float) -> NoisyDemo:

@@ -19,15 +19,24 @@ def _short(demo, T=6):
 
 
 @pytest.mark.parametrize("moved", [False, True])
-def test_marginal_likelihood_gradient_matches_central_differences(rng, moved):
+@pytest.mark.parametrize(
+    "log_beta, sigma_x, sigma_u", [(3.0, 0.01, 0.02), (30.0, 0.01, 0.02), (-60.0, 1e3, 4e-6)]
+)
+def test_marginal_likelihood_gradient_matches_central_differences(
+    rng, moved, log_beta, sigma_x, sigma_u
+):
     """Weights, log temperature and log noise levels; about the recording itself and about
-    another trajectory (the smoothed one: offsets between the observation and the expansion)."""
+    another trajectory (the smoothed one: offsets between the observation and the expansion);
+    at a moderate temperature, at one of those that exact demonstrations drive a fit to
+    (computed in ``z``, the gradient at e^30 was wrong in its first digit), and at the floor
+    of the temperature with nearly exact controls (computed in the prior's coordinates, the
+    precision was singular there)."""
     recorded = _short(noisy_demos(0.01, np.random.default_rng(3))[0])
     problem = template().for_demonstration(recorded)
     about = _short(clean_demos()[0]) if moved else None
     demo = NoisyDemo(problem, recorded, about=about)
     w = perturbed_weights(rng)
-    nuisance = np.array([3.0, np.log(0.01), np.log(0.02)])
+    nuisance = np.array([log_beta, np.log(sigma_x), np.log(sigma_u)])
     _, g_w, g_n, _ = demo.terms(w, *nuisance)
     numeric_w = central_gradient(lambda v: demo.terms(v, *nuisance)[0], w, 1e-7)
     numeric_n = central_gradient(lambda n: demo.terms(w, *n)[0], nuisance, 1e-6)
