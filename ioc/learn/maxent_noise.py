@@ -234,9 +234,9 @@ class NoisyDemo:
         nv = scipy.linalg.cho_solve(cv, b[nx:])
         prior_start = beta * float(np.sum(Nx * (Mvv @ Nx)))
         a = 1.0 if float(np.sum(Nx * Nx)) / su2 < prior_start else 0.0
-        # the prior's residual M_vv^-1 (R z + b_v) = P zeta + p0, the observations' Phi T, S T
-        P = np.hstack([(1 - a) * Nx, np.eye(n)])
-        p0 = (1 - a) * nv
+        # the prior's residual M_vv^-1 (R z + b_v) = P zeta + p0 with P = [Px, I] (its products
+        # by blocks: P is n x p, Px only n x ndx), the observations' Phi T, S T
+        Px, p0 = (1 - a) * Nx, (1 - a) * nv
         Phi_v = self.Phi[:, nx:]
         Phi_x = self.Phi[:, :nx] - a * (Phi_v @ Nx)
         r0x, r0u = self.c - a * (Phi_v @ nv), self.offset_u - a * nv  # residuals at zeta = 0
@@ -250,9 +250,14 @@ class NoisyDemo:
         G_u[:nx, nx:] = -a * Nx.T
         G_u[nx:, :nx] = -a * Nx
         G_u[nx:, nx:] = np.eye(n)
-        MP = Mvv @ P
-        A = G_x / sx2 + G_u / su2 + beta * (P.T @ MP)
-        h = -(np.r_[Phi_x.T @ r0x, Phi_v.T @ r0x] / sx2 + beta * (MP.T @ p0))
+        A = G_x / sx2 + G_u / su2  # + beta P' M_vv P:
+        MPx = Mvv @ Px
+        A[:nx, :nx] += beta * (Px.T @ MPx)
+        A[:nx, nx:] += beta * MPx.T
+        A[nx:, :nx] += beta * MPx
+        A[nx:, nx:] += beta * Mvv
+        Mp0 = Mvv @ p0
+        h = -np.r_[Phi_x.T @ r0x / sx2 + beta * (Px.T @ Mp0), Phi_v.T @ r0x / sx2 + beta * Mp0]
         h[:nx] += a * (Nx.T @ r0u) / su2
         h[nx:] -= r0u / su2
         try:
@@ -270,7 +275,7 @@ class NoisyDemo:
         logdet_a = 2.0 * float(np.log(np.abs(np.diag(U))).sum())
         dx0 = zeta[:nx]
         z = np.r_[dx0, zeta[nx:] - a * (Nx @ dx0 + nv)]
-        eta = P @ zeta + p0  # M_vv^-1 (R z* + b_v): the controls' deviation from the prior mean
+        eta = Px @ dx0 + zeta[nx:] + p0  # M_vv^-1 (R z* + b_v), the deviation from the prior
         residual_x = Phi_x @ dx0 + Phi_v @ zeta[nx:] + r0x
         v = z[nx:] + self.offset_u
         prior = beta * float(eta @ Mvv @ eta)
@@ -286,8 +291,8 @@ class NoisyDemo:
         grad_y = np.einsum("kvp,p->kv", self.M[:, nx:, :], z) + self.b[:, nx:]
         g_w = beta * (grad_y @ eta) - 0.5 * beta * np.einsum("a,kab,b->k", eta, Mvv_k, eta)
         # 0.5 log det A: 0.5 beta tr(Sigma_zeta (Q_k' P + P' Q_k - P' Mvv_k P)), Q_k = R_k T
-        PS = P @ Sigma
-        PSP = PS @ P.T
+        PS = Px @ Sigma[:nx] + Sigma[nx:]
+        PSP = PS[:, :nx] @ Px.T + PS[:, nx:]
         g_w += 0.5 * beta * (
             2 * np.einsum("ab,kab->k", PS[:, :nx], self.M[:, nx:, :nx])
             - 2 * a * np.einsum("ab,kab->k", PS[:, :nx] @ Nx.T, Mvv_k)
