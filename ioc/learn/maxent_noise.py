@@ -262,9 +262,15 @@ class NoisyDemo:
         h[nx:] -= r0u / su2
         try:
             U = scipy.linalg.cholesky(0.5 * (A + A.T))
-        except np.linalg.LinAlgError:
-            U = None
-        if U is None or not np.all(np.isfinite(U)) or not np.all(np.abs(np.diag(U)) > 0):
+        except np.linalg.LinAlgError:  # A = U'U beyond Cholesky's reach: QR of its square roots
+            L = np.tril(cv[0]) if cv[1] else np.triu(cv[0]).T  # M_vv = L L'
+            roots = np.vstack([
+                np.sqrt(beta) * np.hstack([L.T @ Px, L.T]),
+                np.hstack([Phi_x, Phi_v]) / np.exp(log_sx),
+                np.hstack([-a * Nx, np.eye(n)]) / np.exp(log_su),
+            ])  # fmt: skip
+            U = scipy.linalg.qr(roots, mode="r", check_finite=False)[0][: self.p]
+        if not np.all(np.isfinite(U)) or not np.all(np.abs(np.diag(U)) > 0):
             raise FitStopped(
                 Status.NUMERICAL_ERROR,
                 "the marginal precision is singular (noise levels at their bounds)",

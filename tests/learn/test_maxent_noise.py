@@ -44,6 +44,28 @@ def test_marginal_likelihood_gradient_matches_central_differences(
     np.testing.assert_allclose(g_n, numeric_n, rtol=1e-6, atol=1e-6)
 
 
+@pytest.mark.parametrize("log_beta", [3.0, 30.0])
+def test_where_cholesky_fails_the_square_roots_give_the_same_likelihood(monkeypatch, log_beta):
+    """A precision beyond Cholesky's reach (a profile in a corner of the noise levels and the
+    temperature: a planar arm of the test zoo at e^30, sigma_x 1e3, sigma_u 1e-6) is factored
+    by QR of its square roots: the same value and gradients where both work."""
+    recorded = _short(noisy_demos(0.01, np.random.default_rng(3))[0])
+    demo = NoisyDemo(template().for_demonstration(recorded), recorded)
+    w = perturbed_weights(np.random.default_rng(0))
+    nuisance = np.array([log_beta, np.log(0.01), np.log(0.02)])
+    value, g_w, g_n, z = demo.terms(w, *nuisance)
+
+    def failing(*args, **kwargs):
+        raise np.linalg.LinAlgError("not positive definite")
+
+    monkeypatch.setattr(maxent_noise.scipy.linalg, "cholesky", failing)
+    value_qr, g_w_qr, g_n_qr, z_qr = demo.terms(w, *nuisance)
+    assert value_qr == pytest.approx(value, rel=1e-10)
+    np.testing.assert_allclose(g_w_qr, g_w, rtol=1e-6, atol=1e-9 * np.abs(g_w).max())
+    np.testing.assert_allclose(g_n_qr, g_n, rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(z_qr, z, rtol=1e-6, atol=1e-12)
+
+
 def test_exact_demonstrations_tend_to_the_laplace_likelihood():
     """As the noise levels shrink, the weights' gradient becomes MaxEnt's (at the same beta)."""
     recorded = _short(clean_demos()[0])
