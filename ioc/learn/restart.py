@@ -12,7 +12,7 @@ import numpy as np
 from ioc.learn.max_margin import MaxMarginPlanning
 from ioc.types import Array
 
-__all__ = ["margin_start", "perturbations"]
+__all__ = ["dlm_start", "margin_start", "perturbations"]
 
 
 def margin_start(run, max_iter: int) -> Array | None:
@@ -23,6 +23,19 @@ def margin_start(run, max_iter: int) -> Array | None:
     if not max_iter or run.solver is None:
         return None
     found = run.scaled_estimate(MaxMarginPlanning(run.solver, max_iter=max_iter), run.demos)
+    return None if found is None else found[0]
+
+
+def dlm_start(run) -> Array | None:
+    """DLM's estimate (:class:`ioc.learn.dlm.DirectLossMinimization` with the run's solver and
+    fixed weight, its defaults otherwise) as a start of ``run``, like :func:`margin_start`; None
+    if it fails or there is no solver to plan with.
+    """
+    if run.solver is None:
+        return None
+    from ioc.learn.dlm import DirectLossMinimization  # dlm's rescue imports maxent_noise
+
+    found = run.scaled_estimate(DirectLossMinimization(run.solver, fixed=run.fixed), run.demos)
     return None if found is None else found[0]
 
 

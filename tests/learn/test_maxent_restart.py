@@ -8,15 +8,17 @@ import pytest
 
 from ioc.learn import maxent_noise
 from ioc.learn.base import Status
+from ioc.learn.dlm import DirectLossMinimization
 from ioc.learn.maxent import MaxEntIOC
 from ioc.learn.maxent_noise import NoisyRestart, NoisyRun
-from tests.learn.arm import W_TRUE, noisy_demos, perturbed_weights, template
+from ioc.learn.restart import dlm_start
+from tests.learn.arm import SOLVER, W_TRUE, noisy_demos, perturbed_weights, template
 
 
-def _run(restart=maxent_noise.DEFAULT_RESTART, demos=None):
+def _run(restart=maxent_noise.DEFAULT_RESTART, demos=None, solver=None):
     demos = noisy_demos(0.01, np.random.default_rng(2)) if demos is None else demos
     w0 = perturbed_weights(np.random.default_rng(1))
-    return NoisyRun(MaxEntIOC(None, restart=restart), demos, template(), w0, None, None)
+    return NoisyRun(MaxEntIOC(solver, restart=restart), demos, template(), w0, None, None)
 
 
 def _bounds(run):
@@ -76,6 +78,29 @@ def test_the_restart_keeps_the_first_fit_unless_the_objective_is_lower(monkeypat
     found, out, note = restart.rescue(run, high, bounds)
     assert out is not None and note.startswith("restarted from the test's start"), note
     assert run._fun(found)[0] < value_high
+
+
+@pytest.mark.slow  # a DLM fit of the two-link arm: about 10 s
+def test_the_dlm_estimate_is_a_candidate_with_a_solver_only():
+    """With a solver the restart's candidates include DLM's estimate, at its best scale: DLM's
+    own weights up to that scale, near the truth on these demonstrations (the start that takes
+    a kinova of the test zoo out of the degenerate maximum MaxEnt ends in from neutral weights);
+    without a solver, or with ``dlm=False``, there is none."""
+    run = _run(solver=SOLVER)
+    found = dlm_start(run)
+    direct = DirectLossMinimization(SOLVER, fixed=run.fixed).fit(run.demos, template(),
+                                                                 weights_init=run.w0)  # fmt: skip
+    ratio = found[run.free] / direct.weights[run.free]
+    assert found[run.fixed] == run.w0[run.fixed]
+    assert np.allclose(ratio, ratio[0], rtol=1e-9)
+    assert np.any(np.isclose(ratio[0], 10.0 ** np.arange(-6, 7)))
+    truth = W_TRUE * direct.weights[run.fixed] / W_TRUE[run.fixed]
+    assert np.linalg.norm(direct.weights - truth) / np.linalg.norm(truth) < 0.05
+    theta = _theta(run, W_TRUE)
+    names = [name for name, _ in NoisyRestart(perturbed=0)._starts(run, theta)]
+    assert names[-1] == "the DLM estimate", names
+    assert "the DLM estimate" not in dict(NoisyRestart(dlm=False)._starts(run, theta))
+    assert dlm_start(_run()) is None
 
 
 def test_restart_options_are_checked():
