@@ -22,8 +22,7 @@ def margin_start(run, max_iter: int) -> Array | None:
     """
     if not max_iter or run.solver is None:
         return None
-    found = run.scaled_estimate(MaxMarginPlanning(run.solver, max_iter=max_iter), run.demos)
-    return None if found is None else found[0]
+    return _start(run, MaxMarginPlanning(run.solver, max_iter=max_iter))
 
 
 def dlm_start(run) -> Array | None:
@@ -35,7 +34,14 @@ def dlm_start(run) -> Array | None:
         return None
     from ioc.learn.dlm import DirectLossMinimization  # dlm's rescue imports maxent_noise
 
-    found = run.scaled_estimate(DirectLossMinimization(run.solver, fixed=run.fixed), run.demos)
+    return _start(run, DirectLossMinimization(run.solver, fixed=run.fixed))
+
+
+def _start(run, learner) -> Array | None:
+    """``learner``'s estimate as a start of ``run`` (:meth:`ioc.learn.fit.Fit.scaled_estimate`),
+    or None.
+    """
+    found = run.scaled_estimate(learner, run.demos)
     return None if found is None else found[0]
 
 
