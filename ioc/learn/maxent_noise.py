@@ -83,16 +83,30 @@ curvatures are those of states 0.01 rad off: on a planar arm of the development 
 negative log-likelihood at the true weights was 570 above its value about the clean
 trajectory), the one about the trajectory of the dynamics nearest the recording much less
 (40 above; its states 3.5x closer to the clean ones)."""
-RELINEARIZATIONS = 3
+RELINEARIZATIONS = 12
 """After the fit every demonstration is linearized again about its posterior mean at the fitted
 parameters (``z*``: the trajectory the cost and the noise levels found make most likely) and
-the fit resumed, this many times. The smoothing alone knows no cost, and a feature that bends
+the fit resumed, until a resumed fit moves the parameters by at most :data:`SETTLED_SE` standard
+errors, at most this many times. The smoothing alone knows no cost, and a feature that bends
 sharply near the demonstrations (an obstacle's hinge) was expanded about states noise away from
 where the cost puts them: on a UR5 of the development zoo at noise 0.01 the obstacle weight
-came out 35 % too high; after one relinearization its error was 5.2 %, after three 0.45 %. A
-relinearization moves the expansion point also where the weights do not move (an L-BFGS-B run
-that ends at once at a trial point): stopping when the weights stopped moving left another UR5
-there at 2.4 % instead of 0.12 %."""
+came out 35 % too high; after one relinearization its error was 5.2 %, after three 0.45 %. The
+relinearizations are a fixed-point iteration, and it converges linearly: on a planar arm of the
+test zoo started at the true weights the third relinearization still moved the fit 8.5 standard
+errors (the weights' error 3.3 %); it settled after eleven, at 0.97 %. A relinearization
+moves the expansion point also where the weights do not move (an L-BFGS-B run that ends at once
+at a trial point): stopping when the weights stopped moving left another UR5 there at 2.4 %
+instead of 0.12 %, so a run that ended at a trial point never settles the iteration."""
+SETTLED_SE = 0.1
+"""A resumed fit that moves the parameters by at most this many standard errors (at its end,
+``sqrt(d' H d)`` over the directions of positive curvature) ends the relinearizations: the
+resolution of the Newton steps' stop, :data:`DECREMENT_SE`."""
+DRIFTING = 2
+"""Resumed fits in a row, each moving farther than the one before, that end the relinearizations
+as drifting: on a cartpole of the development zoo the moves grew from 0.42 standard errors to
+4.3 over twelve relinearizations, the objective rose at each (-1410 to -1239), the noise levels
+to 1.4x the demonstrations' and the weights' error from 0.5 % to 15 %. The two after the first
+relinearization stop it after the third, where it used to stop, at 0.95 %."""
 HESSIAN_STEP = 1e-5
 """Central-difference step on the parameters (logarithms) for the Hessian."""
 NEWTON_STEPS = 10
@@ -345,6 +359,31 @@ class NoisyDemo:
         dx = (self.Phi @ z + self.carried).reshape(T + 1, ndx)
         xs = np.array([self.space.integrate(x, d) for x, d in zip(self.about.xs, dx, strict=True)])
         return Trajectory(xs, self.about.us + z[ndx:].reshape(T, nu))
+
+
+def positive_curvature(hessian: Array) -> tuple[Array, Array] | None:
+    """The Hessian's eigenvalues above :data:`ioc.learn.precision.CURVATURE_RCOND` of the
+    largest and their eigenvectors (columns); None where it is not finite (a neighbour without a
+    Laplace Hessian), beyond LAPACK's range or has no positive curvature.
+    """
+    if not np.all(np.isfinite(hessian)):
+        return None
+    try:
+        curvatures, vectors = np.linalg.eigh(hessian)
+    except np.linalg.LinAlgError:
+        return None
+    kept = curvatures > CURVATURE_RCOND * max(float(np.max(curvatures)), 0.0)
+    return (curvatures[kept], vectors[:, kept]) if np.any(kept) else None
+
+
+def in_standard_errors(move: Array, curvature) -> float:
+    """The length of a move of the parameters in standard errors, ``sqrt(d' H d)`` over the
+    directions of positive curvature of :meth:`NoisyRun._curvature` (infinite without one).
+    """
+    if curvature is None:
+        return np.inf
+    inside, curvatures, vectors = curvature
+    return float(np.sqrt(np.sum(curvatures * (vectors.T @ move[inside]) ** 2)))
 
 
 def total(demos: list[NoisyDemo], w: Array, nuisance: Array) -> tuple[float, Array, Array]:
@@ -702,18 +741,45 @@ class NoisyRun(Fit):
 
     def _relinearized(self, theta: Array, bounds: Array, record):
         """The fit from ``theta``, resumed after each relinearization about the posterior means
-        (:data:`RELINEARIZATIONS`): the parameters, the last L-BFGS-B result, the log-weights'
-        move in each run and the runs' messages.
+        until settled (:data:`RELINEARIZATIONS`): the parameters, the last L-BFGS-B result, the
+        log-weights' move in each run and the runs' messages.
+
+        The iteration also ends where it does not contract: :data:`DRIFTING` resumed fits in a
+        row that each move farther than the one before. A move is measured by the last curvature
+        computed (one Hessian, of the gradient's
+        central differences, costs as much as several resumed runs), and one that looks settled
+        by the curvature at its own end.
         """
-        moves, messages = [], []
+        moves, messages, curvature, last, growing = [], [], None, None, 0
         for relinearization in range(RELINEARIZATIONS + 1):
             if relinearization and not self._relinearize(theta):
                 break
             out = self._minimise(theta, bounds, record)
             moves.append(float(np.max(np.abs(out.x - theta)[: self.free.size], initial=0.0)))
-            theta = out.x
+            move, theta = out.x - theta, out.x
             messages.append(str(out.message))
+            if not relinearization or messages[-1].startswith(TRIAL_STOP):
+                continue
+            curvature = curvature or self._curvature(theta, bounds)
+            if in_standard_errors(move, curvature) <= SETTLED_SE:
+                curvature = self._curvature(theta, bounds)
+                if in_standard_errors(move, curvature) <= SETTLED_SE:
+                    break
+            if last is not None and curvature is not None:
+                farther = in_standard_errors(move, curvature) >= in_standard_errors(last, curvature)
+                growing = growing + 1 if farther else 0
+                if growing == DRIFTING:
+                    break
+            last = move
         return theta, out, moves, messages
+
+    def _curvature(self, theta: Array, bounds: Array):
+        """The parameters inside their bounds and the Hessian's positive curvature there
+        (:func:`positive_curvature`), or None.
+        """
+        inside, hessian = self._hessian(theta, bounds)
+        curvature = positive_curvature(hessian)
+        return None if curvature is None else (inside, *curvature)
 
     def _relinearize(self, theta: Array) -> bool:
         """Linearizes every demonstration about its posterior mean at ``theta``
@@ -771,20 +837,15 @@ class NoisyRun(Fit):
         while True:
             inside, hessian = self._hessian(theta, bounds)
             g = self._fun(theta)[1][inside]
-            if not np.all(np.isfinite(hessian)):  # a neighbour without a Laplace Hessian
+            curvature = positive_curvature(hessian)
+            if curvature is None:
                 return theta, hessian, np.inf, steps
-            try:
-                curvatures, vectors = np.linalg.eigh(hessian)
-            except np.linalg.LinAlgError:  # finite but beyond LAPACK's range
-                return theta, hessian, np.inf, steps
-            kept = curvatures > CURVATURE_RCOND * max(float(np.max(curvatures)), 0.0)
-            if not np.any(kept):
-                return theta, hessian, np.inf, steps
-            projected = vectors[:, kept].T @ g
-            decrement = float(np.sqrt(np.sum(projected**2 / curvatures[kept])))
+            curvatures, vectors = curvature
+            projected = vectors.T @ g
+            decrement = float(np.sqrt(np.sum(projected**2 / curvatures)))
             if decrement <= DECREMENT_SE or steps == NEWTON_STEPS:
                 return theta, hessian, decrement, steps
-            step = -(vectors[:, kept] @ (projected / curvatures[kept]))
+            step = -(vectors @ (projected / curvatures))
             for length in 0.5 ** np.arange(NEWTON_HALVINGS):
                 candidate = theta.copy()
                 candidate[inside] += length * step

@@ -182,3 +182,65 @@ def test_the_screen_goes_on_from_the_lowest_short_run():
     lowest = min(ends, key=lambda k: float(ends[k]))
     assert note.startswith(f"started from {lowest} "), note
     np.testing.assert_allclose(run._fun(theta)[0], float(ends[lowest]), rtol=1e-3)
+
+
+def test_the_relinearizations_go_on_until_a_resumed_fit_settles(monkeypatch):
+    """The relinearizations are a fixed-point iteration that converges linearly (on a planar arm of
+    the test zoo the third, where it used to stop, still moved the fit 8.5 standard errors). Here every resumed run moves half as far as the last, in a curvature of one standard
+    error per unit: the loop goes on past three, ends at the first run within
+    ``SETTLED_SE`` (confirmed by the curvature at its end), and a run that ended at a trial
+    point never ends it. Moves that grow end it as drifting."""
+    run = NoisyRun(MaxEntIOC(None), noisy_demos(0.01, np.random.default_rng(2)), template(),
+                   W_TRUE, None, None)  # fmt: skip
+    bounds = np.vstack([run.theta_bounds(run.free.size), maxent_noise.nuisance_bounds()])
+    size = run.free.size + maxent_noise.NUISANCE
+    direction = np.ones(size) / np.sqrt(size)
+    # moves 1/2, 1/4, ...: the first within SETTLED_SE = 0.1 is 1/16 (run 4), here a trial stop
+    settled = int(np.ceil(np.log2(1 / maxent_noise.SETTLED_SE)))
+    runs, curvatures, trial_stop, rate = [], [], {settled}, [0.5]
+
+    def minimise(self, theta, bounds, record, max_iter=None):
+        runs.append(theta)
+        message = maxent_noise.TRIAL_STOP if len(runs) in trial_stop else "CONVERGENCE"
+        x = theta + rate[0] ** len(runs) * direction
+        return maxent_noise.scipy.optimize.OptimizeResult(x=x, fun=0.0, message=message)
+
+    def curvature(self, theta, bounds):
+        curvatures.append(theta)
+        return np.arange(size), np.ones(size), np.eye(size)
+
+    monkeypatch.setattr(NoisyRun, "_minimise", minimise)
+    monkeypatch.setattr(NoisyRun, "_relinearize", lambda self, theta: True)
+    monkeypatch.setattr(NoisyRun, "_curvature", curvature)
+    theta0 = np.zeros(size)
+    theta, out, moves, messages = run._relinearized(theta0, bounds, None)
+    assert len(runs) == settled + 1 > 4, messages
+    assert messages[settled - 1].startswith(maxent_noise.TRIAL_STOP)
+    assert len(curvatures) == 2  # the first one measured, and the end's own confirming it
+    np.testing.assert_allclose(theta, theta0 + (1 - 0.5 ** len(runs)) * direction)
+    # moves that grow: the first relinearization's, then DRIFTING farther ones
+    rate[0], trial_stop = 1.1, set()
+    runs.clear()
+    run._relinearized(theta0, bounds, None)
+    assert len(runs) == 2 + maxent_noise.DRIFTING
+    # without a known curvature, neither settled nor drifting: the iteration stops at its cap
+    monkeypatch.setattr(NoisyRun, "_curvature", lambda self, theta, bounds: None)
+    runs.clear()
+    run._relinearized(theta0, bounds, None)
+    assert len(runs) == maxent_noise.RELINEARIZATIONS + 1
+
+
+@pytest.mark.slow  # 3 s
+def test_the_relinearized_fit_ends_at_its_fixed_point():
+    """On the two-link arm at noise 0.01, from the true weights: after the relinearizations one
+    more, and the fit resumed about it, moves the parameters by at most ``SETTLED_SE``
+    standard errors."""
+    run = NoisyRun(MaxEntIOC(None), noisy_demos(0.01, np.random.default_rng(3)), template(),
+                   W_TRUE, None, None)  # fmt: skip
+    bounds = np.vstack([run.theta_bounds(run.free.size), maxent_noise.nuisance_bounds()])
+    theta, _, moves, _ = run._relinearized(run._start_at(W_TRUE), bounds, None)
+    assert len(moves) <= maxent_noise.RELINEARIZATIONS
+    assert run._relinearize(theta)
+    after = run._minimise(theta, bounds, None).x
+    move = maxent_noise.in_standard_errors(after - theta, run._curvature(after, bounds))
+    assert move <= maxent_noise.SETTLED_SE, (move, moves)
