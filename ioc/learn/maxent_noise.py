@@ -746,9 +746,8 @@ class NoisyRun(Fit):
 
         The iteration also ends where it does not contract: :data:`DRIFTING` resumed fits in a
         row that each move farther than the one before. A move is measured by the last curvature
-        computed (one Hessian, of the gradient's
-        central differences, costs as much as several resumed runs), and one that looks settled
-        by the curvature at its own end.
+        computed (one Hessian, of the gradient's central differences, costs as much as several
+        resumed runs), and one that looks settled by the curvature at its own end.
         """
         moves, messages, curvature, last, growing = [], [], None, None, 0
         for relinearization in range(RELINEARIZATIONS + 1):
