@@ -32,6 +32,12 @@ demonstrations drive ``beta`` as high as its bound allows, where ``A`` above los
 precision to rounding: :meth:`NoisyDemo.terms` computes all of it in the coordinates of the
 controls' deviation from the prior's mean when the temperature outweighs the control noise.
 
+Where the dynamics are unstable along a demonstration (its open-loop map ``Phi`` beyond
+:data:`FEEDBACK_GROWTH`), the controls' deviations are those from a stabilizing feedback instead,
+``du_t = K_t dx_t + dv_t`` (:func:`stabilizing_gains`), and the recording observes the controls
+through their map ``du = U z + u_c``: a change of coordinates with unit determinant, which leaves
+the likelihood as it is and keeps ``Phi`` bounded.
+
 The expansion point: a demonstration is first linearized about the trajectory of the dynamics
 nearest the recording (:data:`SMOOTHING_STEPS`), then, once fitted, about its posterior mean
 ``z*`` at the fitted parameters (:data:`RELINEARIZATIONS`), where the cost's expansion is the
@@ -107,6 +113,15 @@ as drifting: on a cartpole of the development zoo the moves grew from 0.42 stand
 4.3 over twelve relinearizations, the objective rose at each (-1410 to -1239), the noise levels
 to 1.4x the demonstrations' and the weights' error from 0.5 % to 15 %. The two after the first
 relinearization stop it after the third, where it used to stop, at 0.95 %."""
+FEEDBACK_GROWTH = 1e6
+"""A demonstration whose open-loop trajectory map (the states' deviations per deviation of the
+start and the controls) grows beyond this is parameterised by the controls' deviations from a
+stabilizing feedback instead (:func:`stabilizing_gains`): the features' Hessians square the
+map, and beyond ``1e6`` they keep fewer than four of double precision's digits relative to
+their largest entries. Below it the controls' own deviations stay: with the feedback the
+observed controls couple to the start, and where the control noise is tiny the start's
+precision is then recovered by cancellation (at a temperature at its floor and a control noise
+of 4e-6 the value was wrong in its first digit)."""
 HESSIAN_STEP = 1e-5
 """Central-difference step on the parameters (logarithms) for the Hessian."""
 NEWTON_STEPS = 10
@@ -143,20 +158,23 @@ class NoisyDemo:
         lin = dynamics.linearize(xs, us)
         ndx = lin.fx.shape[1]
         p = ndx + T * nu
-        Phi = np.zeros((T + 1, ndx, p))
-        c = np.zeros((T + 1, ndx))
-        Phi[0, :, :ndx] = np.eye(ndx)
-        for t in range(T):
-            defect = space.difference(xs[t + 1], dynamics.step(xs[t], us[t], check=False))
-            Phi[t + 1] = lin.fx[t] @ Phi[t]
-            Phi[t + 1, :, ndx + t * nu : ndx + (t + 1) * nu] += lin.fu[t]
-            c[t + 1] = lin.fx[t] @ c[t] + defect
+        defects = np.array([space.difference(xs[t + 1], dynamics.step(xs[t], us[t], check=False))
+                            for t in range(T)])  # fmt: skip
+        Phi, U, c, uc = _trajectory_map(lin.fx, lin.fu, defects, np.zeros((T, nu, ndx)))
+        gains = None if np.abs(Phi).max() <= FEEDBACK_GROWTH else stabilizing_gains(lin.fx, lin.fu)
+        self.feedback = gains is not None
+        """Whether the deviations are parameterised through a feedback (:data:`FEEDBACK_GROWTH`)."""
+        if self.feedback:
+            Phi, U, c, uc = _trajectory_map(lin.fx, lin.fu, defects, gains)
         flat = Phi.reshape((T + 1) * ndx, p)
         self.Phi, self.PhiTPhi = flat, flat.T @ flat
+        self.U = U.reshape(T * nu, p)
+        self.UTU = self.U.T @ self.U
         offset = np.array([space.difference(a, b) for a, b in zip(demo.xs, xs, strict=True)])
         self.carried = c.ravel()  # the state deviations at z = 0 (defects carried forward)
+        self.carried_u = uc.ravel()  # the control deviations at z = 0 (the feedback on them)
         self.c = (c + offset).ravel()  # the observed states' residuals at z = 0
-        self.offset_u = (us - demo.us).ravel()  # the observed controls' residuals at z = 0
+        self.offset_u = (us - demo.us).ravel() + self.carried_u  # the observed controls' ones
         self.space, self.about, self.shape = space, about, (T, ndx, nu)
         self.ndx, self.n, self.p = ndx, T * nu, p
         self.m_x, self.m_u = (T + 1) * ndx, T * nu
@@ -190,19 +208,18 @@ class NoisyDemo:
         luu = np.array([a.luu for a in f])  # (K, T, nu, nu)
         K = lx.shape[0]
         flat, Phi = self.Phi, self.Phi.reshape(T + 1, ndx, p)
-        c = self.carried.reshape(T + 1, ndx)
+        U = self.U.reshape(T, nu, p)
+        c, uc = self.carried.reshape(T + 1, ndx), self.carried_u.reshape(T, nu)
         LPhi = np.matmul(lxx, Phi).reshape(K, (T + 1) * ndx, p)
         M = np.matmul(flat.T, LPhi)
-        cross = np.matmul(lux, Phi[:-1]).reshape(K, T * nu, p)
-        M[:, ndx:, :] += cross
-        M[:, :, ndx:] += cross.transpose(0, 2, 1)
-        for t in range(T):
-            s = slice(ndx + t * nu, ndx + (t + 1) * nu)
-            M[:, s, s] += luu[:, t]
-        gx = lx + np.matmul(lxx, c[:, :, None])[..., 0]  # state gradient at the states c
-        gu = lu + np.matmul(lux, c[:-1, :, None])[..., 0]
-        b = gx.reshape(K, -1) @ flat
-        b[:, ndx:] += gu.reshape(K, -1)
+        cross = np.matmul(self.U.T, np.matmul(lux, Phi[:-1]).reshape(K, T * nu, p))
+        M += cross + cross.transpose(0, 2, 1)
+        M += np.matmul(self.U.T, np.matmul(luu, U).reshape(K, T * nu, p))
+        lxu = lux.transpose(0, 1, 3, 2)
+        gx = lx + np.matmul(lxx, c[:, :, None])[..., 0]  # the gradients at the deviations c, uc
+        gx[:, :-1] += np.matmul(lxu, uc[:, :, None])[..., 0]
+        gu = lu + np.matmul(lux, c[:-1, :, None])[..., 0] + np.matmul(luu, uc[:, :, None])[..., 0]
+        b = gx.reshape(K, -1) @ flat + gu.reshape(K, -1) @ self.U
         self._expansion = (0.5 * (M + M.transpose(0, 2, 1)), b)
         return self._expansion
 
@@ -247,23 +264,16 @@ class NoisyDemo:
         Nx = scipy.linalg.cho_solve(cv, M[nx:, :nx])
         nv = scipy.linalg.cho_solve(cv, b[nx:])
         prior_start = beta * float(np.sum(Nx * (Mvv @ Nx)))
-        a = 1.0 if float(np.sum(Nx * Nx)) / su2 < prior_start else 0.0
+        observed_start = float(np.sum((self.U[:, :nx] - self.U[:, nx:] @ Nx) ** 2)) / su2
+        a = 1.0 if observed_start < prior_start else 0.0
         # the prior's residual M_vv^-1 (R z + b_v) = P zeta + p0 with P = [Px, I] (its products
         # by blocks: P is n x p, Px only n x ndx), the observations' Phi T, S T
         Px, p0 = (1 - a) * Nx, (1 - a) * nv
-        Phi_v = self.Phi[:, nx:]
+        Phi_v, U_v = self.Phi[:, nx:], self.U[:, nx:]
         Phi_x = self.Phi[:, :nx] - a * (Phi_v @ Nx)
-        r0x, r0u = self.c - a * (Phi_v @ nv), self.offset_u - a * nv  # residuals at zeta = 0
-        G_x = np.empty((self.p, self.p))
-        G_x[:nx, :nx] = Phi_x.T @ Phi_x
-        G_x[:nx, nx:] = Phi_x.T @ Phi_v
-        G_x[nx:, :nx] = G_x[:nx, nx:].T
-        G_x[nx:, nx:] = self.PhiTPhi[nx:, nx:]
-        G_u = np.zeros((self.p, self.p))
-        G_u[:nx, :nx] = a * (Nx.T @ Nx)
-        G_u[:nx, nx:] = -a * Nx.T
-        G_u[nx:, :nx] = -a * Nx
-        G_u[nx:, nx:] = np.eye(n)
+        U_x = self.U[:, :nx] - a * (U_v @ Nx)
+        r0x, r0u = self.c - a * (Phi_v @ nv), self.offset_u - a * (U_v @ nv)  # at zeta = 0
+        G_x, G_u = _gram(Phi_x, Phi_v, self.PhiTPhi[nx:, nx:]), _gram(U_x, U_v, self.UTU[nx:, nx:])
         A = G_x / sx2 + G_u / su2  # + beta P' M_vv P:
         MPx = Mvv @ Px
         A[:nx, :nx] += beta * (Px.T @ MPx)
@@ -271,9 +281,8 @@ class NoisyDemo:
         A[nx:, :nx] += beta * MPx
         A[nx:, nx:] += beta * Mvv
         Mp0 = Mvv @ p0
-        h = -np.r_[Phi_x.T @ r0x / sx2 + beta * (Px.T @ Mp0), Phi_v.T @ r0x / sx2 + beta * Mp0]
-        h[:nx] += a * (Nx.T @ r0u) / su2
-        h[nx:] -= r0u / su2
+        h = -np.r_[Phi_x.T @ r0x / sx2 + U_x.T @ r0u / su2 + beta * (Px.T @ Mp0),
+                   Phi_v.T @ r0x / sx2 + U_v.T @ r0u / su2 + beta * Mp0]  # fmt: skip
         try:
             U = scipy.linalg.cholesky(0.5 * (A + A.T))
         except np.linalg.LinAlgError:  # A = U'U beyond Cholesky's reach: QR of its square roots
@@ -281,7 +290,7 @@ class NoisyDemo:
             roots = np.vstack([
                 np.sqrt(beta) * np.hstack([L.T @ Px, L.T]),
                 np.hstack([Phi_x, Phi_v]) / np.exp(log_sx),
-                np.hstack([-a * Nx, np.eye(n)]) / np.exp(log_su),
+                np.hstack([U_x, U_v]) / np.exp(log_su),
             ])  # fmt: skip
             U = scipy.linalg.qr(roots, mode="r", check_finite=False)[0][: self.p]
         if not np.all(np.isfinite(U)) or not np.all(np.abs(np.diag(U)) > 0):
@@ -297,7 +306,7 @@ class NoisyDemo:
         z = np.r_[dx0, zeta[nx:] - a * (Nx @ dx0 + nv)]
         eta = Px @ dx0 + zeta[nx:] + p0  # M_vv^-1 (R z* + b_v), the deviation from the prior
         residual_x = Phi_x @ dx0 + Phi_v @ zeta[nx:] + r0x
-        v = z[nx:] + self.offset_u
+        v = U_x @ dx0 + U_v @ zeta[nx:] + r0u  # the observed controls' residuals at z*
         prior = beta * float(eta @ Mvv @ eta)
         logdet_m = 2.0 * float(np.log(np.diag(cv[0])).sum())
         value = (
@@ -339,9 +348,7 @@ class NoisyDemo:
         """
         current = self
         for _ in range(SMOOTHING_STEPS):
-            selection = np.zeros((current.n, current.p))
-            selection[:, current.ndx :] = ratio * np.eye(current.n)
-            stacked = np.vstack([current.Phi, selection])
+            stacked = np.vstack([current.Phi, ratio * current.U])
             target = np.r_[current.c, ratio * current.offset_u]
             if not (np.all(np.isfinite(stacked)) and np.all(np.isfinite(target))):
                 raise FitStopped(
@@ -358,7 +365,70 @@ class NoisyDemo:
         T, ndx, nu = self.shape
         dx = (self.Phi @ z + self.carried).reshape(T + 1, ndx)
         xs = np.array([self.space.integrate(x, d) for x, d in zip(self.about.xs, dx, strict=True)])
-        return Trajectory(xs, self.about.us + z[ndx:].reshape(T, nu))
+        du = self.U @ z + self.carried_u
+        return Trajectory(xs, self.about.us + du.reshape(T, nu))
+
+
+def _trajectory_map(fx: Array, fu: Array, defects: Array, gains: Array):
+    """The states' and controls' deviations ``(Phi, U)`` (T + 1, ndx, p), (T, nu, p) as linear
+    maps of ``z = (dx_0, dv)``, ``du_t = K_t dx_t + dv_t`` (``gains``), and their values at
+    ``z = 0`` ``(c, uc)``: the dynamics' ``defects`` carried forward.
+    """
+    T, ndx, nu = fu.shape
+    p = ndx + T * nu
+    Phi, U = np.zeros((T + 1, ndx, p)), np.zeros((T, nu, p))
+    c, uc = np.zeros((T + 1, ndx)), np.zeros((T, nu))
+    Phi[0, :, :ndx] = np.eye(ndx)
+    for t in range(T):
+        U[t] = gains[t] @ Phi[t]
+        U[t, :, ndx + t * nu : ndx + (t + 1) * nu] += np.eye(nu)
+        uc[t] = gains[t] @ c[t]
+        Phi[t + 1] = fx[t] @ Phi[t] + fu[t] @ U[t]
+        c[t + 1] = fx[t] @ c[t] + fu[t] @ uc[t] + defects[t]
+    return Phi, U, c, uc
+
+
+def stabilizing_gains(fx: Array, fu: Array) -> Array | None:
+    """Feedback gains ``K_t`` (T, nu, ndx) that stabilize the linearized dynamics ``dx_{t+1} =
+    fx_t dx_t + fu_t du_t``: the finite-horizon LQR with unit state and control weights.
+
+    A demonstration's deviation is parameterised by its start and the controls' deviations
+    from this feedback, ``du_t = K_t dx_t + dv_t``: a change of coordinates with unit
+    determinant, which leaves the likelihood as it is, but keeps the trajectory map bounded
+    where the open loop grows exponentially. On a planar arm under gravity of the development
+    zoo (40 knots) the open-loop map reached 5e8 and MaxEnt's Hessian, whose entries it
+    squares, lost its positive definiteness to rounding even at the true weights.
+
+    None if the linearization is not finite (a demonstration far off the dynamics: the
+    smoothing says so, :meth:`NoisyDemo.smooth`).
+    """
+    T, ndx, nu = fu.shape
+    if not (np.all(np.isfinite(fx)) and np.all(np.isfinite(fu))):
+        return None
+    gains = np.empty((T, nu, ndx))
+    P = np.eye(ndx)
+    with np.errstate(all="ignore"):
+        for t in range(T - 1, -1, -1):
+            PB, PA = P @ fu[t], P @ fx[t]
+            S = np.eye(nu) + fu[t].T @ PB
+            try:
+                gains[t] = -np.linalg.solve(S, PB.T @ fx[t])
+            except (np.linalg.LinAlgError, ValueError):
+                return None
+            P = np.eye(ndx) + fx[t].T @ PA + PA.T @ fu[t] @ gains[t]
+            P = 0.5 * (P + P.T)
+    return gains if np.all(np.isfinite(gains)) else None
+
+
+def _gram(X: Array, V: Array, VV: Array | None = None) -> Array:
+    """``[X V]' [X V]`` (``VV``: ``V' V`` if known)."""
+    nx = X.shape[1]
+    G = np.empty((nx + V.shape[1],) * 2)
+    G[:nx, :nx] = X.T @ X
+    G[:nx, nx:] = X.T @ V
+    G[nx:, :nx] = G[:nx, nx:].T
+    G[nx:, nx:] = V.T @ V if VV is None else VV
+    return G
 
 
 def positive_curvature(hessian: Array) -> tuple[Array, Array] | None:

@@ -23,8 +23,15 @@ def _wild(count=4):
     return noisy_demos(10.0, np.random.default_rng(0))[:count]
 
 
+def _wilder():
+    """A demonstration with noise 1e5, whose linearization overflows. At noise 10 the open-loop
+    map did, but the smoothing's feedback (:func:`ioc.learn.maxent_noise.stabilizing_gains`)
+    keeps it finite, and MaxEnt then fits a noise level of 752 with every weight doubtful."""
+    return noisy_demos(1e5, np.random.default_rng(0))[:1]
+
+
 def test_smoothing_a_demonstration_far_off_the_dynamics_is_a_numerical_error():
-    demo = _wild(1)[0]
+    demo = _wilder()[0]
     problem = template().for_demonstration(demo)
     with pytest.raises(FitStopped, match="not finite") as caught:
         NoisyDemo(problem, demo).smooth(problem, demo, 1.0)
@@ -33,7 +40,7 @@ def test_smoothing_a_demonstration_far_off_the_dynamics_is_a_numerical_error():
 
 def test_maxent_on_demonstrations_far_off_the_dynamics_ends_in_a_status():
     """It raised LinAlgError ('SVD did not converge') from the smoothing."""
-    result = registry.create("maxent", SOLVER, {"max_iter": 5}).fit(_wild(1), template())
+    result = registry.create("maxent", SOLVER, {"max_iter": 5}).fit(_wilder(), template())
     assert result.status is Status.NUMERICAL_ERROR
     assert "smoothing" in result.message
 

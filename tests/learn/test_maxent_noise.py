@@ -66,6 +66,82 @@ def test_where_cholesky_fails_the_square_roots_give_the_same_likelihood(monkeypa
     np.testing.assert_allclose(z_qr, z, rtol=1e-6, atol=1e-12)
 
 
+@pytest.mark.parametrize("moved", [False, True])
+@pytest.mark.parametrize("log_beta", [3.0, 30.0])
+def test_the_feedback_coordinates_leave_the_likelihood_as_it_is(monkeypatch, moved, log_beta):
+    """The controls' deviations from a stabilizing feedback are a change of coordinates with
+    unit determinant: the same value, gradients and posterior trajectory as the controls' own
+    deviations (on the two-link arm, whose open-loop map is small, forced)."""
+    recorded = _short(noisy_demos(0.01, np.random.default_rng(3))[0])
+    problem = template().for_demonstration(recorded)
+    about = _short(clean_demos()[0]) if moved else None
+    w = perturbed_weights(np.random.default_rng(0))
+    nuisance = np.array([log_beta, np.log(0.01), np.log(0.02)])
+    demo = NoisyDemo(problem, recorded, about=about)
+    monkeypatch.setattr(maxent_noise, "FEEDBACK_GROWTH", 0.0)
+    closed = NoisyDemo(problem, recorded, about=about)
+    assert closed.feedback and not demo.feedback
+    assert not np.allclose(closed.Phi, demo.Phi)
+    value, g_w, g_n, z = demo.terms(w, *nuisance)
+    value_fb, g_w_fb, g_n_fb, z_fb = closed.terms(w, *nuisance)
+    assert value_fb == pytest.approx(value, rel=1e-10)
+    np.testing.assert_allclose(g_w_fb, g_w, rtol=1e-7, atol=1e-9 * np.abs(g_w).max())
+    np.testing.assert_allclose(g_n_fb, g_n, rtol=1e-7, atol=1e-9)
+    mean, mean_fb = demo.smoothed(z), closed.smoothed(z_fb)
+    np.testing.assert_allclose(mean_fb.xs, mean.xs, atol=1e-10)
+    np.testing.assert_allclose(mean_fb.us, mean.us, atol=1e-10)
+    smooth, smooth_fb = demo.smooth(problem, recorded, 0.5), closed.smooth(problem, recorded, 0.5)
+    np.testing.assert_allclose(smooth_fb.about.xs, smooth.about.xs, atol=1e-10)
+    np.testing.assert_allclose(smooth_fb.about.us, smooth.about.us, atol=1e-10)
+
+
+def _unstable_arm():
+    """A three-link planar arm under gravity over 40 knots of 0.05 s, at its true weights
+    (a development zoo problem's): its open-loop trajectory map grows to about 4e8."""
+    from ioc.app import config
+
+    names = ["velocity_terminal", "velocity", "obstacle", "acceleration", "goal",
+             "goal_terminal", "control"]  # fmt: skip
+    target = [1.9178, -1.6771, 0.0]
+    params = [{"terminal": True}, {}, {"center": [1.2011, 2.8394, 0.0], "radius": 0.25}, {},
+              {"target": target}, {"terminal": True, "target": target}, {}]  # fmt: skip
+    kinds = ["joint_velocity", "joint_velocity", "sphere_obstacle", "joint_acceleration",
+             "frame_position", "frame_position", "control_effort"]  # fmt: skip
+    w = np.array([54.94, 0.2347, 9.069, 1.427e-3, 7.542e-4, 2.912e-2, 9.569e-5])
+    raw = {
+        "robot": "planar_arm", "dt": 0.05, "horizon": 40,
+        "robot_options": {"n_links": 3, "gravity": 9.81}, "x0": {"q": [0.812, 0.138, 0.169]},
+        "features": [{"name": k, "label": n, "params": p, "weight": float(v)}
+                     for k, n, p, v in zip(kinds, names, params, w, strict=True)],
+    }  # fmt: skip
+    cfg = config.parse(raw)
+    result = cfg.solver.solve(cfg.problem)
+    assert result.success
+    demo = Trajectory(result.xs, result.us)
+    return cfg.problem.for_demonstration(demo), demo, w
+
+
+def test_an_unstable_arm_is_expanded_through_a_stabilizing_feedback(monkeypatch):
+    """Open loop, the features' Hessians square a map of about 4e8, and MaxEnt's Hessian loses
+    its positive definiteness to rounding at the true weights (a development zoo fit ended at
+    100 % weight error there, every start without a likelihood); through the feedback the map
+    stays small and the likelihood's gradient matches central differences."""
+    problem, demo, w = _unstable_arm()
+    nuisance = np.array([30.0, np.log(0.01), np.log(0.01)])
+    closed = NoisyDemo(problem, demo)
+    assert closed.feedback and np.abs(closed.Phi).max() < 1e3
+    _, g_w, g_n, _ = closed.terms(w, *nuisance)
+    numeric_w = central_gradient(lambda v: closed.terms(v, *nuisance)[0], w, 1e-5)
+    numeric_n = central_gradient(lambda n: closed.terms(w, *n)[0], nuisance, 1e-6)
+    np.testing.assert_allclose(g_w, numeric_w, rtol=1e-5, atol=1e-6 * np.abs(numeric_w).max())
+    np.testing.assert_allclose(g_n, numeric_n, rtol=1e-5, atol=1e-6 * np.abs(numeric_n).max())
+    monkeypatch.setattr(maxent_noise, "FEEDBACK_GROWTH", np.inf)
+    opened = NoisyDemo(problem, demo)
+    assert not opened.feedback and np.abs(opened.Phi).max() > 1e8
+    with pytest.raises(FitStopped, match="not positive definite"):
+        opened.terms(w, *nuisance)
+
+
 def test_exact_demonstrations_tend_to_the_laplace_likelihood():
     """As the noise levels shrink, the weights' gradient becomes MaxEnt's (at the same beta)."""
     recorded = _short(clean_demos()[0])
