@@ -213,7 +213,8 @@ class NoisyDemo:
         LPhi = np.matmul(lxx, Phi).reshape(K, (T + 1) * ndx, p)
         M = np.matmul(flat.T, LPhi)
         cross = np.matmul(self.U.T, np.matmul(lux, Phi[:-1]).reshape(K, T * nu, p))
-        M += cross + cross.transpose(0, 2, 1)
+        M += cross
+        M += cross.transpose(0, 2, 1)
         M += np.matmul(self.U.T, np.matmul(luu, U).reshape(K, T * nu, p))
         lxu = lux.transpose(0, 1, 3, 2)
         gx = lx + np.matmul(lxx, c[:, :, None])[..., 0]  # the gradients at the deviations c, uc
@@ -281,8 +282,9 @@ class NoisyDemo:
         A[nx:, :nx] += beta * MPx
         A[nx:, nx:] += beta * Mvv
         Mp0 = Mvv @ p0
-        h = -np.r_[Phi_x.T @ r0x / sx2 + U_x.T @ r0u / su2 + beta * (Px.T @ Mp0),
-                   Phi_v.T @ r0x / sx2 + U_v.T @ r0u / su2 + beta * Mp0]  # fmt: skip
+        h = -np.r_[Phi_x.T @ r0x / sx2 + beta * (Px.T @ Mp0), Phi_v.T @ r0x / sx2 + beta * Mp0]
+        h[:nx] -= (U_x.T @ r0u) / su2
+        h[nx:] -= (U_v.T @ r0u) / su2
         try:
             U = scipy.linalg.cholesky(0.5 * (A + A.T))
         except np.linalg.LinAlgError:  # A = U'U beyond Cholesky's reach: QR of its square roots
@@ -306,7 +308,7 @@ class NoisyDemo:
         z = np.r_[dx0, zeta[nx:] - a * (Nx @ dx0 + nv)]
         eta = Px @ dx0 + zeta[nx:] + p0  # M_vv^-1 (R z* + b_v), the deviation from the prior
         residual_x = Phi_x @ dx0 + Phi_v @ zeta[nx:] + r0x
-        v = U_x @ dx0 + U_v @ zeta[nx:] + r0u  # the observed controls' residuals at z*
+        v = self.U @ z + self.offset_u  # the observed controls' residuals at z*
         prior = beta * float(eta @ Mvv @ eta)
         logdet_m = 2.0 * float(np.log(np.diag(cv[0])).sum())
         value = (
@@ -477,8 +479,12 @@ class NoisyRestart:
     a noise level fitted far below the noise the demonstrations show (a degenerate basin of the
     marginal likelihood: on a panda of the development zoo the controls taken as exact, the
     states as twice as noisy, 6.8 % weight error), a weight at an end of its range (a flat
-    direction the fit drifted along: a kinova there, weight error 2e6), or its plans missing
-    the demonstrations far above their noise (:func:`ioc.learn.fit.far_above_noise`).
+    direction the fit drifted along: a kinova there, weight error 2e6), its plans missing
+    the demonstrations far above their noise (:func:`ioc.learn.fit.far_above_noise`), or its
+    last L-BFGS-B run stopped at a trial point: on a UR5 of the development zoo every run did,
+    at once, and the Newton steps ended the fit in whichever basin the screen had left it,
+    0.09 % or 13 % weight error as the last bits of the arithmetic changed, the second with an
+    objective 278 higher (about the smoothed demonstrations).
 
     It tries, in order: the screen's other short runs (:meth:`NoisyRun._screen`), the fit's end
     with the temperature and noise levels started afresh, the max-margin estimate
@@ -526,10 +532,14 @@ class NoisyRestart:
                 f"NoisyRestart needs spread > 0, 0 <= below < 1 and tol >= 0; got {self!r}"
             )
 
-    def doubt(self, run: NoisyRun, theta: Array, status: Status) -> str:
-        """Why the fit ending at ``theta`` with ``status`` restarts, or ``""``."""
+    def doubt(self, run: NoisyRun, theta: Array, status: Status, stopped: bool = False) -> str:
+        """Why the fit ending at ``theta`` with ``status`` restarts, or ``""``; ``stopped``: its
+        last L-BFGS-B run ended at a trial point (:data:`TRIAL_STOP`).
+        """
         if status is not Status.CONVERGED:
             return f"it ended {status.name.lower()}"
+        if stopped:
+            return "its last L-BFGS-B run stopped at a trial point without a Laplace Hessian"
         noise = np.array([run.noise.states, run.noise.controls])
         sigma = np.exp(theta[-2:])
         low = sigma < self.below * noise
@@ -704,7 +714,8 @@ class NoisyRun(Fit):
         theta, hessian, decrement, steps = self._polish(theta, bounds)
         status = Status.CONVERGED if decrement <= DECREMENT_SE else lbfgs_status(out)
         restart, restarted = self.learner.restart, ""
-        why = "" if restart is None else restart.doubt(self, theta, status)
+        stopped = str(out.message).startswith(TRIAL_STOP)
+        why = "" if restart is None else restart.doubt(self, theta, status, stopped)
         if why:
             # The restarts compare their ends about the smoothed demonstrations: the posterior
             # means of a doubtful fit are those of its own weights, not of another basin's.

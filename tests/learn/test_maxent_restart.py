@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.optimize
 
 from ioc.learn import maxent_noise
 from ioc.learn.base import Status
@@ -53,6 +54,27 @@ def test_a_converged_fit_near_the_noise_is_not_doubted():
     edge = theta.copy()
     edge[0] = run.theta_bounds(1)[0, 1]  # a weight at the ceiling of its range
     assert "end of its range" in NoisyRestart().doubt(run, edge, Status.CONVERGED)
+    assert "trial point" in NoisyRestart().doubt(run, theta, Status.CONVERGED, stopped=True)
+
+
+@pytest.mark.parametrize("message", [maxent_noise.TRIAL_STOP + " (no Laplace Hessian)",
+                                     "CONVERGENCE: REL_REDUCTION_OF_F_<=_FACTR*EPSMCH"])
+def test_a_fit_whose_last_run_stopped_at_a_trial_point_is_doubted(monkeypatch, message):
+    """The fit tells the restart whether its last L-BFGS-B run ended at a trial point, however
+    close to a minimum the Newton steps then put it."""
+    run = _run()
+    theta = _theta(run, W_TRUE)
+    last = scipy.optimize.OptimizeResult(x=theta, fun=run._fun(theta)[0], message=message)
+    seen = []
+    monkeypatch.setattr(NoisyRun, "_screen", lambda self, bounds: (theta, ""))
+    monkeypatch.setattr(NoisyRun, "_relinearized",
+                        lambda self, theta, bounds, record: (theta, last, [0.0], [message]))
+    monkeypatch.setattr(NoisyRun, "_polish",
+                        lambda self, theta, bounds: (theta, np.eye(theta.size), 0.0, 0))
+    monkeypatch.setattr(NoisyRestart, "doubt",
+                        lambda self, run, theta, status, stopped=False: seen.append(stopped) or "")
+    run.learn()
+    assert seen == [message.startswith(maxent_noise.TRIAL_STOP)]
 
 
 @pytest.mark.slow  # a few seconds: the default run keeps under its 3-minute budget
