@@ -422,14 +422,14 @@ def stabilizing_gains(fx: Array, fu: Array) -> Array | None:
     return gains if np.all(np.isfinite(gains)) else None
 
 
-def _gram(X: Array, V: Array, VV: Array | None = None) -> Array:
-    """``[X V]' [X V]`` (``VV``: ``V' V`` if known)."""
+def _gram(X: Array, V: Array, VV: Array) -> Array:
+    """``[X V]' [X V]``, ``V' V`` given (``VV``: weight-independent, computed once)."""
     nx = X.shape[1]
     G = np.empty((nx + V.shape[1],) * 2)
     G[:nx, :nx] = X.T @ X
     G[:nx, nx:] = X.T @ V
     G[nx:, :nx] = G[:nx, nx:].T
-    G[nx:, nx:] = V.T @ V if VV is None else VV
+    G[nx:, nx:] = VV
     return G
 
 
