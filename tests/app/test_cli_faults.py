@@ -350,9 +350,11 @@ def test_nan_and_infinity_are_written_as_null(tmp_path):
 @pytest.mark.slow
 def test_maxent_on_demonstrations_far_off_the_dynamics_exits_1(capsys, tmp_path):
     """Noise 10 on the arm: scipy's 'array must not contain infs or NaNs' (a ValueError from
-    the Laplace expansion) ended the fit with exit 2 instead of a status (2 s)."""
+    the Laplace expansion) ended the fit with exit 2 instead of a status (2 s). Since the
+    smoothing goes through a stabilizing feedback, noise 10 keeps the expansion finite (MaxEnt
+    fits a noise level of 752, every weight doubtful); noise 1e5 still overflows it."""
     wild, out = tmp_path / "wild.npz", tmp_path / "fit.json"
-    assert run(capsys, "generate", CONFIG, "--starts", "3", "--noise", "10", "--seed", "0",
+    assert run(capsys, "generate", CONFIG, "--starts", "3", "--noise", "1e5", "--seed", "0",
                "--out", wild, "--quiet")[0] == 0  # fmt: skip
     status, _, err = run(capsys, "fit", CONFIG, "--demos", wild, "--method", "maxent",
                          "--option", "max_iter=5", "--out", out, "--quiet")  # fmt: skip

@@ -19,7 +19,7 @@ from tests.learn.arm import SOLVER, clean_demos, noisy_demos, template
 
 
 def _wild(count=4):
-    """Demonstrations with noise 10: far off the dynamics (their plans and smoothing diverge)."""
+    """Demonstrations with noise 10: far off the dynamics (their plans diverge)."""
     return noisy_demos(10.0, np.random.default_rng(0))[:count]
 
 
