@@ -265,14 +265,15 @@ class NoisyDemo:
         Nx = scipy.linalg.cho_solve(cv, M[nx:, :nx])
         nv = scipy.linalg.cho_solve(cv, b[nx:])
         prior_start = beta * float(np.sum(Nx * (Mvv @ Nx)))
-        observed_start = float(np.sum((self.U[:, :nx] - self.U[:, nx:] @ Nx) ** 2)) / su2
+        Phi_v, U_v = self.Phi[:, nx:], self.U[:, nx:]
+        UvNx = U_v @ Nx
+        observed_start = float(np.sum((self.U[:, :nx] - UvNx) ** 2)) / su2
         a = 1.0 if observed_start < prior_start else 0.0
         # the prior's residual M_vv^-1 (R z + b_v) = P zeta + p0 with P = [Px, I] (its products
         # by blocks: P is n x p, Px only n x ndx), the observations' Phi T, S T
         Px, p0 = (1 - a) * Nx, (1 - a) * nv
-        Phi_v, U_v = self.Phi[:, nx:], self.U[:, nx:]
         Phi_x = self.Phi[:, :nx] - a * (Phi_v @ Nx)
-        U_x = self.U[:, :nx] - a * (U_v @ Nx)
+        U_x = self.U[:, :nx] - a * UvNx
         r0x, r0u = self.c - a * (Phi_v @ nv), self.offset_u - a * (U_v @ nv)  # at zeta = 0
         G_x, G_u = _gram(Phi_x, Phi_v, self.PhiTPhi[nx:, nx:]), _gram(U_x, U_v, self.UTU[nx:, nx:])
         A = G_x / sx2 + G_u / su2  # + beta P' M_vv P:
