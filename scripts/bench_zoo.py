@@ -39,6 +39,9 @@ its configuration and its demonstrations are unchanged.
 
 **Splits.** ``dev`` (seeds 0 ..) is for tuning learners; ``test`` (seeds 1,000,000 ..) is what
 the lead reports; ``--salt S`` draws a fresh zoo of the same distribution nobody has seen.
+``--draw K`` (K > 0) keeps the problems, their starts and their clean motions, and draws the
+noise again (``ioc.app.generate.add_noise`` from ``default_rng([demo_seed, K])``): over several
+draws a learner's recoveries measure the estimator, not one draw of the noise.
 ``--quick`` draws a few small problems from a third range (two-link arms, short horizons);
 ``--split speed`` issue 13's timing problem (UR5, dt 0.02, T 60, six features, five
 demonstrations at noise 0.01; DLM by default), whose median time is the speed measure.
@@ -110,6 +113,7 @@ import ioc.native
 import robots
 from ioc.app import cli
 from ioc.app import config as config_module
+from ioc.app.generate import add_noise
 from ioc.costs import registry
 from ioc.data import DemoSet
 from ioc.files import write_json, write_text
@@ -210,13 +214,16 @@ def problem_seed(split: str, index: int) -> int:
     return SPLITS[split] + index
 
 
-def build_problem(split, index: int, salt: int, noises, root: Path, code=None, reuse=False):
+def build_problem(split, index: int, salt: int, noises, root: Path, code=None, reuse=False,
+                  draw=0):  # fmt: skip
     """Draws problem ``index`` of ``split`` (redrawing unfair draws), writes its files.
 
     What a learner may see (``fit.toml``, the demonstrations) goes to ``root/problems/<name>/``,
     the true configuration to ``root/truth/<name>.toml``, and with ``code`` (a fingerprint of
     the library and of this script) the record to ``root/truth/<name>.json``. With ``reuse``, a
     problem built before by the same code is read back from there if its files are unchanged.
+    ``draw`` > 0 replaces the noise ``ioc generate`` adds by draw ``draw`` of the same noise
+    (:func:`_redraw`): the same problem, starts and clean motions.
 
     Returns:
         The problem's record: its draw, files, identifiability report and rejected draws; with
@@ -251,9 +258,13 @@ def build_problem(split, index: int, salt: int, noises, root: Path, code=None, r
             continue
         for noise in noises:
             if noise:
-                path = _demos_file(folder, noise)
-                _generate(record["files"]["truth"], path, record, noise)
+                path = _demos_file(folder, noise, draw)
+                if draw:
+                    _redraw(record, noise, draw, path)
+                else:
+                    _generate(record["files"]["truth"], path, record, noise)
                 record["files"]["demos"][_key(noise)] = str(path)
+        record["draw"] = draw
         record["precision"] = {_key(noise): _precision(record, noise) for noise in noises if noise}
         record["sha256"] = _sha256(record)
         problem = {"name": name, "split": split, "index": index, "seed": seed, "salt": salt,
@@ -485,8 +496,18 @@ def _generate(config: Path, out: Path, record: dict, noise: float) -> str:
     return str(out)
 
 
-def _demos_file(folder: Path, noise: float) -> Path:
-    return folder / f"demos_{_key(noise)}.npz"
+def _redraw(record: dict, noise: float, draw: int, out: Path) -> None:
+    """Writes the clean demonstrations with noise draw ``draw`` (``ioc generate``'s noise model,
+    :func:`ioc.app.generate.add_noise`, from ``default_rng([demo_seed, draw])``) to ``out``.
+    """
+    cfg = config_module.load(record["files"]["truth"])
+    clean = DemoSet.load(record["files"]["demos"]["0"])
+    rng = np.random.default_rng([record["demo_seed"], draw])
+    add_noise(clean, cfg.problem.dynamics.space, noise, rng).save(out)
+
+
+def _demos_file(folder: Path, noise: float, draw: int = 0) -> Path:
+    return folder / (f"demos_{_key(noise)}" + (f"_draw{draw}" if draw else "") + ".npz")
 
 
 def _round(value: float) -> float:
@@ -719,7 +740,8 @@ def summarize(rows: list[dict], learners, noises) -> list[dict]:
 
 def markdown(summary: list[dict], rows: list[dict], problems: list[dict], settings: dict) -> str:
     lines = [
-        f"Zoo `{settings['split']}` (salt {settings['salt']}): {settings['built']} problems, "
+        f"Zoo `{settings['split']}` (salt {settings['salt']}, noise draw "
+        f"{settings.get('draw', 0)}): {settings['built']} problems, "
         f"zoo {settings['zoo_fingerprint'][:12]}, demos {settings['demos_fingerprint'][:12]}, "
         f"fits from {settings.get('start', 'neutral')} weights, "
         f"recovery: relative weight error <= {RECOVERY_TOL:.0%}; code {settings['commit']}; "
@@ -989,6 +1011,8 @@ def main(argv=None) -> dict:
     parser.add_argument("--salt", type=int, default=0, help="draw a fresh zoo (default 0)")
     parser.add_argument("--out", type=Path, help="results folder (results/zoo-<split>)")
     parser.add_argument("--resume", action="store_true", help="keep the finished fits in --out")
+    parser.add_argument("--draw", type=int, default=0,
+                        help="0 (default): the noise ioc generate adds; K > 0: draw K")  # fmt: skip
     parser.add_argument("--start", choices=sorted(STARTS), default="neutral",
                         help="neutral weights (default: as a user) or the true ones")  # fmt: skip
     parser.add_argument("--quick", action="store_true",
@@ -1004,6 +1028,8 @@ def main(argv=None) -> dict:
         parser.error(f"unknown learner {unknown[0]!r}; known: {sorted(known)}")
     if n_problems < 1 or min(noises) < 0 or args.workers < 1:
         parser.error("--problems and --workers must be >= 1 and --noise >= 0")
+    if args.draw < 0:
+        parser.error(f"--draw must be >= 0; got {args.draw}")
     out = args.out or Path(f"results/zoo-{split}")
     out.mkdir(parents=True, exist_ok=True)
 
@@ -1016,8 +1042,9 @@ def main(argv=None) -> dict:
     log(f"BLAS: {blas}")
     with pool as executor:
         code = code_fingerprint()
-        generator = f"{code} {hashlib.sha256(Path(__file__).read_bytes()).hexdigest()}"
-        tasks = [(split, i, args.salt, noises, out, generator, args.resume)
+        script = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()
+        generator = f"{code} {script} draw {args.draw}"  # a problem is reused in its draw only
+        tasks = [(split, i, args.salt, noises, out, generator, args.resume, args.draw)
                  for i in range(n_problems)]  # fmt: skip
         problems = _map(executor, build_problem, tasks, log, _describe_problem)
         zoo, demos = fingerprints(problems)
@@ -1052,7 +1079,8 @@ def main(argv=None) -> dict:
         _map(executor, run_cell, tasks, log, finish)
     rows = [score(done[p["name"], m, n], p) for p in built for m in learners for n in noises]
     summary = summarize(rows, learners, noises)
-    settings = {"split": split, "salt": args.salt, "problems": n_problems, "built": len(built),
+    settings = {"split": split, "salt": args.salt, "draw": args.draw, "problems": n_problems,
+                "built": len(built),
                 "noise": noises, "learners": learners, "timeout": args.timeout,
                 "workers": args.workers, "recovery_tol": RECOVERY_TOL, "start": args.start,
                 "zoo_fingerprint": zoo, "demos_fingerprint": demos, "commit": commit,

@@ -10,6 +10,7 @@ import time
 import tomllib
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 SCRIPT = Path(__file__).parent.parent / "scripts" / "bench_zoo.py"
@@ -92,6 +93,26 @@ def test_zoo_problems_are_seeded_and_splits_disjoint(zoo, tmp_path):
     assert zoo.problem_seed("dev", zoo.SPLIT_SIZE - 1) < seeds["test"] < seeds["quick"]
     with pytest.raises(ValueError, match="out of range"):
         zoo.problem_seed("dev", zoo.SPLIT_SIZE)
+
+
+def test_a_noise_draw_keeps_the_problem_and_draws_the_noise_again(zoo, tmp_path):
+    from ioc.data import DemoSet
+
+    built = {draw: zoo.build_problem("quick", 0, 0, [0.0, 0.01], tmp_path / str(draw), draw=draw)
+             for draw in (0, 1, 2)}  # fmt: skip
+    truth = {d: Path(p["files"]["truth"]).read_text() for d, p in built.items()}
+    assert truth[0] == truth[1] == truth[2]
+    assert built[0]["precision"] == built[1]["precision"]
+    sets = {d: DemoSet.load(p["files"]["demos"]["0.01"]) for d, p in built.items()}
+    clean = DemoSet.load(built[1]["files"]["demos"]["0"])
+    for a, b, c, z in zip(sets[0], sets[1], sets[2], clean, strict=True):
+        for draw in (a, b, c):  # every draw is the clean motion plus noise of about 0.01
+            assert 0.005 < np.std(draw.u - z.u) < 0.02
+            assert 0.005 < np.std(draw.q - z.q) < 0.02
+        assert not np.allclose(b.u, a.u) and not np.allclose(b.u, c.u)
+    again = zoo.build_problem("quick", 0, 0, [0.0, 0.01], tmp_path / "again", draw=1)
+    assert DemoSet.load(again["files"]["demos"]["0.01"]) == sets[1], "seeded by the draw"
+    assert built[1]["sha256"]["demos"]["0"] == built[0]["sha256"]["demos"]["0"]
 
 
 def test_zoo_precision_is_the_bound_of_each_noise_level(zoo, tmp_path):

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -77,7 +78,7 @@ def generate(
     """
     dynamics = problem.dynamics
     space = dynamics.space
-    nx, ndx, T, dt = space.nx, space.ndx, problem.horizon, float(dynamics.dt)
+    nx, T, dt = space.nx, problem.horizon, float(dynamics.dt)
     nq, nv = _split(space)
     starts_array = np.asarray(starts, dtype=float)
     if starts_array.ndim != 2 or starts_array.shape[0] < 1:
@@ -100,7 +101,6 @@ def generate(
         raise ValueError(f"names has {len(names)} entries; expected one per start ({M})")
 
     cost = problem.cost.with_weights(weights)
-    euclidean = getattr(space, "euclidean", False)
     t = dt * np.arange(T + 1)
     demos = []
     for i, x0 in enumerate(starts_array):
@@ -112,13 +112,60 @@ def generate(
                 f"{result.message}"
             )
         xs, us = np.array(result.xs), np.array(result.us)
-        if noise > 0:
-            xs = _perturb(space, euclidean, xs, noise * rng.standard_normal((T + 1, ndx)))
-            us = us + noise * rng.standard_normal(us.shape)
         demos.append(Demonstration(names[i], t, xs[:, :nq], xs[:, nq:], us, robot=robot))
     detail = f", suboptimal demos {sorted(suboptimal)}" if suboptimal else ""
     source = f"ioc.app.generate: {solver!r}, noise {noise:g}{detail}"
-    return DemoSet(demos, robot=robot, dt=dt, units=UNITS, source=source)
+    clean = DemoSet(demos, robot=robot, dt=dt, units=UNITS, source=source)
+    return replace(add_noise(clean, space, noise, rng), source=source) if noise > 0 else clean
+
+
+def add_noise(demos: DemoSet, space: Any, noise: float, rng: np.random.Generator) -> DemoSet:
+    """The demonstrations with the measurement noise :func:`generate` adds (module docstring).
+
+    Applied to clean demonstrations with a fresh ``rng``, it gives another draw of the noise
+    with the same starts and motions: a Monte Carlo of an estimator over the noise alone.
+
+    Args:
+        demos: Demonstrations with ``q``, ``v`` and ``u`` on ``space``.
+        space: Their state space (``problem.dynamics.space``), split as in :func:`generate`.
+        noise: Standard deviation of the noise (>= 0; 0 returns ``demos``).
+        rng: Source of the noise. Draws, in order for each demo: states (K, ndx), then controls
+            (K - 1, nu).
+
+    Returns:
+        A :class:`DemoSet` with the same names, times and metadata, its ``source`` ending in
+        ``"noise <noise> added"``.
+
+    Raises:
+        ValueError: If ``noise`` is negative or not finite, or a demo has no ``q``, ``v`` or
+            ``u``.
+        TypeError: If ``noise > 0`` and ``rng`` is not a ``numpy.random.Generator``.
+        ShapeError: If a demo's states do not have the space's size.
+    """
+    noise = float(noise)
+    if not (math.isfinite(noise) and noise >= 0):
+        raise ValueError(f"noise must be a non-negative standard deviation; got {noise!r}")
+    if noise == 0:
+        return demos
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(f"noise > 0 needs rng, a numpy.random.Generator; got {type(rng).__name__}")
+    nq, _ = _split(space)
+    euclidean = getattr(space, "euclidean", False)
+    noisy = []
+    for demo in demos:
+        if demo.q is None or demo.v is None or demo.u is None:
+            raise ValueError(f"demo {demo.name!r} needs q, v and u to add noise to")
+        xs = np.hstack([demo.q, demo.v])
+        if xs.shape[1] != space.nx:
+            raise ShapeError(
+                f"demo {demo.name!r} has states of size {xs.shape[1]}; the space has nx = "
+                f"{space.nx}"
+            )
+        xs = _perturb(space, euclidean, xs, noise * rng.standard_normal((len(xs), space.ndx)))
+        us = demo.u + noise * rng.standard_normal(demo.u.shape)
+        noisy.append(replace(demo, q=xs[:, :nq], v=xs[:, nq:], u=us))
+    source = (f"{demos.source}; " if demos.source else "") + f"noise {noise:g} added"
+    return replace(demos, demos=tuple(noisy), source=source)
 
 
 def random_starts(problem: Problem, n: int, spread: float, rng: np.random.Generator) -> Array:

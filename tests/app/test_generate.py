@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 import robots
-from ioc.app.generate import generate
+from ioc.app.generate import add_noise, generate
 from ioc.costs import ControlEffort, LinearCost, StateRegularization
 from ioc.data import DemoSet
 from ioc.dynamics import MultibodyDynamics
-from ioc.errors import NotConvergedError
+from ioc.errors import NotConvergedError, ShapeError
 from ioc.solvers import ILQR, Problem
 from tests.solvers.lq import LinearDynamics
 
@@ -78,6 +78,32 @@ def test_noise_has_the_requested_std_and_uses_only_the_given_rng(problem):
     np.testing.assert_array_equal(noisy[0].t, clean[0].t)
     with pytest.raises(TypeError, match="rng"):
         generate(problem, STARTS, W_TRUE, solver=solver, robot="x", noise=sigma)
+
+
+def test_added_noise_is_the_noise_generate_adds_drawn_again(problem):
+    solver, sigma, space = ILQR(max_iter=200), 0.01, problem.dynamics.space
+    clean = generate(problem, STARTS, W_TRUE, solver=solver, robot="double_pendulum")
+    noisy = generate(
+        problem, STARTS, W_TRUE, solver=solver, robot="double_pendulum", noise=sigma,
+        rng=np.random.default_rng(7),
+    )  # fmt: skip
+    same = add_noise(clean, space, sigma, np.random.default_rng(7))
+    assert same.demos == noisy.demos, "the same draws, in the same order, as generate's"
+    assert same.source == f"{clean.source}; noise 0.01 added" and same.dt == clean.dt
+    other = add_noise(clean, space, sigma, np.random.default_rng(8))
+    assert all(np.abs(o.u - n.u).max() > 1e-4 for o, n in zip(other, noisy, strict=True))
+    assert add_noise(clean, space, 0.0, None) is clean
+    with pytest.raises(ValueError, match="non-negative"):
+        add_noise(clean, space, -0.1, np.random.default_rng(0))
+    with pytest.raises(TypeError, match="rng"):
+        add_noise(clean, space, sigma, 7)
+    bare = DemoSet([clean[0].__class__("a", clean[0].t, clean[0].q, clean[0].v)])
+    with pytest.raises(ValueError, match="demo 'a' needs q, v and u"):
+        add_noise(bare, space, sigma, np.random.default_rng(0))
+    wide = robots.load("kinova")
+    with pytest.raises(ShapeError, match="states of size 4; the space has nx = "):
+        add_noise(clean, MultibodyDynamics.from_robot(wide, 0.05).space, sigma,
+                  np.random.default_rng(0))  # fmt: skip
 
 
 def test_suboptimal_demos_use_their_own_weights(problem):
