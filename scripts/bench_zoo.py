@@ -41,7 +41,10 @@ its configuration and its demonstrations are unchanged.
 the lead reports; ``--salt S`` draws a fresh zoo of the same distribution nobody has seen.
 ``--draw K`` (K > 0) keeps the problems, their starts and their clean motions, and draws the
 noise again (``ioc.app.generate.add_noise`` from ``default_rng([demo_seed, K])``): over several
-draws a learner's recoveries measure the estimator, not one draw of the noise.
+draws a learner's recoveries measure the estimator, not one draw of the noise. ``--draws N``
+runs draws 0 .. N-1 (``--out``/``drawK``) and writes ``draws.{md,json}``: the recoveries in each
+draw, their mean rate (all problems, and the determined ones) and each problem's share of the
+draws recovered, beside the chance of an efficient estimator.
 ``--quick`` draws a few small problems from a third range (two-link arms, short horizons);
 ``--split speed`` issue 13's timing problem (UR5, dt 0.02, T 60, six features, five
 demonstrations at noise 0.01; DLM by default), whose median time is the speed measure.
@@ -75,6 +78,7 @@ A fit that raises is a row with status ``exception`` and the one-line message; w
     python scripts/bench_zoo.py --split test --learners dlm maxent --noise 0.01
     python scripts/bench_zoo.py --quick --out /tmp/zoo
     python scripts/bench_zoo.py --split test --learners dlm --noise 0.01 --start truth
+    python scripts/bench_zoo.py --split test --learners dlm --noise 0.01 --start truth --draws 10
     ioc fit results/zoo-dev/problems/dev-0007/fit.toml \\
         --demos results/zoo-dev/problems/dev-0007/demos_0.01.npz --method dlm --out fit.json
 
@@ -738,6 +742,77 @@ def summarize(rows: list[dict], learners, noises) -> list[dict]:
     return out
 
 
+def over_draws(runs: list[dict]) -> dict:
+    """What several noise draws of one zoo say (``runs``: what :func:`main` returns per draw).
+
+    Returns:
+        ``settings`` (of the first draw, with ``draws``), ``cells``: per (learner, noise) the
+        recoveries in each draw, their mean rate, the same among the determined problems and the
+        efficient estimator's expectation; ``problems``: per problem and cell the chance, the
+        errors in each draw and the share of draws recovered; and their ``markdown``.
+    """
+    settings = {**runs[0]["settings"], "draws": [r["settings"]["draw"] for r in runs]}
+    keys = list(dict.fromkeys((s["learner"], s["noise"]) for r in runs for s in r["summary"]))
+    names = [p["name"] for p in runs[0]["problems"] if p["built"]]
+    fits = {(f["problem"], f["learner"], f["noise"], i): f
+            for i, r in enumerate(runs) for f in r["fits"]}  # fmt: skip
+    cells, problems = [], []
+    for method, noise in keys:
+        counts = [sum(f["recovered"] for f in r["fits"]
+                      if f["learner"] == method and f["noise"] == noise) for r in runs]  # fmt: skip
+        rows = []
+        for name in names:
+            mine = [fits.get((name, method, noise, i)) for i in range(len(runs))]
+            mine = [f for f in mine if f is not None]
+            rows.append({"problem": name, "learner": method, "noise": noise,
+                         "robot": mine[0]["robot"], "chance": mine[0]["recovery_chance"],
+                         "errors": [f["rel_error"] for f in mine],
+                         "recovered": sum(f["recovered"] for f in mine) / len(mine)})  # fmt: skip
+        determined = [r for r in rows if (r["chance"] or 0) >= DETERMINED]
+        chances = [r["chance"] for r in rows if r["chance"] is not None]
+        cells.append({
+            "learner": method, "noise": noise, "problems": len(rows), "recovered": counts,
+            "rate": _json(np.mean(counts) / len(rows)),
+            "determined": len(determined),
+            "rate_determined": _json(np.mean([r["recovered"] for r in determined]))
+            if determined else None,
+            "efficient": _json(np.sum(chances)) if chances else None,
+        })  # fmt: skip
+        problems += rows
+    lines = [
+        f"Zoo `{settings['split']}` (salt {settings['salt']}), noise draws "
+        f"{', '.join(map(str, settings['draws']))}: {len(names)} problems, fits from "
+        f"{settings.get('start', 'neutral')} weights, recovery: relative weight error <= "
+        f"{RECOVERY_TOL:.0%}; code {settings['commit']}.",
+        "",
+        "| learner | noise | recovered in each draw | mean rate | determined | mean rate of "
+        "the determined | an efficient estimator's expected recoveries |",
+        "|---|---:|---|---:|---:|---:|---:|",
+    ]
+    for c in cells:
+        lines.append(
+            f"| {c['learner']} | {c['noise']:g} | {' '.join(map(str, c['recovered']))} "
+            f"(of {c['problems']}) | {_number(c['rate'], '.0%')} | {c['determined']} | "
+            f"{_number(c['rate_determined'], '.0%')} | {_number(c['efficient'], '.1f')} |"
+        )
+    lines += ["", "Share of the draws recovered per problem (median relative error), and the "
+              "chance that an efficient estimator recovers the weights:", "",
+              "| problem | robot | " + " | ".join(f"{m} {n:g}" for m, n in keys) + " |",
+              "|---|---|" + "---:|" * len(keys)]  # fmt: skip
+    for name in names:
+        entries = []
+        for method, noise in keys:
+            row = next(r for r in problems if r["problem"] == name and r["learner"] == method
+                       and r["noise"] == noise)  # fmt: skip
+            median = np.median([_inf(e) for e in row["errors"]])
+            chance = f", chance {row['chance']:.2f}" if row["chance"] is not None else ""
+            entries.append(f"{row['recovered']:.0%} ({median:.1e}{chance})")
+        lines.append(f"| {name} | {row['robot']} | " + " | ".join(entries) + " |")
+    markdown_text = "\n".join(lines) + "\n"
+    return {"settings": settings, "cells": cells, "problems": problems,
+            "markdown": markdown_text}  # fmt: skip
+
+
 def markdown(summary: list[dict], rows: list[dict], problems: list[dict], settings: dict) -> str:
     lines = [
         f"Zoo `{settings['split']}` (salt {settings['salt']}, noise draw "
@@ -1013,6 +1088,8 @@ def main(argv=None) -> dict:
     parser.add_argument("--resume", action="store_true", help="keep the finished fits in --out")
     parser.add_argument("--draw", type=int, default=0,
                         help="0 (default): the noise ioc generate adds; K > 0: draw K")  # fmt: skip
+    parser.add_argument("--draws", type=int,
+                        help="noise draws 0 .. N-1, each in --out/drawK, compared")  # fmt: skip
     parser.add_argument("--start", choices=sorted(STARTS), default="neutral",
                         help="neutral weights (default: as a user) or the true ones")  # fmt: skip
     parser.add_argument("--quick", action="store_true",
@@ -1030,7 +1107,23 @@ def main(argv=None) -> dict:
         parser.error("--problems and --workers must be >= 1 and --noise >= 0")
     if args.draw < 0:
         parser.error(f"--draw must be >= 0; got {args.draw}")
+    if args.draws is not None and (args.draws < 1 or args.draw):
+        parser.error(f"--draws must be >= 1, without --draw; got {args.draws}")
     out = args.out or Path(f"results/zoo-{split}")
+    if args.draws is None:
+        return _run(args, split, n_problems, noises, learners, out, args.draw)
+    runs = [_run(args, split, n_problems, noises, learners, out / f"draw{draw}", draw)
+             for draw in range(args.draws)]  # fmt: skip
+    report = over_draws(runs)
+    write_text(out / "draws.md", report["markdown"])
+    write_json(out / "draws.json", report)
+    print(report["markdown"])
+    print(f"{args.draws} noise draws; wrote draws.{{md,json}} to {out}")
+    return report
+
+
+def _run(args, split: str, n_problems: int, noises, learners, out: Path, draw: int) -> dict:
+    """One zoo run of noise draw ``draw`` into ``out`` (the fits, their scores and tables)."""
     out.mkdir(parents=True, exist_ok=True)
 
     def log(line):
@@ -1043,8 +1136,8 @@ def main(argv=None) -> dict:
     with pool as executor:
         code = code_fingerprint()
         script = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()
-        generator = f"{code} {script} draw {args.draw}"  # a problem is reused in its draw only
-        tasks = [(split, i, args.salt, noises, out, generator, args.resume, args.draw)
+        generator = f"{code} {script} draw {draw}"  # a problem is reused in its draw only
+        tasks = [(split, i, args.salt, noises, out, generator, args.resume, draw)
                  for i in range(n_problems)]  # fmt: skip
         problems = _map(executor, build_problem, tasks, log, _describe_problem)
         zoo, demos = fingerprints(problems)
@@ -1079,7 +1172,7 @@ def main(argv=None) -> dict:
         _map(executor, run_cell, tasks, log, finish)
     rows = [score(done[p["name"], m, n], p) for p in built for m in learners for n in noises]
     summary = summarize(rows, learners, noises)
-    settings = {"split": split, "salt": args.salt, "draw": args.draw, "problems": n_problems,
+    settings = {"split": split, "salt": args.salt, "draw": draw, "problems": n_problems,
                 "built": len(built),
                 "noise": noises, "learners": learners, "timeout": args.timeout,
                 "workers": args.workers, "recovery_tol": RECOVERY_TOL, "start": args.start,

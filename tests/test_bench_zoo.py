@@ -115,6 +115,26 @@ def test_a_noise_draw_keeps_the_problem_and_draws_the_noise_again(zoo, tmp_path)
     assert built[1]["sha256"]["demos"]["0"] == built[0]["sha256"]["demos"]["0"]
 
 
+def test_zoo_draws_compare_the_same_fits_over_fresh_noise(zoo, tmp_path):
+    argv = ["--quick", "--problems", "2", "--noise", "0.01", "--learners", "inverse_kkt",
+            "--draws", "3", "--out", str(tmp_path)]  # fmt: skip
+    report = zoo.main(argv)
+    runs = [json.loads((tmp_path / f"draw{k}" / "results.json").read_text()) for k in range(3)]
+    assert [r["settings"]["draw"] for r in runs] == report["settings"]["draws"] == [0, 1, 2]
+    assert len({r["settings"]["demos_fingerprint"] for r in runs}) == 3
+    assert len({r["settings"]["zoo_fingerprint"] for r in runs}) == 1
+    (cell,) = report["cells"]
+    assert cell["recovered"] == [r["summary"][0]["recovered"] for r in runs]
+    for row in report["problems"]:
+        fits = [next(f for f in r["fits"] if f["problem"] == row["problem"]) for r in runs]
+        assert row["errors"] == [f["rel_error"] for f in fits]
+        assert row["recovered"] == pytest.approx(np.mean([f["recovered"] for f in fits]))
+    assert cell["rate"] == pytest.approx(np.mean(cell["recovered"]) / 2)
+    assert (tmp_path / "draws.md").read_text() == report["markdown"]
+    with pytest.raises(SystemExit):
+        zoo.main([*argv, "--draw", "1"])
+
+
 def test_zoo_precision_is_the_bound_of_each_noise_level(zoo, tmp_path):
     """Each noisy level of a problem carries an efficient estimator's standard errors at the
     true weights (linear in the noise) and its chance to recover them (lower at more noise)."""
