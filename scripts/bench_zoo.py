@@ -753,17 +753,21 @@ def over_draws(runs: list[dict]) -> dict:
     """
     settings = {**runs[0]["settings"], "draws": [r["settings"]["draw"] for r in runs]}
     keys = list(dict.fromkeys((s["learner"], s["noise"]) for r in runs for s in r["summary"]))
-    names = [p["name"] for p in runs[0]["problems"] if p["built"]]
+    names = list(dict.fromkeys(p["name"] for r in runs for p in r["problems"] if p["built"]))
     fits = {(f["problem"], f["learner"], f["noise"], i): f
             for i, r in enumerate(runs) for f in r["fits"]}  # fmt: skip
     cells, problems = [], []
     for method, noise in keys:
-        counts = [sum(f["recovered"] for f in r["fits"]
-                      if f["learner"] == method and f["noise"] == noise) for r in runs]  # fmt: skip
+        per_draw = [[f for f in r["fits"] if f["learner"] == method and f["noise"] == noise]
+                    for r in runs]  # fmt: skip
+        counts = [sum(f["recovered"] for f in drawn) for drawn in per_draw]
+        rates = [c / len(drawn) for c, drawn in zip(counts, per_draw, strict=True) if drawn]
         rows = []
         for name in names:
             mine = [fits.get((name, method, noise, i)) for i in range(len(runs))]
             mine = [f for f in mine if f is not None]
+            if not mine:  # not built in any draw of this cell
+                continue
             rows.append({"problem": name, "learner": method, "noise": noise,
                          "robot": mine[0]["robot"], "chance": mine[0]["recovery_chance"],
                          "errors": [f["rel_error"] for f in mine],
@@ -772,7 +776,7 @@ def over_draws(runs: list[dict]) -> dict:
         chances = [r["chance"] for r in rows if r["chance"] is not None]
         cells.append({
             "learner": method, "noise": noise, "problems": len(rows), "recovered": counts,
-            "rate": _json(np.mean(counts) / len(rows)),
+            "rate": _json(np.mean(rates)),
             "determined": len(determined),
             "rate_determined": _json(np.mean([r["recovered"] for r in determined]))
             if determined else None,
@@ -802,12 +806,16 @@ def over_draws(runs: list[dict]) -> dict:
     for name in names:
         entries = []
         for method, noise in keys:
-            row = next(r for r in problems if r["problem"] == name and r["learner"] == method
-                       and r["noise"] == noise)  # fmt: skip
+            row = next((r for r in problems if r["problem"] == name and r["learner"] == method
+                        and r["noise"] == noise), None)  # fmt: skip
+            if row is None:
+                entries.append("-")
+                continue
             median = np.median([_inf(e) for e in row["errors"]])
             chance = f", chance {row['chance']:.2f}" if row["chance"] is not None else ""
             entries.append(f"{row['recovered']:.0%} ({median:.1e}{chance})")
-        lines.append(f"| {name} | {row['robot']} | " + " | ".join(entries) + " |")
+        robot = next(r["robot"] for r in problems if r["problem"] == name)
+        lines.append(f"| {name} | {robot} | " + " | ".join(entries) + " |")
     markdown_text = "\n".join(lines) + "\n"
     return {"settings": settings, "cells": cells, "problems": problems,
             "markdown": markdown_text}  # fmt: skip

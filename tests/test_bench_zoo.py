@@ -135,6 +135,24 @@ def test_zoo_draws_compare_the_same_fits_over_fresh_noise(zoo, tmp_path):
         zoo.main([*argv, "--draw", "1"])
 
 
+def test_zoo_draws_count_a_problem_only_in_the_draws_that_built_it(zoo):
+    def run(draw, fits):
+        settings = {"split": "dev", "salt": 0, "draw": draw, "start": "truth", "commit": "x"}
+        return {"settings": settings, "summary": [{"learner": "dlm", "noise": 0.01}],
+                "problems": [{"name": f["problem"], "built": True} for f in fits],
+                "fits": [{"learner": "dlm", "noise": 0.01, "robot": "ur5",
+                          "recovery_chance": 0.5, **f} for f in fits]}  # fmt: skip
+
+    a, b = ({"problem": "a", "rel_error": 0.01, "recovered": True},
+            {"problem": "b", "rel_error": 0.5, "recovered": False})  # fmt: skip
+    report = zoo.over_draws([run(0, [a, b]), run(1, [a])])
+    (cell,) = report["cells"]
+    assert cell["recovered"] == [1, 1] and cell["problems"] == 2 and cell["rate"] == 0.75
+    shares = {r["problem"]: (r["recovered"], r["errors"]) for r in report["problems"]}
+    assert shares == {"a": (1.0, [0.01, 0.01]), "b": (0.0, [0.5])}
+    assert "| b | ur5 | 0% (5.0e-01, chance 0.50) |" in report["markdown"]
+
+
 def test_zoo_precision_is_the_bound_of_each_noise_level(zoo, tmp_path):
     """Each noisy level of a problem carries an efficient estimator's standard errors at the
     true weights (linear in the noise) and its chance to recover them (lower at more noise)."""
