@@ -751,7 +751,8 @@ def over_draws(runs: list[dict]) -> dict:
         efficient estimator's expectation; ``problems``: per problem and cell the chance, the
         errors in each draw and the share of draws recovered; and their ``markdown``.
     """
-    settings = {**runs[0]["settings"], "draws": [r["settings"]["draw"] for r in runs]}
+    # results written before --draw existed are draw 0
+    settings = {**runs[0]["settings"], "draws": [r["settings"].get("draw", 0) for r in runs]}
     keys = list(dict.fromkeys((s["learner"], s["noise"]) for r in runs for s in r["summary"]))
     names = list(dict.fromkeys(p["name"] for r in runs for p in r["problems"] if p["built"]))
     fits = {(f["problem"], f["learner"], f["noise"], i): f
