@@ -85,11 +85,7 @@ def generate(
         raise ShapeError(f"starts has shape {starts_array.shape}; expected (M, nx) = (M, {nx})")
     M = starts_array.shape[0]
     starts_array = as_matrix(starts_array, (M, nx), "starts", "(M, nx)")
-    noise = float(noise)
-    if not (math.isfinite(noise) and noise >= 0):
-        raise ValueError(f"noise must be a non-negative standard deviation; got {noise!r}")
-    if noise > 0 and not isinstance(rng, np.random.Generator):
-        raise TypeError(f"noise > 0 needs rng, a numpy.random.Generator; got {type(rng).__name__}")
+    noise = _checked_noise(noise, rng)  # before any solve
     suboptimal = dict(suboptimal or {})
     for index in suboptimal:
         if not (isinstance(index, int | np.integer) and 0 <= index < M):
@@ -142,13 +138,9 @@ def add_noise(demos: DemoSet, space: Any, noise: float, rng: np.random.Generator
         TypeError: If ``noise > 0`` and ``rng`` is not a ``numpy.random.Generator``.
         ShapeError: If a demo's states do not have the space's size.
     """
-    noise = float(noise)
-    if not (math.isfinite(noise) and noise >= 0):
-        raise ValueError(f"noise must be a non-negative standard deviation; got {noise!r}")
+    noise = _checked_noise(noise, rng)
     if noise == 0:
         return demos
-    if not isinstance(rng, np.random.Generator):
-        raise TypeError(f"noise > 0 needs rng, a numpy.random.Generator; got {type(rng).__name__}")
     nq, _ = _split(space)
     euclidean = getattr(space, "euclidean", False)
     noisy = []
@@ -166,6 +158,16 @@ def add_noise(demos: DemoSet, space: Any, noise: float, rng: np.random.Generator
         noisy.append(replace(demo, q=xs[:, :nq], v=xs[:, nq:], u=us))
     source = (f"{demos.source}; " if demos.source else "") + f"noise {noise:g} added"
     return replace(demos, demos=tuple(noisy), source=source)
+
+
+def _checked_noise(noise: float, rng: Any) -> float:
+    """``noise`` as a float; raises ValueError (negative, not finite) or TypeError (no rng)."""
+    noise = float(noise)
+    if not (math.isfinite(noise) and noise >= 0):
+        raise ValueError(f"noise must be a non-negative standard deviation; got {noise!r}")
+    if noise > 0 and not isinstance(rng, np.random.Generator):
+        raise TypeError(f"noise > 0 needs rng, a numpy.random.Generator; got {type(rng).__name__}")
+    return noise
 
 
 def random_starts(problem: Problem, n: int, spread: float, rng: np.random.Generator) -> Array:
